@@ -1,0 +1,30 @@
+cmake_minimum_required(VERSION 3.18)
+project(dedode LANGUAGES CXX VERSION 0.1.0)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(DEDODE_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(DEDODE_USE_PCH "Precompile the libtorch headers" ON)
+set(DEDODE_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH
+    "The shared/ folder with fixtures and datasets (used by tests)")
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER "${CCACHE_PROGRAM}")
+endif()
+
+# Debian's libtorch-dev ships TorchConfig.cmake; an official libtorch (CUDA) zip works the
+# same way through -DCMAKE_PREFIX_PATH=/path/to/libtorch.
+find_package(Torch REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
+find_package(CLI11 QUIET)
+find_package(nlohmann_json REQUIRED)
+find_package(ZLIB REQUIRED)
+
+add_compile_options(-Wall -Wextra)
+add_subdirectory(src/dedode)

@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# The test command: installs dependencies (Debian packages), builds, runs the CTest suite.
+# Fixtures are read from ../shared (next to the checkout) or $DEDODE_SHARED_DIR.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/install_deps.sh
+bash scripts/build.sh
+cd "${BUILD_DIR:-build}"
+ctest --output-on-failure -j "${CTEST_JOBS:-2}" --timeout 900

@@ -1,0 +1,65 @@
+set(DEDODE_SOURCES
+  io/zip_archive.cc
+  io/pickle.cc
+  io/checkpoint.cc
+  io/npy.cc
+  io/image.cc
+  models/state_dict.cc
+  models/presets.cc
+  models/vgg.cc
+  models/conv_refiner.cc
+  models/detector.cc
+  models/descriptor.cc
+  feature/keypoints.cc
+  feature/describe.cc
+  feature/matcher.cc
+  feature/extractor.cc
+  util/weights.cc
+  util/viz.cc
+)
+add_library(dedode ${DEDODE_SOURCES})
+target_include_directories(dedode PUBLIC ${CMAKE_SOURCE_DIR}/src)
+target_link_libraries(dedode PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} nlohmann_json::nlohmann_json ZLIB::ZLIB)
+if(DEDODE_USE_PCH)
+  target_precompile_headers(dedode PRIVATE <torch/nn/module.h> <ATen/ATen.h>)
+endif()
+
+add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc
+  exe/common.cc)
+set_target_properties(dedode_cli PROPERTIES OUTPUT_NAME dedode)
+target_link_libraries(dedode_cli PRIVATE dedode)
+if(DEDODE_USE_PCH)
+  target_precompile_headers(dedode_cli REUSE_FROM dedode)
+endif()
+
+if(DEDODE_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  set(DEDODE_TESTS
+    io/zip_archive_test.cc
+    io/pickle_test.cc
+    io/checkpoint_test.cc
+    io/npy_test.cc
+    io/image_test.cc
+    models/detector_test.cc
+    models/descriptor_test.cc
+    feature/keypoints_test.cc
+    feature/matcher_test.cc
+    exe/cli_test.cc
+  )
+  add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
+  target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)
+  # Paths go through a generated header, not -D flags, so the shared PCH stays valid.
+  file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/test_paths.h CONTENT
+"#pragma once
+#define DEDODE_SHARED_DIR \"${DEDODE_SHARED_DIR}\"
+#define DEDODE_CLI_PATH \"$<TARGET_FILE:dedode_cli>\"
+")
+  target_include_directories(dedode_tests PRIVATE ${CMAKE_BINARY_DIR}/generated)
+  if(DEDODE_USE_PCH)
+    target_precompile_headers(dedode_tests REUSE_FROM dedode)
+  endif()
+  add_dependencies(dedode_tests dedode_cli)
+  include(GoogleTest)
+  gtest_discover_tests(dedode_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
+endif()

@@ -1,0 +1,124 @@
+// End-to-end tests of the `dedode` binary.
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include <filesystem>
+
+#include "dedode/io/npy.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode {
+namespace {
+
+std::string Cli() { return test::CliPath(); }
+
+TEST(Cli, HelpForEverySubcommand) {
+  for (const char* sub : {"", "info", "detect", "match"}) {
+    std::string out;
+    const int rc = test::RunCommand(Cli() + " " + sub + " -h", &out);
+    EXPECT_EQ(rc, 0) << sub << ": " << out;
+    EXPECT_NE(out.find("Usage"), std::string::npos) << out;
+  }
+  std::string out;
+  test::RunCommand(Cli() + " match -h", &out);
+  // Defaults are shown.
+  EXPECT_NE(out.find("dedode_detector_L_v2.pth"), std::string::npos) << out;
+  EXPECT_NE(out.find("784x784"), std::string::npos) << out;
+  EXPECT_NE(out.find("10000"), std::string::npos) << out;
+  EXPECT_NE(out.find("--threads"), std::string::npos) << out;
+  EXPECT_NE(test::RunCommand(Cli() + " bogus"), 0);
+  EXPECT_NE(test::RunCommand(Cli()), 0);
+}
+
+TEST(Cli, InfoPrintsKeysAndFailsOnBadFiles) {
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli() + " info " + test::Reference("descriptor_B_random.pth"), &out), 0) << out;
+  EXPECT_NE(out.find("kind: descriptor_B"), std::string::npos) << out;
+  EXPECT_NE(out.find("decoder.layers.8.hidden_blocks.4.0.weight"), std::string::npos);
+  const std::string dir = test::TempDir();
+  test::WriteBytes(dir + "/bad.pth", "garbage");
+  EXPECT_EQ(test::RunCommand(Cli() + " info " + dir + "/bad.pth", &out), 1);
+  EXPECT_NE(out.find("not a valid zip archive"), std::string::npos) << out;
+  EXPECT_NE(out.find("bad.pth"), std::string::npos) << out;
+}
+
+TEST(Cli, MissingOfficialWeightsNameTheUrl) {
+  std::string out;
+  const int rc = test::RunCommand("DEDODE_WEIGHTS_DIR=/nonexistent HOME=/nonexistent " + Cli() + " detect " +
+                                      test::Reference("im_A.jpg") + " --detector dedode_detector_L_v2.pth",
+                                  &out);
+  EXPECT_EQ(rc, 1);
+  EXPECT_NE(out.find("https://github.com/Parskatt/DeDoDe/releases/download/v2/dedode_detector_L_v2.pth"),
+            std::string::npos)
+      << out;
+  EXPECT_NE(out.find("/nonexistent/dedode_detector_L_v2.pth"), std::string::npos) << out;
+}
+
+TEST(Cli, DetectWritesJsonAndNpy) {
+  const std::string dir = test::TempDir();
+  // Weights found through $DEDODE_WEIGHTS_DIR by file name.
+  const std::string wdir = std::filesystem::path(test::Reference("detector_L_random.pth")).parent_path();
+  std::string out;
+  const std::string base = "DEDODE_WEIGHTS_DIR=" + wdir + " " + Cli() + " detect " + test::Reference("im_A.jpg") +
+                           " --detector detector_L_random.pth --size 160x128 -n 300 --threads 2";
+  ASSERT_EQ(test::RunCommand(base + " -o " + dir + "/k.json", &out), 0) << out;
+  nlohmann::json j = nlohmann::json::parse(test::ReadBytes(dir + "/k.json"));
+  EXPECT_EQ(j["num_keypoints"], 300);
+  EXPECT_EQ(j["keypoints"].size(), 300u);
+  const cv::Mat im = cv::imread(test::Reference("im_A.jpg"));
+  EXPECT_EQ(j["width"], im.cols);
+  EXPECT_EQ(j["height"], im.rows);
+  for (const auto& p : j["keypoints"]) {  // in original pixels, inside the image
+    EXPECT_GT(p[0].get<double>(), 0);
+    EXPECT_LT(p[0].get<double>(), im.cols);
+    EXPECT_LT(p[1].get<double>(), im.rows);
+  }
+  ASSERT_EQ(test::RunCommand(base + " -o " + dir + "/k.npy --descriptor " + test::Reference("descriptor_B_random.pth") +
+                                 " --descriptions-out " + dir + "/d.npy",
+                             &out),
+            0)
+      << out;
+  const at::Tensor k = io::ReadNpy(dir + "/k.npy");
+  EXPECT_EQ(k.sizes(), (std::vector<int64_t>{300, 3}));
+  EXPECT_EQ(io::ReadNpy(dir + "/d.npy").sizes(), (std::vector<int64_t>{300, 256}));
+  // Same keypoints in both outputs.
+  EXPECT_NEAR(k[0][0].item<double>(), j["keypoints"][0][0].get<double>(), 1e-3);
+  // Bad options: clear errors, non-zero exit.
+  EXPECT_EQ(test::RunCommand(base + " -n 0", &out), 1);
+  EXPECT_NE(out.find("num_keypoints must be positive"), std::string::npos) << out;
+  EXPECT_EQ(test::RunCommand(base + " -n 30000", &out), 1);
+  EXPECT_NE(out.find("exceeds the 20480 pixels"), std::string::npos) << out;
+  EXPECT_EQ(test::RunCommand(base + " --size 12", &out), 1);
+  EXPECT_NE(out.find("WxH"), std::string::npos) << out;
+}
+
+TEST(Cli, MatchEndToEndWritesPicture) {
+  const std::string dir = test::TempDir();
+  std::string out;
+  const std::string cmd = Cli() + " match " + test::Reference("im_A.jpg") + " " + test::Reference("im_B.jpg") +
+                          " --detector " + test::Reference("detector_L_random.pth") + " --descriptor " +
+                          test::Reference("descriptor_B_random.pth") +
+                          " --size 320x256 -n 1024 --threshold 0 -o " + dir + "/m.json --viz " + dir + "/m.png";
+  ASSERT_EQ(test::RunCommand(cmd, &out), 0) << out;
+  EXPECT_NE(out.find("matches: "), std::string::npos) << out;
+  EXPECT_NE(out.find("time [ms]"), std::string::npos) << out;
+  nlohmann::json j = nlohmann::json::parse(test::ReadBytes(dir + "/m.json"));
+  EXPECT_GT(j["num_matches"].get<int>(), 0);  // threshold 0: mutual nearest neighbours exist
+  EXPECT_EQ(j["matches"].size(), j["indices"].size());
+  const cv::Mat viz = cv::imread(dir + "/m.png");
+  ASSERT_FALSE(viz.empty());
+  EXPECT_EQ(viz.rows, 600);
+  EXPECT_GT(viz.cols, 600);
+  // Wrong checkpoint kind for the detector.
+  EXPECT_EQ(test::RunCommand(Cli() + " match " + test::Reference("im_A.jpg") + " " + test::Reference("im_B.jpg") +
+                                 " --detector " + test::Reference("descriptor_B_random.pth") + " --descriptor " +
+                                 test::Reference("descriptor_B_random.pth"),
+                             &out),
+            1);
+  EXPECT_NE(out.find("not a DeDoDe detector"), std::string::npos) << out;
+}
+
+}  // namespace
+}  // namespace dedode

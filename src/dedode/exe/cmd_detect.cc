@@ -1,0 +1,84 @@
+#include <ATen/ATen.h>
+#include <nlohmann/json.hpp>
+
+#include <iostream>
+#include <memory>
+
+#include "dedode/exe/common.h"
+#include "dedode/exe/commands.h"
+#include "dedode/io/npy.h"
+#include "dedode/util/weights.h"
+
+namespace dedode::exe {
+namespace {
+
+struct DetectFlags {
+  CommonFlags common;
+  std::string image;               // positional
+  std::string output;              // -o: .json or .npy
+  std::string descriptions_out;    // --descriptions-out: .npy
+};
+
+// JSON document with keypoints (original pixels), scores and sizes.
+nlohmann::json FeaturesJson(const std::string& image, const feature::ImageFeatures& f,
+                            const feature::ExtractorOptions& o) {
+  nlohmann::json j;
+  j["image"] = image;
+  j["width"] = f.width;
+  j["height"] = f.height;
+  const cv::Size s = io::InferenceSize(f.width, f.height, o.size);
+  j["inference_size"] = {s.width, s.height};
+  j["convention"] = "pixel coordinates (x, y) of the original image; pixel i spans [i, i+1), centre i+0.5";
+  j["num_keypoints"] = f.keypoints.size(0);
+  auto kp = f.keypoints.accessor<float, 2>();
+  auto sc = f.scores.accessor<float, 1>();
+  nlohmann::json pts = nlohmann::json::array(), scores = nlohmann::json::array();
+  for (int64_t i = 0; i < kp.size(0); ++i) {
+    pts.push_back({kp[i][0], kp[i][1]});
+    scores.push_back(sc[i]);
+  }
+  j["keypoints"] = std::move(pts);
+  j["scores"] = std::move(scores);
+  return j;
+}
+
+int RunDetect(DetectFlags& f) {
+  const feature::ExtractorOptions opts = Finalize(f.common);
+  if (!f.descriptions_out.empty() && f.common.descriptor.empty())
+    throw std::invalid_argument("--descriptions-out needs --descriptor");
+  const std::string ext = Extension(f.output);
+  if (!f.output.empty() && ext != ".json" && ext != ".npy")
+    throw std::invalid_argument("-o must end in .json or .npy, got '" + f.output + "'");
+  auto detector = models::LoadDetector(util::ResolveWeights(f.common.detector));
+  std::optional<models::DeDoDeDescriptor> descriptor;
+  if (!f.common.descriptor.empty())
+    descriptor = models::LoadDescriptor(util::ResolveWeights(f.common.descriptor));
+  feature::Extractor ex(detector, descriptor, opts);
+  const feature::ImageFeatures feats = ex.ExtractFromPath(f.image);
+  std::cout << f.image << ": " << feats.keypoints.size(0) << " keypoints (" << feats.width << "x"
+            << feats.height << "), detect " << feats.detect_ms << " ms";
+  if (descriptor) std::cout << ", describe " << feats.describe_ms << " ms";
+  std::cout << "\n";
+  if (ext == ".json") {
+    WriteText(f.output, FeaturesJson(f.image, feats, opts).dump() + "\n");
+  } else if (ext == ".npy") {
+    io::WriteNpy(at::cat({feats.keypoints, feats.scores.unsqueeze(1)}, 1), f.output);
+  }
+  if (!f.descriptions_out.empty()) io::WriteNpy(feats.descriptions, f.descriptions_out);
+  return 0;
+}
+
+}  // namespace
+
+void RegisterDetect(CLI::App& app, Action* run) {
+  auto f = std::make_shared<DetectFlags>();
+  auto* sub = app.add_subcommand("detect", "Detect keypoints (and optionally describe them) in one image");
+  sub->add_option("image", f->image, "Image file (JPEG, PNG, ...)")->required();
+  AddCommonFlags(*sub, f->common, /*descriptor_default=*/false);
+  sub->add_option("-o,--output", f->output,
+                  "Output: .json (keypoints, scores, sizes) or .npy (float32 K x 3: x, y, score)");
+  sub->add_option("--descriptions-out", f->descriptions_out, "Write descriptions (float32 K x D) to this .npy");
+  sub->callback([run, f] { *run = [f] { return RunDetect(*f); }; });
+}
+
+}  // namespace dedode::exe

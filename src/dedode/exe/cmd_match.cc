@@ -1,0 +1,112 @@
+#include <ATen/ATen.h>
+#include <nlohmann/json.hpp>
+
+#include <chrono>
+#include <iomanip>
+#include <iostream>
+#include <memory>
+#include <sstream>
+
+#include "dedode/exe/common.h"
+#include "dedode/exe/commands.h"
+#include "dedode/io/npy.h"
+#include "dedode/util/viz.h"
+#include "dedode/util/weights.h"
+
+namespace dedode::exe {
+namespace {
+
+struct MatchFlags {
+  CommonFlags common;
+  feature::MatcherOptions matcher;
+  std::string image_a, image_b;  // positional
+  std::string output;            // -o: .json, .npy or .txt
+  std::string viz;               // --viz: .png / .jpg
+};
+
+int RunMatch(MatchFlags& f) {
+  const feature::ExtractorOptions opts = Finalize(f.common);
+  f.matcher.Check();
+  const std::string ext = Extension(f.output);
+  if (!f.output.empty() && ext != ".json" && ext != ".npy" && ext != ".txt")
+    throw std::invalid_argument("-o must end in .json, .npy or .txt, got '" + f.output + "'");
+  if (f.common.descriptor.empty()) throw std::invalid_argument("match needs --descriptor");
+  auto t0 = std::chrono::steady_clock::now();
+  auto detector = models::LoadDetector(util::ResolveWeights(f.common.detector));
+  auto descriptor = models::LoadDescriptor(util::ResolveWeights(f.common.descriptor));
+  const double load_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  feature::Extractor ex(detector, descriptor, opts);
+  const io::PreparedImage ia = io::PrepareImage(f.image_a, opts.size);
+  const io::PreparedImage ib = io::PrepareImage(f.image_b, opts.size);
+  const feature::ImageFeatures fa = ex.Extract(ia);
+  const feature::ImageFeatures fb = ex.Extract(ib);
+  t0 = std::chrono::steady_clock::now();
+  const feature::Matches m = feature::DualSoftmaxMatch(fa.descriptions.to(ex.device()),
+                                                       fb.descriptions.to(ex.device()), f.matcher);
+  const double match_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  const at::Tensor idx = m.indices.to(at::kCPU);
+  const at::Tensor prob = m.probabilities.to(at::kCPU);
+  const at::Tensor pa = fa.keypoints.index_select(0, idx.select(1, 0));
+  const at::Tensor pb = fb.keypoints.index_select(0, idx.select(1, 1));
+  std::cout << "keypoints: " << fa.keypoints.size(0) << " (A), " << fb.keypoints.size(0) << " (B)\n"
+            << "matches: " << idx.size(0) << "\n"
+            << std::fixed << std::setprecision(1) << "time [ms]: load " << load_ms << ", detect "
+            << fa.detect_ms + fb.detect_ms << ", describe " << fa.describe_ms + fb.describe_ms
+            << ", match " << match_ms << "\n";
+  if (!f.output.empty()) {
+    if (ext == ".npy") {
+      io::WriteNpy(at::cat({pa, pb, prob.unsqueeze(1)}, 1), f.output);
+    } else if (ext == ".txt") {
+      std::ostringstream s;
+      s << "# x_a y_a x_b y_b probability (original-image pixels, pixel centres at i+0.5)\n";
+      auto a = pa.accessor<float, 2>(), b = pb.accessor<float, 2>();
+      auto p = prob.accessor<float, 1>();
+      s << std::setprecision(3);
+      for (int64_t k = 0; k < idx.size(0); ++k)
+        s << a[k][0] << " " << a[k][1] << " " << b[k][0] << " " << b[k][1] << " " << std::setprecision(5)
+          << p[k] << std::setprecision(3) << "\n";
+      WriteText(f.output, s.str());
+    } else {
+      nlohmann::json j;
+      j["image_a"] = f.image_a;
+      j["image_b"] = f.image_b;
+      j["size_a"] = {fa.width, fa.height};
+      j["size_b"] = {fb.width, fb.height};
+      j["num_keypoints"] = {fa.keypoints.size(0), fb.keypoints.size(0)};
+      j["num_matches"] = idx.size(0);
+      j["convention"] = "pixel coordinates (x, y) of the original images; pixel i spans [i, i+1), centre i+0.5";
+      nlohmann::json rows = nlohmann::json::array(), ids = nlohmann::json::array(), ps = nlohmann::json::array();
+      auto a = pa.accessor<float, 2>(), b = pb.accessor<float, 2>();
+      auto ii = idx.accessor<int64_t, 2>();
+      auto p = prob.accessor<float, 1>();
+      for (int64_t k = 0; k < idx.size(0); ++k) {
+        rows.push_back({a[k][0], a[k][1], b[k][0], b[k][1]});
+        ids.push_back({ii[k][0], ii[k][1]});
+        ps.push_back(p[k]);
+      }
+      j["matches"] = std::move(rows);
+      j["indices"] = std::move(ids);
+      j["probabilities"] = std::move(ps);
+      WriteText(f.output, j.dump() + "\n");
+    }
+  }
+  if (!f.viz.empty()) util::WriteImage(f.viz, util::DrawMatches(ia.rgb, pa, ib.rgb, pb));
+  return 0;
+}
+
+}  // namespace
+
+void RegisterMatch(CLI::App& app, Action* run) {
+  auto f = std::make_shared<MatchFlags>();
+  auto* sub = app.add_subcommand("match", "Detect, describe and match keypoints between two images");
+  sub->add_option("image_a", f->image_a, "First image")->required();
+  sub->add_option("image_b", f->image_b, "Second image")->required();
+  AddCommonFlags(*sub, f->common, /*descriptor_default=*/true);
+  AddMatcherFlags(*sub, f->matcher);
+  sub->add_option("-o,--output", f->output,
+                  "Matches: .json, .npy (float32 K x 5: x_a, y_a, x_b, y_b, p) or .txt");
+  sub->add_option("--viz", f->viz, "Draw the matches side by side into this image (.png/.jpg)");
+  sub->callback([run, f] { *run = [f] { return RunMatch(*f); }; });
+}
+
+}  // namespace dedode::exe

@@ -1,0 +1,17 @@
+// The `dedode` subcommands. Each Register* adds its subcommand (flags bound to library
+// option structs) and sets `run` to the action executed when it is selected.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <functional>
+
+namespace dedode::exe {
+
+using Action = std::function<int()>;
+
+void RegisterInfo(CLI::App& app, Action* run);
+void RegisterDetect(CLI::App& app, Action* run);
+void RegisterMatch(CLI::App& app, Action* run);
+
+}  // namespace dedode::exe

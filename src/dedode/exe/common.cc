@@ -1,0 +1,78 @@
+#include "dedode/exe/common.h"
+
+#include <ATen/Parallel.h>
+
+#include <algorithm>
+#include <fstream>
+#include <stdexcept>
+#include <thread>
+
+namespace dedode::exe {
+
+void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
+  app.add_option("--detector", f.detector,
+                 "Detector weights: a path, or a file name looked up in $DEDODE_WEIGHTS_DIR and ~/.cache/dedode")
+      ->capture_default_str();
+  if (!descriptor_default) f.descriptor.clear();
+  app.add_option("--descriptor", f.descriptor,
+                 descriptor_default ? "Descriptor weights (path or file name, as --detector)"
+                                    : "Descriptor weights (optional: also describe the keypoints)")
+      ->capture_default_str();
+  app.add_option("-n,--num-keypoints", f.extractor.keypoints.num_keypoints, "Keypoints per image (top-k)")
+      ->capture_default_str();
+  app.add_option("--size", f.size, "Inference size WxH (the official default is 784x784)")->capture_default_str();
+  app.add_flag("--keep-aspect", f.extractor.size.keep_aspect,
+               "Keep the aspect ratio: longest side = max(W, H), the other rounded to a multiple of 8");
+  app.add_flag("!--no-coverage", f.extractor.keypoints.increase_coverage,
+               "Disable the coverage reweighting of the score map (on by default, as official)");
+  app.add_flag("--nms", f.extractor.keypoints.use_nms, "Keep only 3x3 local maxima before top-k");
+  app.add_flag("--remove-borders", f.extractor.keypoints.remove_borders, "Ignore the 4-pixel image border");
+  app.add_option("--threads", f.threads, "CPU threads (0 = all cores)")->capture_default_str();
+  app.add_option("--device", f.extractor.device, "Device: cpu or cuda[:N]")->capture_default_str();
+}
+
+void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& o) {
+  app.add_option("--inv-temp", o.inv_temperature, "Dual-softmax inverse temperature")->capture_default_str();
+  app.add_option("--threshold", o.threshold, "Minimum match probability, in [0, 1)")->capture_default_str();
+  app.add_flag("!--no-normalize", o.normalize, "Do not L2-normalise descriptions before matching");
+}
+
+void ParseSize(const std::string& text, int* w, int* h) {
+  const auto x = text.find_first_of("xX");
+  auto num = [&](const std::string& s) {
+    if (s.empty() || s.size() > 6 || s.find_first_not_of("0123456789") != std::string::npos)
+      throw std::invalid_argument("--size must look like WxH (e.g. 784x784), got '" + text + "'");
+    return std::stoi(s);
+  };
+  if (x == std::string::npos) throw std::invalid_argument("--size must look like WxH (e.g. 784x784), got '" + text + "'");
+  *w = num(text.substr(0, x));
+  *h = num(text.substr(x + 1));
+  if (*w < 8 || *h < 8) throw std::invalid_argument("--size sides must be at least 8, got '" + text + "'");
+}
+
+feature::ExtractorOptions Finalize(CommonFlags& f) {
+  if (f.threads < 0) throw std::invalid_argument("--threads must be >= 0");
+  const int n = f.threads > 0 ? f.threads : int(std::max(1u, std::thread::hardware_concurrency()));
+  at::set_num_threads(n);
+  ParseSize(f.size, &f.extractor.size.width, &f.extractor.size.height);
+  f.extractor.keypoints.Check();
+  return f.extractor;
+}
+
+std::string Extension(const std::string& path) {
+  const auto slash = path.find_last_of('/');
+  const auto dot = path.find_last_of('.');
+  if (dot == std::string::npos || (slash != std::string::npos && dot < slash)) return "";
+  std::string e = path.substr(dot);
+  std::transform(e.begin(), e.end(), e.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return e;
+}
+
+void WriteText(const std::string& path, const std::string& text) {
+  std::ofstream out(path);
+  if (!out) throw std::runtime_error(path + ": cannot open for writing");
+  out << text;
+  if (!out) throw std::runtime_error(path + ": write failed");
+}
+
+}  // namespace dedode::exe

@@ -1,0 +1,38 @@
+// Shared pieces of the `dedode` subcommands: flag binding to the library option structs
+// and output writers.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <string>
+
+#include "dedode/feature/extractor.h"
+#include "dedode/feature/matcher.h"
+
+namespace dedode::exe {
+
+// Flags common to detect and match, bound to library options.
+struct CommonFlags {
+  std::string detector = "dedode_detector_L_v2.pth";   // --detector
+  std::string descriptor = "dedode_descriptor_B.pth";  // --descriptor
+  std::string size = "784x784";                        // --size WxH
+  int threads = 0;                                     // --threads (0 = all cores)
+  feature::ExtractorOptions extractor;                 // keypoints, device, aspect
+};
+
+void AddCommonFlags(CLI::App& app, CommonFlags& flags, bool descriptor_default);
+void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& options);
+
+// Applies --threads and --size, validates, returns the extractor options.
+feature::ExtractorOptions Finalize(CommonFlags& flags);
+
+// "784x784" -> (784, 784); throws std::invalid_argument with the offending text.
+void ParseSize(const std::string& text, int* width, int* height);
+
+// Lower-cased extension of a path including the dot ("" if none).
+std::string Extension(const std::string& path);
+
+// Writes text to a file, throwing naming the file on failure.
+void WriteText(const std::string& path, const std::string& text);
+
+}  // namespace dedode::exe

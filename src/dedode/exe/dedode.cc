@@ -1,0 +1,28 @@
+// The `dedode` command-line tool: `dedode <subcommand> [options]`, `-h` on each.
+#include <CLI/CLI.hpp>
+
+#include <iostream>
+
+#include "dedode/exe/commands.h"
+
+int main(int argc, char** argv) {
+  CLI::App app{"dedode: DeDoDe v2 keypoints, descriptions and matching (C++/libtorch)"};
+  app.require_subcommand(1);
+  app.option_defaults()->always_capture_default()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
+  dedode::exe::Action run;
+  // Subcommand table (name: purpose), as `dedode -h` lists it.
+  dedode::exe::RegisterInfo(app, &run);    // info: keys and shapes of a checkpoint
+  dedode::exe::RegisterDetect(app, &run);  // detect: keypoints (+ descriptions) of an image
+  dedode::exe::RegisterMatch(app, &run);   // match: matches between two images
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    return app.exit(e);
+  }
+  try {
+    return run ? run() : 2;
+  } catch (const std::exception& e) {
+    std::cerr << "dedode: error: " << e.what() << "\n";
+    return 1;
+  }
+}

@@ -1,0 +1,84 @@
+#include "dedode/feature/extractor.h"
+
+#include <ATen/ATen.h>
+#include <ATen/Context.h>
+#include <c10/core/InferenceMode.h>
+
+#include <chrono>
+#include <stdexcept>
+
+#include "dedode/feature/describe.h"
+
+namespace dedode::feature {
+namespace {
+
+double MsSince(std::chrono::steady_clock::time_point t0) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+}
+
+}  // namespace
+
+c10::Device ParseDevice(const std::string& name) {
+  c10::Device d(c10::kCPU);
+  try {
+    d = c10::Device(name);
+  } catch (const std::exception&) {
+    throw std::invalid_argument("unknown device '" + name + "' (use cpu or cuda[:N])");
+  }
+  if (d.is_cuda() && !at::hasCUDA())
+    throw std::invalid_argument("device '" + name + "' requested but this libtorch has no CUDA support "
+                                "(or no GPU is visible); use --device cpu");
+  if (!d.is_cpu() && !d.is_cuda()) throw std::invalid_argument("unsupported device '" + name + "'");
+  return d;
+}
+
+Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDoDeDescriptor> descriptor,
+                     const ExtractorOptions& options)
+    : detector_(std::move(detector)), descriptor_(std::move(descriptor)), options_(options),
+      device_(ParseDevice(options.device)) {
+  options_.keypoints.Check();
+  detector_->to(device_);
+  detector_->eval();
+  if (descriptor_) {
+    (*descriptor_)->to(device_);
+    (*descriptor_)->eval();
+  }
+}
+
+ImageFeatures Extractor::Extract(const io::PreparedImage& image) {
+  c10::InferenceMode guard;
+  ImageFeatures f;
+  f.width = image.orig_width;
+  f.height = image.orig_height;
+  at::Tensor x = image.tensor.to(device_);
+  const int64_t pixels = x.size(2) * x.size(3);
+  if (options_.keypoints.num_keypoints > pixels)
+    throw std::invalid_argument("num_keypoints = " + std::to_string(options_.keypoints.num_keypoints) +
+                                " exceeds the " + std::to_string(pixels) + " pixels of the " +
+                                std::to_string(x.size(3)) + "x" + std::to_string(x.size(2)) +
+                                " inference image");
+  auto t0 = std::chrono::steady_clock::now();
+  at::Tensor logits = detector_->forward(x);
+  Keypoints k = SampleKeypoints(ScoreMap(logits), options_.keypoints);
+  if (!at::isfinite(k.confidence).all().item<bool>())
+    throw std::runtime_error("detector produced non-finite scores (corrupt weights or input?)");
+  f.detect_ms = MsSince(t0);
+  f.normalized = k.normalized[0].to(at::kCPU);
+  f.scores = k.confidence[0].to(at::kCPU);
+  f.keypoints = ToPixelCoords(f.normalized, f.width, f.height);
+  if (descriptor_) {
+    t0 = std::chrono::steady_clock::now();
+    at::Tensor grid = (*descriptor_)->forward(x);
+    f.descriptions = SampleDescriptions(grid, k.normalized)[0].to(at::kCPU);
+    if (!at::isfinite(f.descriptions).all().item<bool>())
+      throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
+    f.describe_ms = MsSince(t0);
+  }
+  return f;
+}
+
+ImageFeatures Extractor::ExtractFromPath(const std::string& path) {
+  return Extract(io::PrepareImage(path, options_.size));
+}
+
+}  // namespace dedode::feature

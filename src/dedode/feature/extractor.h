@@ -1,0 +1,55 @@
+// End-to-end feature extraction for one image: resize + normalise (io/image.h), detector
+// logits -> keypoints (keypoints.h), descriptor grid -> descriptions (describe.h). This is
+// the official detect_from_path + describe_keypoints_from_path on the same resized image,
+// with keypoints also returned in original-image pixels.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+#include <c10/core/Device.h>
+
+#include <optional>
+#include <string>
+
+#include "dedode/feature/keypoints.h"
+#include "dedode/io/image.h"
+#include "dedode/models/descriptor.h"
+#include "dedode/models/detector.h"
+
+namespace dedode::feature {
+
+struct ExtractorOptions {
+  io::ImageSizeOptions size;   // inference size (default 784x784)
+  KeypointOptions keypoints;   // sampling options (default top-10k with coverage)
+  std::string device = "cpu";  // "cpu", "cuda", "cuda:1", ...
+};
+
+struct ImageFeatures {
+  at::Tensor keypoints;        // (K, 2) float32 pixels of the original image (x, y)
+  at::Tensor normalized;       // (K, 2) float32 normalised coordinates in [-1, 1]
+  at::Tensor scores;           // (K,) detector confidence
+  at::Tensor descriptions;     // (K, D) float32, undefined without a descriptor
+  int width = 0, height = 0;   // original image size
+  double detect_ms = 0, describe_ms = 0;  // wall time of each network (incl. sampling)
+};
+
+class Extractor {
+ public:
+  // `descriptor` may be empty (detection only).
+  Extractor(models::DeDoDeDetector detector, std::optional<models::DeDoDeDescriptor> descriptor,
+            const ExtractorOptions& options);
+  ImageFeatures Extract(const io::PreparedImage& image);
+  ImageFeatures ExtractFromPath(const std::string& path);
+  const ExtractorOptions& options() const { return options_; }
+  c10::Device device() const { return device_; }
+
+ private:
+  models::DeDoDeDetector detector_;
+  std::optional<models::DeDoDeDescriptor> descriptor_;
+  ExtractorOptions options_;
+  c10::Device device_;
+};
+
+// Parses "cpu" / "cuda[:N]"; a CUDA device without CUDA support is a clear error.
+c10::Device ParseDevice(const std::string& name);
+
+}  // namespace dedode::feature

@@ -1,0 +1,36 @@
+// Dual-softmax matching (official DeDoDe/matchers/dual_softmax_matcher.py and
+// utils.dual_softmax_matcher): P = softmax_rows(S) * softmax_cols(S) with
+// S = inv_temperature * <d_A, d_B> (optionally on L2-normalised descriptions); a pair
+// (i, j) matches when P[i, j] is the maximum of its row and of its column and exceeds
+// the threshold.
+//
+// Unlike the official code this never materialises the N x M matrices: it runs two
+// blocked passes over row strips (first the row / column log-sum-exps, then the fused
+// row / column maxima), so memory is O(block_rows * M) whatever N and M are.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <cstdint>
+
+namespace dedode::feature {
+
+struct MatcherOptions {
+  bool normalize = true;          // L2-normalise descriptions first (benchmark setting)
+  double inv_temperature = 20.0;  // multiplies the similarities (benchmark: 20)
+  double threshold = 0.01;        // minimum P of a match, in [0, 1) (benchmark: 0.01)
+  int64_t memory_budget_mb = 256; // bound on temporaries per strip; sets the strip height
+
+  void Check() const;  // throws std::invalid_argument on bad values
+};
+
+struct Matches {
+  at::Tensor indices;        // (K, 2) int64: (i into A, j into B), sorted by i
+  at::Tensor probabilities;  // (K,) float32: P[i, j]
+};
+
+// desc_a: (N, D), desc_b: (M, D) (a leading batch dim of 1 is accepted).
+Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b,
+                         const MatcherOptions& options = {});
+
+}  // namespace dedode::feature

@@ -1,0 +1,235 @@
+#include "dedode/io/checkpoint.h"
+
+#include <ATen/ATen.h>
+
+#include <algorithm>
+#include <map>
+#include <stdexcept>
+
+#include "dedode/io/zip_archive.h"
+
+namespace dedode::io {
+namespace {
+
+using Kind = PickleValue::Kind;
+
+// torch.<X>Storage -> dtype; the only storage classes a checkpoint may name.
+bool StorageDtype(const std::string& global, at::ScalarType* out) {
+  static const std::map<std::string, at::ScalarType> kTypes = {
+      {"torch.FloatStorage", at::kFloat},   {"torch.HalfStorage", at::kHalf},
+      {"torch.BFloat16Storage", at::kBFloat16}, {"torch.DoubleStorage", at::kDouble},
+      {"torch.LongStorage", at::kLong},     {"torch.IntStorage", at::kInt},
+      {"torch.ShortStorage", at::kShort},   {"torch.CharStorage", at::kChar},
+      {"torch.ByteStorage", at::kByte},     {"torch.BoolStorage", at::kBool},
+  };
+  auto it = kTypes.find(global);
+  if (it == kTypes.end()) return false;
+  *out = it->second;
+  return true;
+}
+
+std::vector<int64_t> IntTuple(const PickleValue& v, const std::string& what, const std::string& src) {
+  if (v.kind != Kind::kTuple && v.kind != Kind::kList)
+    throw std::runtime_error(src + ": " + what + " is " + v.Describe() + ", expected a tuple of ints");
+  if (v.items.size() > 64) throw std::runtime_error(src + ": " + what + " has too many dimensions");
+  std::vector<int64_t> out;
+  for (const auto& it : v.items) {
+    if (it->kind != Kind::kInt || it->i < 0)
+      throw std::runtime_error(src + ": " + what + " holds " + it->Describe());
+    out.push_back(it->i);
+  }
+  return out;
+}
+
+struct Loader {
+  const ZipArchive& zip;
+  std::string prefix;  // "archive/" of "archive/data.pkl"
+  std::string src;
+  std::map<std::string, at::Tensor> storages;
+
+  PickleValuePtr Persistent(const PickleValue& pid) {
+    // ('storage', storage_type, key, location, numel)
+    if (pid.kind != Kind::kTuple || pid.items.size() != 5 || pid.items[0]->kind != Kind::kString ||
+        pid.items[0]->s != "storage")
+      throw std::runtime_error(src + ": unsupported persistent id " + pid.Describe());
+    const auto& type = *pid.items[1];
+    const auto& key = *pid.items[2];
+    const auto& numel_v = *pid.items[4];
+    at::ScalarType dtype;
+    if (type.kind != Kind::kGlobal || !StorageDtype(type.s, &dtype))
+      throw std::runtime_error(src + ": refused storage type " + type.Describe() +
+                               " (allowed: torch.{Float,Half,BFloat16,Double,Long,Int,Short,"
+                               "Char,Byte,Bool}Storage)");
+    if (key.kind != Kind::kString || numel_v.kind != Kind::kInt || numel_v.i < 0)
+      throw std::runtime_error(src + ": malformed storage record " + pid.Describe());
+    auto cached = storages.find(key.s);
+    if (cached != storages.end()) {
+      if (cached->second.scalar_type() != dtype)
+        throw std::runtime_error(src + ": storage '" + key.s + "' used with two dtypes");
+      return PickleValue::Object("torch.Storage", std::make_shared<at::Tensor>(cached->second));
+    }
+    const std::string name = prefix + "data/" + key.s;
+    const ZipEntry* e = zip.Find(name);
+    if (!e) throw std::runtime_error(src + ": storage '" + name + "' missing from the archive");
+    const uint64_t elem = at::elementSize(dtype);
+    const uint64_t numel = static_cast<uint64_t>(numel_v.i);
+    if (numel > e->size / elem || numel * elem != e->size)
+      throw std::runtime_error(src + ": storage '" + name + "' declares " + std::to_string(numel) +
+                               " elements of " + std::to_string(elem) + " bytes but holds " +
+                               std::to_string(e->size) + " bytes");
+    at::Tensor t = at::empty({static_cast<int64_t>(numel)}, at::TensorOptions().dtype(dtype));
+    zip.ReadInto(*e, t.data_ptr());
+    storages[key.s] = t;
+    return PickleValue::Object("torch.Storage", std::make_shared<at::Tensor>(t));
+  }
+
+  PickleValuePtr RebuildTensor(const PickleValue& args) {
+    // _rebuild_tensor_v2(storage, storage_offset, size, stride, requires_grad,
+    //                    backward_hooks[, metadata])
+    if (args.items.size() < 6 || args.items.size() > 7)
+      throw std::runtime_error(src + ": _rebuild_tensor_v2 takes 6-7 arguments, got " +
+                               std::to_string(args.items.size()));
+    const auto& st = *args.items[0];
+    if (st.kind != Kind::kObject || st.type != "torch.Storage")
+      throw std::runtime_error(src + ": _rebuild_tensor_v2 storage argument is " + st.Describe());
+    const at::Tensor& storage = *std::static_pointer_cast<at::Tensor>(st.object);
+    if (args.items[1]->kind != Kind::kInt || args.items[1]->i < 0)
+      throw std::runtime_error(src + ": bad storage offset " + args.items[1]->Describe());
+    const int64_t offset = args.items[1]->i;
+    const auto size = IntTuple(*args.items[2], "tensor size", src);
+    const auto stride = IntTuple(*args.items[3], "tensor stride", src);
+    if (size.size() != stride.size())
+      throw std::runtime_error(src + ": tensor size and stride differ in length");
+    // Highest element index touched must lie inside the storage (overflow-safe).
+    bool empty = false;
+    unsigned __int128 last = static_cast<uint64_t>(offset);
+    for (size_t d = 0; d < size.size(); ++d) {
+      if (size[d] == 0) empty = true;
+      else last += static_cast<unsigned __int128>(size[d] - 1) * static_cast<uint64_t>(stride[d]);
+    }
+    if (!empty && last >= static_cast<unsigned __int128>(storage.numel()))
+      throw std::runtime_error(src + ": tensor view (offset " + std::to_string(offset) +
+                               ") reaches past its storage of " + std::to_string(storage.numel()) +
+                               " elements");
+    at::Tensor t = empty ? at::empty(size, storage.options())
+                         : storage.as_strided(size, stride, offset);
+    return PickleValue::Object("torch.Tensor", std::make_shared<at::Tensor>(t));
+  }
+
+  PickleValuePtr Reduce(const std::string& global, const PickleValue& args) {
+    if (global == "collections.OrderedDict") {
+      if (!args.items.empty())
+        throw std::runtime_error(src + ": OrderedDict with constructor arguments is not supported");
+      return PickleValue::Make(Kind::kDict);
+    }
+    if (global == "torch._utils._rebuild_tensor_v2") return RebuildTensor(args);
+    if (global == "torch._utils._rebuild_parameter" ||
+        global == "torch._utils._rebuild_parameter_with_state") {
+      if (args.items.size() < 3 || args.items[0]->kind != Kind::kObject ||
+          args.items[0]->type != "torch.Tensor")
+        throw std::runtime_error(src + ": malformed " + global + " call");
+      return args.items[0];
+    }
+    return nullptr;  // refused: the unpickler names the global
+  }
+
+  PickleValuePtr Build(PickleValuePtr obj, const PickleValue& state) {
+    // OrderedDict.__setstate__ from the `_metadata` attribute of a state_dict: accepted
+    // and dropped (it only records module versions).
+    if (obj->kind == Kind::kDict && (state.kind == Kind::kDict || state.kind == Kind::kNone))
+      return obj;
+    return nullptr;
+  }
+};
+
+bool IsTensorDict(const PickleValue& v) {
+  if (v.kind != Kind::kDict || v.dict.empty()) return false;
+  for (const auto& [k, val] : v.dict)
+    if (k->kind != Kind::kString || !TensorOf(*val)) return false;
+  return true;
+}
+
+}  // namespace
+
+const at::Tensor* TensorOf(const PickleValue& v) {
+  if (v.kind != Kind::kObject || v.type != "torch.Tensor") return nullptr;
+  return static_cast<const at::Tensor*>(v.object.get());
+}
+
+const at::Tensor* StateDict::Find(const std::string& key) const {
+  for (const auto& [k, t] : entries)
+    if (k == key) return &t;
+  return nullptr;
+}
+
+int64_t StateDict::NumParameters() const {
+  int64_t n = 0;
+  for (const auto& [k, t] : entries)
+    if (at::isFloatingType(t.scalar_type())) n += t.numel();
+  return n;
+}
+
+PickleValuePtr LoadTorchPickle(const std::string& path, const PickleLimits& limits) {
+  ZipArchive zip(path);
+  // torch.save writes "<name>/data.pkl", "<name>/data/<key>", "<name>/version".
+  const ZipEntry* pkl = nullptr;
+  for (const auto& e : zip.entries()) {
+    const std::string suffix = "data.pkl";
+    if (e.name.size() >= suffix.size() &&
+        e.name.compare(e.name.size() - suffix.size(), suffix.size(), suffix) == 0 &&
+        std::count(e.name.begin(), e.name.end(), '/') <= 1) {
+      pkl = &e;
+      break;
+    }
+  }
+  if (!pkl)
+    throw std::runtime_error(path + ": no data.pkl in the archive; not a torch.save file "
+                             "(TorchScript archives and the legacy pre-1.6 format are not supported)");
+  Loader loader{zip, pkl->name.substr(0, pkl->name.size() - 8), path + ":" + pkl->name, {}};
+  if (pkl->size > (uint64_t(1) << 31))
+    throw std::runtime_error(path + ": data.pkl of " + std::to_string(pkl->size) + " bytes is implausibly large");
+  const std::string data = zip.Read(pkl->name);
+  PickleHooks hooks;
+  hooks.reduce = [&](const std::string& g, const PickleValue& a) { return loader.Reduce(g, a); };
+  hooks.build = [&](PickleValuePtr o, const PickleValue& s) { return loader.Build(o, s); };
+  hooks.persistent_load = [&](const PickleValue& pid) { return loader.Persistent(pid); };
+  return Unpickle(data, hooks, loader.src, limits);
+}
+
+StateDict LoadStateDict(const std::string& path, const CheckpointOptions& options) {
+  PickleValuePtr root = LoadTorchPickle(path, options.limits);
+  const PickleValue* sd = nullptr;
+  if (!options.nested_key.empty()) {
+    PickleValuePtr v = root->Get(options.nested_key);
+    if (!v || !IsTensorDict(*v))
+      throw std::runtime_error(path + ": no state_dict under key '" + options.nested_key + "'");
+    sd = v.get();
+  } else if (IsTensorDict(*root)) {
+    sd = root.get();
+  } else if (root->kind == Kind::kDict) {
+    std::vector<const PickleValue*> nested;
+    for (const auto& [k, v] : root->dict)
+      if (IsTensorDict(*v)) nested.push_back(v.get());
+    if (nested.size() == 1) sd = nested[0];
+    for (const char* key : {"state_dict", "model", "model_state_dict", "weights"}) {
+      if (sd) break;
+      PickleValuePtr v = root->Get(key);
+      if (v && IsTensorDict(*v)) sd = v.get();
+    }
+    if (!sd) {
+      std::string keys;
+      for (const auto& [k, v] : root->dict) keys += (keys.empty() ? "" : ", ") + k->Describe();
+      throw std::runtime_error(path + ": top-level dict (keys: " + keys +
+                               ") is not a state_dict and holds no unique nested one");
+    }
+  } else {
+    throw std::runtime_error(path + ": top-level object is " + root->Describe() +
+                             ", expected a state_dict (dict of tensors)");
+  }
+  StateDict out;
+  out.source = path;
+  for (const auto& [k, v] : sd->dict) out.entries.emplace_back(k->s, *TensorOf(*v));
+  return out;
+}
+
+}  // namespace dedode::io

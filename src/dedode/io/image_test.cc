@@ -1,0 +1,104 @@
+#include "dedode/io/image.h"
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "dedode/io/npy.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::io {
+namespace {
+
+// The official fixtures were made with PIL: Image.open(im).resize((320, 256)) (bicubic),
+// /255, ImageNet normalisation. Our decoder + resampler must reproduce them.
+TEST(Image, MatchesOfficialPilPreprocessing) {
+  for (const char* name : {"A", "B"}) {
+    const cv::Mat rgb = ReadImageRgb(test::Reference(std::string("im_") + name + ".jpg"));
+    const at::Tensor ours = ToNormalizedTensor(ResizeBicubicPil(rgb, 320, 256));
+    const at::Tensor ref = ReadNpy(test::Reference(std::string("input_") + name + ".npy"));
+    ASSERT_EQ(ours.sizes(), ref.sizes());
+    // One 8-bit level is 1/255/0.225 = 0.0174 after normalisation: demand far less.
+    const double err = test::MaxAbsDiff(ours, ref);
+    EXPECT_LT(err, 1e-5) << name << ": PIL-compatible resize differs (max abs " << err << ")";
+  }
+}
+
+TEST(Image, ChannelLayoutsAndDepths) {
+  const std::string dir = test::TempDir();
+  cv::Mat bgr(40, 60, CV_8UC3);
+  cv::randu(bgr, 0, 256);
+  cv::imwrite(dir + "/rgb.png", bgr);
+  cv::Mat grey;
+  cv::cvtColor(bgr, grey, cv::COLOR_BGR2GRAY);
+  cv::imwrite(dir + "/grey.png", grey);
+  cv::Mat bgra;
+  cv::cvtColor(bgr, bgra, cv::COLOR_BGR2BGRA);
+  cv::imwrite(dir + "/rgba.png", bgra);
+  cv::Mat b16;
+  bgr.convertTo(b16, CV_16UC3, 257.0);
+  cv::imwrite(dir + "/rgb16.png", b16);
+
+  const cv::Mat rgb = ReadImageRgb(dir + "/rgb.png");
+  ASSERT_EQ(rgb.type(), CV_8UC3);
+  EXPECT_EQ(rgb.at<cv::Vec3b>(3, 7)[0], bgr.at<cv::Vec3b>(3, 7)[2]);  // R first
+  const cv::Mat g = ReadImageRgb(dir + "/grey.png");
+  EXPECT_EQ(g.type(), CV_8UC3);
+  EXPECT_EQ(g.at<cv::Vec3b>(5, 5)[0], g.at<cv::Vec3b>(5, 5)[2]);
+  const cv::Mat a = ReadImageRgb(dir + "/rgba.png");
+  EXPECT_EQ(cv::norm(a, rgb, cv::NORM_INF), 0.0);
+  const cv::Mat h = ReadImageRgb(dir + "/rgb16.png");
+  ASSERT_EQ(h.type(), CV_16UC3);
+  // 16-bit data (v * 257) normalises to exactly the 8-bit values.
+  EXPECT_LT(test::MaxAbsDiff(ToNormalizedTensor(h), ToNormalizedTensor(rgb)), 1e-6);
+  // Resizing the 16-bit image (double precision) stays within PIL's 8-bit rounding.
+  EXPECT_LT(test::MaxAbsDiff(ToNormalizedTensor(ResizeBicubicPil(h, 24, 16)),
+                             ToNormalizedTensor(ResizeBicubicPil(rgb, 24, 16))),
+            1.01 / 255 / 0.224);
+}
+
+TEST(Image, ResizeIdentityAndConstant) {
+  cv::Mat c(30, 50, CV_8UC3, cv::Scalar(10, 200, 77));
+  const cv::Mat r = ResizeBicubicPil(c, 17, 64);
+  ASSERT_EQ(r.size(), cv::Size(17, 64));
+  EXPECT_EQ(cv::norm(r, cv::Mat(64, 17, CV_8UC3, cv::Scalar(10, 200, 77)), cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(ResizeBicubicPil(c, 50, 30), c, cv::NORM_INF), 0.0);
+  EXPECT_THROW(ResizeBicubicPil(c, 0, 10), std::invalid_argument);
+}
+
+TEST(Image, InferenceSizes) {
+  ImageSizeOptions o;
+  EXPECT_EQ(InferenceSize(1000, 500, o), cv::Size(784, 784));
+  o.keep_aspect = true;
+  EXPECT_EQ(InferenceSize(1000, 500, o), cv::Size(784, 392));
+  EXPECT_EQ(InferenceSize(480, 640, o), cv::Size(592, 784));  // 588 -> 592 (multiple of 8)
+  EXPECT_EQ(InferenceSize(10000, 10, o), cv::Size(784, 8));
+}
+
+TEST(Image, BadFilesGiveClearErrors) {
+  const std::string dir = test::TempDir();
+  auto expect = [&](const std::string& path, const std::string& needle) {
+    try {
+      ReadImageRgb(path);
+      FAIL() << "no error for " << path;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+      EXPECT_NE(std::string(e.what()).find(path), std::string::npos) << e.what();
+    }
+  };
+  expect(dir + "/missing.jpg", "not found");
+  test::WriteBytes(dir + "/empty.jpg", "");
+  expect(dir + "/empty.jpg", "empty");
+  test::WriteBytes(dir + "/text.jpg", "this is not an image");
+  expect(dir + "/text.jpg", "not a decodable image");
+  cv::imwrite(dir + "/tiny.png", cv::Mat(1, 1, CV_8UC3, cv::Scalar(1, 2, 3)));
+  expect(dir + "/tiny.png", "smaller than the minimum");
+  // A truncated JPEG.
+  const std::string jpg = test::ReadBytes(test::Reference("im_A.jpg"));
+  test::WriteBytes(dir + "/cut.jpg", jpg.substr(0, 200));
+  expect(dir + "/cut.jpg", "not a decodable image");
+}
+
+}  // namespace
+}  // namespace dedode::io

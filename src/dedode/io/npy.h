@@ -1,0 +1,19 @@
+// NumPy .npy reading and writing (format versions 1.0-3.0, little-endian, C or Fortran
+// order; dtypes f2/f4/f8, i1/i2/i4/i8, u1, b1). The header is validated against the file
+// size before any allocation. Used for parity fixtures and for `dedode detect` output.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <string>
+
+namespace dedode::io {
+
+// Reads a .npy file into a contiguous CPU tensor of the stored dtype.
+at::Tensor ReadNpy(const std::string& path);
+// Parses .npy bytes (`source` names them in errors).
+at::Tensor ParseNpy(const std::string& bytes, const std::string& source);
+// Writes a CPU tensor (any strides; f16/f32/f64/i32/i64/u8/bool) as .npy version 1.0.
+void WriteNpy(const at::Tensor& tensor, const std::string& path);
+
+}  // namespace dedode::io

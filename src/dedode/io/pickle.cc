@@ -1,0 +1,517 @@
+#include "dedode/io/pickle.h"
+
+#include <algorithm>
+#include <cstring>
+#include <stdexcept>
+#include <unordered_map>
+
+namespace dedode::io {
+
+PickleValuePtr PickleValue::Make(Kind k) {
+  auto v = std::make_shared<PickleValue>();
+  v->kind = k;
+  return v;
+}
+PickleValuePtr PickleValue::None() { return Make(Kind::kNone); }
+PickleValuePtr PickleValue::Bool(bool b) {
+  auto v = Make(Kind::kBool);
+  v->b = b;
+  return v;
+}
+PickleValuePtr PickleValue::Int(int64_t i) {
+  auto v = Make(Kind::kInt);
+  v->i = i;
+  return v;
+}
+PickleValuePtr PickleValue::Float(double f) {
+  auto v = Make(Kind::kFloat);
+  v->f = f;
+  return v;
+}
+PickleValuePtr PickleValue::String(std::string s) {
+  auto v = Make(Kind::kString);
+  v->s = std::move(s);
+  return v;
+}
+PickleValuePtr PickleValue::Bytes(std::string s) {
+  auto v = Make(Kind::kBytes);
+  v->s = std::move(s);
+  return v;
+}
+PickleValuePtr PickleValue::Global(const std::string& module, const std::string& name) {
+  auto v = Make(Kind::kGlobal);
+  v->s = module + "." + name;
+  return v;
+}
+PickleValuePtr PickleValue::Object(std::string type, std::shared_ptr<void> payload) {
+  auto v = Make(Kind::kObject);
+  v->type = std::move(type);
+  v->object = std::move(payload);
+  return v;
+}
+
+PickleValuePtr PickleValue::Get(const std::string& key) const {
+  if (kind != Kind::kDict) return nullptr;
+  for (const auto& [k, v] : dict)
+    if (k->kind == Kind::kString && k->s == key) return v;
+  return nullptr;
+}
+
+std::string PickleValue::Describe() const {
+  switch (kind) {
+    case Kind::kNone: return "None";
+    case Kind::kBool: return b ? "True" : "False";
+    case Kind::kInt: return "int " + std::to_string(i);
+    case Kind::kFloat: return "float " + std::to_string(f);
+    case Kind::kString: return "str '" + s.substr(0, 64) + "'";
+    case Kind::kBytes: return "bytes of length " + std::to_string(s.size());
+    case Kind::kList: return "list of " + std::to_string(items.size());
+    case Kind::kTuple: return "tuple of " + std::to_string(items.size());
+    case Kind::kSet: return "set of " + std::to_string(items.size());
+    case Kind::kDict: return "dict of " + std::to_string(dict.size());
+    case Kind::kGlobal: return "global " + s;
+    case Kind::kObject: return "object " + type;
+  }
+  return "?";
+}
+
+namespace {
+
+using Kind = PickleValue::Kind;
+
+class Unpickler {
+ public:
+  Unpickler(const std::string& data, const PickleHooks& hooks, const std::string& source,
+            const PickleLimits& limits)
+      : d_(data), hooks_(hooks), source_(source), lim_(limits) {}
+
+  ~Unpickler() {
+    // On failure, break any reference cycle so nothing leaks.
+    if (!ok_)
+      for (auto& w : containers_)
+        if (auto c = w.lock()) {
+          c->items.clear();
+          c->dict.clear();
+        }
+  }
+
+  PickleValuePtr Run() {
+    while (true) {
+      if (pos_ >= d_.size()) Fail("input ends before STOP (truncated?)");
+      const size_t op_pos = pos_;
+      const unsigned char op = Byte();
+      op_pos_ = op_pos;
+      if (op == '.') break;
+      Step(op);
+    }
+    if (stack_.size() != 1 || !marks_.empty())
+      Fail("STOP with " + std::to_string(stack_.size()) + " values on the stack");
+    PickleValuePtr result = stack_.back();
+    // Every container ever built, reachable from the result or not, must be acyclic:
+    // a cycle would leak and would send any recursive consumer into an endless loop.
+    std::unordered_map<const PickleValue*, int> state;
+    for (auto& w : containers_)
+      if (auto c = w.lock()) CheckAcyclic(*c, 1, state);
+    ok_ = true;
+    return result;
+  }
+
+ private:
+  const std::string& d_;
+  const PickleHooks& hooks_;
+  const std::string& source_;
+  const PickleLimits& lim_;
+  size_t pos_ = 0, op_pos_ = 0, values_ = 0;
+  bool ok_ = false;
+  std::vector<PickleValuePtr> stack_;
+  std::vector<size_t> marks_;
+  std::unordered_map<uint64_t, PickleValuePtr> memo_;
+  std::vector<std::weak_ptr<PickleValue>> containers_;
+
+  [[noreturn]] void Fail(const std::string& what) const {
+    throw std::runtime_error(source_ + ": pickle error at byte " + std::to_string(op_pos_) +
+                             ": " + what);
+  }
+
+  // ---- input ----
+  void Need(uint64_t n) const {
+    if (n > d_.size() - pos_)
+      Fail("needs " + std::to_string(n) + " bytes but only " + std::to_string(d_.size() - pos_) +
+           " remain (truncated or lying length)");
+  }
+  unsigned char Byte() {
+    Need(1);
+    return static_cast<unsigned char>(d_[pos_++]);
+  }
+  uint64_t UInt(int n) {
+    Need(n);
+    uint64_t v = 0;
+    for (int k = 0; k < n; ++k) v |= uint64_t(static_cast<unsigned char>(d_[pos_ + k])) << (8 * k);
+    pos_ += n;
+    return v;
+  }
+  std::string Bytes(uint64_t n) {
+    Need(n);
+    std::string s = d_.substr(pos_, n);
+    pos_ += n;
+    return s;
+  }
+  std::string Line() {
+    const size_t end = d_.find('\n', pos_);
+    if (end == std::string::npos) Fail("unterminated text argument");
+    std::string s = d_.substr(pos_, end - pos_);
+    pos_ = end + 1;
+    return s;
+  }
+
+  // ---- values ----
+  PickleValuePtr New(PickleValuePtr v) {
+    if (++values_ > lim_.max_values)
+      Fail("more than " + std::to_string(lim_.max_values) + " values");
+    if (v->kind == Kind::kList || v->kind == Kind::kDict || v->kind == Kind::kSet ||
+        v->kind == Kind::kTuple || v->kind == Kind::kObject)
+      containers_.push_back(v);
+    return v;
+  }
+  void Push(PickleValuePtr v) {
+    if (stack_.size() >= lim_.max_stack) Fail("stack deeper than " + std::to_string(lim_.max_stack));
+    stack_.push_back(std::move(v));
+  }
+  PickleValuePtr Pop() {
+    if (stack_.empty() || (!marks_.empty() && stack_.size() <= marks_.back()))
+      Fail("stack underflow");
+    PickleValuePtr v = std::move(stack_.back());
+    stack_.pop_back();
+    return v;
+  }
+  PickleValuePtr& Top() {
+    if (stack_.empty() || (!marks_.empty() && stack_.size() <= marks_.back()))
+      Fail("stack underflow");
+    return stack_.back();
+  }
+  std::vector<PickleValuePtr> PopMark() {
+    if (marks_.empty()) Fail("no MARK on the stack");
+    const size_t m = marks_.back();
+    marks_.pop_back();
+    std::vector<PickleValuePtr> items(stack_.begin() + m, stack_.end());
+    stack_.resize(m);
+    return items;
+  }
+  PickleValuePtr Tuple(std::vector<PickleValuePtr> items) {
+    auto t = New(PickleValue::Make(Kind::kTuple));
+    t->items = std::move(items);
+    return t;
+  }
+  void Memo(uint64_t key) {
+    if (stack_.empty()) Fail("memo store with an empty stack");
+    if (memo_.size() >= lim_.max_memo && !memo_.count(key))
+      Fail("more than " + std::to_string(lim_.max_memo) + " memo entries");
+    memo_[key] = stack_.back();
+  }
+  PickleValuePtr MemoGet(uint64_t key) {
+    auto it = memo_.find(key);
+    if (it == memo_.end()) Fail("memo key " + std::to_string(key) + " was never stored");
+    return it->second;
+  }
+  void SetItems(PickleValue& d, std::vector<PickleValuePtr>& kv) {
+    if (kv.size() % 2) Fail("odd number of items for SETITEMS");
+    if (d.kind != Kind::kDict) Fail("SETITEM(S) on " + d.Describe());
+    for (size_t k = 0; k < kv.size(); k += 2) {
+      // Python dict semantics: an existing key is overwritten in place.
+      bool replaced = false;
+      if (kv[k]->kind == Kind::kString || kv[k]->kind == Kind::kInt)
+        for (auto& [key, val] : d.dict)
+          if (key->kind == kv[k]->kind && key->s == kv[k]->s && key->i == kv[k]->i) {
+            val = kv[k + 1];
+            replaced = true;
+            break;
+          }
+      if (!replaced) d.dict.emplace_back(kv[k], kv[k + 1]);
+    }
+  }
+  void Append(PickleValue& list, std::vector<PickleValuePtr>& items) {
+    if (list.kind != Kind::kList && list.kind != Kind::kSet)
+      Fail("APPEND(S)/ADDITEMS on " + list.Describe());
+    for (auto& v : items) list.items.push_back(v);
+  }
+  static int64_t SignedLE(const std::string& b) {
+    if (b.empty()) return 0;
+    uint64_t v = 0;
+    for (size_t k = 0; k < b.size(); ++k) v |= uint64_t(static_cast<unsigned char>(b[k])) << (8 * k);
+    if (b.size() < 8 && (static_cast<unsigned char>(b.back()) & 0x80)) v |= ~uint64_t(0) << (8 * b.size());
+    return static_cast<int64_t>(v);
+  }
+  PickleValuePtr Reduce(const PickleValuePtr& callable, const PickleValuePtr& args, const char* op) {
+    if (callable->kind != Kind::kGlobal)
+      Fail(std::string(op) + " on " + callable->Describe() + " (only allow-listed globals)");
+    if (args->kind != Kind::kTuple) Fail(std::string(op) + " arguments are " + args->Describe());
+    PickleValuePtr r = hooks_.reduce ? hooks_.reduce(callable->s, *args) : nullptr;
+    if (!r) Fail("refused to call " + callable->s + ": it is not on the allow-list");
+    return New(r);
+  }
+
+  // Returns the height of the sub-tree at `v` (1 for a leaf); fails on a cycle or when a
+  // height exceeds max_depth. `state` memoises heights (-1 while a node is on the path), so
+  // shared sub-trees are visited once and the recursion is at most max_depth deep.
+  int CheckAcyclic(const PickleValue& v, int depth, std::unordered_map<const PickleValue*, int>& state) {
+    if (v.items.empty() && v.dict.empty()) return 1;
+    if (depth > lim_.max_depth) Fail("nesting deeper than " + std::to_string(lim_.max_depth));
+    auto it = state.find(&v);
+    if (it != state.end()) {
+      if (it->second < 0) Fail("reference cycle in pickle data");
+      return it->second;
+    }
+    state[&v] = -1;
+    int h = 0;
+    for (const auto& c : v.items) h = std::max(h, CheckAcyclic(*c, depth + 1, state));
+    for (const auto& [k, c] : v.dict) {
+      h = std::max(h, CheckAcyclic(*k, depth + 1, state));
+      h = std::max(h, CheckAcyclic(*c, depth + 1, state));
+    }
+    if (h + 1 > lim_.max_depth) Fail("nesting deeper than " + std::to_string(lim_.max_depth));
+    state[&v] = h + 1;
+    return h + 1;
+  }
+
+  void Step(unsigned char op) {
+    switch (op) {
+      case 0x80: {  // PROTO
+        const unsigned p = Byte();
+        if (p > 5) Fail("unsupported pickle protocol " + std::to_string(p));
+        return;
+      }
+      case 0x95: UInt(8); return;  // FRAME: just a length hint
+      case '(': marks_.push_back(stack_.size()); return;
+      case '0': Pop(); return;
+      case '1': PopMark(); return;
+      case '2': Push(Top()); return;
+      case 'N': Push(New(PickleValue::None())); return;
+      case 0x88: Push(New(PickleValue::Bool(true))); return;
+      case 0x89: Push(New(PickleValue::Bool(false))); return;
+      case 'J': Push(New(PickleValue::Int(static_cast<int32_t>(UInt(4))))); return;
+      case 'K': Push(New(PickleValue::Int(static_cast<int64_t>(UInt(1))))); return;
+      case 'M': Push(New(PickleValue::Int(static_cast<int64_t>(UInt(2))))); return;
+      case 0x8a: {  // LONG1
+        const uint64_t n = Byte();
+        if (n > 8) Fail("integer of " + std::to_string(n) + " bytes does not fit in 64 bits");
+        Push(New(PickleValue::Int(SignedLE(Bytes(n)))));
+        return;
+      }
+      case 0x8b: {  // LONG4
+        const uint64_t n = UInt(4);
+        if (n > 8) Fail("integer of " + std::to_string(n) + " bytes does not fit in 64 bits");
+        Push(New(PickleValue::Int(SignedLE(Bytes(n)))));
+        return;
+      }
+      case 'I': {  // INT (text)
+        const std::string l = Line();
+        if (l == "01" || l == "00") {
+          Push(New(PickleValue::Bool(l == "01")));
+          return;
+        }
+        try {
+          size_t used = 0;
+          const long long v = std::stoll(l, &used);
+          if (used != l.size()) throw std::invalid_argument(l);
+          Push(New(PickleValue::Int(v)));
+        } catch (const std::exception&) {
+          Fail("bad INT text");
+        }
+        return;
+      }
+      case 'L': {  // LONG (text), e.g. "12L"
+        std::string l = Line();
+        if (!l.empty() && l.back() == 'L') l.pop_back();
+        try {
+          size_t used = 0;
+          const long long v = std::stoll(l, &used);
+          if (used != l.size()) throw std::invalid_argument(l);
+          Push(New(PickleValue::Int(v)));
+        } catch (const std::exception&) {
+          Fail("bad or too large LONG text");
+        }
+        return;
+      }
+      case 'G': {  // BINFLOAT, big-endian double
+        Need(8);
+        uint64_t bits = 0;
+        for (int k = 0; k < 8; ++k) bits = (bits << 8) | static_cast<unsigned char>(d_[pos_ + k]);
+        pos_ += 8;
+        double f;
+        std::memcpy(&f, &bits, 8);
+        Push(New(PickleValue::Float(f)));
+        return;
+      }
+      case 'F': {  // FLOAT (text)
+        const std::string l = Line();
+        try {
+          Push(New(PickleValue::Float(std::stod(l))));
+        } catch (const std::exception&) {
+          Fail("bad FLOAT text");
+        }
+        return;
+      }
+      case 'X': Push(New(PickleValue::String(Bytes(UInt(4))))); return;
+      case 0x8c: Push(New(PickleValue::String(Bytes(UInt(1))))); return;
+      case 0x8d: Push(New(PickleValue::String(Bytes(UInt(8))))); return;
+      case 'V': Push(New(PickleValue::String(Line()))); return;  // raw-unicode-escape, ASCII subset
+      case 'B': Push(New(PickleValue::Bytes(Bytes(UInt(4))))); return;
+      case 'C': Push(New(PickleValue::Bytes(Bytes(UInt(1))))); return;
+      case 0x8e: Push(New(PickleValue::Bytes(Bytes(UInt(8))))); return;
+      case 0x96: Push(New(PickleValue::Bytes(Bytes(UInt(8))))); return;  // BYTEARRAY8
+      // Python-2 str (numpy files written by py2, read with encoding='latin1'): bytes.
+      case 'T': Push(New(PickleValue::Bytes(Bytes(UInt(4))))); return;
+      case 'U': Push(New(PickleValue::Bytes(Bytes(UInt(1))))); return;
+      case ')': Push(Tuple({})); return;
+      case 't': Push(Tuple(PopMark())); return;
+      case 0x85: {
+        auto a = Pop();
+        Push(Tuple({a}));
+        return;
+      }
+      case 0x86: {
+        auto b = Pop(), a = Pop();
+        Push(Tuple({a, b}));
+        return;
+      }
+      case 0x87: {
+        auto c = Pop(), b = Pop(), a = Pop();
+        Push(Tuple({a, b, c}));
+        return;
+      }
+      case ']': Push(New(PickleValue::Make(Kind::kList))); return;
+      case 'l': {
+        auto l = New(PickleValue::Make(Kind::kList));
+        l->items = PopMark();
+        Push(l);
+        return;
+      }
+      case '}': Push(New(PickleValue::Make(Kind::kDict))); return;
+      case 'd': {
+        auto items = PopMark();
+        auto d = New(PickleValue::Make(Kind::kDict));
+        SetItems(*d, items);
+        Push(d);
+        return;
+      }
+      case 0x8f: Push(New(PickleValue::Make(Kind::kSet))); return;
+      case 0x91: {  // FROZENSET
+        auto s = New(PickleValue::Make(Kind::kSet));
+        s->items = PopMark();
+        Push(s);
+        return;
+      }
+      case 'a': {
+        std::vector<PickleValuePtr> v{Pop()};
+        Append(*Top(), v);
+        return;
+      }
+      case 'e':
+      case 0x90: {  // APPENDS, ADDITEMS
+        auto items = PopMark();
+        Append(*Top(), items);
+        return;
+      }
+      case 's': {
+        auto v = Pop(), k = Pop();
+        std::vector<PickleValuePtr> kv{k, v};
+        SetItems(*Top(), kv);
+        return;
+      }
+      case 'u': {
+        auto kv = PopMark();
+        SetItems(*Top(), kv);
+        return;
+      }
+      case 'p': {
+        const std::string l = Line();
+        try {
+          Memo(std::stoull(l));
+        } catch (const std::invalid_argument&) {
+          Fail("bad PUT index");
+        }
+        return;
+      }
+      case 'q': Memo(UInt(1)); return;
+      case 'r': Memo(UInt(4)); return;
+      case 0x94: Memo(memo_.size()); return;  // MEMOIZE
+      case 'g': {
+        const std::string l = Line();
+        try {
+          Push(MemoGet(std::stoull(l)));
+        } catch (const std::invalid_argument&) {
+          Fail("bad GET index");
+        }
+        return;
+      }
+      case 'h': Push(MemoGet(UInt(1))); return;
+      case 'j': Push(MemoGet(UInt(4))); return;
+      case 'c': {  // GLOBAL "module\nname\n"
+        const std::string module = Line();
+        const std::string name = Line();
+        Push(New(PickleValue::Global(module, name)));
+        return;
+      }
+      case 0x93: {  // STACK_GLOBAL
+        auto name = Pop(), module = Pop();
+        if (module->kind != Kind::kString || name->kind != Kind::kString)
+          Fail("STACK_GLOBAL needs two strings");
+        Push(New(PickleValue::Global(module->s, name->s)));
+        return;
+      }
+      case 'R': {
+        auto args = Pop(), callable = Pop();
+        Push(Reduce(callable, args, "REDUCE"));
+        return;
+      }
+      case 0x81: {  // NEWOBJ cls.__new__(cls, *args)
+        auto args = Pop(), cls = Pop();
+        Push(Reduce(cls, args, "NEWOBJ"));
+        return;
+      }
+      case 0x92: {  // NEWOBJ_EX
+        auto kwargs = Pop(), args = Pop(), cls = Pop();
+        if (kwargs->kind != Kind::kDict || !kwargs->dict.empty())
+          Fail("NEWOBJ_EX with keyword arguments is not supported");
+        Push(Reduce(cls, args, "NEWOBJ_EX"));
+        return;
+      }
+      case 'b': {
+        auto state = Pop();
+        auto obj = Pop();
+        PickleValuePtr r = hooks_.build ? hooks_.build(obj, *state) : nullptr;
+        if (!r) Fail("refused BUILD (setstate) on " + obj->Describe());
+        Push(New(r));
+        return;
+      }
+      case 'Q': {
+        auto pid = Pop();
+        PickleValuePtr r = hooks_.persistent_load ? hooks_.persistent_load(*pid) : nullptr;
+        if (!r) Fail("refused persistent id " + pid->Describe());
+        Push(New(r));
+        return;
+      }
+      case 'P': Fail("text persistent ids (PERSID) are not supported");
+      case 'i': Fail("INST opcode (old-style class instantiation) is refused");
+      case 'o': Fail("OBJ opcode (old-style class instantiation) is refused");
+      case 0x82: case 0x83: case 0x84: Fail("extension registry opcodes (EXT1/2/4) are refused");
+      case 0x97: case 0x98: Fail("out-of-band buffers (protocol 5) are not supported");
+      case 'S': Fail("protocol-0 STRING opcode is not supported");
+      default: {
+        char buf[8];
+        std::snprintf(buf, sizeof buf, "0x%02x", op);
+        Fail(std::string("unknown opcode ") + buf);
+      }
+    }
+  }
+};
+
+}  // namespace
+
+PickleValuePtr Unpickle(const std::string& data, const PickleHooks& hooks,
+                        const std::string& source, const PickleLimits& limits) {
+  Unpickler u(data, hooks, source, limits);
+  return u.Run();
+}
+
+}  // namespace dedode::io

@@ -1,0 +1,51 @@
+#include "dedode/models/descriptor.h"
+
+#include <ATen/ATen.h>
+#include <c10/core/InferenceMode.h>
+#include <gtest/gtest.h>
+
+#include "dedode/feature/describe.h"
+#include "dedode/io/npy.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::models {
+namespace {
+
+TEST(Descriptor, DescriptionsMatchOfficial) {
+  c10::InferenceMode guard;
+  DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
+  EXPECT_EQ(desc->dim(), 256);
+  const at::Tensor x = at::cat({io::ReadNpy(test::Reference("input_A.npy")), io::ReadNpy(test::Reference("input_B.npy"))});
+  const at::Tensor grid = desc->forward(x);
+  ASSERT_EQ(grid.sizes(), (std::vector<int64_t>{2, 256, 256, 320}));
+  // Dense probe: description_grid[:, :, ::32, ::40] of A.
+  const at::Tensor probe = grid.narrow(0, 0, 1).slice(2, 0, 256, 32).slice(3, 0, 320, 40);
+  const at::Tensor ref_probe = io::ReadNpy(test::Reference("descriptor_B_grid_A_8x8.npy"));
+  EXPECT_LE(test::MaxAbsDiff(probe, ref_probe), 1e-3);
+  // At the official keypoints.
+  const char* names[] = {"A", "B"};
+  for (int b = 0; b < 2; ++b) {
+    const at::Tensor kp = io::ReadNpy(test::Reference(std::string("detector_L_keypoints_") + names[b] + ".npy"));
+    const at::Tensor d = feature::SampleDescriptions(grid.narrow(0, b, 1), kp);
+    const at::Tensor ref = io::ReadNpy(test::Reference(std::string("descriptor_B_descriptions_") + names[b] + ".npy"));
+    ASSERT_EQ(d.sizes(), ref.sizes());
+    const double err = test::MaxAbsDiff(d, ref);
+    EXPECT_LE(err, 1e-3) << names[b] << ": max abs error " << err;
+    EXPECT_GT(ref.abs().max().item<double>(), 0.1);  // the comparison is not vacuous
+  }
+}
+
+TEST(Descriptor, RejectsDetectorCheckpointAndBadInputs) {
+  try {
+    LoadDescriptor(test::Reference("detector_L_random.pth"));
+    FAIL();
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("not a DeDoDe descriptor"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("a detector"), std::string::npos) << e.what();
+  }
+  EXPECT_THROW(feature::SampleDescriptions(at::zeros({1, 8, 4, 4}), at::zeros({1, 5, 3})), std::invalid_argument);
+  EXPECT_THROW(feature::SampleDescriptions(at::zeros({2, 8, 4, 4}), at::zeros({1, 5, 2})), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dedode::models

@@ -1,0 +1,32 @@
+// Architecture presets of the official model zoo (DeDoDe/model_zoo/dedode_models.py) and
+// recovery of a decoder's architecture from checkpoint shapes.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "dedode/io/checkpoint.h"
+#include "dedode/models/conv_refiner.h"
+
+namespace dedode::models {
+
+struct DecoderConfig {
+  std::string name;                  // preset name, e.g. "detector_L"
+  std::vector<DecoderLevel> levels;  // coarsest first
+  int num_prototypes = 1;            // 1 for detectors, 256 for descriptors
+};
+
+DecoderConfig DetectorLConfig();    // dedode_detector_L (v1 and v2 share it)
+DecoderConfig DetectorBConfig();    // dedode_detector_B
+DecoderConfig DescriptorBConfig();  // dedode_descriptor_B
+DecoderConfig DescriptorGConfig();  // dedode_descriptor_G (levels 14, 8, 4, 2, 1)
+
+// Reads the decoder architecture from "decoder.layers.<scale>.*" shapes of a checkpoint.
+// Throws naming the file if the keys do not describe a DeDoDe decoder.
+DecoderConfig DecoderConfigFromStateDict(const io::StateDict& sd);
+
+// What a checkpoint is, judged by its keys: "detector", "descriptor_B", "descriptor_G",
+// "dinov2", "vgg19_bn" (torchvision classifier) or "unknown".
+std::string GuessCheckpointKind(const io::StateDict& sd);
+
+}  // namespace dedode::models

@@ -1,0 +1,50 @@
+#include "dedode/models/vgg.h"
+
+#include <ATen/ATen.h>
+#include <torch/nn/modules/activation.h>
+#include <torch/nn/modules/batchnorm.h>
+#include <torch/nn/modules/conv.h>
+#include <torch/nn/modules/pooling.h>
+
+namespace dedode::models {
+
+VGG19Impl::VGG19Impl() {
+  namespace nn = torch::nn;
+  // torchvision cfg "E" (VGG19); features[:40] ends with the fourth max-pool.
+  const int cfg[] = {64, 64, 0, 128, 128, 0, 256, 256, 256, 256, 0, 512, 512, 512, 512, 0};
+  layers = nn::ModuleList();
+  int in = 3;
+  for (int c : cfg) {
+    if (c == 0) {
+      layers->push_back(nn::MaxPool2d(nn::MaxPool2dOptions(2).stride(2)));
+      kinds_.push_back('m');
+    } else {
+      layers->push_back(nn::Conv2d(nn::Conv2dOptions(in, c, 3).padding(1)));
+      layers->push_back(nn::BatchNorm2d(c));
+      layers->push_back(nn::ReLU());
+      kinds_.insert(kinds_.end(), {'c', 'b', 'r'});
+      in = c;
+    }
+  }
+  register_module("layers", layers);
+}
+
+std::vector<at::Tensor> VGG19Impl::forward(const at::Tensor& input) {
+  std::vector<at::Tensor> feats;
+  at::Tensor x = input;
+  for (size_t i = 0; i < kinds_.size(); ++i) {
+    switch (kinds_[i]) {
+      case 'c': x = layers[i]->as<torch::nn::Conv2d>()->forward(x); break;
+      case 'b': x = layers[i]->as<torch::nn::BatchNorm2d>()->forward(x); break;
+      case 'r': x = at::relu_(x); break;
+      case 'm':
+        feats.push_back(x);
+        // The output of the last pool is never used (official code computes and drops it).
+        if (feats.size() < 4) x = at::max_pool2d(x, {2, 2}, {2, 2});
+        break;
+    }
+  }
+  return feats;
+}
+
+}  // namespace dedode::models

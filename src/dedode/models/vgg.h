@@ -1,0 +1,32 @@
+// VGG19-BN encoder: torchvision's vgg19_bn().features[:40] (official DeDoDe/encoder.py,
+// classes VGG19 / VGG). Module names equal the official keys: "layers.<i>.weight", ...
+// The forward pass returns the feature maps taken just before each of the four max-pools
+// (indices 6, 13, 26, 39), i.e. at strides 1, 2, 4, 8 with 64, 128, 256, 512 channels.
+#pragma once
+
+#include <torch/nn/module.h>
+#include <torch/nn/modules/container/modulelist.h>
+#include <torch/nn/pimpl.h>
+
+#include <vector>
+
+namespace dedode::models {
+
+class VGG19Impl : public torch::nn::Module {
+ public:
+  VGG19Impl();
+  // x: (B, 3, H, W) normalised images. Returns 4 feature maps (strides 1, 2, 4, 8).
+  std::vector<at::Tensor> forward(const at::Tensor& x);
+
+  torch::nn::ModuleList layers{nullptr};
+
+ private:
+  // Per layer: 'c' conv, 'b' batch norm, 'r' relu, 'm' max-pool.
+  std::vector<char> kinds_;
+};
+TORCH_MODULE(VGG19);
+
+// Channels of the VGG feature at each stride (1, 2, 4, 8).
+constexpr int kVggChannels[4] = {64, 128, 256, 512};
+
+}  // namespace dedode::models

@@ -1,0 +1,27 @@
+// Helpers shared by the tests: fixture paths (../shared next to the checkout, or
+// $DEDODE_SHARED_DIR), temporary directories, and tensor comparisons.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <string>
+
+namespace dedode::test {
+
+// <shared>/fixtures/reference/<name>; fails the test (throws) if the file is missing.
+std::string Reference(const std::string& name);
+// <shared>/<relative>
+std::string Shared(const std::string& relative);
+// A fresh empty directory under the system temp dir, unique per call.
+std::string TempDir();
+// Path of the dedode CLI binary built with the tests.
+std::string CliPath();
+// Runs a shell command, returns its exit status; stdout+stderr go to *output if given.
+int RunCommand(const std::string& command, std::string* output = nullptr);
+// Max |a - b| over all elements (after converting both to double).
+double MaxAbsDiff(const at::Tensor& a, const at::Tensor& b);
+// Whole file as bytes / write bytes.
+std::string ReadBytes(const std::string& path);
+void WriteBytes(const std::string& path, const std::string& bytes);
+
+}  // namespace dedode::test

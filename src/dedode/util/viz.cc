@@ -1,0 +1,64 @@
+#include "dedode/util/viz.h"
+
+#include <ATen/ATen.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <stdexcept>
+
+namespace dedode::util {
+namespace {
+
+cv::Mat ToBgr8(const cv::Mat& rgb, double scale) {
+  cv::Mat x;
+  if (rgb.depth() == CV_16U) rgb.convertTo(x, CV_8U, 1.0 / 257);
+  else if (rgb.depth() == CV_32F) rgb.convertTo(x, CV_8U, 255.0);
+  else x = rgb;
+  cv::Mat bgr, out;
+  cv::cvtColor(x, bgr, cv::COLOR_RGB2BGR);
+  cv::resize(bgr, out, cv::Size(), scale, scale, cv::INTER_AREA);
+  return out;
+}
+
+}  // namespace
+
+cv::Mat DrawMatches(const cv::Mat& rgb_a, const at::Tensor& kpts_a, const cv::Mat& rgb_b,
+                    const at::Tensor& kpts_b, const MatchVizOptions& o) {
+  if (rgb_a.empty() || rgb_b.empty()) throw std::invalid_argument("DrawMatches: empty image");
+  if (kpts_a.dim() != 2 || kpts_a.size(1) != 2 || !kpts_a.sizes().equals(kpts_b.sizes()))
+    throw std::invalid_argument("DrawMatches: keypoints must be two (K, 2) tensors of equal size");
+  const double sa = double(o.height) / rgb_a.rows, sb = double(o.height) / rgb_b.rows;
+  cv::Mat a = ToBgr8(rgb_a, sa), b = ToBgr8(rgb_b, sb);
+  cv::Mat canvas(o.height, a.cols + b.cols, CV_8UC3, cv::Scalar(0, 0, 0));
+  a.copyTo(canvas(cv::Rect(0, 0, a.cols, std::min(a.rows, o.height))));
+  b.copyTo(canvas(cv::Rect(a.cols, 0, b.cols, std::min(b.rows, o.height))));
+  at::Tensor ka = kpts_a.to(at::kCPU, at::kFloat).contiguous();
+  at::Tensor kb = kpts_b.to(at::kCPU, at::kFloat).contiguous();
+  const int64_t K = ka.size(0);
+  const int64_t step = std::max<int64_t>(1, (K + o.max_lines - 1) / std::max(1, o.max_lines));
+  const float* pa = ka.data_ptr<float>();
+  const float* pb = kb.data_ptr<float>();
+  cv::RNG rng(12345);
+  for (int64_t k = 0; k < K; k += step) {
+    const cv::Scalar colour(rng.uniform(64, 256), rng.uniform(64, 256), rng.uniform(64, 256));
+    // Pixel-centre convention: pixel i spans [i, i+1); OpenCV draws integer centres at i.
+    const cv::Point2f p(float((pa[2 * k] - 0.5) * sa), float((pa[2 * k + 1] - 0.5) * sa));
+    const cv::Point2f q(float((pb[2 * k] - 0.5) * sb + a.cols), float((pb[2 * k + 1] - 0.5) * sb));
+    cv::line(canvas, p, q, colour, o.thickness, cv::LINE_AA);
+    cv::circle(canvas, p, 2, colour, -1, cv::LINE_AA);
+    cv::circle(canvas, q, 2, colour, -1, cv::LINE_AA);
+  }
+  return canvas;
+}
+
+void WriteImage(const std::string& path, const cv::Mat& bgr) {
+  bool ok = false;
+  try {
+    ok = cv::imwrite(path, bgr);
+  } catch (const cv::Exception& e) {
+    throw std::runtime_error(path + ": cannot write image: " + e.what());
+  }
+  if (!ok) throw std::runtime_error(path + ": cannot write image (unknown extension or unwritable path)");
+}
+
+}  // namespace dedode::util
