@@ -2,6 +2,8 @@
 
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+
+#include <iostream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -22,6 +24,7 @@ TEST(Image, MatchesOfficialPilPreprocessing) {
     // One 8-bit level is 1/255/0.225 = 0.0174 after normalisation: demand far less.
     const double err = test::MaxAbsDiff(ours, ref);
     EXPECT_LT(err, 1e-5) << name << ": PIL-compatible resize differs (max abs " << err << ")";
+    std::cout << "[parity] preprocessing im_" << name << ": max abs error " << err << "\n";
   }
 }
 

@@ -4,6 +4,8 @@
 #include <c10/core/InferenceMode.h>
 #include <gtest/gtest.h>
 
+#include <iostream>
+
 #include "dedode/feature/describe.h"
 #include "dedode/io/npy.h"
 #include "dedode/util/test_util.h"
@@ -21,7 +23,9 @@ TEST(Descriptor, DescriptionsMatchOfficial) {
   // Dense probe: description_grid[:, :, ::32, ::40] of A.
   const at::Tensor probe = grid.narrow(0, 0, 1).slice(2, 0, 256, 32).slice(3, 0, 320, 40);
   const at::Tensor ref_probe = io::ReadNpy(test::Reference("descriptor_B_grid_A_8x8.npy"));
-  EXPECT_LE(test::MaxAbsDiff(probe, ref_probe), 1e-3);
+  const double probe_err = test::MaxAbsDiff(probe, ref_probe);
+  EXPECT_LE(probe_err, 1e-3);
+  std::cout << "[parity] descriptor B dense probe: max abs error " << probe_err << "\n";
   // At the official keypoints.
   const char* names[] = {"A", "B"};
   for (int b = 0; b < 2; ++b) {
@@ -31,6 +35,7 @@ TEST(Descriptor, DescriptionsMatchOfficial) {
     ASSERT_EQ(d.sizes(), ref.sizes());
     const double err = test::MaxAbsDiff(d, ref);
     EXPECT_LE(err, 1e-3) << names[b] << ": max abs error " << err;
+    std::cout << "[parity] descriptor B descriptions " << names[b] << ": max abs error " << err << "\n";
     EXPECT_GT(ref.abs().max().item<double>(), 0.1);  // the comparison is not vacuous
   }
 }

@@ -4,6 +4,8 @@
 #include <c10/core/InferenceMode.h>
 #include <gtest/gtest.h>
 
+#include <iostream>
+
 #include "dedode/feature/keypoints.h"
 #include "dedode/io/npy.h"
 #include "dedode/models/state_dict.h"
@@ -52,6 +54,7 @@ TEST(Detector, LogitsMatchOfficial) {
   ASSERT_EQ(Logits().sizes(), ref.sizes());
   const double err = test::MaxAbsDiff(Logits(), ref);
   EXPECT_LE(err, 1e-3) << "max abs logit error " << err;
+  std::cout << "[parity] detector L logits: max abs error " << err << "\n";
   const at::Tensor score = feature::ScoreMap(Logits());
   const at::Tensor ref_score = io::ReadNpy(test::Reference("detector_L_scoremap.npy"));
   EXPECT_LE(test::MaxAbsDiff(score, ref_score), 1e-3 * ref_score.max().item<double>());
@@ -76,6 +79,7 @@ TEST(Detector, KeypointsMatchOfficial) {
     const at::Tensor found = at::isin(theirs, ours);
     const double share = found.to(at::kDouble).mean().item<double>();
     EXPECT_GE(share, 0.99) << names[b] << ": only " << share << " of the official keypoints returned";
+    std::cout << "[parity] detector L keypoints " << names[b] << ": " << share * 100 << "% of official top-2048 returned\n";
     // Confidences of the common keypoints: within 1e-6 absolute + 1e-3 relative.
     for (int64_t i = 0; i < theirs.size(0); i += 97) {
       if (!found[i].item<bool>()) continue;
