@@ -26,5 +26,8 @@ find_package(CLI11 QUIET)
 find_package(nlohmann_json REQUIRED)
 find_package(ZLIB REQUIRED)
 
+if(DEDODE_BUILD_TESTS)
+  enable_testing()  # at the top level so `ctest` in the build root finds the tests
+endif()
 add_compile_options(-Wall -Wextra)
 add_subdirectory(src/dedode)

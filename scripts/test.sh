@@ -6,4 +6,4 @@ cd "$(dirname "$0")/.."
 bash scripts/install_deps.sh
 bash scripts/build.sh
 cd "${BUILD_DIR:-build}"
-ctest --output-on-failure -j "${CTEST_JOBS:-2}" --timeout 900
+ctest --output-on-failure --no-tests=error -j "${CTEST_JOBS:-2}" --timeout 900

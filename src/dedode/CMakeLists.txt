@@ -4,6 +4,7 @@ set(DEDODE_SOURCES
   io/checkpoint.cc
   io/npy.cc
   io/image.cc
+  io/numpy_pickle.cc
   models/state_dict.cc
   models/presets.cc
   models/vgg.cc
@@ -15,6 +16,11 @@ set(DEDODE_SOURCES
   feature/matcher.cc
   feature/extractor.cc
   util/weights.cc
+  geometry/pose.cc
+  eval/pose_pairs.cc
+  eval/feature_cache.cc
+  eval/pose_benchmark.cc
+  eval/homography_benchmark.cc
   util/viz.cc
 )
 add_library(dedode ${DEDODE_SOURCES})

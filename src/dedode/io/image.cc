@@ -225,8 +225,14 @@ cv::Size InferenceSize(int orig_w, int orig_h, const ImageSizeOptions& o) {
 
 PreparedImage PrepareImage(const std::string& path, const ImageSizeOptions& size,
                            const ImageReadOptions& read) {
+  return PrepareImage(ReadImageRgb(path, read), size);
+}
+
+PreparedImage PrepareImage(const cv::Mat& rgb, const ImageSizeOptions& size) {
+  if (rgb.empty() || rgb.channels() != 3 || (rgb.depth() != CV_8U && rgb.depth() != CV_16U))
+    throw std::invalid_argument("PrepareImage: expected an 8- or 16-bit RGB image");
   PreparedImage p;
-  p.rgb = ReadImageRgb(path, read);
+  p.rgb = rgb;
   p.orig_width = p.rgb.cols;
   p.orig_height = p.rgb.rows;
   const cv::Size s = InferenceSize(p.rgb.cols, p.rgb.rows, size);

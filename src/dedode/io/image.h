@@ -51,6 +51,9 @@ struct PreparedImage {
   cv::Mat rgb;          // the decoded original (for visualisation)
 };
 
+// Resizes an already decoded RGB image (8/16-bit) to InferenceSize and normalises.
+PreparedImage PrepareImage(const cv::Mat& rgb, const ImageSizeOptions& size = {});
+
 // Reads, resizes to InferenceSize and normalises.
 PreparedImage PrepareImage(const std::string& path, const ImageSizeOptions& size = {},
                            const ImageReadOptions& read = {});

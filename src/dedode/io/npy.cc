@@ -148,23 +148,31 @@ at::Tensor ParseNpy(const std::string& b, const std::string& src) {
 
 at::Tensor ReadNpy(const std::string& path) { return ParseNpy(ReadFile(path), path); }
 
-void WriteNpy(const at::Tensor& tensor, const std::string& path) {
+std::string EncodeNpy(const at::Tensor& tensor) {
   at::Tensor t = tensor.detach().to(at::kCPU).contiguous();
   std::string shape = "(";
-  for (int64_t d = 0; d < t.dim(); ++d) shape += std::to_string(t.size(d)) + (t.dim() == 1 ? "," : (d + 1 < t.dim() ? ", " : ""));
+  for (int64_t d = 0; d < t.dim(); ++d)
+    shape += std::to_string(t.size(d)) + (t.dim() == 1 ? "," : (d + 1 < t.dim() ? ", " : ""));
   shape += ")";
   std::string header = std::string("{'descr': '") + DescrOf(t.scalar_type()) +
                        "', 'fortran_order': False, 'shape': " + shape + ", }";
   const size_t total = 10 + header.size() + 1;
   header += std::string((64 - total % 64) % 64, ' ') + "\n";
+  const uint16_t len = static_cast<uint16_t>(header.size());
+  std::string out = "\x93NUMPY\x01";
+  out.push_back('\0');
+  out.push_back(static_cast<char>(len & 0xFF));
+  out.push_back(static_cast<char>(len >> 8));
+  out += header;
+  out.append(static_cast<const char*>(t.data_ptr()), t.nbytes());
+  return out;
+}
+
+void WriteNpy(const at::Tensor& tensor, const std::string& path) {
+  const std::string bytes = EncodeNpy(tensor);
   std::ofstream out(path, std::ios::binary);
   if (!out) throw std::runtime_error(path + ": cannot open for writing");
-  out.write("\x93NUMPY\x01\x00", 8);
-  const uint16_t len = static_cast<uint16_t>(header.size());
-  const char lb[2] = {static_cast<char>(len & 0xFF), static_cast<char>(len >> 8)};
-  out.write(lb, 2);
-  out << header;
-  out.write(static_cast<const char*>(t.data_ptr()), static_cast<std::streamsize>(t.nbytes()));
+  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
   if (!out) throw std::runtime_error(path + ": write failed");
 }
 

@@ -13,7 +13,9 @@ namespace dedode::io {
 at::Tensor ReadNpy(const std::string& path);
 // Parses .npy bytes (`source` names them in errors).
 at::Tensor ParseNpy(const std::string& bytes, const std::string& source);
-// Writes a CPU tensor (any strides; f16/f32/f64/i32/i64/u8/bool) as .npy version 1.0.
+// Encodes a tensor (any strides or device; f16/f32/f64/i8-i64/u8/bool) as .npy v1.0 bytes.
+std::string EncodeNpy(const at::Tensor& tensor);
+// Writes EncodeNpy(tensor) to `path`.
 void WriteNpy(const at::Tensor& tensor, const std::string& path);
 
 }  // namespace dedode::io
