@@ -52,6 +52,10 @@ if(DEDODE_BUILD_TESTS)
     feature/keypoints_test.cc
     feature/matcher_test.cc
     exe/cli_test.cc
+    io/numpy_pickle_test.cc
+    geometry/pose_test.cc
+    eval/pose_pairs_test.cc
+    eval/homography_benchmark_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
   target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)

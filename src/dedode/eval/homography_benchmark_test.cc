@@ -1,0 +1,63 @@
+#include "dedode/eval/homography_benchmark.h"
+
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+
+#include <iostream>
+
+#include "dedode/io/image.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::eval {
+namespace {
+
+TEST(HomographyBenchmark, SiftBaselineOnGraf) {
+  HomographyPair p;
+  p.name = "graf1-3";
+  p.image0 = io::ReadImageRgb(test::Shared("fixtures/homography/graf1.png"));
+  p.image1 = io::ReadImageRgb(test::Shared("fixtures/homography/graf3.png"));
+  p.H = ReadHomography(test::Shared("fixtures/homography/H1to3p.xml"));
+  auto sift = MakeSiftMethod();
+  const HomographyMethodResult r = RunHomographyBenchmark({p}, *sift);
+  std::cout << "[homography] SIFT graf1->3: corner error " << r.corner_errors[0] << " px, MMA@3 " << r.mma[1]
+            << ", matches " << r.mean_matches << ", repeatability " << r.repeatability << "\n";
+  EXPECT_LT(r.corner_errors[0], 5.0);
+  EXPECT_GT(r.mma[1], 0.5);
+  EXPECT_GT(r.repeatability, 0.2);
+  EXPECT_GT(r.mean_matches, 100);
+}
+
+TEST(HomographyBenchmark, SyntheticPairsAreConsistentAndDeterministic) {
+  const auto photos = ListImages(test::Shared("datasets/photos/heldout/kodak"));
+  ASSERT_GE(photos.size(), 3u);
+  const auto a = SyntheticHomographyPairs(photos, 3, 42);
+  const auto b = SyntheticHomographyPairs(photos, 3, 42);
+  ASSERT_EQ(a.size(), 3u);
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].H, b[i].H);
+    EXPECT_EQ(cv::norm(a[i].image1, b[i].image1, cv::NORM_INF), 0.0);
+    EXPECT_EQ(std::max(a[i].image0.cols, a[i].image0.rows), 640);
+  }
+  EXPECT_NE(SyntheticHomographyPairs(photos, 1, 43)[0].H, a[0].H);
+  // SIFT recovers the generated homographies well: the warp is what we say it is.
+  auto sift = MakeSiftMethod();
+  const HomographyMethodResult r = RunHomographyBenchmark(a, *sift);
+  EXPECT_GE(r.h_accuracy[2], 2.0 / 3) << FormatHomographyTable({r}, {});
+  EXPECT_GT(r.mma[1], 0.5);
+}
+
+TEST(HomographyBenchmark, ReadsTextAndRejectsBadHomographies) {
+  const std::string dir = test::TempDir();
+  test::WriteBytes(dir + "/H.txt", "1 0 2\n0 1 3\n0 0 1\n");
+  const cv::Matx33d H = ReadHomography(dir + "/H.txt");
+  EXPECT_EQ(H(0, 2), 2);
+  EXPECT_EQ(H(1, 2), 3);
+  test::WriteBytes(dir + "/bad.txt", "1 0 2\n0 1\n");
+  EXPECT_THROW(ReadHomography(dir + "/bad.txt"), std::runtime_error);
+  test::WriteBytes(dir + "/zero.txt", "0 0 0 0 0 0 0 0 0");
+  EXPECT_THROW(ReadHomography(dir + "/zero.txt"), std::runtime_error);
+  EXPECT_THROW(ReadHomography(dir + "/missing.xml"), std::runtime_error);
+}
+
+}  // namespace
+}  // namespace dedode::eval

@@ -1,0 +1,117 @@
+#include "dedode/geometry/pose.h"
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <opencv2/calib3d.hpp>
+
+#include <random>
+
+#include "dedode/io/npy.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::geometry {
+namespace {
+
+TEST(Pose, AucMatchesOfficialPoseAuc) {
+  const at::Tensor e = io::ReadNpy(test::Reference("pose_errors.npy"));
+  const at::Tensor ref = io::ReadNpy(test::Reference("pose_auc_5_10_20.npy"));
+  std::vector<double> errors(e.data_ptr<double>(), e.data_ptr<double>() + e.numel());
+  const std::vector<double> auc = PoseAuc(errors, {5, 10, 20});
+  ASSERT_EQ(auc.size(), 3u);
+  for (int i = 0; i < 3; ++i) EXPECT_NEAR(auc[i], ref[i].item<double>(), 1e-9) << i;
+  // Edge cases: all perfect -> 1; all failed (90) -> 0.
+  EXPECT_NEAR(PoseAuc({0, 0, 0}, {5})[0], 1.0, 1e-12);
+  EXPECT_NEAR(PoseAuc({90, 90}, {5, 20})[1], 0.0, 1e-12);
+}
+
+TEST(Pose, ErrorsFoldTranslationAndMeasureRotation) {
+  const cv::Matx33d I = cv::Matx33d::eye();
+  cv::Matx33d R;
+  cv::Rodrigues(cv::Vec3d(0, 0, 10 * M_PI / 180), R);
+  const PoseError e = ComputePoseError(I, {1, 0, 0}, R, {-1, 0, 0});
+  EXPECT_NEAR(e.rotation_deg, 10, 1e-9);
+  EXPECT_NEAR(e.translation_deg, 0, 1e-6);  // opposite direction folds to 0
+  const PoseError f = ComputePoseError(I, {1, 0, 0}, I, {0, 1, 0});
+  EXPECT_NEAR(f.translation_deg, 90, 1e-9);
+  EXPECT_NEAR(f.max_deg(), 90, 1e-9);
+}
+
+// Points on a random 3D cloud seen by two cameras, with pixel noise.
+struct Scene {
+  std::vector<cv::Point2d> p0, p1;
+  cv::Matx33d K0, K1, R;
+  cv::Vec3d t;
+};
+
+Scene MakeScene(int n, double noise_px, double outliers, uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::normal_distribution<double> g(0, noise_px);
+  Scene s;
+  s.K0 = cv::Matx33d(800, 0, 320, 0, 810, 240, 0, 0, 1);
+  s.K1 = cv::Matx33d(700, 0, 300, 0, 700, 250, 0, 0, 1);
+  cv::Rodrigues(cv::Vec3d(0.05, -0.2, 0.03), s.R);
+  s.t = cv::Vec3d(1, 0.1, 0.2);
+  for (int i = 0; i < n; ++i) {
+    const cv::Vec3d X(3.5 * u(rng), 2.5 * u(rng), 7 + 3 * u(rng));
+    const cv::Vec3d Y = s.R * X + s.t;
+    const cv::Vec3d a = s.K0 * X, b = s.K1 * Y;
+    cv::Point2d pa(a[0] / a[2] + g(rng), a[1] / a[2] + g(rng)), pb(b[0] / b[2] + g(rng), b[1] / b[2] + g(rng));
+    if ((u(rng) + 1) / 2 < outliers) pb = {320 + 300 * u(rng), 240 + 200 * u(rng)};
+    s.p0.push_back(pa);
+    s.p1.push_back(pb);
+  }
+  return s;
+}
+
+TEST(Pose, EssentialRecoversPoseWithNoiseAndOutliers) {
+  // Plain RANSAC (official protocol: minimal 5-point samples, no local optimisation) at
+  // 0.25 px noise; MAGSAC++ (with local optimisation) at 0.5 px. 30% outliers each.
+  for (auto [est, noise] : {std::pair{RobustEstimator::kRansac, 0.25}, std::pair{RobustEstimator::kMagsacPP, 0.5}}) {
+    const Scene s = MakeScene(400, noise, 0.3, 7);
+    RelativePoseOptions o;
+    o.estimator = est;
+    o.pixel_threshold = 1.0;
+    const RelativePoseResult r = EstimateRelativePose(s.p0, s.p1, s.K0, s.K1, o);
+    ASSERT_TRUE(r.success);
+    const PoseError e = ComputePoseError(s.R, s.t, r.R, r.t);
+    EXPECT_LT(e.rotation_deg, 0.5) << int(est);
+    EXPECT_LT(e.translation_deg, 0.5) << int(est);
+    EXPECT_GT(r.num_inliers, 150) << int(est);
+  }
+  // Too few matches: a failure, not a crash.
+  const Scene s = MakeScene(4, 0, 0, 1);
+  EXPECT_FALSE(EstimateRelativePose(s.p0, s.p1, s.K0, s.K1).success);
+  EXPECT_THROW(EstimateRelativePose(s.p0, {}, s.K0, s.K1), std::invalid_argument);
+}
+
+TEST(Pose, RelativePoseComposition) {
+  cv::Matx33d R0, R1, R;
+  cv::Rodrigues(cv::Vec3d(0.1, 0.2, 0.3), R0);
+  cv::Rodrigues(cv::Vec3d(-0.2, 0.1, 0.05), R1);
+  const cv::Vec3d t0(1, 2, 3), t1(-1, 0, 2), X(0.3, -0.4, 5);
+  cv::Vec3d t;
+  RelativePose(R0, t0, R1, t1, &R, &t);
+  const cv::Vec3d x0 = R0 * X + t0, x1 = R1 * X + t1;
+  EXPECT_LT(cv::norm(R * x0 + t - x1), 1e-12);
+}
+
+TEST(Pose, HomographyEstimateAndCornerError) {
+  const cv::Matx33d H(1.1, 0.05, 10, -0.03, 0.95, 5, 1e-4, -2e-4, 1);
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<double> u(0, 500);
+  std::vector<cv::Point2d> a, b;
+  for (int i = 0; i < 200; ++i) {
+    a.emplace_back(u(rng), u(rng));
+    b.push_back(ApplyHomography(H, a.back()));
+  }
+  for (int i = 0; i < 50; ++i) b[i] = {u(rng), u(rng)};  // outliers
+  const HomographyResult r = EstimateHomography(a, b);
+  ASSERT_TRUE(r.success);
+  EXPECT_LT(HomographyCornerError(r.H, H, 500, 500), 1e-3);
+  EXPECT_GE(r.num_inliers, 150);
+  EXPECT_NEAR(HomographyCornerError(cv::Matx33d::eye(), cv::Matx33d(1, 0, 3, 0, 1, 4, 0, 0, 1), 10, 10), 5.0, 1e-12);
+}
+
+}  // namespace
+}  // namespace dedode::geometry
