@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.18)
-project(dedode LANGUAGES CXX VERSION 0.1.0)
+project(dedode LANGUAGES C CXX VERSION 0.1.0)
 
 set(CMAKE_CXX_STANDARD 17)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -25,6 +25,7 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2
 find_package(CLI11 QUIET)
 find_package(nlohmann_json REQUIRED)
 find_package(ZLIB REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C)
 
 if(DEDODE_BUILD_TESTS)
   enable_testing()  # at the top level so `ctest` in the build root finds the tests

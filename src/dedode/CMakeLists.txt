@@ -5,6 +5,8 @@ set(DEDODE_SOURCES
   io/npy.cc
   io/image.cc
   io/numpy_pickle.cc
+  io/pickle_writer.cc
+  io/depth_h5.cc
   models/state_dict.cc
   models/presets.cc
   models/vgg.cc
@@ -21,16 +23,18 @@ set(DEDODE_SOURCES
   eval/feature_cache.cc
   eval/pose_benchmark.cc
   eval/homography_benchmark.cc
+  synth/scene_generator.cc
   util/viz.cc
 )
 add_library(dedode ${DEDODE_SOURCES})
 target_include_directories(dedode PUBLIC ${CMAKE_SOURCE_DIR}/src)
-target_link_libraries(dedode PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} nlohmann_json::nlohmann_json ZLIB::ZLIB)
+target_include_directories(dedode PRIVATE ${HDF5_INCLUDE_DIRS})
+target_link_libraries(dedode PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} nlohmann_json::nlohmann_json ZLIB::ZLIB ${HDF5_C_LIBRARIES})
 if(DEDODE_USE_PCH)
   target_precompile_headers(dedode PRIVATE <torch/nn/module.h> <ATen/ATen.h>)
 endif()
 
-add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc
+add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc exe/cmd_eval.cc exe/cmd_synth.cc
   exe/common.cc)
 set_target_properties(dedode_cli PROPERTIES OUTPUT_NAME dedode)
 target_link_libraries(dedode_cli PRIVATE dedode)
@@ -56,6 +60,9 @@ if(DEDODE_BUILD_TESTS)
     geometry/pose_test.cc
     eval/pose_pairs_test.cc
     eval/homography_benchmark_test.cc
+    io/pickle_writer_test.cc
+    io/depth_h5_test.cc
+    synth/scene_generator_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
   target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)

@@ -120,5 +120,59 @@ TEST(Cli, MatchEndToEndWritesPicture) {
   EXPECT_NE(out.find("not a DeDoDe detector"), std::string::npos) << out;
 }
 
+TEST(Cli, SynthThenMegaDepthRunnerWritesTableAndResumes) {
+  const std::string dir = test::TempDir();
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli() + " synth --out " + dir + "/md --textures " + test::Shared("datasets/photos/train") +
+                                 " --num-images 4 --size 200x150 --seed 3",
+                             &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("pairs"), std::string::npos) << out;
+  const std::string eval = Cli() + " eval megadepth1500 --data-root " + dir + "/md --pairs " + dir +
+                           "/md/pairs_calibrated.txt --detector " + test::Reference("detector_L_random.pth") +
+                           " --descriptor " + test::Reference("descriptor_B_random.pth") +
+                           " --size 160x120 -n 400 --threshold 0 --max-pairs 3 --cache-dir " + dir + "/cache -o " +
+                           dir + "/r.json";
+  ASSERT_EQ(test::RunCommand(eval, &out), 0) << out;
+  EXPECT_NE(out.find("| method | AUC@5 | AUC@10 | AUC@20 | pairs |"), std::string::npos) << out;
+  EXPECT_NE(out.find("ETA"), std::string::npos) << out;  // progress bar (stderr)
+  nlohmann::json j = nlohmann::json::parse(test::ReadBytes(dir + "/r.json"));
+  EXPECT_EQ(j["num_pairs"], 3);
+  EXPECT_EQ(j["auc"].size(), 3u);
+  EXPECT_GT(j["images_computed"].get<int>(), 0);
+  EXPECT_GT(j["mean_matches"].get<double>(), 0);
+  // Second run: every image comes from the cache, same numbers.
+  ASSERT_EQ(test::RunCommand(eval + "2", &out), 0) << out;
+  nlohmann::json k = nlohmann::json::parse(test::ReadBytes(dir + "/r.json2"));
+  EXPECT_EQ(k["images_computed"], 0);
+  EXPECT_EQ(k["auc"], j["auc"]);
+  // The LoFTR-style scene info written by synth works as --scene-info too.
+  ASSERT_EQ(test::RunCommand(Cli() + " eval megadepth1500 --data-root " + dir + "/md --scene-info " + dir +
+                                 "/md/scene_info/synth0003.npz --detector " + test::Reference("detector_L_random.pth") +
+                                 " --descriptor " + test::Reference("descriptor_B_random.pth") +
+                                 " --size 160x120 -n 400 --max-pairs 1 --no-progress --cache-dir " + dir + "/cache",
+                             &out),
+            0)
+      << out;
+  // Missing scene infos: a clear error.
+  EXPECT_EQ(test::RunCommand(Cli() + " eval megadepth1500 --data-root " + dir + " --descriptor x.pth", &out), 1);
+  EXPECT_NE(out.find("0015_0.1_0.3.npz not found"), std::string::npos) << out;
+}
+
+TEST(Cli, HomographyBenchmarkSiftOnGraf) {
+  std::string out;
+  const std::string h = test::Shared("fixtures/homography/");
+  ASSERT_EQ(test::RunCommand(Cli() + " eval homography --methods sift --image0 " + h + "graf1.png --image1 " + h +
+                                 "graf3.png --homography " + h + "H1to3p.xml",
+                             &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("SIFT"), std::string::npos) << out;
+  EXPECT_NE(out.find("MMA@3px"), std::string::npos) << out;
+  EXPECT_EQ(test::RunCommand(Cli() + " eval homography --methods sift", &out), 1);
+  EXPECT_NE(out.find("no pairs"), std::string::npos) << out;
+}
+
 }  // namespace
 }  // namespace dedode

@@ -13,5 +13,7 @@ using Action = std::function<int()>;
 void RegisterInfo(CLI::App& app, Action* run);
 void RegisterDetect(CLI::App& app, Action* run);
 void RegisterMatch(CLI::App& app, Action* run);
+void RegisterEval(CLI::App& app, Action* run);
+void RegisterSynth(CLI::App& app, Action* run);
 
 }  // namespace dedode::exe

@@ -14,6 +14,8 @@ int main(int argc, char** argv) {
   dedode::exe::RegisterInfo(app, &run);    // info: keys and shapes of a checkpoint
   dedode::exe::RegisterDetect(app, &run);  // detect: keypoints (+ descriptions) of an image
   dedode::exe::RegisterMatch(app, &run);   // match: matches between two images
+  dedode::exe::RegisterEval(app, &run);    // eval: megadepth1500 / homography benchmarks
+  dedode::exe::RegisterSynth(app, &run);   // synth: synthetic scenes with exact depth
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

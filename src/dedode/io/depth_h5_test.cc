@@ -1,0 +1,36 @@
+#include "dedode/io/depth_h5.h"
+
+#include <gtest/gtest.h>
+#include <opencv2/core.hpp>
+
+#include "dedode/util/test_util.h"
+
+namespace dedode::io {
+namespace {
+
+TEST(DepthH5, RoundTripAndErrors) {
+  const std::string dir = test::TempDir();
+  cv::Mat d(30, 40, CV_32F);
+  cv::randu(d, 0.0f, 10.0f);
+  WriteDepthH5(d, dir + "/d.h5");
+  const cv::Mat r = ReadDepthH5(dir + "/d.h5");
+  EXPECT_EQ(cv::norm(r, d, cv::NORM_INF), 0.0);
+  auto expect = [&](const std::string& path, const std::string& needle, const std::string& ds = "depth") {
+    try {
+      ReadDepthH5(path, ds);
+      FAIL() << path;
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  expect(dir + "/missing.h5", "not found");
+  test::WriteBytes(dir + "/text.h5", "not hdf5 at all");
+  expect(dir + "/text.h5", "not an HDF5 file");
+  expect(dir + "/d.h5", "no dataset 'other'", "other");
+  const std::string bytes = test::ReadBytes(dir + "/d.h5");
+  test::WriteBytes(dir + "/cut.h5", bytes.substr(0, bytes.size() / 2));
+  EXPECT_THROW(ReadDepthH5(dir + "/cut.h5"), std::runtime_error);
+}
+
+}  // namespace
+}  // namespace dedode::io

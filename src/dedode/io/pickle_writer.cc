@@ -1,0 +1,222 @@
+#include "dedode/io/pickle_writer.h"
+
+#include <cstring>
+#include <fstream>
+#include <stdexcept>
+
+namespace dedode::io {
+namespace {
+
+using Kind = PickleValue::Kind;
+
+class Writer {
+ public:
+  std::string out;
+
+  void U32(uint32_t v) {
+    for (int k = 0; k < 4; ++k) out.push_back(char((v >> (8 * k)) & 0xFF));
+  }
+  void Str(const std::string& s) {
+    out.push_back('X');
+    U32(uint32_t(s.size()));
+    out += s;
+  }
+  void Bytes(const std::string& s) {
+    out.push_back('B');
+    U32(uint32_t(s.size()));
+    out += s;
+  }
+  void Int(int64_t v) {
+    if (v >= 0 && v < 256) {
+      out.push_back('K');
+      out.push_back(char(v));
+    } else if (v >= INT32_MIN && v <= INT32_MAX) {
+      out.push_back('J');
+      U32(uint32_t(int32_t(v)));
+    } else {
+      out.push_back('\x8a');
+      out.push_back(8);
+      for (int k = 0; k < 8; ++k) out.push_back(char((uint64_t(v) >> (8 * k)) & 0xFF));
+    }
+  }
+  void Float(double f) {
+    uint64_t bits;
+    std::memcpy(&bits, &f, 8);
+    out.push_back('G');
+    for (int k = 7; k >= 0; --k) out.push_back(char((bits >> (8 * k)) & 0xFF));
+  }
+  void Global(const char* module, const char* name) {
+    out.push_back('c');
+    out += module;
+    out.push_back('\n');
+    out += name;
+    out.push_back('\n');
+  }
+  void Dtype(char kind, int itemsize) {
+    // numpy.dtype('f8', False, True) + BUILD (3, '<', None, None, None, -1, -1, 0)
+    Global("numpy", "dtype");
+    Str(std::string(1, kind) + std::to_string(itemsize));
+    out += "\x89\x88\x87R";
+    out.push_back('(');
+    Int(3);
+    Str((kind == 'O' || itemsize == 1 || kind == 'b') ? "|" : "<");
+    out += "NNN";
+    Int(-1);
+    Int(-1);
+    Int(kind == 'O' ? 63 : 0);
+    out += "tb";
+  }
+  void Array(const PickleValue& v, const NumpyArray& a) {
+    Global("numpy.core.multiarray", "_reconstruct");
+    Global("numpy", "ndarray");
+    Int(0);
+    out += "\x85";
+    out += "C\x01" "b";
+    out += "\x87R";
+    out.push_back('(');
+    Int(1);
+    out.push_back('(');
+    for (int64_t s : a.shape) Int(s);
+    out.push_back('t');
+    Dtype(a.kind, a.itemsize);
+    out += "\x89";  // not Fortran order
+    if (a.kind == 'O') {
+      out += "](";
+      for (const auto& x : v.items) Value(*x);
+      out.push_back('e');
+    } else {
+      Bytes(a.data);
+    }
+    out += "tb";
+  }
+  void Value(const PickleValue& v) {
+    switch (v.kind) {
+      case Kind::kNone: out.push_back('N'); return;
+      case Kind::kBool: out.push_back(v.b ? '\x88' : '\x89'); return;
+      case Kind::kInt: Int(v.i); return;
+      case Kind::kFloat: Float(v.f); return;
+      case Kind::kString: Str(v.s); return;
+      case Kind::kBytes: Bytes(v.s); return;
+      case Kind::kList:
+        out += "](";
+        for (const auto& x : v.items) Value(*x);
+        out.push_back('e');
+        return;
+      case Kind::kTuple:
+        out.push_back('(');
+        for (const auto& x : v.items) Value(*x);
+        out.push_back('t');
+        return;
+      case Kind::kDict:
+        out += "}(";
+        for (const auto& [k, x] : v.dict) {
+          Value(*k);
+          Value(*x);
+        }
+        out.push_back('u');
+        return;
+      case Kind::kObject: {
+        const NumpyArray* a = NumpyOf(v);
+        if (!a) break;
+        if (v.type == "numpy.scalar") {
+          Global("numpy.core.multiarray", "scalar");
+          Dtype(a->kind, a->itemsize);
+          Bytes(a->data);
+          out += "\x86R";
+        } else {
+          Array(v, *a);
+        }
+        return;
+      }
+      default: break;
+    }
+    throw std::invalid_argument("Pickle: cannot serialise " + v.Describe());
+  }
+};
+
+}  // namespace
+
+std::string Pickle(const PickleValue& value) {
+  Writer w;
+  w.out = "\x80\x03";
+  w.Value(value);
+  w.out.push_back('.');
+  return w.out;
+}
+
+void WritePickleFile(const PickleValue& value, const std::string& path) {
+  const std::string bytes = Pickle(value);
+  std::ofstream out(path, std::ios::binary);
+  if (!out) throw std::runtime_error(path + ": cannot open for writing");
+  out << bytes;
+  if (!out) throw std::runtime_error(path + ": write failed");
+}
+
+void WriteNpyObject(const PickleValue& value, const std::string& path) {
+  const PickleValuePtr arr = MakeNumpyArray('O', 8, {}, "");
+  arr->items = {std::make_shared<PickleValue>(value)};
+  std::string header = "{'descr': '|O', 'fortran_order': False, 'shape': (), }";
+  header += std::string((64 - (10 + header.size() + 1) % 64) % 64, ' ') + "\n";
+  std::string bytes = "\x93NUMPY\x01";
+  bytes.push_back('\0');
+  bytes.push_back(char(header.size() & 0xFF));
+  bytes.push_back(char(header.size() >> 8));
+  bytes += header + Pickle(*arr);
+  std::ofstream out(path, std::ios::binary);
+  if (!out) throw std::runtime_error(path + ": cannot open for writing");
+  out << bytes;
+  if (!out) throw std::runtime_error(path + ": write failed");
+}
+
+PickleValuePtr MakeDict(std::vector<std::pair<std::string, PickleValuePtr>> items) {
+  auto d = PickleValue::Make(Kind::kDict);
+  for (auto& [k, v] : items) d->dict.emplace_back(PickleValue::String(k), std::move(v));
+  return d;
+}
+
+PickleValuePtr MakeList(std::vector<PickleValuePtr> items) {
+  auto l = PickleValue::Make(Kind::kList);
+  l->items = std::move(items);
+  return l;
+}
+
+PickleValuePtr MakeTuple(std::vector<PickleValuePtr> items) {
+  auto t = PickleValue::Make(Kind::kTuple);
+  t->items = std::move(items);
+  return t;
+}
+
+PickleValuePtr MakeNumpyArray(char kind, int itemsize, std::vector<int64_t> shape, std::string data) {
+  auto a = std::make_shared<NumpyArray>();
+  a->kind = kind;
+  a->itemsize = itemsize;
+  a->shape = std::move(shape);
+  a->data = std::move(data);
+  if (kind != 'O' && int64_t(a->data.size()) != a->numel() * itemsize)
+    throw std::invalid_argument("MakeNumpyArray: data size does not match the shape");
+  return PickleValue::Object("numpy.ndarray", a);
+}
+
+PickleValuePtr MakeNumpyF64(std::vector<int64_t> shape, const std::vector<double>& v) {
+  return MakeNumpyArray('f', 8, std::move(shape), std::string(reinterpret_cast<const char*>(v.data()), v.size() * 8));
+}
+
+PickleValuePtr MakeNumpyI64(std::vector<int64_t> shape, const std::vector<int64_t>& v) {
+  return MakeNumpyArray('i', 8, std::move(shape), std::string(reinterpret_cast<const char*>(v.data()), v.size() * 8));
+}
+
+PickleValuePtr MakeNumpyObjectArray(std::vector<PickleValuePtr> items) {
+  PickleValuePtr a = MakeNumpyArray('O', 8, {int64_t(items.size())}, "");
+  a->items = std::move(items);
+  return a;
+}
+
+PickleValuePtr MakeNumpyScalarF64(double v) {
+  auto a = std::make_shared<NumpyArray>();
+  a->kind = 'f';
+  a->itemsize = 8;
+  a->data.assign(reinterpret_cast<const char*>(&v), 8);
+  return PickleValue::Object("numpy.scalar", a);
+}
+
+}  // namespace dedode::io
