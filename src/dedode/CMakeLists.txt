@@ -13,6 +13,9 @@ set(DEDODE_SOURCES
   models/conv_refiner.cc
   models/detector.cc
   models/descriptor.cc
+  models/fused_net.cc
+  kernels/depthwise.cc
+  kernels/matmul.cc
   feature/keypoints.cc
   feature/describe.cc
   feature/matcher.cc
@@ -25,6 +28,7 @@ set(DEDODE_SOURCES
   eval/homography_benchmark.cc
   synth/scene_generator.cc
   util/viz.cc
+  util/allocator.cc
 )
 add_library(dedode ${DEDODE_SOURCES})
 target_include_directories(dedode PUBLIC ${CMAKE_SOURCE_DIR}/src)
@@ -34,7 +38,7 @@ if(DEDODE_USE_PCH)
   target_precompile_headers(dedode PRIVATE <torch/nn/module.h> <ATen/ATen.h>)
 endif()
 
-add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc exe/cmd_eval.cc exe/cmd_synth.cc
+add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc exe/cmd_eval.cc exe/cmd_synth.cc exe/cmd_bench.cc
   exe/common.cc)
 set_target_properties(dedode_cli PROPERTIES OUTPUT_NAME dedode)
 target_link_libraries(dedode_cli PRIVATE dedode)
@@ -63,6 +67,7 @@ if(DEDODE_BUILD_TESTS)
     io/pickle_writer_test.cc
     io/depth_h5_test.cc
     synth/scene_generator_test.cc
+    models/fused_net_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
   target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)

@@ -15,5 +15,6 @@ void RegisterDetect(CLI::App& app, Action* run);
 void RegisterMatch(CLI::App& app, Action* run);
 void RegisterEval(CLI::App& app, Action* run);
 void RegisterSynth(CLI::App& app, Action* run);
+void RegisterBench(CLI::App& app, Action* run);
 
 }  // namespace dedode::exe

@@ -29,6 +29,11 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_flag("--remove-borders", f.extractor.keypoints.remove_borders, "Ignore the 4-pixel image border");
   app.add_option("--threads", f.threads, "CPU threads (0 = all cores)")->capture_default_str();
   app.add_option("--device", f.extractor.device, "Device: cpu or cuda[:N]")->capture_default_str();
+  app.add_option("--precision", f.extractor.precision,
+                 "Network precision: fp32, bf16 (CPU with oneDNN or CUDA), fp16 (CUDA)")
+      ->capture_default_str();
+  app.add_flag("--reference-engine", f.extractor.reference_engine,
+               "Run the plain module graph (unfused, fp32) instead of the fused inference engine");
 }
 
 void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& o) {

@@ -4,8 +4,10 @@
 #include <iostream>
 
 #include "dedode/exe/commands.h"
+#include "dedode/util/allocator.h"
 
 int main(int argc, char** argv) {
+  dedode::util::KeepFreedMemory();
   CLI::App app{"dedode: DeDoDe v2 keypoints, descriptions and matching (C++/libtorch)"};
   app.require_subcommand(1);
   app.option_defaults()->always_capture_default()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
@@ -16,6 +18,7 @@ int main(int argc, char** argv) {
   dedode::exe::RegisterMatch(app, &run);   // match: matches between two images
   dedode::exe::RegisterEval(app, &run);    // eval: megadepth1500 / homography benchmarks
   dedode::exe::RegisterSynth(app, &run);   // synth: synthetic scenes with exact depth
+  dedode::exe::RegisterBench(app, &run);   // bench: per-stage speed, GFLOP/s, peak RSS
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

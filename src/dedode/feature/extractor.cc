@@ -37,11 +37,19 @@ Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDo
     : detector_(std::move(detector)), descriptor_(std::move(descriptor)), options_(options),
       device_(ParseDevice(options.device)) {
   options_.keypoints.Check();
-  detector_->to(device_);
-  detector_->eval();
-  if (descriptor_) {
-    (*descriptor_)->to(device_);
-    (*descriptor_)->eval();
+  const models::Precision precision = models::ParsePrecision(options_.precision);
+  if (options_.reference_engine) {
+    if (precision != models::Precision::kFloat32)
+      throw std::invalid_argument("the reference engine runs fp32 only");
+    detector_->to(device_);
+    detector_->eval();
+    if (descriptor_) {
+      (*descriptor_)->to(device_);
+      (*descriptor_)->eval();
+    }
+  } else {
+    fused_detector_ = models::FusedNet::FromDetector(*detector_, precision, device_);
+    if (descriptor_) fused_descriptor_ = models::FusedNet::FromDescriptor(**descriptor_, precision, device_);
   }
 }
 
@@ -58,8 +66,10 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image) {
                                 std::to_string(x.size(3)) + "x" + std::to_string(x.size(2)) +
                                 " inference image");
   auto t0 = std::chrono::steady_clock::now();
-  at::Tensor logits = detector_->forward(x);
+  at::Tensor logits = options_.reference_engine ? detector_->forward(x) : fused_detector_.Forward(x, &f.detector_stages);
+  const auto ts = std::chrono::steady_clock::now();
   Keypoints k = SampleKeypoints(ScoreMap(logits), options_.keypoints);
+  f.sampling_ms = MsSince(ts);
   if (!at::isfinite(k.confidence).all().item<bool>())
     throw std::runtime_error("detector produced non-finite scores (corrupt weights or input?)");
   f.detect_ms = MsSince(t0);
@@ -68,8 +78,12 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image) {
   f.keypoints = ToPixelCoords(f.normalized, f.width, f.height);
   if (descriptor_) {
     t0 = std::chrono::steady_clock::now();
-    at::Tensor grid = (*descriptor_)->forward(x);
+    at::Tensor grid =
+        options_.reference_engine ? (*descriptor_)->forward(x) : fused_descriptor_.Forward(x, &f.descriptor_stages);
+    const auto tg = std::chrono::steady_clock::now();
     f.descriptions = SampleDescriptions(grid, k.normalized)[0].to(at::kCPU);
+    grid = at::Tensor();
+    f.describe_sample_ms = MsSince(tg);
     if (!at::isfinite(f.descriptions).all().item<bool>())
       throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
     f.describe_ms = MsSince(t0);

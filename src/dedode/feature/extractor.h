@@ -14,13 +14,16 @@
 #include "dedode/io/image.h"
 #include "dedode/models/descriptor.h"
 #include "dedode/models/detector.h"
+#include "dedode/models/fused_net.h"
 
 namespace dedode::feature {
 
 struct ExtractorOptions {
-  io::ImageSizeOptions size;   // inference size (default 784x784)
-  KeypointOptions keypoints;   // sampling options (default top-10k with coverage)
-  std::string device = "cpu";  // "cpu", "cuda", "cuda:1", ...
+  io::ImageSizeOptions size;     // inference size (default 784x784)
+  KeypointOptions keypoints;     // sampling options (default top-10k with coverage)
+  std::string device = "cpu";    // "cpu", "cuda", "cuda:1", ...
+  std::string precision = "fp32";  // fp32 | bf16 (CPU with oneDNN, CUDA) | fp16 (CUDA)
+  bool reference_engine = false; // run the plain module graph instead of the fused engine
 };
 
 struct ImageFeatures {
@@ -30,6 +33,9 @@ struct ImageFeatures {
   at::Tensor descriptions;     // (K, D) float32, undefined without a descriptor
   int width = 0, height = 0;   // original image size
   double detect_ms = 0, describe_ms = 0;  // wall time of each network (incl. sampling)
+  models::StageTimes detector_stages, descriptor_stages;  // encoder / decoder split (fused engine)
+  double sampling_ms = 0;      // score map + top-k
+  double describe_sample_ms = 0;  // grid_sample of the descriptions
 };
 
 class Extractor {
@@ -45,6 +51,7 @@ class Extractor {
  private:
   models::DeDoDeDetector detector_;
   std::optional<models::DeDoDeDescriptor> descriptor_;
+  models::FusedNet fused_detector_, fused_descriptor_;
   ExtractorOptions options_;
   c10::Device device_;
 };

@@ -19,7 +19,7 @@ at::Tensor ScoreMap(const at::Tensor& logits) {
   if (logits.dim() != 4 || logits.size(1) != 1)
     throw std::invalid_argument("ScoreMap: expected logits of shape (B, 1, H, W)");
   const int64_t B = logits.size(0), H = logits.size(2), W = logits.size(3);
-  return logits.reshape({B, H * W}).to(at::kFloat).softmax(-1).reshape({B, H, W});
+  return logits.contiguous().reshape({B, H * W}).to(at::kFloat).softmax(-1).reshape({B, H, W});
 }
 
 at::Tensor PixelCentreGrid(int64_t B, int64_t H, int64_t W, const at::TensorOptions& opt) {

@@ -6,7 +6,9 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <vector>
 
+#include "dedode/kernels/matmul.h"
 #include "dedode/models/state_dict.h"
 
 namespace dedode::feature {
@@ -54,42 +56,60 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
     b = b / b.norm(2, -1, true);
   }
   a = a * o.inv_temperature;
-  at::Tensor bt = b.t();
-  // ~4 strip-sized temporaries live at once.
-  const int64_t rows = std::clamp<int64_t>(o.memory_budget_mb * (1 << 20) / (16 * M), 1, N);
+  const int64_t budget = o.memory_budget_mb * (int64_t(1) << 20);
+  // ~4 strip-sized temporaries live at once; they get half the budget.
+  const int64_t rows = std::clamp<int64_t>(budget / 2 / (16 * M), 1, N);
+  // Keep the similarities between the passes when they fit in the other half.
+  const bool keep = N * M * 4 <= budget / 2;
+  std::vector<at::Tensor> kept;
 
-  // Pass 1: row log-sum-exp (complete per strip), column log-sum-exp (online).
+  // Pass 1: row log-sum-exps (complete per strip) and column log-sum-exps (online over
+  // strips). One exp per entry: both sums share the strip's maximum as shift, which is
+  // exact unless the strip spans more than ~80 nats (then rows and columns get their own
+  // shifts).
   at::Tensor row_lse = at::empty({N}, a.options());
-  at::Tensor col_max = at::full({M}, -INFINITY, a.options());
+  at::Tensor col_shift = at::full({M}, -INFINITY, a.options());
   at::Tensor col_sum = at::zeros({M}, a.options());
   for (int64_t r0 = 0; r0 < N; r0 += rows) {
     const int64_t n = std::min(rows, N - r0);
-    at::Tensor s = at::mm(a.narrow(0, r0, n), bt);
-    row_lse.narrow(0, r0, n).copy_(at::logsumexp(s, {1}));
-    at::Tensor bmax = std::get<0>(s.max(0));
-    at::Tensor nmax = at::maximum(col_max, bmax);
-    col_sum = col_sum * (col_max - nmax).exp() + (s - nmax).exp_().sum(0);
-    col_max = nmax;
+    at::Tensor s = kernels::MatMulNT(a.narrow(0, r0, n), b);
+    if (keep) kept.push_back(s);
+    const auto [smin, smax] = at::aminmax(s);
+    at::Tensor shift, e;
+    if ((smax - smin).item<double>() < 80.0) {
+      shift = smax.expand({M});
+      e = (s - smax).exp_();
+      row_lse.narrow(0, r0, n).copy_(e.sum(1).log_().add_(smax));
+    } else {
+      row_lse.narrow(0, r0, n).copy_(at::logsumexp(s, {1}));
+      shift = std::get<0>(s.max(0));
+      e = (s - shift).exp_();
+    }
+    const at::Tensor nshift = at::maximum(col_shift, shift);
+    col_sum = col_sum * (col_shift - nshift).exp() + e.sum(0) * (shift - nshift).exp();
+    col_shift = nshift;
   }
-  at::Tensor col_lse = col_max + col_sum.log();
+  const at::Tensor col_lse = col_shift + col_sum.log();
 
-  // Pass 2: P = softmax over rows * softmax over columns, with fused maxima.
-  at::Tensor row_best = at::empty({N}, a.options());
+  // Pass 2: P[i, j] = exp(2 S[i, j] - row_lse[i] - col_lse[j]) is monotonic in
+  // S - col_lse / 2 along a row and in S - row_lse / 2 along a column, so the maxima need
+  // no exp; P is evaluated only for the mutual candidates.
+  const at::Tensor half_col = col_lse * 0.5, half_row = row_lse * 0.5;
   at::Tensor row_arg = at::empty({N}, lopt);
-  at::Tensor col_best = at::full({M}, -1.0, a.options());
+  at::Tensor col_best = at::full({M}, -INFINITY, a.options());
   at::Tensor col_arg = at::zeros({M}, lopt);
-  for (int64_t r0 = 0; r0 < N; r0 += rows) {
+  for (int64_t r0 = 0, strip = 0; r0 < N; r0 += rows, ++strip) {
     const int64_t n = std::min(rows, N - r0);
-    at::Tensor s = at::mm(a.narrow(0, r0, n), bt);
-    at::Tensor p = (s - col_lse.unsqueeze(0)).exp_().mul_((s - row_lse.narrow(0, r0, n).unsqueeze(1)).exp_());
-    auto [rv, ri] = p.max(1);
-    row_best.narrow(0, r0, n).copy_(rv);
-    row_arg.narrow(0, r0, n).copy_(ri);
-    auto [cv, ci] = p.max(0);
-    at::Tensor better = cv > col_best;  // strict: earlier rows win ties, like argmax
+    at::Tensor s = keep ? std::move(kept[size_t(strip)]) : kernels::MatMulNT(a.narrow(0, r0, n), b);
+    row_arg.narrow(0, r0, n).copy_(std::get<1>((s - half_col.unsqueeze(0)).max(1)));
+    auto [cv, ci] = s.sub_(half_row.narrow(0, r0, n).unsqueeze(1)).max(0);
+    const at::Tensor better = cv > col_best;  // strict: earlier rows win ties, like argmax
     col_best = at::where(better, cv, col_best);
     col_arg = at::where(better, ci + r0, col_arg);
   }
+  // Probabilities of each row's best entry, recomputed exactly from the descriptions.
+  const at::Tensor best_s = (a * b.index_select(0, row_arg)).sum(1);
+  const at::Tensor row_best = (2 * best_s - row_lse - col_lse.index_select(0, row_arg)).exp();
   at::Tensor ia = at::arange(N, lopt);
   at::Tensor mutual = (col_arg.index_select(0, row_arg) == ia).logical_and_(row_best > o.threshold);
   at::Tensor i = ia.masked_select(mutual);

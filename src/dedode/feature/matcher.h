@@ -4,9 +4,10 @@
 // (i, j) matches when P[i, j] is the maximum of its row and of its column and exceeds
 // the threshold.
 //
-// Unlike the official code this never materialises the N x M matrices: it runs two
-// blocked passes over row strips (first the row / column log-sum-exps, then the fused
-// row / column maxima), so memory is O(block_rows * M) whatever N and M are.
+// Unlike the official code this never materialises the N x M probability matrices: it
+// runs two blocked passes over row strips (first the row / column log-sum-exps, then the
+// fused row / column maxima); the similarity matrix is kept between the passes only when
+// it fits in half the memory budget, so memory stays bounded whatever N and M are.
 #pragma once
 
 #include <ATen/core/Tensor.h>
@@ -19,7 +20,9 @@ struct MatcherOptions {
   bool normalize = true;          // L2-normalise descriptions first (benchmark setting)
   double inv_temperature = 20.0;  // multiplies the similarities (benchmark: 20)
   double threshold = 0.01;        // minimum P of a match, in [0, 1) (benchmark: 0.01)
-  int64_t memory_budget_mb = 256; // bound on temporaries per strip; sets the strip height
+  int64_t memory_budget_mb = 1024; // bound on the matcher's working memory: the N x M
+                                   // similarities are kept if they fit in half of it,
+                                   // else recomputed; strips use the other half
 
   void Check() const;  // throws std::invalid_argument on bad values
 };

@@ -21,7 +21,7 @@ TEST(Matcher, ExactIndexPairsOfOfficialMatcher) {
                            Setting{20, 0.1, "matcher_matches_invtemp20_thr0.1.npy"},
                            Setting{5, 0.001, "matcher_matches_invtemp5_thr0.001.npy"}}) {
     const at::Tensor ref = io::ReadNpy(test::Reference(s.file));
-    for (int64_t budget : {256, 1}) {  // one strip, and ~16 rows per strip
+    for (int64_t budget : {256, 64, 1}) {  // one strip; 2 strips, S kept; 16-row strips, S recomputed
       MatcherOptions o;
       o.inv_temperature = s.inv_temp;
       o.threshold = s.threshold;

@@ -1,0 +1,214 @@
+#include "dedode/models/fused_net.h"
+
+#include <ATen/ATen.h>
+#include <c10/core/InferenceMode.h>
+#include <torch/nn/modules/batchnorm.h>
+#include <torch/nn/modules/conv.h>
+#include <torch/nn/modules/pooling.h>
+
+#include <chrono>
+#include <stdexcept>
+
+#include "dedode/kernels/depthwise.h"
+
+namespace dedode::models {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+double Ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+
+at::ScalarType Dtype(Precision p) {
+  switch (p) {
+    case Precision::kFloat32: return at::kFloat;
+    case Precision::kBFloat16: return at::kBFloat16;
+    case Precision::kFloat16: return at::kHalf;
+  }
+  return at::kFloat;
+}
+
+}  // namespace
+
+Precision ParsePrecision(const std::string& n) {
+  if (n == "fp32" || n == "float32") return Precision::kFloat32;
+  if (n == "bf16" || n == "bfloat16") return Precision::kBFloat16;
+  if (n == "fp16" || n == "float16") return Precision::kFloat16;
+  throw std::invalid_argument("precision must be fp32, bf16 or fp16, got '" + n + "'");
+}
+
+const char* PrecisionName(Precision p) {
+  switch (p) {
+    case Precision::kFloat32: return "fp32";
+    case Precision::kBFloat16: return "bf16";
+    case Precision::kFloat16: return "fp16";
+  }
+  return "?";
+}
+
+FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode, Precision p, const c10::Device& dev) {
+  if (p == Precision::kFloat16 && !dev.is_cuda())
+    throw std::invalid_argument("fp16 inference is supported on CUDA only; use bf16 or fp32 on CPU");
+  if (p == Precision::kBFloat16 && dev.is_cpu() && !at::hasMKLDNN())
+    throw std::invalid_argument("bf16 on CPU needs a libtorch built with oneDNN (mkldnn)");
+  c10::InferenceMode guard;
+  FusedNet f;
+  f.mode_ = mode;
+  f.precision_ = p;
+  f.device_ = dev;
+  f.num_prototypes_ = decoder.num_prototypes();
+  const at::ScalarType dt = Dtype(p);
+  // conv -> BN folding: w' = w * s, b' = (b - mean) * s + beta, s = gamma / sqrt(var + eps);
+  // `scale` multiplies the conv's input (the residual's 1/1.4 folded into out_conv).
+  auto fold = [&](torch::nn::Conv2dImpl& conv, torch::nn::BatchNorm2dImpl* bn, double scale, bool depthwise) {
+    at::Tensor w = conv.weight.detach().to(at::kDouble);
+    at::Tensor b = conv.bias.defined() ? conv.bias.detach().to(at::kDouble) : at::zeros({w.size(0)}, at::kDouble);
+    if (bn) {
+      const at::Tensor s = bn->weight.detach().to(at::kDouble) /
+                           (bn->running_var.detach().to(at::kDouble) + bn->options.eps()).sqrt();
+      w = w * s.view({-1, 1, 1, 1});
+      b = (b - bn->running_mean.detach().to(at::kDouble)) * s + bn->bias.detach().to(at::kDouble);
+    }
+    w = w * scale;  // out_conv(x * scale) = (W * scale) x + b: the bias is not scaled
+    Conv c;
+    c.kernel = int(w.size(-1));
+    c.groups = int(conv.options.groups());
+    // Depthwise weights stay float32 for the CPU kernel (which accumulates in fp32).
+    const bool own_kernel = depthwise && dev.is_cpu();
+    const at::ScalarType wdt = own_kernel ? at::kFloat : dt;
+    c.weight = w.to(dev, wdt).contiguous(at::MemoryFormat::ChannelsLast);
+    c.bias = b.to(dev, own_kernel ? at::kFloat : dt);
+    return c;
+  };
+  // VGG: layers are conv, bn, relu (x16) with max-pools in between.
+  auto& layers = vgg.layers;
+  int convs = 0;
+  for (size_t i = 0; i < layers->size(); ++i) {
+    if (auto* conv = layers[i]->as<torch::nn::Conv2dImpl>()) {
+      auto* bn = layers[i + 1]->as<torch::nn::BatchNorm2dImpl>();
+      if (!bn) throw std::logic_error("VGG layout: conv without BN");
+      f.vgg_.push_back(fold(*conv, bn, 1.0, false));
+      ++convs;
+    } else if (layers[i]->as<torch::nn::MaxPool2dImpl>()) {
+      f.pool_after_.push_back(convs - 1);
+    }
+  }
+  // Decoder levels.
+  for (size_t li = 0; li < decoder.num_levels(); ++li) {
+    const DecoderLevel& dl = decoder.levels()[li];
+    auto& r = *decoder.layers[dl.scale]->as<ConvRefinerImpl>();
+    Level L;
+    L.scale = dl.scale;
+    L.residual = dl.refiner.residual;
+    auto block = [&](torch::nn::Module& seq, bool depthwise) {
+      auto children = seq.children();
+      auto* c1 = children.at(0)->as<torch::nn::Conv2dImpl>();
+      auto* bn = children.at(1)->as<torch::nn::BatchNorm2dImpl>();
+      auto* c2 = children.at(3)->as<torch::nn::Conv2dImpl>();
+      return std::make_pair(fold(*c1, bn, 1.0, depthwise), fold(*c2, nullptr, 1.0, false));
+    };
+    std::tie(L.block1_a, L.block1_b) = block(*r.block1, false);
+    for (const auto& hb : r.hidden_blocks->children()) L.hidden.push_back(block(*hb, true));
+    L.out = fold(*r.out_conv, nullptr, L.residual ? 1.0 / 1.4 : 1.0, false);
+    f.levels_.push_back(std::move(L));
+  }
+  return f;
+}
+
+FusedNet FusedNet::FromDetector(DeDoDeDetectorImpl& d, Precision p, const c10::Device& dev) {
+  return Build(*d.encoder, *d.decoder, UpsampleMode::kBicubic, p, dev);
+}
+
+FusedNet FusedNet::FromDescriptor(DeDoDeDescriptorImpl& d, Precision p, const c10::Device& dev) {
+  return Build(*d.encoder, *d.decoder, UpsampleMode::kBilinear, p, dev);
+}
+
+at::Tensor FusedNet::RunConv(const at::Tensor& x, const Conv& c, bool relu) const {
+  if (c.groups > 1 && x.device().is_cpu()) return kernels::DepthwiseConvNhwc(x, c.weight, c.bias, relu);
+  at::Tensor y = at::conv2d(x, c.weight, c.bias, 1, c.kernel / 2, 1, c.groups);
+  return relu ? y.relu_() : y;
+}
+
+std::vector<at::Tensor> FusedNet::Encode(const at::Tensor& input) const {
+  std::vector<at::Tensor> feats;
+  at::Tensor x = input;
+  size_t pool = 0;
+  for (size_t i = 0; i < vgg_.size(); ++i) {
+    x = RunConv(x, vgg_[i], true);
+    if (pool < pool_after_.size() && pool_after_[pool] == int(i)) {
+      feats.push_back(x);
+      ++pool;
+      if (feats.size() < pool_after_.size()) x = at::max_pool2d(x, {2, 2}, {2, 2});
+    }
+  }
+  return feats;
+}
+
+at::Tensor FusedNet::Forward(const at::Tensor& images, StageTimes* times) const {
+  if (!defined()) throw std::logic_error("FusedNet::Forward on an empty engine");
+  CheckImageBatch(images, "FusedNet");
+  c10::InferenceMode guard;
+  const at::ScalarType dt = Dtype(precision_);
+  auto t0 = Clock::now();
+  const at::Tensor x = images.to(device_, dt).contiguous(at::MemoryFormat::ChannelsLast);
+  const std::vector<at::Tensor> feats = Encode(x);
+  if (times) times->encoder_ms += Ms(t0);
+  t0 = Clock::now();
+  const size_t n = feats.size();
+  if (n != levels_.size()) throw std::logic_error("FusedNet: feature / level count mismatch");
+  at::Tensor out, context;
+  for (size_t i = 0; i < n; ++i) {
+    const Level& L = levels_[i];
+    const at::Tensor& f = feats[n - 1 - i];
+    at::Tensor in = context.defined() ? at::cat({f, context}, 1) : f;
+    if (!in.is_contiguous(at::MemoryFormat::ChannelsLast)) in = in.contiguous(at::MemoryFormat::ChannelsLast);
+    at::Tensor x0 = RunConv(RunConv(in, L.block1_a, true), L.block1_b, false);
+    in = at::Tensor();
+    at::Tensor h = x0;
+    for (const auto& [dw, pw] : L.hidden) h = RunConv(RunConv(h, dw, true), pw, false);
+    if (L.residual) h = L.hidden.empty() ? h * 2 : h.add_(x0);  // the 1/1.4 is in out_conv
+    x0 = at::Tensor();
+    const at::Tensor y = RunConv(h, L.out, false);
+    const at::Tensor delta = y.narrow(1, 0, num_prototypes_).to(at::kFloat);
+    out = out.defined() ? out.add_(delta) : delta.contiguous(at::MemoryFormat::ChannelsLast);
+    if (i + 1 < n) {
+      const std::vector<int64_t> size = {feats[n - 2 - i].size(2), feats[n - 2 - i].size(3)};
+      context = at::upsample_bilinear2d(y.narrow(1, num_prototypes_, y.size(1) - num_prototypes_).to(at::kFloat),
+                                        size, false)
+                    .to(dt)
+                    .contiguous(at::MemoryFormat::ChannelsLast);
+      out = (mode_ == UpsampleMode::kBicubic ? at::upsample_bicubic2d(out, size, false)
+                                             : at::upsample_bilinear2d(out, size, false))
+                .contiguous(at::MemoryFormat::ChannelsLast);
+    }
+  }
+  if (times) times->decoder_ms += Ms(t0);
+  return out;  // channels-last: a 256 x H x W description grid is not copied to NCHW
+}
+
+double FusedNet::ConvFlops(int64_t H, int64_t W) const {
+  // Spatial size of each VGG stage halves after a pool; decoder level i runs at the
+  // size of feature n-1-i.
+  double flops = 0;
+  int64_t h = H, w = W;
+  size_t pool = 0;
+  std::vector<std::pair<int64_t, int64_t>> sizes;
+  for (size_t i = 0; i < vgg_.size(); ++i) {
+    const auto& c = vgg_[i];
+    flops += 2.0 * h * w * c.weight.size(0) * c.weight.size(1) * c.kernel * c.kernel;
+    if (pool < pool_after_.size() && pool_after_[pool] == int(i)) {
+      sizes.emplace_back(h, w);
+      ++pool;
+      h /= 2;
+      w /= 2;
+    }
+  }
+  for (size_t i = 0; i < levels_.size(); ++i) {
+    const auto [lh, lw] = sizes[sizes.size() - 1 - i];
+    auto cf = [&](const Conv& c) { return 2.0 * lh * lw * c.weight.size(0) * c.weight.size(1) * c.kernel * c.kernel; };
+    const Level& L = levels_[i];
+    flops += cf(L.block1_a) + cf(L.block1_b) + cf(L.out);
+    for (const auto& [a, b] : L.hidden) flops += cf(a) + cf(b);
+  }
+  return flops;
+}
+
+}  // namespace dedode::models

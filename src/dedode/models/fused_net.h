@@ -1,0 +1,72 @@
+// Inference engine for the DeDoDe networks (detector and descriptor B), built from a
+// loaded module: BatchNorm folded into the preceding convolutions at build time, the
+// residual 1/1.4 folded into out_conv, channels-last (NHWC) activations through oneDNN
+// convolutions, an NHWC depthwise kernel with fused bias + ReLU on CPU, optional
+// bfloat16 (CPU/CUDA) or float16 (CUDA) weights and activations. Same maths as the
+// module forward (models/detector.h, descriptor.h); fp32 output agrees to ~1e-5.
+#pragma once
+
+#include <ATen/core/Tensor.h>
+
+#include <string>
+#include <vector>
+
+#include "dedode/models/conv_refiner.h"
+#include "dedode/models/descriptor.h"
+#include "dedode/models/detector.h"
+
+namespace dedode::models {
+
+enum class Precision {
+  kFloat32,   // reference precision
+  kBFloat16,  // bf16 weights and activations (CPU with AVX-512 BF16 / AMX, or CUDA)
+  kFloat16,   // fp16 weights and activations (CUDA only)
+};
+Precision ParsePrecision(const std::string& name);  // "fp32" | "bf16" | "fp16"
+const char* PrecisionName(Precision p);
+
+struct StageTimes {
+  double encoder_ms = 0;   // VGG19-BN
+  double decoder_ms = 0;   // ConvRefiner levels + upsampling
+};
+
+class FusedNet {
+ public:
+  FusedNet() = default;
+  static FusedNet FromDetector(DeDoDeDetectorImpl& detector, Precision precision, const c10::Device& device);
+  static FusedNet FromDescriptor(DeDoDeDescriptorImpl& descriptor, Precision precision, const c10::Device& device);
+
+  // images: (B, 3, H, W) normalised float. Returns (B, num_prototypes, H, W) float32 in
+  // channels-last memory format (logits for the detector, the description grid for the
+  // descriptor); feature::SampleDescriptions reads it without a layout copy.
+  at::Tensor Forward(const at::Tensor& images, StageTimes* times = nullptr) const;
+  bool defined() const { return !levels_.empty(); }
+  Precision precision() const { return precision_; }
+  // Multiply-accumulate count x 2 of all convolutions for an H x W input.
+  double ConvFlops(int64_t height, int64_t width) const;
+
+ private:
+  struct Conv {
+    at::Tensor weight, bias;  // folded, channels-last, compute dtype (depthwise: float32)
+    int kernel = 1, groups = 1;
+  };
+  struct Level {
+    std::string scale;
+    Conv block1_a, block1_b, out;
+    std::vector<std::pair<Conv, Conv>> hidden;  // (depthwise + BN + ReLU, 1x1)
+    bool residual = true;
+  };
+  std::vector<Conv> vgg_;        // 16 conv+BN(+ReLU)
+  std::vector<int> pool_after_;  // indices into vgg_ after which a 2x2 max-pool follows
+  std::vector<Level> levels_;
+  int num_prototypes_ = 1;
+  UpsampleMode mode_ = UpsampleMode::kBilinear;
+  Precision precision_ = Precision::kFloat32;
+  c10::Device device_{c10::kCPU};
+
+  at::Tensor RunConv(const at::Tensor& x, const Conv& c, bool relu) const;
+  std::vector<at::Tensor> Encode(const at::Tensor& x) const;
+  static FusedNet Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode, Precision p, const c10::Device& d);
+};
+
+}  // namespace dedode::models

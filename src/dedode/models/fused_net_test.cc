@@ -1,0 +1,102 @@
+#include "dedode/models/fused_net.h"
+
+#include <ATen/ATen.h>
+#include <c10/core/InferenceMode.h>
+#include <gtest/gtest.h>
+
+#include <iostream>
+
+#include "dedode/feature/describe.h"
+#include "dedode/feature/keypoints.h"
+#include "dedode/io/npy.h"
+#include "dedode/kernels/depthwise.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::models {
+namespace {
+
+at::Tensor InputBatch() {
+  return at::cat({io::ReadNpy(test::Reference("input_A.npy")), io::ReadNpy(test::Reference("input_B.npy"))});
+}
+
+TEST(FusedNet, DetectorFp32MatchesOfficial) {
+  DeDoDeDetector det = LoadDetector(test::Reference("detector_L_random.pth"));
+  const FusedNet net = FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU);
+  const at::Tensor logits = net.Forward(InputBatch());
+  const at::Tensor ref = io::ReadNpy(test::Reference("detector_L_logits.npy"));
+  const double err = test::MaxAbsDiff(logits, ref);
+  std::cout << "[parity] fused fp32 detector L logits: max abs error " << err << "\n";
+  EXPECT_LE(err, 1e-3);
+  feature::KeypointOptions o;
+  o.num_keypoints = 2048;
+  const feature::Keypoints k = feature::SampleKeypoints(feature::ScoreMap(logits), o);
+  const at::Tensor kref = io::ReadNpy(test::Reference("detector_L_keypoints_A.npy"))[0];
+  auto idx = [](const at::Tensor& n) {
+    const at::Tensor p = feature::ToPixelCoords(n, 320, 256).floor().to(at::kLong);
+    return p.select(1, 1) * 320 + p.select(1, 0);
+  };
+  EXPECT_GE(at::isin(idx(kref), idx(k.normalized[0])).to(at::kDouble).mean().item<double>(), 0.99);
+  EXPECT_GT(net.ConvFlops(784, 784), 5e11);
+}
+
+TEST(FusedNet, DescriptorFp32MatchesOfficial) {
+  DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
+  const FusedNet net = FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU);
+  const at::Tensor x = io::ReadNpy(test::Reference("input_A.npy"));
+  const at::Tensor grid = net.Forward(x);
+  const at::Tensor kp = io::ReadNpy(test::Reference("detector_L_keypoints_A.npy"));
+  const at::Tensor d = feature::SampleDescriptions(grid, kp);
+  const double err = test::MaxAbsDiff(d, io::ReadNpy(test::Reference("descriptor_B_descriptions_A.npy")));
+  std::cout << "[parity] fused fp32 descriptor B: max abs error " << err << "\n";
+  EXPECT_LE(err, 1e-3);
+}
+
+TEST(FusedNet, Bf16IsCloseToFp32) {
+  if (!at::hasMKLDNN()) GTEST_SKIP() << "no oneDNN in this libtorch";
+  DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
+  const at::Tensor x = io::ReadNpy(test::Reference("input_A.npy"));
+  const at::Tensor kp = io::ReadNpy(test::Reference("detector_L_keypoints_A.npy"));
+  const at::Tensor d32 = feature::SampleDescriptions(FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU).Forward(x), kp);
+  const at::Tensor d16 = feature::SampleDescriptions(FusedNet::FromDescriptor(*desc, Precision::kBFloat16, c10::kCPU).Forward(x), kp);
+  const double cos = at::cosine_similarity(d32[0], d16[0], 1).mean().item<double>();
+  std::cout << "[bf16] descriptor B mean cosine similarity to fp32: " << cos << "\n";
+  EXPECT_GT(cos, 0.99);
+  EXPECT_THROW(FusedNet::FromDescriptor(*desc, Precision::kFloat16, c10::kCPU), std::invalid_argument);
+}
+
+TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
+  c10::InferenceMode guard;
+  for (int C : {20, 64}) {
+    for (int k : {3, 5}) {
+      const at::Tensor x = at::randn({2, C, 13, 9}).contiguous(at::MemoryFormat::ChannelsLast);
+      const at::Tensor w = at::randn({C, 1, k, k}), b = at::randn({C});
+      const at::Tensor ref = at::conv2d(x.contiguous(), w, b, 1, k / 2, 1, C);
+      EXPECT_LT(test::MaxAbsDiff(kernels::DepthwiseConvNhwc(x, w, b, false), ref), 1e-4);
+      EXPECT_LT(test::MaxAbsDiff(kernels::DepthwiseConvNhwc(x, w, b, true), ref.relu()), 1e-4);
+      const at::Tensor xb = x.to(at::kBFloat16);
+      const at::Tensor rb = at::conv2d(xb.to(at::kFloat).contiguous(), w, b, 1, k / 2, 1, C);
+      EXPECT_LT(test::MaxAbsDiff(kernels::DepthwiseConvNhwc(xb, w, b, false).to(at::kFloat), rb),
+                0.02 * rb.abs().max().item<double>());
+    }
+  }
+  EXPECT_THROW(kernels::DepthwiseConvNhwc(at::zeros({1, 4, 5, 5}), at::zeros({4, 1, 5, 5}), at::zeros({4}), false),
+               std::invalid_argument);  // not channels-last
+}
+
+}  // namespace
+}  // namespace dedode::models
+
+namespace dedode::feature {
+namespace {
+
+TEST(Describe, ChannelsLastGatherEqualsGridSample) {
+  at::manual_seed(0);
+  const at::Tensor grid = at::randn({2, 19, 11, 13});
+  const at::Tensor kp = at::rand({2, 50, 2}) * 2.2 - 1.1;  // some outside [-1, 1]: zeros padding
+  const at::Tensor a = SampleDescriptions(grid, kp);
+  const at::Tensor b = SampleDescriptions(grid.contiguous(at::MemoryFormat::ChannelsLast), kp);
+  EXPECT_LT(test::MaxAbsDiff(a, b), 1e-5);
+}
+
+}  // namespace
+}  // namespace dedode::feature
