@@ -114,6 +114,42 @@ void Run(const at::Tensor& x, at::Tensor& out, const std::vector<float>& w, cons
   });
 }
 
+// bfloat16: each (row, slice) first widens the k input rows it needs into an fp32 scratch
+// laid out [row][x][16], runs the fp32 row kernel on it, and narrows the result; the
+// conversions then vectorise separately from the FMA loop.
+template <int K>
+void RunBf16(const at::Tensor& x, at::Tensor& out, const std::vector<float>& w, const std::vector<float>& b,
+             bool relu) {
+  constexpr int R = K / 2;
+  const int B = int(x.size(0)), C = int(x.size(1)), H = int(x.size(2)), W = int(x.size(3));
+  const int slices = (C + kLanes - 1) / kLanes;
+  const uint16_t* in = static_cast<const uint16_t*>(x.data_ptr());
+  uint16_t* o = static_cast<uint16_t*>(out.data_ptr());
+  at::parallel_for(0, int64_t(B) * H, 1, [&](int64_t begin, int64_t end) {
+    std::vector<float> scratch(static_cast<size_t>(K * W * kLanes)), row(static_cast<size_t>(W * kLanes));
+    for (int64_t item = begin; item < end; ++item) {
+      const int n = int(item / H), y = int(item % H);
+      const int y0 = std::max(0, y - R), y1 = std::min(H - 1, y + R);
+      const uint16_t* img = in + size_t(n) * H * W * C;
+      uint16_t* dst = o + (size_t(n) * H * W + size_t(y) * W) * C;
+      for (int s = 0; s < slices; ++s) {
+        const int c0 = s * kLanes, lanes = std::min(kLanes, C - c0);
+        for (int yy = y0; yy <= y1; ++yy) {
+          const uint16_t* src = img + size_t(yy) * W * C + c0;
+          float* sp = &scratch[size_t(yy - y0) * W * kLanes];
+          for (int xx = 0; xx < W; ++xx)
+            for (int l = 0; l < kLanes; ++l) sp[xx * kLanes + l] = l < lanes ? Load(src + size_t(xx) * C + l) : 0.f;
+        }
+        // Row y of the scratch "image" (rows y0..y1, 16 channels) into `row`.
+        RowSlice<float, K>(scratch.data(), row.data() - size_t(y - y0) * W * kLanes, &w[size_t(s) * K * K * kLanes],
+                           &b[size_t(s) * kLanes], y1 - y0 + 1, W, kLanes, y - y0, 0, kLanes, relu);
+        for (int xx = 0; xx < W; ++xx)
+          for (int l = 0; l < lanes; ++l) Store(dst + size_t(xx) * C + c0 + l, row[size_t(xx) * kLanes + l]);
+      }
+    }
+  });
+}
+
 }  // namespace
 
 at::Tensor DepthwiseConvNhwc(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias, bool relu) {
@@ -142,10 +178,10 @@ at::Tensor DepthwiseConvNhwc(const at::Tensor& x, const at::Tensor& weight, cons
   at::Tensor out = at::empty(x.sizes(), x.options().memory_format(at::MemoryFormat::ChannelsLast));
   const bool bf16 = x.scalar_type() == at::kBFloat16;
   switch (k) {
-    case 1: bf16 ? Run<uint16_t, 1>(x, out, w, b, relu) : Run<float, 1>(x, out, w, b, relu); break;
-    case 3: bf16 ? Run<uint16_t, 3>(x, out, w, b, relu) : Run<float, 3>(x, out, w, b, relu); break;
-    case 5: bf16 ? Run<uint16_t, 5>(x, out, w, b, relu) : Run<float, 5>(x, out, w, b, relu); break;
-    case 7: bf16 ? Run<uint16_t, 7>(x, out, w, b, relu) : Run<float, 7>(x, out, w, b, relu); break;
+    case 1: bf16 ? RunBf16<1>(x, out, w, b, relu) : Run<float, 1>(x, out, w, b, relu); break;
+    case 3: bf16 ? RunBf16<3>(x, out, w, b, relu) : Run<float, 3>(x, out, w, b, relu); break;
+    case 5: bf16 ? RunBf16<5>(x, out, w, b, relu) : Run<float, 5>(x, out, w, b, relu); break;
+    case 7: bf16 ? RunBf16<7>(x, out, w, b, relu) : Run<float, 7>(x, out, w, b, relu); break;
   }
   return out;
 }

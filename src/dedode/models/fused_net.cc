@@ -55,7 +55,11 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
   f.precision_ = p;
   f.device_ = dev;
   f.num_prototypes_ = decoder.num_prototypes();
-  const at::ScalarType dt = Dtype(p);
+  at::ScalarType dt = Dtype(p);
+  // On CPU the decoder (small-channel 1x1 and depthwise convolutions, memory bound) is
+  // faster in fp32 than in bf16 (measured, docs/BENCHMARKS.md): bf16 covers the encoder.
+  const at::ScalarType decoder_dt = (p == Precision::kBFloat16 && dev.is_cpu()) ? at::kFloat : dt;
+  f.decoder_dtype_ = decoder_dt;
   // conv -> BN folding: w' = w * s, b' = (b - mean) * s + beta, s = gamma / sqrt(var + eps);
   // `scale` multiplies the conv's input (the residual's 1/1.4 folded into out_conv).
   auto fold = [&](torch::nn::Conv2dImpl& conv, torch::nn::BatchNorm2dImpl* bn, double scale, bool depthwise) {
@@ -92,6 +96,7 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
     }
   }
   // Decoder levels.
+  dt = decoder_dt;
   for (size_t li = 0; li < decoder.num_levels(); ++li) {
     const DecoderLevel& dl = decoder.levels()[li];
     auto& r = *decoder.layers[dl.scale]->as<ConvRefinerImpl>();
@@ -107,7 +112,11 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
     };
     std::tie(L.block1_a, L.block1_b) = block(*r.block1, false);
     for (const auto& hb : r.hidden_blocks->children()) L.hidden.push_back(block(*hb, true));
-    L.out = fold(*r.out_conv, nullptr, L.residual ? 1.0 / 1.4 : 1.0, false);
+    const Conv out = fold(*r.out_conv, nullptr, L.residual ? 1.0 / 1.4 : 1.0, false);
+    const int64_t P = f.num_prototypes_, total = out.weight.size(0);
+    L.out_proto = {out.weight.narrow(0, 0, P).contiguous(at::MemoryFormat::ChannelsLast), out.bias.narrow(0, 0, P).contiguous(), 1, 1};
+    L.out_context = {out.weight.narrow(0, P, total - P).contiguous(at::MemoryFormat::ChannelsLast),
+                     out.bias.narrow(0, P, total - P).contiguous(), 1, 1};
     f.levels_.push_back(std::move(L));
   }
   return f;
@@ -153,11 +162,16 @@ at::Tensor FusedNet::Forward(const at::Tensor& images, StageTimes* times) const 
   if (times) times->encoder_ms += Ms(t0);
   t0 = Clock::now();
   const size_t n = feats.size();
+  std::vector<at::Tensor> converted;
+  if (decoder_dtype_ != dt) {
+    for (const auto& t : feats) converted.push_back(t.to(decoder_dtype_));
+  }
+  const std::vector<at::Tensor>& fs = converted.empty() ? feats : converted;
   if (n != levels_.size()) throw std::logic_error("FusedNet: feature / level count mismatch");
   at::Tensor out, context;
   for (size_t i = 0; i < n; ++i) {
     const Level& L = levels_[i];
-    const at::Tensor& f = feats[n - 1 - i];
+    const at::Tensor& f = fs[n - 1 - i];
     at::Tensor in = context.defined() ? at::cat({f, context}, 1) : f;
     if (!in.is_contiguous(at::MemoryFormat::ChannelsLast)) in = in.contiguous(at::MemoryFormat::ChannelsLast);
     at::Tensor x0 = RunConv(RunConv(in, L.block1_a, true), L.block1_b, false);
@@ -166,14 +180,22 @@ at::Tensor FusedNet::Forward(const at::Tensor& images, StageTimes* times) const 
     for (const auto& [dw, pw] : L.hidden) h = RunConv(RunConv(h, dw, true), pw, false);
     if (L.residual) h = L.hidden.empty() ? h * 2 : h.add_(x0);  // the 1/1.4 is in out_conv
     x0 = at::Tensor();
-    const at::Tensor y = RunConv(h, L.out, false);
-    const at::Tensor delta = y.narrow(1, 0, num_prototypes_).to(at::kFloat);
-    out = out.defined() ? out.add_(delta) : delta.contiguous(at::MemoryFormat::ChannelsLast);
+    if (!out.defined()) {
+      out = RunConv(h, L.out_proto, false).to(at::kFloat).contiguous(at::MemoryFormat::ChannelsLast);
+    } else if (out.device().is_cpu()) {
+      // out += W_p h + b_p in place (NHWC rows are pixels): no second full-size tensor.
+      const int64_t pixels = h.size(0) * h.size(2) * h.size(3);
+      at::Tensor o2 = out.permute({0, 2, 3, 1}).view({pixels, num_prototypes_});
+      const at::Tensor h2 = h.permute({0, 2, 3, 1}).reshape({pixels, h.size(1)}).to(at::kFloat);
+      const at::Tensor w2 = L.out_proto.weight.reshape({num_prototypes_, h.size(1)}).to(at::kFloat);
+      o2.addmm_(h2, w2.t()).add_(L.out_proto.bias.to(at::kFloat));
+    } else {
+      out.add_(RunConv(h, L.out_proto, false));
+    }
     if (i + 1 < n) {
       const std::vector<int64_t> size = {feats[n - 2 - i].size(2), feats[n - 2 - i].size(3)};
-      context = at::upsample_bilinear2d(y.narrow(1, num_prototypes_, y.size(1) - num_prototypes_).to(at::kFloat),
-                                        size, false)
-                    .to(dt)
+      context = at::upsample_bilinear2d(RunConv(h, L.out_context, false).to(at::kFloat), size, false)
+                    .to(decoder_dtype_)
                     .contiguous(at::MemoryFormat::ChannelsLast);
       out = (mode_ == UpsampleMode::kBicubic ? at::upsample_bicubic2d(out, size, false)
                                              : at::upsample_bilinear2d(out, size, false))
@@ -205,7 +227,7 @@ double FusedNet::ConvFlops(int64_t H, int64_t W) const {
     const auto [lh, lw] = sizes[sizes.size() - 1 - i];
     auto cf = [&](const Conv& c) { return 2.0 * lh * lw * c.weight.size(0) * c.weight.size(1) * c.kernel * c.kernel; };
     const Level& L = levels_[i];
-    flops += cf(L.block1_a) + cf(L.block1_b) + cf(L.out);
+    flops += cf(L.block1_a) + cf(L.block1_b) + cf(L.out_proto) + cf(L.out_context);
     for (const auto& [a, b] : L.hidden) flops += cf(a) + cf(b);
   }
   return flops;

@@ -19,7 +19,7 @@ namespace dedode::models {
 
 enum class Precision {
   kFloat32,   // reference precision
-  kBFloat16,  // bf16 weights and activations (CPU with AVX-512 BF16 / AMX, or CUDA)
+  kBFloat16,  // bf16 weights and activations (CUDA; on CPU the encoder only, see .cc)
   kFloat16,   // fp16 weights and activations (CUDA only)
 };
 Precision ParsePrecision(const std::string& name);  // "fp32" | "bf16" | "fp16"
@@ -52,7 +52,8 @@ class FusedNet {
   };
   struct Level {
     std::string scale;
-    Conv block1_a, block1_b, out;
+    Conv block1_a, block1_b;
+    Conv out_proto, out_context;  // out_conv split: the prototypes' rows and the context's
     std::vector<std::pair<Conv, Conv>> hidden;  // (depthwise + BN + ReLU, 1x1)
     bool residual = true;
   };
@@ -62,6 +63,7 @@ class FusedNet {
   int num_prototypes_ = 1;
   UpsampleMode mode_ = UpsampleMode::kBilinear;
   Precision precision_ = Precision::kFloat32;
+  at::ScalarType decoder_dtype_ = at::kFloat;  // fp32 on CPU even for bf16 (faster there)
   c10::Device device_{c10::kCPU};
 
   at::Tensor RunConv(const at::Tensor& x, const Conv& c, bool relu) const;
