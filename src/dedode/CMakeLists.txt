@@ -14,6 +14,7 @@ set(DEDODE_SOURCES
   models/detector.cc
   models/descriptor.cc
   models/fused_net.cc
+  models/dinov2.cc
   kernels/depthwise.cc
   kernels/matmul.cc
   feature/keypoints.cc
@@ -68,6 +69,7 @@ if(DEDODE_BUILD_TESTS)
     io/depth_h5_test.cc
     synth/scene_generator_test.cc
     models/fused_net_test.cc
+    models/dinov2_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
   target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)

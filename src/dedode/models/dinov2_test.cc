@@ -1,0 +1,54 @@
+#include "dedode/models/dinov2.h"
+
+#include <ATen/ATen.h>
+#include <c10/core/InferenceMode.h>
+#include <gtest/gtest.h>
+
+#include <iostream>
+
+#include "dedode/io/npy.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::models {
+namespace {
+
+TEST(DinoV2, TinyParityWithOfficial) {
+  c10::InferenceMode guard;
+  // The fixture's tiny ViT (embed 64, depth 2, 4 heads): heads are not in the weights.
+  DinoV2 vit = LoadDinoV2(test::Reference("dinov2_tiny_random.pth"), /*num_heads=*/4);
+  EXPECT_EQ(vit->config().embed_dim, 64);
+  EXPECT_EQ(vit->config().depth, 2);
+  EXPECT_EQ(vit->config().img_size, 518);
+  const at::Tensor x = io::ReadNpy(test::Reference("dinov2_tiny_input.npy"));
+  const DinoV2Impl::Features f = vit->forward_features(x);
+  const at::Tensor ref_p = io::ReadNpy(test::Reference("dinov2_tiny_patchtokens.npy"));
+  const at::Tensor ref_c = io::ReadNpy(test::Reference("dinov2_tiny_clstoken.npy"));
+  ASSERT_EQ(f.patch_tokens.sizes(), ref_p.sizes());
+  const double ep = test::MaxAbsDiff(f.patch_tokens, ref_p), ec = test::MaxAbsDiff(f.cls_token, ref_c);
+  std::cout << "[parity] DINOv2 tiny: patch tokens max abs error " << ep << ", cls token " << ec << "\n";
+  EXPECT_GT(ref_p.abs().max().item<double>(), 0.1);  // not a vacuous comparison
+  EXPECT_LE(ep, 1e-4);
+  EXPECT_LE(ec, 1e-4);
+  EXPECT_EQ(vit->FeatureMap(x).sizes(), (std::vector<int64_t>{1, 64, 16, 20}));
+  // Sides that are not multiples of 14 are refused, never cropped.
+  EXPECT_THROW(vit->forward_features(at::zeros({1, 3, 225, 280})), std::invalid_argument);
+}
+
+TEST(DinoV2, VitLShapesLoadAndCount304M) {
+  // A state_dict with ViT-L/14 shapes (random values), built here.
+  DinoV2 ref(DinoV2Config::VitL14());
+  io::StateDict sd;
+  sd.source = "vitl14-shapes";
+  for (const auto& p : ref->named_parameters(true)) sd.entries.emplace_back(p.key(), p.value());
+  const DinoV2Config c = DinoV2ConfigFromStateDict(sd);
+  EXPECT_EQ(c.embed_dim, 1024);
+  EXPECT_EQ(c.depth, 24);
+  EXPECT_EQ(c.num_heads, 16);
+  DinoV2 vit = LoadDinoV2(sd);
+  const int64_t n = vit->NumParameters();
+  std::cout << "[dinov2] ViT-L/14 parameters: " << n << "\n";
+  EXPECT_EQ(n / 1000000, 304);
+}
+
+}  // namespace
+}  // namespace dedode::models
