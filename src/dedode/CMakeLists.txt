@@ -70,6 +70,7 @@ if(DEDODE_BUILD_TESTS)
     synth/scene_generator_test.cc
     models/fused_net_test.cc
     models/dinov2_test.cc
+    models/descriptor_g_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
   target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)

@@ -45,8 +45,8 @@ int RunBench(BenchFlags& f) {
   const models::Precision prec = models::ParsePrecision(opts.precision);
   std::map<std::string, std::vector<double>> t;
   auto t0 = Clock::now();
-  auto det = models::LoadDetector(util::ResolveWeights(f.common.detector));
-  auto desc = models::LoadDescriptor(util::ResolveWeights(f.common.descriptor));
+  auto det = LoadDetectorFromFlags(f.common);
+  auto desc = LoadDescriptorFromFlags(f.common);
   const models::FusedNet fdet = models::FusedNet::FromDetector(*det, prec, dev);
   const models::FusedNet fdesc = models::FusedNet::FromDescriptor(*desc, prec, dev);
   t["load"].push_back(Ms(t0));

@@ -49,10 +49,10 @@ int RunDetect(DetectFlags& f) {
   const std::string ext = Extension(f.output);
   if (!f.output.empty() && ext != ".json" && ext != ".npy")
     throw std::invalid_argument("-o must end in .json or .npy, got '" + f.output + "'");
-  auto detector = models::LoadDetector(util::ResolveWeights(f.common.detector));
+  auto detector = LoadDetectorFromFlags(f.common);
   std::optional<models::DeDoDeDescriptor> descriptor;
   if (!f.common.descriptor.empty())
-    descriptor = models::LoadDescriptor(util::ResolveWeights(f.common.descriptor));
+    descriptor = LoadDescriptorFromFlags(f.common);
   feature::Extractor ex(detector, descriptor, opts);
   const feature::ImageFeatures feats = ex.ExtractFromPath(f.image);
   std::cout << f.image << ": " << feats.keypoints.size(0) << " keypoints (" << feats.width << "x"

@@ -24,9 +24,9 @@ geometry::RobustEstimator ParseEstimator(const std::string& s) {
 std::shared_ptr<feature::Extractor> MakeExtractor(CommonFlags& c, std::string* model_key) {
   const feature::ExtractorOptions opts = Finalize(c);
   if (c.descriptor.empty()) throw std::invalid_argument("--descriptor is required");
-  const std::string det = util::ResolveWeights(c.detector), desc = util::ResolveWeights(c.descriptor);
+  const std::string det = util::ResolveWeights(ModelFile(c.detector)), desc = util::ResolveWeights(ModelFile(c.descriptor));
   if (model_key) *model_key = eval::FileIdentity(det) + "|" + eval::FileIdentity(desc);
-  return std::make_shared<feature::Extractor>(models::LoadDetector(det), models::LoadDescriptor(desc), opts);
+  return std::make_shared<feature::Extractor>(LoadDetectorFromFlags(c), LoadDescriptorFromFlags(c), opts);
 }
 
 struct MegaDepthFlags {

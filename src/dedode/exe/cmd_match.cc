@@ -32,8 +32,8 @@ int RunMatch(MatchFlags& f) {
     throw std::invalid_argument("-o must end in .json, .npy or .txt, got '" + f.output + "'");
   if (f.common.descriptor.empty()) throw std::invalid_argument("match needs --descriptor");
   auto t0 = std::chrono::steady_clock::now();
-  auto detector = models::LoadDetector(util::ResolveWeights(f.common.detector));
-  auto descriptor = models::LoadDescriptor(util::ResolveWeights(f.common.descriptor));
+  auto detector = LoadDetectorFromFlags(f.common);
+  auto descriptor = LoadDescriptorFromFlags(f.common);
   const double load_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
   feature::Extractor ex(detector, descriptor, opts);
   const io::PreparedImage ia = io::PrepareImage(f.image_a, opts.size);

@@ -7,15 +7,19 @@
 #include <stdexcept>
 #include <thread>
 
+#include "dedode/models/presets.h"
+#include "dedode/util/weights.h"
+
 namespace dedode::exe {
 
 void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_option("--detector", f.detector,
-                 "Detector weights: a path, or a file name looked up in $DEDODE_WEIGHTS_DIR and ~/.cache/dedode")
+                 "Detector weights: a path, a file name looked up in $DEDODE_WEIGHTS_DIR and ~/.cache/dedode, "
+                 "or L (v2) / L-v1")
       ->capture_default_str();
   if (!descriptor_default) f.descriptor.clear();
   app.add_option("--descriptor", f.descriptor,
-                 descriptor_default ? "Descriptor weights (path or file name, as --detector)"
+                 descriptor_default ? "Descriptor weights (path, file name, or B / G)"
                                     : "Descriptor weights (optional: also describe the keypoints)")
       ->capture_default_str();
   app.add_option("-n,--num-keypoints", f.extractor.keypoints.num_keypoints, "Keypoints per image (top-k)")
@@ -32,6 +36,9 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_option("--precision", f.extractor.precision,
                  "Network precision: fp32, bf16 (CPU with oneDNN or CUDA), fp16 (CUDA)")
       ->capture_default_str();
+  app.add_option("--dinov2", f.dinov2, "DINOv2 weights for descriptor G (path or file name)")->capture_default_str();
+  app.add_option("--dinov2-dtype", f.dinov2_dtype, "Storage of the frozen DINOv2: fp32, bf16, fp16 (CUDA)")
+      ->capture_default_str();
   app.add_flag("--reference-engine", f.extractor.reference_engine,
                "Run the plain module graph (unfused, fp32) instead of the fused inference engine");
 }
@@ -40,6 +47,29 @@ void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& o) {
   app.add_option("--inv-temp", o.inv_temperature, "Dual-softmax inverse temperature")->capture_default_str();
   app.add_option("--threshold", o.threshold, "Minimum match probability, in [0, 1)")->capture_default_str();
   app.add_flag("!--no-normalize", o.normalize, "Do not L2-normalise descriptions before matching");
+}
+
+std::string ModelFile(const std::string& n) {
+  if (n == "L" || n == "L-v2") return "dedode_detector_L_v2.pth";
+  if (n == "L-v1") return "dedode_detector_L.pth";
+  if (n == "B") return "dedode_descriptor_B.pth";
+  if (n == "G") return "dedode_descriptor_G.pth";
+  return n;
+}
+
+models::DeDoDeDetector LoadDetectorFromFlags(const CommonFlags& f) {
+  return models::LoadDetector(util::ResolveWeights(ModelFile(f.detector)));
+}
+
+models::DeDoDeDescriptor LoadDescriptorFromFlags(const CommonFlags& f) {
+  const std::string path = util::ResolveWeights(ModelFile(f.descriptor));
+  const io::StateDict sd = io::LoadStateDict(path);
+  models::DescriptorLoadOptions o;
+  o.dinov2_dtype = f.dinov2_dtype;
+  bool combined = false;
+  for (const auto& [k, t] : sd.entries) combined |= k.rfind("dinov2.", 0) == 0;
+  if (models::GuessCheckpointKind(sd) == "descriptor_G" && !combined) o.dinov2_path = util::ResolveWeights(f.dinov2);
+  return models::LoadDescriptor(sd, o);
 }
 
 void ParseSize(const std::string& text, int* w, int* h) {

@@ -17,11 +17,19 @@ struct CommonFlags {
   std::string descriptor = "dedode_descriptor_B.pth";  // --descriptor
   std::string size = "784x784";                        // --size WxH
   int threads = 0;                                     // --threads (0 = all cores)
+  std::string dinov2 = "dinov2_vitl14_pretrain.pth";   // --dinov2 (descriptor G only)
+  std::string dinov2_dtype = "fp32";                   // --dinov2-dtype
   feature::ExtractorOptions extractor;                 // keypoints, device, aspect
 };
 
 void AddCommonFlags(CLI::App& app, CommonFlags& flags, bool descriptor_default);
 void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& options);
+
+// Model files from the flags: aliases L / L-v1 / B / G map to the official file names,
+// then util::ResolveWeights finds them. Descriptor G also loads --dinov2.
+models::DeDoDeDetector LoadDetectorFromFlags(const CommonFlags& flags);
+models::DeDoDeDescriptor LoadDescriptorFromFlags(const CommonFlags& flags);
+std::string ModelFile(const std::string& name_or_alias);
 
 // Applies --threads and --size, validates, returns the extractor options.
 feature::ExtractorOptions Finalize(CommonFlags& flags);

@@ -127,11 +127,18 @@ FusedNet FusedNet::FromDetector(DeDoDeDetectorImpl& d, Precision p, const c10::D
 }
 
 FusedNet FusedNet::FromDescriptor(DeDoDeDescriptorImpl& d, Precision p, const c10::Device& dev) {
-  return Build(*d.encoder, *d.decoder, UpsampleMode::kBilinear, p, dev);
+  FusedNet f = Build(*d.vgg, *d.decoder, UpsampleMode::kBilinear, p, dev);
+  if (d.is_g()) {
+    if (!d.dinov2()) throw std::logic_error("descriptor G without DINOv2");
+    f.dino_ = d.dinov2();
+    f.dino_->to(dev);
+  }
+  return f;
 }
 
 at::Tensor FusedNet::RunConv(const at::Tensor& x, const Conv& c, bool relu) const {
-  if (c.groups > 1 && x.device().is_cpu()) return kernels::DepthwiseConvNhwc(x, c.weight, c.bias, relu);
+  if (c.groups > 1 && x.device().is_cpu())  // oneDNN may hand back NCHW for small maps: normalise
+    return kernels::DepthwiseConvNhwc(x.contiguous(at::MemoryFormat::ChannelsLast), c.weight, c.bias, relu);
   at::Tensor y = at::conv2d(x, c.weight, c.bias, 1, c.kernel / 2, 1, c.groups);
   return relu ? y.relu_() : y;
 }
@@ -158,13 +165,20 @@ at::Tensor FusedNet::Forward(const at::Tensor& images, StageTimes* times) const 
   const at::ScalarType dt = Dtype(precision_);
   auto t0 = Clock::now();
   const at::Tensor x = images.to(device_, dt).contiguous(at::MemoryFormat::ChannelsLast);
-  const std::vector<at::Tensor> feats = Encode(x);
+  std::vector<at::Tensor> feats = Encode(x);
+  if (dino_) {
+    // Frozen DINOv2 patch tokens (stride 14) as the coarsest feature map, in the ViT's
+    // own storage dtype, handed to the decoder in its dtype.
+    DinoV2 dino = dino_;  // module calls are non-const; the ViT is frozen
+    const at::Tensor m = dino->FeatureMap(images.to(device_, dino->cls_token.scalar_type()));
+    feats.push_back(m.to(decoder_dtype_).contiguous(at::MemoryFormat::ChannelsLast));
+  }
   if (times) times->encoder_ms += Ms(t0);
   t0 = Clock::now();
   const size_t n = feats.size();
   std::vector<at::Tensor> converted;
   if (decoder_dtype_ != dt) {
-    for (const auto& t : feats) converted.push_back(t.to(decoder_dtype_));
+    for (const auto& t : feats) converted.push_back(t.to(decoder_dtype_).contiguous(at::MemoryFormat::ChannelsLast));
   }
   const std::vector<at::Tensor>& fs = converted.empty() ? feats : converted;
   if (n != levels_.size()) throw std::logic_error("FusedNet: feature / level count mismatch");
@@ -223,6 +237,7 @@ double FusedNet::ConvFlops(int64_t H, int64_t W) const {
       w /= 2;
     }
   }
+  if (dino_) sizes.emplace_back(H / 14, W / 14);  // the DINOv2 level (ViT FLOPs not counted)
   for (size_t i = 0; i < levels_.size(); ++i) {
     const auto [lh, lw] = sizes[sizes.size() - 1 - i];
     auto cf = [&](const Conv& c) { return 2.0 * lh * lw * c.weight.size(0) * c.weight.size(1) * c.kernel * c.kernel; };

@@ -1,4 +1,4 @@
-// Inference engine for the DeDoDe networks (detector and descriptor B), built from a
+// Inference engine for the DeDoDe networks (detector, descriptors B and G), built from a
 // loaded module: BatchNorm folded into the preceding convolutions at build time, the
 // residual 1/1.4 folded into out_conv, channels-last (NHWC) activations through oneDNN
 // convolutions, an NHWC depthwise kernel with fused bias + ReLU on CPU, optional
@@ -64,6 +64,7 @@ class FusedNet {
   UpsampleMode mode_ = UpsampleMode::kBilinear;
   Precision precision_ = Precision::kFloat32;
   at::ScalarType decoder_dtype_ = at::kFloat;  // fp32 on CPU even for bf16 (faster there)
+  DinoV2 dino_{nullptr};                       // descriptor G: the frozen ViT
   c10::Device device_{c10::kCPU};
 
   at::Tensor RunConv(const at::Tensor& x, const Conv& c, bool relu) const;

@@ -1,0 +1,96 @@
+#include <ATen/ATen.h>
+#include <c10/core/InferenceMode.h>
+#include <gtest/gtest.h>
+
+#include "dedode/feature/extractor.h"
+#include "dedode/models/descriptor.h"
+#include "dedode/models/fused_net.h"
+#include "dedode/models/state_dict.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::models {
+namespace {
+
+// Descriptor G's architecture with the tiny test ViT (64 channels) in place of ViT-L.
+DecoderConfig TinyG() {
+  DecoderConfig c = DescriptorGConfig();
+  c.name = "descriptor_G_tiny_test";
+  c.levels[0].refiner.in_dim = 64;
+  return c;
+}
+
+TEST(DescriptorG, TinyViTEndToEndShapesAndFusedAgreement) {
+  c10::InferenceMode guard;
+  DeDoDeDescriptor g(TinyG());
+  g->SetDinoV2(LoadDinoV2(test::Reference("dinov2_tiny_random.pth"), 4));
+  g->eval();
+  at::manual_seed(1);
+  const at::Tensor x = at::randn({1, 3, 224, 280});
+  const std::vector<at::Tensor> feats = g->Encode(x);
+  ASSERT_EQ(feats.size(), 5u);
+  const std::vector<std::vector<int64_t>> shapes = {
+      {1, 64, 224, 280}, {1, 128, 112, 140}, {1, 256, 56, 70}, {1, 512, 28, 35}, {1, 64, 16, 20}};
+  for (size_t i = 0; i < 5; ++i) EXPECT_EQ(feats[i].sizes(), shapes[i]) << "level " << i;
+  const at::Tensor grid = g->forward(x);
+  EXPECT_EQ(grid.sizes(), (std::vector<int64_t>{1, 256, 224, 280}));
+  const at::Tensor fused = FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU).Forward(x);
+  EXPECT_LT(test::MaxAbsDiff(fused, grid), 1e-3 * (1 + grid.abs().max().item<double>()));
+  // Not a multiple of 14: a clear error, not a crop.
+  try {
+    g->forward(at::randn({1, 3, 224, 288}));
+    FAIL();
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("multiples of 14"), std::string::npos) << e.what();
+  }
+}
+
+TEST(DescriptorG, LoadsOfficialKeyLayoutSeparateOrCombined) {
+  DeDoDeDescriptor g(TinyG());
+  io::StateDict sd = ModuleStateDict(*g);
+  sd.source = "tiny_G.pth";
+  for (const auto& [k, t] : sd.entries) {
+    if (k.rfind("encoder.", 0) == 0) EXPECT_EQ(k.rfind("encoder.vgg.layers.", 0), 0u) << k;
+  }
+  EXPECT_EQ(GuessCheckpointKind(sd), "descriptor_G");
+  try {
+    LoadDescriptor(sd);
+    FAIL();
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("DINOv2"), std::string::npos) << e.what();
+  }
+  DescriptorLoadOptions o;
+  o.dinov2_path = test::Reference("dinov2_tiny_random.pth");
+  o.dinov2_heads = 4;
+  DeDoDeDescriptor a = LoadDescriptor(sd, o);
+  EXPECT_TRUE(a->is_g());
+  // Combined file: DINOv2 keys under "dinov2.".
+  io::StateDict combined = sd;
+  for (const auto& [k, t] : io::LoadStateDict(o.dinov2_path).entries) combined.entries.emplace_back("dinov2." + k, t);
+  o.dinov2_path.clear();
+  DeDoDeDescriptor b = LoadDescriptor(combined, o);
+  EXPECT_TRUE(b->dinov2());
+  // bf16 storage of the frozen ViT.
+  o.dinov2_dtype = "bf16";
+  DeDoDeDescriptor c = LoadDescriptor(combined, o);
+  EXPECT_EQ(c->dinov2()->cls_token.scalar_type(), at::kBFloat16);
+  c10::InferenceMode guard;
+  const at::Tensor x = at::randn({1, 3, 112, 112});
+  const at::Tensor d32 = b->forward(x), d16 = c->forward(x);
+  EXPECT_GT(at::cosine_similarity(d32.flatten(2), d16.flatten(2), 1).mean().item<double>(), 0.99);
+}
+
+TEST(DescriptorG, ExtractorEndToEnd) {
+  DeDoDeDescriptor g(TinyG());
+  g->SetDinoV2(LoadDinoV2(test::Reference("dinov2_tiny_random.pth"), 4));
+  feature::ExtractorOptions o;
+  o.size.width = 280;
+  o.size.height = 224;
+  o.keypoints.num_keypoints = 500;
+  feature::Extractor ex(LoadDetector(test::Reference("detector_L_random.pth")), g, o);
+  const feature::ImageFeatures f = ex.ExtractFromPath(test::Reference("im_A.jpg"));
+  EXPECT_EQ(f.descriptions.sizes(), (std::vector<int64_t>{500, 256}));
+  EXPECT_TRUE(at::isfinite(f.descriptions).all().item<bool>());
+}
+
+}  // namespace
+}  // namespace dedode::models
