@@ -232,4 +232,90 @@ StateDict LoadStateDict(const std::string& path, const CheckpointOptions& option
   return out;
 }
 
+namespace {
+
+const char* StorageName(at::ScalarType t) {
+  switch (t) {
+    case at::kFloat: return "FloatStorage";
+    case at::kHalf: return "HalfStorage";
+    case at::kBFloat16: return "BFloat16Storage";
+    case at::kDouble: return "DoubleStorage";
+    case at::kLong: return "LongStorage";
+    case at::kInt: return "IntStorage";
+    case at::kShort: return "ShortStorage";
+    case at::kChar: return "CharStorage";
+    case at::kByte: return "ByteStorage";
+    case at::kBool: return "BoolStorage";
+    default: throw std::runtime_error(std::string("SaveStateDict: unsupported dtype ") + at::toString(t));
+  }
+}
+
+struct PickleOut {
+  std::string s;
+  void U32(uint32_t v) {
+    for (int k = 0; k < 4; ++k) s.push_back(char((v >> (8 * k)) & 0xFF));
+  }
+  void Str(const std::string& v) {
+    s.push_back('X');
+    U32(uint32_t(v.size()));
+    s += v;
+  }
+  void Int(int64_t v) {
+    if (v >= 0 && v < 256) {
+      s.push_back('K');
+      s.push_back(char(v));
+    } else if (v >= INT32_MIN && v <= INT32_MAX) {
+      s.push_back('J');
+      U32(uint32_t(int32_t(v)));
+    } else {
+      s.push_back('\x8a');
+      s.push_back(8);
+      for (int k = 0; k < 8; ++k) s.push_back(char((uint64_t(v) >> (8 * k)) & 0xFF));
+    }
+  }
+  void Tuple(const std::vector<int64_t>& v) {
+    s.push_back('(');
+    for (int64_t x : v) Int(x);
+    s.push_back('t');
+  }
+};
+
+}  // namespace
+
+void SaveStateDict(const StateDict& sd, const std::string& path, const std::string& archive_name) {
+  PickleOut p;
+  p.s = "\x80\x02";
+  p.s += "ccollections\nOrderedDict\n)R(";
+  std::vector<at::Tensor> storages;
+  for (size_t i = 0; i < sd.entries.size(); ++i) {
+    const auto& [key, tensor] = sd.entries[i];
+    const at::Tensor t = tensor.detach().to(at::kCPU).contiguous();
+    storages.push_back(t);
+    p.Str(key);
+    p.s += "ctorch._utils\n_rebuild_tensor_v2\n(";
+    // persistent id ('storage', torch.<X>Storage, key, 'cpu', numel)
+    p.s.push_back('(');
+    p.Str("storage");
+    p.s += std::string("ctorch\n") + StorageName(t.scalar_type()) + "\n";
+    p.Str(std::to_string(i));
+    p.Str("cpu");
+    p.Int(t.numel());
+    p.s += "tQ";
+    p.Int(0);
+    p.Tuple(t.sizes().vec());
+    p.Tuple(t.strides().vec());
+    p.s += "\x89";                                   // requires_grad False
+    p.s += "ccollections\nOrderedDict\n)R";         // backward_hooks
+    p.s += "tR";
+  }
+  p.s += "u.";
+  ZipWriter w(path);
+  w.Add(archive_name + "/data.pkl", p.s);
+  w.Add(archive_name + "/byteorder", std::string("little"));
+  for (size_t i = 0; i < storages.size(); ++i)
+    w.Add(archive_name + "/data/" + std::to_string(i), storages[i].data_ptr(), storages[i].nbytes());
+  w.Add(archive_name + "/version", std::string("3\n"));
+  w.Finish();
+}
+
 }  // namespace dedode::io

@@ -43,4 +43,9 @@ const at::Tensor* TensorOf(const PickleValue& v);
 // Loads a checkpoint's state_dict (tensors on CPU, in their stored dtype).
 StateDict LoadStateDict(const std::string& path, const CheckpointOptions& options = {});
 
+// Writes `sd` as a torch.save zip file (protocol-2 data.pkl: an OrderedDict of tensors
+// rebuilt by torch._utils._rebuild_tensor_v2 from typed storages) that Python's
+// torch.load and our LoadStateDict read. Each tensor is stored contiguous on CPU.
+void SaveStateDict(const StateDict& sd, const std::string& path, const std::string& archive_name = "archive");
+
 }  // namespace dedode::io

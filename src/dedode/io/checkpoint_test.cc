@@ -132,3 +132,46 @@ TEST(Checkpoint, RejectsLyingStorages) {
 
 }  // namespace
 }  // namespace dedode::io
+
+namespace dedode::io {
+namespace {
+
+TEST(Checkpoint, SaveStateDictRoundTripAndPythonTorchLoad) {
+  const std::string dir = test::TempDir();
+  StateDict sd;
+  sd.source = "mem";
+  sd.entries.emplace_back("a.weight", at::arange(12, at::kFloat).reshape({3, 4}));
+  sd.entries.emplace_back("a.bias", at::tensor({1.5, -2.0}, at::kDouble));
+  sd.entries.emplace_back("bn.num_batches_tracked", at::tensor(int64_t(7)));
+  sd.entries.emplace_back("h", at::ones({2, 2}, at::kHalf).t());  // non-contiguous input
+  SaveStateDict(sd, dir + "/x.pth");
+  const StateDict back = LoadStateDict(dir + "/x.pth");
+  ASSERT_EQ(back.size(), 4u);
+  EXPECT_TRUE(at::equal(*back.Find("a.weight"), sd.entries[0].second));
+  EXPECT_EQ(back.Find("bn.num_batches_tracked")->item<int64_t>(), 7);
+  EXPECT_EQ(back.Find("h")->scalar_type(), at::kHalf);
+  // Python's torch.load (Debian python3-torch) reads it as an OrderedDict of tensors.
+  const std::string py = "import torch, collections\n"
+                         "d = torch.load('" + dir + "/x.pth', map_location='cpu')\n"
+                         "assert isinstance(d, collections.OrderedDict), type(d)\n"
+                         "assert list(d) == ['a.weight', 'a.bias', 'bn.num_batches_tracked', 'h']\n"
+                         "assert d['a.weight'].shape == (3, 4) and d['a.weight'][2, 3].item() == 11\n"
+                         "assert d['a.bias'].dtype == torch.float64 and d['bn.num_batches_tracked'].item() == 7\n"
+                         "print('torch-ok')\n";
+  test::WriteBytes(dir + "/check.py", py);
+  std::string out;
+  ASSERT_EQ(test::RunCommand("cd " + dir + " && /usr/bin/python3 check.py", &out), 0) << out;
+  EXPECT_NE(out.find("torch-ok"), std::string::npos) << out;
+  // The official-format fixture survives a load -> save -> load cycle bit for bit.
+  const StateDict det = LoadStateDict(test::Reference("detector_L_random.pth"));
+  SaveStateDict(det, dir + "/det.pth", "det");
+  const StateDict det2 = LoadStateDict(dir + "/det.pth");
+  ASSERT_EQ(det2.size(), det.size());
+  for (size_t i = 0; i < det.size(); i += 17) {
+    EXPECT_EQ(det2.entries[i].first, det.entries[i].first);
+    EXPECT_TRUE(at::equal(det2.entries[i].second, det.entries[i].second));
+  }
+}
+
+}  // namespace
+}  // namespace dedode::io

@@ -5,6 +5,7 @@
 #include <cmath>
 #include <stdexcept>
 
+#include "dedode/kernels/matmul.h"
 #include "dedode/models/state_dict.h"
 
 namespace dedode::models {
@@ -35,15 +36,42 @@ DinoBlockImpl::DinoBlockImpl(int dim, int heads, int hidden) : heads_(heads) {
   gamma2 = ls2->register_parameter("gamma", at::ones({dim}));
 }
 
+namespace {
+
+// y = x W^T + b through kernels::MatMulNT (oneDNN GEMM on CPU for float32: ~5x faster
+// than Debian's OpenBLAS here; bf16/fp16 and CUDA go to at::linear).
+at::Tensor Linear(const at::Tensor& x, const nn::Linear& l) {
+  if (!x.device().is_cpu() || x.scalar_type() != at::kFloat) return at::linear(x, l->weight, l->bias);
+  const auto sizes = x.sizes().vec();
+  at::Tensor y = kernels::MatMulNT(x.reshape({-1, sizes.back()}), l->weight).add_(l->bias);
+  std::vector<int64_t> out(sizes.begin(), sizes.end() - 1);
+  out.push_back(l->weight.size(0));
+  return y.view(out);
+}
+
+// a @ b for (..., n, k) x (..., k, m), batched over leading dims.
+at::Tensor BatchedMatMul(const at::Tensor& a, const at::Tensor& b) {
+  if (!a.device().is_cpu() || a.scalar_type() != at::kFloat) return at::matmul(a, b);
+  const int64_t n = a.size(-2), k = a.size(-1), m = b.size(-1);
+  const at::Tensor a3 = a.reshape({-1, n, k}), b3 = b.reshape({-1, k, m});
+  at::Tensor out = at::empty({a3.size(0), n, m}, a.options());
+  for (int64_t i = 0; i < a3.size(0); ++i) out[i].copy_(kernels::MatMulNT(a3[i], b3[i].t()));
+  std::vector<int64_t> shape = a.sizes().vec();
+  shape.back() = m;
+  return out.view(shape);
+}
+
+}  // namespace
+
 at::Tensor DinoBlockImpl::forward(const at::Tensor& x) {
   const int64_t B = x.size(0), N = x.size(1), C = x.size(2);
   // Attention (official Attention.forward).
-  const at::Tensor qkv_out = qkv->forward(norm1->forward(x)).reshape({B, N, 3, heads_, C / heads_}).permute({2, 0, 3, 1, 4});
+  const at::Tensor qkv_out = Linear(norm1->forward(x), qkv).reshape({B, N, 3, heads_, C / heads_}).permute({2, 0, 3, 1, 4});
   const at::Tensor q = qkv_out[0] * std::pow(double(C / heads_), -0.5), k = qkv_out[1], v = qkv_out[2];
-  const at::Tensor attn = at::matmul(q, k.transpose(-2, -1)).softmax(-1);
-  const at::Tensor a = proj->forward(at::matmul(attn, v).transpose(1, 2).reshape({B, N, C}));
+  const at::Tensor attn = BatchedMatMul(q, k.transpose(-2, -1)).softmax(-1);
+  const at::Tensor a = Linear(BatchedMatMul(attn, v).transpose(1, 2).reshape({B, N, C}), proj);
   at::Tensor y = x + a * gamma1;
-  const at::Tensor m = fc2->forward(at::gelu(fc1->forward(norm2->forward(y))));
+  const at::Tensor m = Linear(at::gelu(Linear(norm2->forward(y), fc1)), fc2);
   return y + m * gamma2;
 }
 
