@@ -6,7 +6,10 @@
 
 #include <filesystem>
 
+#include "dedode/io/checkpoint.h"
 #include "dedode/io/npy.h"
+#include "dedode/models/descriptor.h"
+#include "dedode/models/state_dict.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode {
@@ -172,6 +175,28 @@ TEST(Cli, HomographyBenchmarkSiftOnGraf) {
   EXPECT_NE(out.find("MMA@3px"), std::string::npos) << out;
   EXPECT_EQ(test::RunCommand(Cli() + " eval homography --methods sift", &out), 1);
   EXPECT_NE(out.find("no pairs"), std::string::npos) << out;
+}
+
+TEST(Cli, MatchWithDescriptorGFile) {
+  // A G-architecture checkpoint with the tiny test ViT, combined into one file.
+  const std::string dir = test::TempDir();
+  models::DecoderConfig cfg = models::DescriptorGConfig();
+  cfg.levels[0].refiner.in_dim = 64;
+  models::DeDoDeDescriptor g(cfg);
+  io::StateDict sd = models::ModuleStateDict(*g);
+  for (const auto& [k, t] : io::LoadStateDict(test::Reference("dinov2_tiny_random.pth")).entries)
+    sd.entries.emplace_back("dinov2." + k, t);
+  io::SaveStateDict(sd, dir + "/tinyG.pth");
+  std::string out;
+  const std::string cmd = Cli() + " match " + test::Reference("im_A.jpg") + " " + test::Reference("im_B.jpg") +
+                          " --detector " + test::Reference("detector_L_random.pth") + " --descriptor " + dir +
+                          "/tinyG.pth --dinov2-heads 4 -n 300 --threshold 0 --viz " + dir + "/g.png";
+  EXPECT_EQ(test::RunCommand(cmd + " --size 280x224", &out), 0) << out;
+  EXPECT_NE(out.find("matches: "), std::string::npos) << out;
+  EXPECT_TRUE(std::filesystem::exists(dir + "/g.png"));
+  EXPECT_EQ(test::RunCommand(cmd + " --size 288x224", &out), 1);
+  EXPECT_NE(out.find("multiples of 14"), std::string::npos) << out;
+  EXPECT_NE(test::RunCommand(cmd + " --bogus-flag", &out), 0);
 }
 
 }  // namespace

@@ -39,6 +39,9 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_option("--dinov2", f.dinov2, "DINOv2 weights for descriptor G (path or file name)")->capture_default_str();
   app.add_option("--dinov2-dtype", f.dinov2_dtype, "Storage of the frozen DINOv2: fp32, bf16, fp16 (CUDA)")
       ->capture_default_str();
+  app.add_option("--dinov2-heads", f.dinov2_heads,
+                 "DINOv2 attention heads (0 = from embed_dim for the official S/B/L/g variants)")
+      ->capture_default_str();
   app.add_flag("--reference-engine", f.extractor.reference_engine,
                "Run the plain module graph (unfused, fp32) instead of the fused inference engine");
 }
@@ -66,6 +69,7 @@ models::DeDoDeDescriptor LoadDescriptorFromFlags(const CommonFlags& f) {
   const io::StateDict sd = io::LoadStateDict(path);
   models::DescriptorLoadOptions o;
   o.dinov2_dtype = f.dinov2_dtype;
+  o.dinov2_heads = f.dinov2_heads;
   bool combined = false;
   for (const auto& [k, t] : sd.entries) combined |= k.rfind("dinov2.", 0) == 0;
   if (models::GuessCheckpointKind(sd) == "descriptor_G" && !combined) o.dinov2_path = util::ResolveWeights(f.dinov2);

@@ -19,6 +19,7 @@ struct CommonFlags {
   int threads = 0;                                     // --threads (0 = all cores)
   std::string dinov2 = "dinov2_vitl14_pretrain.pth";   // --dinov2 (descriptor G only)
   std::string dinov2_dtype = "fp32";                   // --dinov2-dtype
+  int dinov2_heads = 0;                                // --dinov2-heads (0 = official variant)
   feature::ExtractorOptions extractor;                 // keypoints, device, aspect
 };
 

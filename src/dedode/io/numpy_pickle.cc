@@ -91,7 +91,8 @@ double NumpyArray::at(int64_t i) const {
     case 'i': {
       int64_t v = 0;
       std::memcpy(&v, p, itemsize);
-      if (itemsize < 8 && (static_cast<unsigned char>(p[itemsize - 1]) & 0x80)) v |= ~int64_t(0) << (8 * itemsize);
+      if (itemsize < 8 && (static_cast<unsigned char>(p[itemsize - 1]) & 0x80))
+        v = int64_t(uint64_t(v) | (~uint64_t(0) << (8 * itemsize)));  // sign-extend
       return double(v);
     }
     case 'u': {

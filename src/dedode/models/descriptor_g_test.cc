@@ -49,7 +49,9 @@ TEST(DescriptorG, LoadsOfficialKeyLayoutSeparateOrCombined) {
   io::StateDict sd = ModuleStateDict(*g);
   sd.source = "tiny_G.pth";
   for (const auto& [k, t] : sd.entries) {
-    if (k.rfind("encoder.", 0) == 0) EXPECT_EQ(k.rfind("encoder.vgg.layers.", 0), 0u) << k;
+    if (k.rfind("encoder.", 0) == 0) {
+      EXPECT_EQ(k.rfind("encoder.vgg.layers.", 0), 0u) << k;
+    }
   }
   EXPECT_EQ(GuessCheckpointKind(sd), "descriptor_G");
   try {

@@ -20,7 +20,12 @@ class Holder : public nn::Module {};
 
 }  // namespace
 
-DinoBlockImpl::DinoBlockImpl(int dim, int heads, int hidden) : heads_(heads) {
+int DinoV2Config::FfnHidden() const {
+  const int h = int(embed_dim * mlp_ratio);
+  return swiglu ? (int(h * 2 / 3) + 7) / 8 * 8 : h;
+}
+
+DinoBlockImpl::DinoBlockImpl(int dim, int heads, int hidden, bool swiglu) : heads_(heads) {
   if (dim % heads != 0) throw std::invalid_argument("DINOv2: embed_dim must be divisible by num_heads");
   norm1 = register_module("norm1", nn::LayerNorm(nn::LayerNormOptions({dim}).eps(1e-6)));
   auto attn = register_module("attn", std::make_shared<Holder>());
@@ -30,8 +35,13 @@ DinoBlockImpl::DinoBlockImpl(int dim, int heads, int hidden) : heads_(heads) {
   gamma1 = ls1->register_parameter("gamma", at::ones({dim}));
   norm2 = register_module("norm2", nn::LayerNorm(nn::LayerNormOptions({dim}).eps(1e-6)));
   auto mlp = register_module("mlp", std::make_shared<Holder>());
-  fc1 = mlp->register_module("fc1", nn::Linear(dim, hidden));
-  fc2 = mlp->register_module("fc2", nn::Linear(hidden, dim));
+  if (swiglu) {
+    w12 = mlp->register_module("w12", nn::Linear(dim, 2 * hidden));
+    w3 = mlp->register_module("w3", nn::Linear(hidden, dim));
+  } else {
+    fc1 = mlp->register_module("fc1", nn::Linear(dim, hidden));
+    fc2 = mlp->register_module("fc2", nn::Linear(hidden, dim));
+  }
   auto ls2 = register_module("ls2", std::make_shared<Holder>());
   gamma2 = ls2->register_parameter("gamma", at::ones({dim}));
 }
@@ -71,7 +81,14 @@ at::Tensor DinoBlockImpl::forward(const at::Tensor& x) {
   const at::Tensor attn = BatchedMatMul(q, k.transpose(-2, -1)).softmax(-1);
   const at::Tensor a = Linear(BatchedMatMul(attn, v).transpose(1, 2).reshape({B, N, C}), proj);
   at::Tensor y = x + a * gamma1;
-  const at::Tensor m = Linear(at::gelu(Linear(norm2->forward(y), fc1)), fc2);
+  at::Tensor m;
+  if (w12) {  // SwiGLU: silu(x1) * x2 with (x1, x2) = chunks of w12(x)
+    const at::Tensor x12 = Linear(norm2->forward(y), w12);
+    const auto parts = x12.chunk(2, -1);
+    m = Linear(at::silu(parts[0]) * parts[1], w3);
+  } else {
+    m = Linear(at::gelu(Linear(norm2->forward(y), fc1)), fc2);
+  }
   return y + m * gamma2;
 }
 
@@ -86,9 +103,9 @@ DinoV2Impl::DinoV2Impl(const DinoV2Config& c) : config_(c) {
   patch_proj = pe->register_module(
       "proj", nn::Conv2d(nn::Conv2dOptions(3, c.embed_dim, c.patch_size).stride(c.patch_size)));
   blocks = nn::ModuleList();
-  const int hidden = int(c.embed_dim * c.mlp_ratio);
+  const int hidden = c.FfnHidden();
   for (int i = 0; i < c.depth; ++i) {
-    block_list_.emplace_back(c.embed_dim, c.num_heads, hidden);
+    block_list_.emplace_back(c.embed_dim, c.num_heads, hidden, c.swiglu);
     blocks->push_back(block_list_.back());
   }
   register_module("blocks", blocks);
@@ -155,7 +172,17 @@ DinoV2Config DinoV2ConfigFromStateDict(const io::StateDict& sd, int num_heads) {
   c.depth = 0;
   while (sd.Contains("blocks." + std::to_string(c.depth) + ".norm1.weight")) ++c.depth;
   if (c.depth == 0) throw std::runtime_error(sd.source + ": no transformer blocks ('blocks.<i>.*')");
-  c.mlp_ratio = double(need("blocks.0.mlp.fc1.weight").size(0)) / c.embed_dim;
+  c.swiglu = sd.Contains("blocks.0.mlp.w12.weight");
+  if (c.swiglu) {
+    // Official ViT-g: mlp_ratio 4 with the 2/3 SwiGLU width; check the stored width fits.
+    c.mlp_ratio = 4.0;
+    if (need("blocks.0.mlp.w3.weight").size(1) != c.FfnHidden())
+      throw std::runtime_error(sd.source + ": SwiGLU hidden width " +
+                               std::to_string(need("blocks.0.mlp.w3.weight").size(1)) + " is not the official " +
+                               std::to_string(c.FfnHidden()));
+  } else {
+    c.mlp_ratio = double(need("blocks.0.mlp.fc1.weight").size(0)) / c.embed_dim;
+  }
   if (num_heads > 0) c.num_heads = num_heads;
   else if (c.embed_dim == 384) c.num_heads = 6;
   else if (c.embed_dim == 768) c.num_heads = 12;

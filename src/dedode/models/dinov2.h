@@ -29,11 +29,14 @@ struct DinoV2Config {
   double mlp_ratio = 4.0;  // hidden = embed_dim * mlp_ratio
   int patch_size = 14;     // patch side in pixels
   int img_size = 518;      // training size: pos_embed holds (img_size / patch)^2 + 1 entries
+  bool swiglu = false;     // FFN: false = MLP (fc1, GELU, fc2); true = SwiGLU (w12, w3), ViT-g
 
-  static DinoV2Config VitS14() { return {384, 12, 6, 4.0, 14, 518}; }
-  static DinoV2Config VitB14() { return {768, 12, 12, 4.0, 14, 518}; }
-  static DinoV2Config VitL14() { return {1024, 24, 16, 4.0, 14, 518}; }
-  static DinoV2Config VitG14() { return {1536, 40, 24, 4.0, 14, 518}; }  // ffn 'mlp' variant
+  static DinoV2Config VitS14() { return {384, 12, 6, 4.0, 14, 518, false}; }
+  static DinoV2Config VitB14() { return {768, 12, 12, 4.0, 14, 518, false}; }
+  static DinoV2Config VitL14() { return {1024, 24, 16, 4.0, 14, 518, false}; }
+  static DinoV2Config VitG14() { return {1536, 40, 24, 4.0, 14, 518, true}; }  // official ffn 'swiglufused'
+  // Hidden width of the FFN (SwiGLU: 2/3 of mlp_ratio * dim, rounded up to a multiple of 8).
+  int FfnHidden() const;
 };
 
 // Dimensions read from a checkpoint's shapes (embed_dim, depth, mlp hidden, patch, grid);
@@ -43,10 +46,12 @@ DinoV2Config DinoV2ConfigFromStateDict(const io::StateDict& sd, int num_heads = 
 
 class DinoBlockImpl : public torch::nn::Module {
  public:
-  DinoBlockImpl(int dim, int heads, int hidden);
+  DinoBlockImpl(int dim, int heads, int hidden, bool swiglu);
   at::Tensor forward(const at::Tensor& x);
   torch::nn::LayerNorm norm1{nullptr}, norm2{nullptr};
-  torch::nn::Linear qkv{nullptr}, proj{nullptr}, fc1{nullptr}, fc2{nullptr};
+  torch::nn::Linear qkv{nullptr}, proj{nullptr};
+  torch::nn::Linear fc1{nullptr}, fc2{nullptr};  // MLP FFN ("mlp.fc1", "mlp.fc2")
+  torch::nn::Linear w12{nullptr}, w3{nullptr};   // SwiGLU FFN ("mlp.w12", "mlp.w3")
   at::Tensor gamma1, gamma2;  // LayerScale
 
  private:

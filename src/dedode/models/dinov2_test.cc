@@ -50,5 +50,21 @@ TEST(DinoV2, VitLShapesLoadAndCount304M) {
   EXPECT_EQ(n / 1000000, 304);
 }
 
+TEST(DinoV2, SwiGluVariantForViTg) {
+  // ViT-g/14's FFN is SwiGLU (mlp.w12 / mlp.w3): shapes recognised, forward runs.
+  DinoV2Config c{128, 2, 4, 4.0, 14, 70, true};
+  DinoV2 m(c);
+  io::StateDict sd;
+  sd.source = "swiglu";
+  for (const auto& p : m->named_parameters(true)) sd.entries.emplace_back(p.key(), p.value());
+  EXPECT_TRUE(sd.Contains("blocks.1.mlp.w12.weight"));
+  EXPECT_EQ(sd.Find("blocks.0.mlp.w3.weight")->size(1), (int(128 * 4 * 2 / 3) + 7) / 8 * 8);
+  DinoV2 l = LoadDinoV2(sd, 4);
+  EXPECT_TRUE(l->config().swiglu);
+  c10::InferenceMode guard;
+  EXPECT_EQ(l->FeatureMap(at::randn({1, 3, 28, 42})).sizes(), (std::vector<int64_t>{1, 128, 2, 3}));
+  EXPECT_EQ(DinoV2Config::VitG14().FfnHidden(), 4096);
+}
+
 }  // namespace
 }  // namespace dedode::models
