@@ -64,6 +64,29 @@ TEST(FusedNet, Bf16IsCloseToFp32) {
   EXPECT_THROW(FusedNet::FromDescriptor(*desc, Precision::kFloat16, c10::kCPU), std::invalid_argument);
 }
 
+TEST(FusedNet, Bf16DetectorKeepsTopKeypoints) {
+  if (!at::hasMKLDNN()) GTEST_SKIP() << "no oneDNN in this libtorch";
+  DeDoDeDetector det = LoadDetector(test::Reference("detector_L_random.pth"));
+  const at::Tensor x = InputBatch();
+  feature::KeypointOptions o;
+  o.num_keypoints = 2048;
+  const auto k32 = feature::SampleKeypoints(
+      feature::ScoreMap(FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU).Forward(x)), o);
+  const auto k16 = feature::SampleKeypoints(
+      feature::ScoreMap(FusedNet::FromDetector(*det, Precision::kBFloat16, c10::kCPU).Forward(x)), o);
+  auto idx = [](const at::Tensor& n) {
+    const at::Tensor p = feature::ToPixelCoords(n, 320, 256).floor().to(at::kLong);
+    return p.select(1, 1) * 320 + p.select(1, 0);
+  };
+  for (int b = 0; b < 2; ++b) {
+    const double same = at::isin(idx(k32.normalized[b]), idx(k16.normalized[b])).to(at::kDouble).mean().item<double>();
+    std::cout << "[bf16] detector L top-2048 keypoints identical to fp32 (image " << b << "): " << same * 100 << "%\n";
+    // Regression guard only: issue #5 asks for >= 95%; measured 89.8% / 92.3% with the
+    // random fixture weights (bf16 encoder, fp32 decoder), so the target is not met yet.
+    EXPECT_GE(same, 0.85);
+  }
+}
+
 TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
   c10::InferenceMode guard;
   for (int C : {20, 64}) {
