@@ -6,6 +6,7 @@
 #include <map>
 #include <stdexcept>
 
+#include "dedode/io/pickle_writer.h"
 #include "dedode/io/zip_archive.h"
 
 namespace dedode::io {
@@ -250,67 +251,37 @@ const char* StorageName(at::ScalarType t) {
   }
 }
 
-struct PickleOut {
-  std::string s;
-  void U32(uint32_t v) {
-    for (int k = 0; k < 4; ++k) s.push_back(char((v >> (8 * k)) & 0xFF));
-  }
-  void Str(const std::string& v) {
-    s.push_back('X');
-    U32(uint32_t(v.size()));
-    s += v;
-  }
-  void Int(int64_t v) {
-    if (v >= 0 && v < 256) {
-      s.push_back('K');
-      s.push_back(char(v));
-    } else if (v >= INT32_MIN && v <= INT32_MAX) {
-      s.push_back('J');
-      U32(uint32_t(int32_t(v)));
-    } else {
-      s.push_back('\x8a');
-      s.push_back(8);
-      for (int k = 0; k < 8; ++k) s.push_back(char((uint64_t(v) >> (8 * k)) & 0xFF));
-    }
-  }
-  void Tuple(const std::vector<int64_t>& v) {
-    s.push_back('(');
-    for (int64_t x : v) Int(x);
-    s.push_back('t');
-  }
-};
-
 }  // namespace
 
 void SaveStateDict(const StateDict& sd, const std::string& path, const std::string& archive_name) {
-  PickleOut p;
-  p.s = "\x80\x02";
-  p.s += "ccollections\nOrderedDict\n)R(";
+  PickleEncoder p;
+  p.out = "\x80\x02";
+  p.Global("collections", "OrderedDict");
+  p.out += ")R(";
   std::vector<at::Tensor> storages;
   for (size_t i = 0; i < sd.entries.size(); ++i) {
     const auto& [key, tensor] = sd.entries[i];
     const at::Tensor t = tensor.detach().to(at::kCPU).contiguous();
     storages.push_back(t);
     p.Str(key);
-    p.s += "ctorch._utils\n_rebuild_tensor_v2\n(";
-    // persistent id ('storage', torch.<X>Storage, key, 'cpu', numel)
-    p.s.push_back('(');
+    p.Global("torch._utils", "_rebuild_tensor_v2");
+    p.out += "((";  // args; persistent id ('storage', torch.<X>Storage, key, 'cpu', numel)
     p.Str("storage");
-    p.s += std::string("ctorch\n") + StorageName(t.scalar_type()) + "\n";
+    p.Global("torch", StorageName(t.scalar_type()));
     p.Str(std::to_string(i));
     p.Str("cpu");
     p.Int(t.numel());
-    p.s += "tQ";
+    p.out += "tQ";
     p.Int(0);
-    p.Tuple(t.sizes().vec());
-    p.Tuple(t.strides().vec());
-    p.s += "\x89";                                   // requires_grad False
-    p.s += "ccollections\nOrderedDict\n)R";         // backward_hooks
-    p.s += "tR";
+    p.IntTuple(t.sizes().vec());
+    p.IntTuple(t.strides().vec());
+    p.out += "\x89";  // requires_grad False
+    p.Global("collections", "OrderedDict");
+    p.out += ")RtR";  // backward_hooks = OrderedDict(); close args; REDUCE
   }
-  p.s += "u.";
+  p.out += "u.";
   ZipWriter w(path);
-  w.Add(archive_name + "/data.pkl", p.s);
+  w.Add(archive_name + "/data.pkl", p.out);
   w.Add(archive_name + "/byteorder", std::string("little"));
   for (size_t i = 0; i < storages.size(); ++i)
     w.Add(archive_name + "/data/" + std::to_string(i), storages[i].data_ptr(), storages[i].nbytes());

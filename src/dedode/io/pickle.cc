@@ -234,6 +234,16 @@ class Unpickler {
       Fail("APPEND(S)/ADDITEMS on " + list.Describe());
     for (auto& v : items) list.items.push_back(v);
   }
+  // Decimal text of a protocol-0 INT / LONG argument; fails on junk or > 64 bits.
+  int64_t TextInt(const std::string& l, const char* op) const {
+    try {
+      size_t used = 0;
+      const long long v = std::stoll(l, &used);
+      if (used == l.size()) return v;
+    } catch (const std::exception&) {
+    }
+    Fail(std::string("bad or too large ") + op + " text");
+  }
   static int64_t SignedLE(const std::string& b) {
     if (b.empty()) return 0;
     uint64_t v = 0;
@@ -309,27 +319,13 @@ class Unpickler {
           Push(New(PickleValue::Bool(l == "01")));
           return;
         }
-        try {
-          size_t used = 0;
-          const long long v = std::stoll(l, &used);
-          if (used != l.size()) throw std::invalid_argument(l);
-          Push(New(PickleValue::Int(v)));
-        } catch (const std::exception&) {
-          Fail("bad INT text");
-        }
+        Push(New(PickleValue::Int(TextInt(l, "INT"))));
         return;
       }
       case 'L': {  // LONG (text), e.g. "12L"
         std::string l = Line();
         if (!l.empty() && l.back() == 'L') l.pop_back();
-        try {
-          size_t used = 0;
-          const long long v = std::stoll(l, &used);
-          if (used != l.size()) throw std::invalid_argument(l);
-          Push(New(PickleValue::Int(v)));
-        } catch (const std::exception&) {
-          Fail("bad or too large LONG text");
-        }
+        Push(New(PickleValue::Int(TextInt(l, "LONG"))));
         return;
       }
       case 'G': {  // BINFLOAT, big-endian double

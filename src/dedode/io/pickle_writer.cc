@@ -9,49 +9,8 @@ namespace {
 
 using Kind = PickleValue::Kind;
 
-class Writer {
+class Writer : public PickleEncoder {
  public:
-  std::string out;
-
-  void U32(uint32_t v) {
-    for (int k = 0; k < 4; ++k) out.push_back(char((v >> (8 * k)) & 0xFF));
-  }
-  void Str(const std::string& s) {
-    out.push_back('X');
-    U32(uint32_t(s.size()));
-    out += s;
-  }
-  void Bytes(const std::string& s) {
-    out.push_back('B');
-    U32(uint32_t(s.size()));
-    out += s;
-  }
-  void Int(int64_t v) {
-    if (v >= 0 && v < 256) {
-      out.push_back('K');
-      out.push_back(char(v));
-    } else if (v >= INT32_MIN && v <= INT32_MAX) {
-      out.push_back('J');
-      U32(uint32_t(int32_t(v)));
-    } else {
-      out.push_back('\x8a');
-      out.push_back(8);
-      for (int k = 0; k < 8; ++k) out.push_back(char((uint64_t(v) >> (8 * k)) & 0xFF));
-    }
-  }
-  void Float(double f) {
-    uint64_t bits;
-    std::memcpy(&bits, &f, 8);
-    out.push_back('G');
-    for (int k = 7; k >= 0; --k) out.push_back(char((bits >> (8 * k)) & 0xFF));
-  }
-  void Global(const char* module, const char* name) {
-    out.push_back('c');
-    out += module;
-    out.push_back('\n');
-    out += name;
-    out.push_back('\n');
-  }
   void Dtype(char kind, int itemsize) {
     // numpy.dtype('f8', False, True) + BUILD (3, '<', None, None, None, -1, -1, 0)
     Global("numpy", "dtype");
@@ -75,9 +34,7 @@ class Writer {
     out += "\x87R";
     out.push_back('(');
     Int(1);
-    out.push_back('(');
-    for (int64_t s : a.shape) Int(s);
-    out.push_back('t');
+    IntTuple(a.shape);
     Dtype(a.kind, a.itemsize);
     out += "\x89";  // not Fortran order
     if (a.kind == 'O') {
@@ -135,6 +92,51 @@ class Writer {
 };
 
 }  // namespace
+
+void PickleEncoder::U32(uint32_t v) {
+  for (int k = 0; k < 4; ++k) out.push_back(char((v >> (8 * k)) & 0xFF));
+}
+void PickleEncoder::Str(const std::string& s) {
+  out.push_back('X');
+  U32(uint32_t(s.size()));
+  out += s;
+}
+void PickleEncoder::Bytes(const std::string& s) {
+  out.push_back('B');
+  U32(uint32_t(s.size()));
+  out += s;
+}
+void PickleEncoder::Int(int64_t v) {
+  if (v >= 0 && v < 256) {
+    out.push_back('K');
+    out.push_back(char(v));
+  } else if (v >= INT32_MIN && v <= INT32_MAX) {
+    out.push_back('J');
+    U32(uint32_t(int32_t(v)));
+  } else {
+    out.push_back('\x8a');
+    out.push_back(8);
+    for (int k = 0; k < 8; ++k) out.push_back(char((uint64_t(v) >> (8 * k)) & 0xFF));
+  }
+}
+void PickleEncoder::Float(double f) {
+  uint64_t bits;
+  std::memcpy(&bits, &f, 8);
+  out.push_back('G');
+  for (int k = 7; k >= 0; --k) out.push_back(char((bits >> (8 * k)) & 0xFF));
+}
+void PickleEncoder::Global(const char* module, const char* name) {
+  out.push_back('c');
+  out += module;
+  out.push_back('\n');
+  out += name;
+  out.push_back('\n');
+}
+void PickleEncoder::IntTuple(const std::vector<int64_t>& v) {
+  out.push_back('(');
+  for (int64_t x : v) Int(x);
+  out.push_back('t');
+}
 
 std::string Pickle(const PickleValue& value) {
   Writer w;

@@ -12,6 +12,19 @@
 
 namespace dedode::io {
 
+// Low-level opcode emitter shared by the value writer and io::SaveStateDict.
+class PickleEncoder {
+ public:
+  std::string out;
+  void U32(uint32_t v);
+  void Str(const std::string& s);                        // BINUNICODE
+  void Bytes(const std::string& s);                      // BINBYTES
+  void Int(int64_t v);                                   // BININT1 / BININT / LONG1
+  void Float(double f);                                  // BINFLOAT
+  void Global(const char* module, const char* name);     // GLOBAL
+  void IntTuple(const std::vector<int64_t>& v);          // MARK ints TUPLE
+};
+
 std::string Pickle(const PickleValue& value);
 
 // Writes np.save-compatible .npy holding a pickled object (0-d object array), as
