@@ -35,7 +35,8 @@ FeatureCache::FeatureCache(std::string dir, std::string model_key, const feature
   std::ostringstream k;
   k << model_key << "|" << o.size.width << "x" << o.size.height << (o.size.keep_aspect ? "a" : "") << "|"
     << o.keypoints.num_keypoints << "|" << o.keypoints.increase_coverage << o.keypoints.use_nms
-    << o.keypoints.nms_size << o.keypoints.remove_borders << o.keypoints.border;
+    << o.keypoints.nms_size << o.keypoints.remove_borders << o.keypoints.border << "|" << o.precision
+    << (o.reference_engine ? "|ref" : "");
   key_ = k.str();
   if (!dir_.empty()) std::filesystem::create_directories(dir_);
 }

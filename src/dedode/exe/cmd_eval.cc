@@ -25,7 +25,8 @@ std::shared_ptr<feature::Extractor> MakeExtractor(CommonFlags& c, std::string* m
   const feature::ExtractorOptions opts = Finalize(c);
   if (c.descriptor.empty()) throw std::invalid_argument("--descriptor is required");
   const std::string det = util::ResolveWeights(ModelFile(c.detector)), desc = util::ResolveWeights(ModelFile(c.descriptor));
-  if (model_key) *model_key = eval::FileIdentity(det) + "|" + eval::FileIdentity(desc);
+  if (model_key)  // the DINOv2 file and its storage dtype matter for descriptor G
+    *model_key = eval::FileIdentity(det) + "|" + eval::FileIdentity(desc) + "|" + c.dinov2 + "|" + c.dinov2_dtype;
   return std::make_shared<feature::Extractor>(LoadDetectorFromFlags(c), LoadDescriptorFromFlags(c), opts);
 }
 
