@@ -1,4 +1,5 @@
 #include "dedode/eval/pose_benchmark.h"
+#include "dedode/util/stopwatch.h"
 
 #include <ATen/ATen.h>
 #include <nlohmann/json.hpp>
@@ -13,8 +14,8 @@
 namespace dedode::eval {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double Seconds(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+using util::Clock;
+double Seconds(Clock::time_point t0) { return util::MsSince(t0) / 1000; }
 
 std::string Clock2(double s) {
   char buf[32];

@@ -16,13 +16,14 @@
 #include "dedode/exe/commands.h"
 #include "dedode/feature/describe.h"
 #include "dedode/util/allocator.h"
+#include "dedode/util/stopwatch.h"
 #include "dedode/util/weights.h"
 
 namespace dedode::exe {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double Ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+using util::Clock;
+const auto Ms = util::MsSince;
 
 struct BenchFlags {
   CommonFlags common;

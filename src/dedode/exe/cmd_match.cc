@@ -10,6 +10,7 @@
 #include "dedode/exe/common.h"
 #include "dedode/exe/commands.h"
 #include "dedode/io/npy.h"
+#include "dedode/util/stopwatch.h"
 #include "dedode/util/viz.h"
 #include "dedode/util/weights.h"
 
@@ -31,19 +32,19 @@ int RunMatch(MatchFlags& f) {
   if (!f.output.empty() && ext != ".json" && ext != ".npy" && ext != ".txt")
     throw std::invalid_argument("-o must end in .json, .npy or .txt, got '" + f.output + "'");
   if (f.common.descriptor.empty()) throw std::invalid_argument("match needs --descriptor");
-  auto t0 = std::chrono::steady_clock::now();
+  auto t0 = util::Clock::now();
   auto detector = LoadDetectorFromFlags(f.common);
   auto descriptor = LoadDescriptorFromFlags(f.common);
-  const double load_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  const double load_ms = util::MsSince(t0);
   feature::Extractor ex(detector, descriptor, opts);
   const io::PreparedImage ia = io::PrepareImage(f.image_a, opts.size);
   const io::PreparedImage ib = io::PrepareImage(f.image_b, opts.size);
   const feature::ImageFeatures fa = ex.Extract(ia);
   const feature::ImageFeatures fb = ex.Extract(ib);
-  t0 = std::chrono::steady_clock::now();
+  t0 = util::Clock::now();
   const feature::Matches m = feature::DualSoftmaxMatch(fa.descriptions.to(ex.device()),
                                                        fb.descriptions.to(ex.device()), f.matcher);
-  const double match_ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
+  const double match_ms = util::MsSince(t0);
   const at::Tensor idx = m.indices.to(at::kCPU);
   const at::Tensor prob = m.probabilities.to(at::kCPU);
   const at::Tensor pa = fa.keypoints.index_select(0, idx.select(1, 0));

@@ -8,13 +8,12 @@
 #include <stdexcept>
 
 #include "dedode/feature/describe.h"
+#include "dedode/util/stopwatch.h"
 
 namespace dedode::feature {
 namespace {
 
-double MsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
+using util::MsSince;
 
 }  // namespace
 
@@ -65,9 +64,9 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image) {
                                 " exceeds the " + std::to_string(pixels) + " pixels of the " +
                                 std::to_string(x.size(3)) + "x" + std::to_string(x.size(2)) +
                                 " inference image");
-  auto t0 = std::chrono::steady_clock::now();
+  auto t0 = util::Clock::now();
   at::Tensor logits = options_.reference_engine ? detector_->forward(x) : fused_detector_.Forward(x, &f.detector_stages);
-  const auto ts = std::chrono::steady_clock::now();
+  const auto ts = util::Clock::now();
   Keypoints k = SampleKeypoints(ScoreMap(logits), options_.keypoints);
   f.sampling_ms = MsSince(ts);
   if (!at::isfinite(k.confidence).all().item<bool>())
@@ -77,10 +76,10 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image) {
   f.scores = k.confidence[0].to(at::kCPU);
   f.keypoints = ToPixelCoords(f.normalized, f.width, f.height);
   if (descriptor_) {
-    t0 = std::chrono::steady_clock::now();
+    t0 = util::Clock::now();
     at::Tensor grid =
         options_.reference_engine ? (*descriptor_)->forward(x) : fused_descriptor_.Forward(x, &f.descriptor_stages);
-    const auto tg = std::chrono::steady_clock::now();
+    const auto tg = util::Clock::now();
     f.descriptions = SampleDescriptions(grid, k.normalized)[0].to(at::kCPU);
     grid = at::Tensor();
     f.describe_sample_ms = MsSince(tg);

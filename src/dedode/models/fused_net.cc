@@ -10,12 +10,13 @@
 #include <stdexcept>
 
 #include "dedode/kernels/depthwise.h"
+#include "dedode/util/stopwatch.h"
 
 namespace dedode::models {
 namespace {
 
-using Clock = std::chrono::steady_clock;
-double Ms(Clock::time_point t0) { return std::chrono::duration<double, std::milli>(Clock::now() - t0).count(); }
+using util::Clock;
+const auto Ms = util::MsSince;
 
 at::ScalarType Dtype(Precision p) {
   switch (p) {
