@@ -30,6 +30,9 @@ set(DEDODE_SOURCES
   synth/scene_generator.cc
   util/viz.cc
   util/allocator.cc
+  train/pair_batch.cc
+  train/gt_warp.cc
+  train/keypoint_loss.cc
 )
 add_library(dedode ${DEDODE_SOURCES})
 target_include_directories(dedode PUBLIC ${CMAKE_SOURCE_DIR}/src)
@@ -71,6 +74,7 @@ if(DEDODE_BUILD_TESTS)
     models/fused_net_test.cc
     models/dinov2_test.cc
     models/descriptor_g_test.cc
+    train/keypoint_loss_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
   target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)
