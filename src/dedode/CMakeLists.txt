@@ -33,6 +33,7 @@ set(DEDODE_SOURCES
   train/pair_batch.cc
   train/gt_warp.cc
   train/keypoint_loss.cc
+  train/augment.cc
 )
 add_library(dedode ${DEDODE_SOURCES})
 target_include_directories(dedode PUBLIC ${CMAKE_SOURCE_DIR}/src)
@@ -75,6 +76,7 @@ if(DEDODE_BUILD_TESTS)
     models/dinov2_test.cc
     models/descriptor_g_test.cc
     train/keypoint_loss_test.cc
+    train/augment_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
   target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)

@@ -76,9 +76,9 @@ struct ColmapCameraModelInfo {
 const ColmapCameraModelInfo* FindColmapCameraModel(const std::string& name);
 const ColmapCameraModelInfo* FindColmapCameraModel(int id);
 
-// Reads the model in `dir`: binary if cameras.bin exists there (COLMAP's own preference),
-// else text if cameras.txt exists; throws naming `dir` when neither is present and naming
-// the file when one of the three is missing, malformed or truncated.
+// Reads the model in `dir`: binary if any of the three .bin files is there (COLMAP's own
+// preference), else text if any .txt is; throws naming `dir` when neither is present and
+// naming the file when one of the three is missing, malformed or truncated.
 ColmapModel ReadColmapModel(const std::string& dir);
 ColmapModel ReadColmapModelText(const std::string& dir);
 ColmapModel ReadColmapModelBinary(const std::string& dir);
