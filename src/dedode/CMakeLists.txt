@@ -30,20 +30,36 @@ set(DEDODE_SOURCES
   synth/scene_generator.cc
   util/viz.cc
   util/allocator.cc
+  util/progress.cc
+  train/megadepth_dataset.cc
   train/pair_batch.cc
   train/gt_warp.cc
   train/keypoint_loss.cc
   train/augment.cc
+  train/distributed.cc
+  train/trainer.cc
+  train/colmap_model.cc
+  train/prior_detections.cc
+  synth/sparse_model.cc
 )
 add_library(dedode ${DEDODE_SOURCES})
 target_include_directories(dedode PUBLIC ${CMAKE_SOURCE_DIR}/src)
 target_include_directories(dedode PRIVATE ${HDF5_INCLUDE_DIRS})
 target_link_libraries(dedode PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} nlohmann_json::nlohmann_json ZLIB::ZLIB ${HDF5_C_LIBRARIES})
+# c10d's Gloo process group lives in libtorch; its headers need Debian's libgloo-dev.
+find_path(GLOO_INCLUDE_DIR gloo/context.h REQUIRED)
+find_library(GLOO_LIBRARY gloo REQUIRED)
+target_include_directories(dedode PRIVATE ${GLOO_INCLUDE_DIR})
+target_link_libraries(dedode PUBLIC ${GLOO_LIBRARY})
+set_source_files_properties(train/distributed.cc PROPERTIES COMPILE_DEFINITIONS USE_C10D_GLOO SKIP_PRECOMPILE_HEADERS ON)
+if(DEDODE_WITH_NCCL)
+  target_compile_definitions(dedode PRIVATE DEDODE_WITH_NCCL USE_C10D_NCCL)
+endif()
 if(DEDODE_USE_PCH)
   target_precompile_headers(dedode PRIVATE <torch/nn/module.h> <ATen/ATen.h>)
 endif()
 
-add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc exe/cmd_eval.cc exe/cmd_synth.cc exe/cmd_bench.cc
+add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc exe/cmd_eval.cc exe/cmd_synth.cc exe/cmd_bench.cc exe/cmd_prep_detections.cc exe/cmd_train.cc
   exe/common.cc)
 set_target_properties(dedode_cli PROPERTIES OUTPUT_NAME dedode)
 target_link_libraries(dedode_cli PRIVATE dedode)
@@ -77,6 +93,9 @@ if(DEDODE_BUILD_TESTS)
     models/descriptor_g_test.cc
     train/keypoint_loss_test.cc
     train/augment_test.cc
+    train/colmap_model_test.cc
+    synth/sparse_model_test.cc
+    train/trainer_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
   target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)

@@ -1,4 +1,6 @@
 #include "dedode/eval/pose_benchmark.h"
+
+#include "dedode/util/progress.h"
 #include "dedode/util/stopwatch.h"
 
 #include <ATen/ATen.h>
@@ -17,24 +19,9 @@ namespace {
 using util::Clock;
 double Seconds(Clock::time_point t0) { return util::MsSince(t0) / 1000; }
 
-std::string Clock2(double s) {
-  char buf[32];
-  const long t = long(s + 0.5);
-  if (t >= 3600) std::snprintf(buf, sizeof buf, "%ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
-  else std::snprintf(buf, sizeof buf, "%ld:%02ld", t / 60, t % 60);
-  return buf;
-}
 
 }  // namespace
 
-std::string ProgressLine(int64_t done, int64_t total, double elapsed, const std::string& extra) {
-  char buf[160];
-  const double frac = total ? double(done) / double(total) : 1.0;
-  const double eta = done ? elapsed / double(done) * double(total - done) : 0.0;
-  std::snprintf(buf, sizeof buf, "[%5lld/%lld] %5.1f%%  elapsed %s  ETA %s", static_cast<long long>(done),
-                static_cast<long long>(total), 100 * frac, Clock2(elapsed).c_str(), done ? Clock2(eta).c_str() : "?");
-  return std::string(buf) + (extra.empty() ? "" : "  " + extra);
-}
 
 PoseBenchmarkResult RunPoseBenchmark(const std::vector<PosePair>& all_pairs, feature::Extractor& extractor,
                                      const FeatureCache& cache, const PoseBenchmarkOptions& o) {
@@ -102,7 +89,7 @@ PoseBenchmarkResult RunPoseBenchmark(const std::vector<PosePair>& all_pairs, fea
       char extra[96];
       std::snprintf(extra, sizeof extra, "AUC@%g %.1f  matches %lld", o.thresholds[0], 100 * auc[0],
                     static_cast<long long>(pr.num_matches));
-      std::cerr << "\r" << ProgressLine(int64_t(p + 1), int64_t(pairs.size()), Seconds(t_start), extra) << std::flush;
+      std::cerr << "\r" << util::ProgressLine(int64_t(p + 1), int64_t(pairs.size()), Seconds(t_start), extra) << std::flush;
     }
   }
   if (o.progress && !pairs.empty()) std::cerr << "\n";

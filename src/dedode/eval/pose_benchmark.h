@@ -53,7 +53,5 @@ std::string FormatPoseTable(const PoseBenchmarkResult& r, const std::string& met
 // JSON document of the result (summary + per-pair rows).
 std::string PoseResultJson(const PoseBenchmarkResult& r, const std::string& method);
 
-// Progress line helper: "[ 123/1500]  8.2%  elapsed 0:42  ETA 7:51  <extra>".
-std::string ProgressLine(int64_t done, int64_t total, double elapsed_s, const std::string& extra);
 
 }  // namespace dedode::eval

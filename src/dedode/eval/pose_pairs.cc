@@ -13,29 +13,15 @@ namespace {
 
 using Kind = io::PickleValue::Kind;
 
-const io::PickleValue& Field(const io::PickleValue& d, const std::string& key, const std::string& path) {
-  io::PickleValuePtr v = d.Get(key);
-  if (!v) throw std::runtime_error(path + ": scene info has no '" + key + "'");
-  return *v;
-}
-
-// Elements of an object array or list.
-const std::vector<io::PickleValuePtr>& Elements(const io::PickleValue& v, const std::string& what) {
-  if (v.kind == Kind::kList || v.kind == Kind::kTuple) return v.items;
-  const io::NumpyArray* a = io::NumpyOf(v);
-  if (a && a->kind == 'O' && a->shape.size() == 1) return v.items;
-  throw std::runtime_error(what + ": expected a list or 1-D object array, got " + v.Describe());
-}
-
 }  // namespace
 
 std::vector<PosePair> ReadLoftrSceneInfo(const std::string& path) {
   io::PickleValuePtr root = io::LoadNumpyPickle(path);
   if (root->kind != Kind::kDict) throw std::runtime_error(path + ": scene info is not a dict");
-  const auto& images = Elements(Field(*root, "image_paths", path), path + ": image_paths");
-  const auto& Ks = Elements(Field(*root, "intrinsics", path), path + ": intrinsics");
-  const auto& poses = Elements(Field(*root, "poses", path), path + ": poses");
-  const auto& pairs = Elements(Field(*root, "pair_infos", path), path + ": pair_infos");
+  const auto& images = io::ObjectElements(io::RequireField(*root, "image_paths", path), path + ": image_paths");
+  const auto& Ks = io::ObjectElements(io::RequireField(*root, "intrinsics", path), path + ": intrinsics");
+  const auto& poses = io::ObjectElements(io::RequireField(*root, "poses", path), path + ": poses");
+  const auto& pairs = io::ObjectElements(io::RequireField(*root, "pair_infos", path), path + ": pair_infos");
   if (Ks.size() != images.size() || poses.size() != images.size())
     throw std::runtime_error(path + ": image_paths, intrinsics and poses differ in length");
   std::string scene = path.substr(path.find_last_of('/') + 1);

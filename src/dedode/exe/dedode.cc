@@ -19,6 +19,8 @@ int main(int argc, char** argv) {
   dedode::exe::RegisterEval(app, &run);    // eval: megadepth1500 / homography benchmarks
   dedode::exe::RegisterSynth(app, &run);   // synth: synthetic scenes with exact depth
   dedode::exe::RegisterBench(app, &run);   // bench: per-stage speed, GFLOP/s, peak RSS
+  dedode::exe::RegisterPrepDetections(app, &run);  // prep-detections: prior detections from a COLMAP model
+  dedode::exe::RegisterTrain(app, &run);   // train detector: the DeDoDe v2 recipe
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

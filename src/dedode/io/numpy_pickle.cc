@@ -238,4 +238,17 @@ cv::Matx44d ToMatx44(const PickleValue& v, const std::string& what) {
   return cv::Matx44d(d.data());
 }
 
+const PickleValue& RequireField(const PickleValue& d, const std::string& key, const std::string& source) {
+  PickleValuePtr v = d.Get(key);
+  if (!v) throw std::runtime_error(source + ": no '" + key + "' in " + d.Describe());
+  return *v;
+}
+
+const std::vector<PickleValuePtr>& ObjectElements(const PickleValue& v, const std::string& what) {
+  if (v.kind == PickleValue::Kind::kList || v.kind == PickleValue::Kind::kTuple) return v.items;
+  const NumpyArray* a = NumpyOf(v);
+  if (a && a->kind == 'O' && a->shape.size() == 1) return v.items;
+  throw std::runtime_error(what + ": expected a list or 1-D object array, got " + v.Describe());
+}
+
 }  // namespace dedode::io

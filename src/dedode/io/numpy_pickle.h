@@ -44,4 +44,10 @@ std::vector<double> ToDoubles(const PickleValue& v, const std::string& what);
 cv::Matx33d ToMatx33(const PickleValue& v, const std::string& what);
 cv::Matx44d ToMatx44(const PickleValue& v, const std::string& what);
 
+// Dict field `key` of `d`; throws "<source>: no '<key>'" when absent.
+const PickleValue& RequireField(const PickleValue& d, const std::string& key, const std::string& source);
+
+// Elements of a list, tuple or 1-D object array; throws naming `what` otherwise.
+const std::vector<PickleValuePtr>& ObjectElements(const PickleValue& v, const std::string& what);
+
 }  // namespace dedode::io

@@ -19,9 +19,9 @@ DeDoDeDescriptorImpl::DeDoDeDescriptorImpl(const DecoderConfig& config) : config
   for (const auto& l : config.levels) is_g_ |= l.scale == "14";
   if (is_g_) {
     auto holder = register_module("encoder", std::make_shared<EncoderHolder>());
-    vgg = holder->register_module("vgg", VGG19());
+    vgg = holder->register_module("vgg", VGG19(config.encoder_widths));
   } else {
-    vgg = register_module("encoder", VGG19());
+    vgg = register_module("encoder", VGG19(config.encoder_widths));
   }
   decoder = register_module("decoder", Decoder(config.levels, config.num_prototypes));
 }

@@ -26,7 +26,7 @@ DeDoDeDetectorImpl::DeDoDeDetectorImpl(const DecoderConfig& config) : config_(co
                                 std::to_string(config.num_prototypes));
   for (const auto& l : config.levels)
     if (l.scale == "14") throw std::invalid_argument("detector decoder cannot have a DINOv2 level");
-  encoder = register_module("encoder", VGG19());
+  encoder = register_module("encoder", VGG19(config.encoder_widths));
   decoder = register_module("decoder", Decoder(config.levels, config.num_prototypes));
 }
 

@@ -34,6 +34,15 @@ DecoderConfig DetectorBConfig() {
           1};
 }
 
+DecoderConfig DetectorTinyConfig() {
+  DecoderConfig c{"detector_tiny",
+                  {Level("8", 64, 64, 32 + 1, 2), Level("4", 32 + 32, 32, 16 + 1, 2), Level("2", 16 + 16, 16, 8 + 1, 2),
+                   Level("1", 8 + 8, 16, 1 + 1, 2)},
+                  1};
+  c.encoder_widths = {8, 16, 32, 64};
+  return c;
+}
+
 DecoderConfig DescriptorBConfig() {
   return {"descriptor_B",
           {Level("8", 512, 512, 256 + 256, 5), Level("4", 256 + 256, 256, 128 + 256, 5),
@@ -79,8 +88,15 @@ DecoderConfig DecoderConfigFromStateDict(const io::StateDict& sd) {
     throw std::runtime_error(sd.source + ": no DeDoDe decoder levels ('decoder.layers.<scale>.*') found");
   // The context that level i hands to level i+1 is (next in_dim - next feature channels);
   // the remaining output channels of level 0 are the prototypes.
-  const auto feat_channels = [](const std::string& scale) {
-    return scale == "14" ? 1024 : scale == "8" ? 512 : scale == "4" ? 256 : scale == "2" ? 128 : 64;
+  // VGG stage widths from the first conv of each stage (layers 0, 7, 14, 27), if present.
+  const int first_conv[4] = {0, 7, 14, 27};
+  for (int s = 0; s < 4; ++s) {
+    const at::Tensor* t = sd.Find("encoder.layers." + std::to_string(first_conv[s]) + ".weight");
+    if (t && t->dim() == 4) cfg.encoder_widths[size_t(s)] = int(t->size(0));
+  }
+  const auto feat_channels = [&](const std::string& scale) {
+    const auto& w = cfg.encoder_widths;
+    return scale == "14" ? 1024 : scale == "8" ? w[3] : scale == "4" ? w[2] : scale == "2" ? w[1] : w[0];
   };
   const int context = cfg.levels[1].refiner.in_dim - feat_channels(cfg.levels[1].scale);
   cfg.num_prototypes = cfg.levels[0].refiner.out_dim - context;

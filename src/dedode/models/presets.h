@@ -2,6 +2,7 @@
 // recovery of a decoder's architecture from checkpoint shapes.
 #pragma once
 
+#include <array>
 #include <string>
 #include <vector>
 
@@ -14,10 +15,14 @@ struct DecoderConfig {
   std::string name;                  // preset name, e.g. "detector_L"
   std::vector<DecoderLevel> levels;  // coarsest first
   int num_prototypes = 1;            // 1 for detectors, 256 for descriptors
+  std::array<int, 4> encoder_widths = {64, 128, 256, 512};  // VGG channels at strides 1, 2, 4, 8
 };
 
 DecoderConfig DetectorLConfig();    // dedode_detector_L (v1 and v2 share it)
 DecoderConfig DetectorBConfig();    // dedode_detector_B
+// A very small detector (VGG widths 8/16/32/64, 2 blocks per level) with the official
+// key layout, for CPU training tests; not an official model.
+DecoderConfig DetectorTinyConfig();
 DecoderConfig DescriptorBConfig();  // dedode_descriptor_B
 DecoderConfig DescriptorGConfig();  // dedode_descriptor_G (levels 14, 8, 4, 2, 1)
 

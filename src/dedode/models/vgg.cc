@@ -6,12 +6,16 @@
 #include <torch/nn/modules/conv.h>
 #include <torch/nn/modules/pooling.h>
 
+#include <stdexcept>
+
 namespace dedode::models {
 
-VGG19Impl::VGG19Impl() {
+VGG19Impl::VGG19Impl(const std::array<int, 4>& w) {
   namespace nn = torch::nn;
   // torchvision cfg "E" (VGG19); features[:40] ends with the fourth max-pool.
-  const int cfg[] = {64, 64, 0, 128, 128, 0, 256, 256, 256, 256, 0, 512, 512, 512, 512, 0};
+  const int cfg[] = {w[0], w[0], 0, w[1], w[1], 0, w[2], w[2], w[2], w[2], 0, w[3], w[3], w[3], w[3], 0};
+  for (int c : w)
+    if (c < 1) throw std::invalid_argument("VGG19: stage widths must be >= 1");
   layers = nn::ModuleList();
   int in = 3;
   for (int c : cfg) {

@@ -8,13 +8,16 @@
 #include <torch/nn/modules/container/modulelist.h>
 #include <torch/nn/pimpl.h>
 
+#include <array>
 #include <vector>
 
 namespace dedode::models {
 
 class VGG19Impl : public torch::nn::Module {
  public:
-  VGG19Impl();
+  // widths: channels of the four stages (64, 128, 256, 512 for torchvision's VGG19-BN;
+  // smaller for the tiny test preset). Layer indices do not depend on them.
+  explicit VGG19Impl(const std::array<int, 4>& widths = {64, 128, 256, 512});
   // x: (B, 3, H, W) normalised images. Returns 4 feature maps (strides 1, 2, 4, 8).
   std::vector<at::Tensor> forward(const at::Tensor& x);
 

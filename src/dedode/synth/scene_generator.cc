@@ -1,5 +1,9 @@
 #include "dedode/synth/scene_generator.h"
 
+#include "dedode/synth/sparse_model.h"
+#include "dedode/train/colmap_model.h"
+#include "dedode/train/prior_detections.h"
+
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -193,7 +197,7 @@ GeneratedScene GenerateScene(const std::string& root, const SceneGeneratorOption
     fs::create_directories(fs::path(root) / d);
   GeneratedScene g;
   g.views = sc.views;
-  std::vector<cv::Mat> depths;
+  std::vector<cv::Mat> depths, rgbs;
   for (int k = 0; k < o.num_images; ++k) {
     cv::Mat rgb, depth, bgr;
     RenderView(sc, sc.views[size_t(k)], o.width, o.height, o.supersample, &rgb, &depth);
@@ -205,6 +209,7 @@ GeneratedScene GenerateScene(const std::string& root, const SceneGeneratorOption
       throw std::runtime_error("cannot write " + g.image_paths.back());
     io::WriteDepthH5(depth, (fs::path(root) / g.depth_paths.back()).string());
     depths.push_back(depth);
+    rgbs.push_back(rgb);
   }
   for (int i = 0; i < o.num_images; ++i)
     for (int j = i + 1; j < o.num_images; ++j) {
@@ -245,6 +250,15 @@ GeneratedScene GenerateScene(const std::string& root, const SceneGeneratorOption
                                      {"intrinsics", obj(Ks)}, {"poses", obj(Ts)},
                                      {"pair_infos", io::MakeList(pair_infos)}}),
                       (fs::path(root) / "scene_info" / (o.scene_name + ".npz")).string());
+  if (o.sparse_points_per_image > 0) {
+    std::vector<std::string> names;
+    for (const auto& p : g.image_paths) names.push_back(fs::path(p).filename().string());
+    const train::ColmapModel model = MakeSparseModel(sc, rgbs, depths, o.sparse_points_per_image, o.seed, names);
+    train::WriteColmapModelText(model, (fs::path(root) / "Undistorted_SfM" / o.scene_name / "sparse-txt").string());
+    const train::PriorDetections det = train::ComputePriorDetections(model, &names);
+    fs::create_directories(fs::path(root) / "prep_scene_info" / "detections");
+    train::WriteDetectionsNpy(det, (fs::path(root) / "prep_scene_info" / "detections" / ("detections_" + o.scene_name + ".npy")).string());
+  }
   for (const auto& p : g.pairs) {
     eval::PosePair e;
     e.image0 = g.image_paths[size_t(p.i)];

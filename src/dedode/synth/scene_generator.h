@@ -6,6 +6,8 @@
 //   phoenix/S6/zl548/MegaDepth_v1/<scene>/dense0/depths/<scene>_<k>.h5   (dataset "depth")
 //   prep_scene_info/<scene>.npy   DKM/DeDoDe training scene info (pickled dict)
 //   scene_info/<scene>.npz        LoFTR-style test scene info (pickled dict)
+//   Undistorted_SfM/<scene>/sparse-txt/  COLMAP text model (synth/sparse_model.h), and from it
+//   prep_scene_info/detections/detections_<scene>.npy  prior detections for training
 // and returns the pairs with relative poses (for pairs_calibrated.txt, written by the CLI).
 // Cameras follow OpenCV conventions (x right, y down, z forward); poses are world-to-camera
 // [R | t] (x_cam = R X + t), depth is z in the camera frame, 0 where a ray hits nothing.
@@ -34,6 +36,7 @@ struct SceneGeneratorOptions {
   double focal_min = 0.8, focal_max = 1.2;  // focal length range, in image widths
   uint64_t seed = 0;                // everything random derives from this
   int jpeg_quality = 95;            // quality of the written JPEGs
+  int sparse_points_per_image = 400;  // SfM-like points seeded per image (0 = no sparse model)
 };
 
 struct Quad {

@@ -87,22 +87,32 @@ std::string_view Trim(std::string_view s) {
   return s;
 }
 
-struct Token {
-  std::string_view text;
-  size_t end = 0;  // offset just past the token in its line
-};
-
-std::vector<Token> Tokenize(std::string_view line) {
-  std::vector<Token> out;
-  size_t i = 0;
-  while (i < line.size()) {
-    while (i < line.size() && IsBlank(line[i])) ++i;
-    const size_t b = i;
-    while (i < line.size() && !IsBlank(line[i])) ++i;
-    if (i > b) out.push_back({line.substr(b, i - b), i});
+// The blank-separated fields of one line, read in order without storing them (a
+// hostile line costs no memory beyond the records it yields).
+class Fields {
+ public:
+  explicit Fields(std::string_view line) : line_(line) {}
+  // Fields left from the current position.
+  size_t Count() const {
+    Fields c = *this;
+    size_t n = 0;
+    while (!c.Take().empty()) ++n;
+    return n;
   }
-  return out;
-}
+  // The next field, or "" at the end of the line.
+  std::string_view Take() {
+    while (pos_ < line_.size() && IsBlank(line_[pos_])) ++pos_;
+    const size_t b = pos_;
+    while (pos_ < line_.size() && !IsBlank(line_[pos_])) ++pos_;
+    return line_.substr(b, pos_ - b);
+  }
+  // Everything after the current position, trimmed.
+  std::string_view Rest() const { return Trim(line_.substr(pos_)); }
+
+ private:
+  std::string_view line_;
+  size_t pos_ = 0;
+};
 
 // A text file split into lines; `where(k)` names line k (1-based) in errors.
 class TextFile {
@@ -164,19 +174,20 @@ void ReadCamerasText(const std::string& path, ColmapModel* m) {
   for (size_t k = 0; k < f.size(); ++k) {
     if (!f.IsRecord(k)) continue;
     const std::string w = f.where(k);
-    const std::vector<Token> t = Tokenize(f.line(k));
-    if (t.size() < 4) Bad(w, "expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS[], got " + std::to_string(t.size()) + " fields");
+    Fields t(f.line(k));
+    const size_t n = t.Count();
+    if (n < 4) Bad(w, "expected CAMERA_ID MODEL WIDTH HEIGHT PARAMS[], got " + std::to_string(n) + " fields");
     ColmapCamera c;
-    c.id = uint32_t(ParseInt(t[0].text, w, "CAMERA_ID", 0, kU32Max));
-    c.model = std::string(t[1].text);
+    c.id = uint32_t(ParseInt(t.Take(), w, "CAMERA_ID", 0, kU32Max));
+    c.model = std::string(t.Take());
     const ColmapCameraModelInfo* info = FindColmapCameraModel(c.model);
     if (!info) Bad(w, "unknown camera model '" + c.model + "'");
-    c.width = ParseInt(t[2].text, w, "WIDTH", 0, kI64Max);
-    c.height = ParseInt(t[3].text, w, "HEIGHT", 0, kI64Max);
-    if (int64_t(t.size()) - 4 != info->num_params)
+    c.width = ParseInt(t.Take(), w, "WIDTH", 0, kI64Max);
+    c.height = ParseInt(t.Take(), w, "HEIGHT", 0, kI64Max);
+    if (n - 4 != size_t(info->num_params))
       Bad(w, "camera " + std::to_string(c.id) + ": model " + c.model + " takes " + std::to_string(info->num_params) +
-                 " parameters, got " + std::to_string(t.size() - 4));
-    for (size_t i = 4; i < t.size(); ++i) c.params.push_back(ParseDouble(t[i].text, w, "PARAMS"));
+                 " parameters, got " + std::to_string(n - 4));
+    for (size_t i = 4; i < n; ++i) c.params.push_back(ParseDouble(t.Take(), w, "PARAMS"));
     if (!m->cameras.emplace(c.id, c).second) Bad(w, "duplicate CAMERA_ID " + std::to_string(c.id));
   }
 }
@@ -186,31 +197,29 @@ void ReadImagesText(const std::string& path, ColmapModel* m) {
   for (size_t k = 0; k < f.size(); ++k) {
     if (!f.IsRecord(k)) continue;
     const std::string w = f.where(k);
-    const std::string_view line = Trim(f.line(k));
-    const std::vector<Token> t = Tokenize(line);
-    if (t.size() < 10)
-      Bad(w, "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, got " + std::to_string(t.size()) + " fields");
+    Fields t(f.line(k));
+    const size_t n = t.Count();
+    if (n < 10) Bad(w, "expected IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME, got " + std::to_string(n) + " fields");
     ColmapImage im;
-    im.id = uint32_t(ParseInt(t[0].text, w, "IMAGE_ID", 0, kU32Max));
-    for (int i = 0; i < 4; ++i) im.qvec[i] = ParseDouble(t[size_t(1 + i)].text, w, "QVEC");
-    for (int i = 0; i < 3; ++i) im.tvec[i] = ParseDouble(t[size_t(5 + i)].text, w, "TVEC");
-    im.camera_id = uint32_t(ParseInt(t[8].text, w, "CAMERA_ID", 0, kU32Max));
-    im.name = std::string(Trim(line.substr(t[8].end)));  // the rest of the line (names may hold blanks)
+    im.id = uint32_t(ParseInt(t.Take(), w, "IMAGE_ID", 0, kU32Max));
+    for (int i = 0; i < 4; ++i) im.qvec[i] = ParseDouble(t.Take(), w, "QVEC");
+    for (int i = 0; i < 3; ++i) im.tvec[i] = ParseDouble(t.Take(), w, "TVEC");
+    im.camera_id = uint32_t(ParseInt(t.Take(), w, "CAMERA_ID", 0, kU32Max));
+    im.name = std::string(t.Rest());  // the rest of the line (names may hold blanks)
     // The POINTS2D line always follows, possibly empty (or missing at the end of the file).
     if (k + 1 < f.size()) {
       ++k;
       const std::string wp = f.where(k);
-      const std::vector<Token> p = Tokenize(f.line(k));
-      if (p.size() % 3)
+      Fields p(f.line(k));
+      const size_t np = p.Count();
+      if (np % 3)
         Bad(wp, "image " + std::to_string(im.id) + ": POINTS2D needs triples (X Y POINT3D_ID), got " +
-                    std::to_string(p.size()) + " values");
-      im.points2D.reserve(p.size() / 3);
-      for (size_t i = 0; i < p.size(); i += 3) {
-        ColmapPoint2D q;
-        q.x = ParseDouble(p[i].text, wp, "X");
-        q.y = ParseDouble(p[i + 1].text, wp, "Y");
-        q.point3D_id = ParseInt(p[i + 2].text, wp, "POINT3D_ID", -1, kI64Max);
-        im.points2D.push_back(q);
+                    std::to_string(np) + " values");
+      im.points2D.resize(np / 3);
+      for (ColmapPoint2D& q : im.points2D) {
+        q.x = ParseDouble(p.Take(), wp, "X");
+        q.y = ParseDouble(p.Take(), wp, "Y");
+        q.point3D_id = ParseInt(p.Take(), wp, "POINT3D_ID", -1, kI64Max);
       }
     }
     const uint32_t id = im.id;
@@ -223,19 +232,21 @@ void ReadPoints3DText(const std::string& path, ColmapModel* m) {
   for (size_t k = 0; k < f.size(); ++k) {
     if (!f.IsRecord(k)) continue;
     const std::string w = f.where(k);
-    const std::vector<Token> t = Tokenize(f.line(k));
-    if (t.size() < 8 || (t.size() - 8) % 2)
-      Bad(w, "expected POINT3D_ID X Y Z R G B ERROR and (IMAGE_ID POINT2D_IDX) pairs, got " + std::to_string(t.size()) +
+    Fields t(f.line(k));
+    const size_t n = t.Count();
+    if (n < 8 || (n - 8) % 2)
+      Bad(w, "expected POINT3D_ID X Y Z R G B ERROR and (IMAGE_ID POINT2D_IDX) pairs, got " + std::to_string(n) +
                  " fields");
     ColmapPoint3D p;
-    p.id = ParseInt(t[0].text, w, "POINT3D_ID", 0, kI64Max);
-    for (int i = 0; i < 3; ++i) p.xyz[i] = ParseDouble(t[size_t(1 + i)].text, w, "XYZ");
-    for (int i = 0; i < 3; ++i) p.rgb[i] = uchar(ParseInt(t[size_t(4 + i)].text, w, "RGB", 0, 255));
-    p.error = ParseDouble(t[7].text, w, "ERROR");
-    p.track.reserve((t.size() - 8) / 2);
-    for (size_t i = 8; i < t.size(); i += 2)
-      p.track.push_back({uint32_t(ParseInt(t[i].text, w, "IMAGE_ID", 0, kU32Max)),
-                         uint32_t(ParseInt(t[i + 1].text, w, "POINT2D_IDX", 0, kU32Max))});
+    p.id = ParseInt(t.Take(), w, "POINT3D_ID", 0, kI64Max);
+    for (int i = 0; i < 3; ++i) p.xyz[i] = ParseDouble(t.Take(), w, "XYZ");
+    for (int i = 0; i < 3; ++i) p.rgb[i] = uchar(ParseInt(t.Take(), w, "RGB", 0, 255));
+    p.error = ParseDouble(t.Take(), w, "ERROR");
+    p.track.resize((n - 8) / 2);
+    for (ColmapTrackElement& e : p.track) {
+      e.image_id = uint32_t(ParseInt(t.Take(), w, "IMAGE_ID", 0, kU32Max));
+      e.point2D_idx = uint32_t(ParseInt(t.Take(), w, "POINT2D_IDX", 0, kU32Max));
+    }
     const int64_t id = p.id;
     if (!m->points3D.emplace(id, std::move(p)).second) Bad(w, "duplicate POINT3D_ID " + std::to_string(id));
   }

@@ -75,18 +75,27 @@ void KeyPointLossOptions::Check() const {
 double PercentInliers(const at::Tensor& p_A, const at::Tensor& p_B, const at::Tensor& warp_A_to_B,
                       const at::Tensor& valid_A_to_B, int64_t samples, double threshold) {
   at::NoGradGuard no_grad;
-  const int64_t B = p_A.size(0), H = p_A.size(1), W = p_A.size(2);
+  const int64_t H = p_A.size(1), W = p_A.size(2);
   feature::KeypointOptions ko;
   ko.num_keypoints = std::min<int64_t>(samples, H * W);
   ko.increase_coverage = false;
   const at::Tensor kA = feature::SampleKeypoints(p_A.to(at::kFloat), ko).normalized;  // (B, K, 2)
   const at::Tensor kB = feature::SampleKeypoints(p_B.to(at::kFloat), ko).normalized;
-  const at::Tensor grid = kA.unsqueeze(2);  // (B, K, 1, 2)
+  return KeypointInlierShare(kA, kB, warp_A_to_B, valid_A_to_B, threshold);
+}
+
+double KeypointInlierShare(const at::Tensor& kA, const at::Tensor& kB, const at::Tensor& warp_A_to_B,
+                           const at::Tensor& valid_A_to_B, double threshold) {
+  at::NoGradGuard no_grad;
+  const int64_t B = valid_A_to_B.size(0), H = valid_A_to_B.size(1), W = valid_A_to_B.size(2);
+  if (kA.dim() != 3 || kB.dim() != 3 || kA.size(0) != B || kB.size(0) != B || kA.size(2) != 2 || kB.size(2) != 2)
+    throw std::invalid_argument("KeypointInlierShare: keypoints must be (B, K, 2) for the B pairs of the warp");
+  const at::Tensor grid = kA.to(at::kFloat).unsqueeze(2);  // (B, K, 1, 2)
   const at::Tensor kA_to_B = at::grid_sampler(warp_A_to_B.narrow(-1, 2, 2).to(at::kFloat).permute({0, 3, 1, 2}),
                                               grid, 0, 0, false).select(-1, 0).transpose(1, 2);  // (B, K, 2)
   const at::Tensor legit = at::grid_sampler(valid_A_to_B.to(at::kFloat).view({B, 1, H, W}), grid, 0, 0, false)
                                .select(1, 0).select(-1, 0);  // (B, K)
-  const at::Tensor nearest = std::get<0>(at::cdist(kA_to_B, kB).min(-1));
+  const at::Tensor nearest = std::get<0>(at::cdist(kA_to_B, kB.to(at::kFloat)).min(-1));
   const at::Tensor sel = nearest.masked_select(legit > 0);
   if (sel.numel() == 0) return std::nan("");
   return (sel < threshold).to(at::kDouble).mean().item<double>();
@@ -172,10 +181,12 @@ KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch
   }
 
   KeyPointLossResult res;
+  res.nll_term = nll;
+  res.matchability_term = match;
   res.loss = nll + o.matchability_weight * match;
   res.joint_nll = nll.item<double>();
   res.matchability = match.item<double>();
-  {
+  if (o.compute_inliers) {
     at::NoGradGuard no_grad;
     const at::Tensor pA = kp.narrow(0, 0, P).view({P, H, W}), pB = kp.narrow(0, P, P).view({P, H, W});
     res.percent_inliers = PercentInliers(pA, pB, ab.warp, ab.valid, o.inlier_samples, o.inlier_threshold);

@@ -16,6 +16,7 @@
 
 #include <ATen/core/Tensor.h>
 
+#include <cmath>
 #include <cstdint>
 
 #include "dedode/train/pair_batch.h"
@@ -30,6 +31,7 @@ struct KeyPointLossOptions {
   double matchability_weight = 1.0;     // weight of the coverage term
   double detection_weight = 50.0;       // weight of the prior detections in the target
   double relative_depth_error_threshold = 0.05;  // depth consistency of the GT warp
+  bool compute_inliers = true;          // compute the inlier metric (costs an 8k x 8k cdist per pair)
   int64_t inlier_samples = 8192;        // top-k points per image for the inlier metric (4 x 2048)
   double inlier_threshold = 0.01;       // normalised distance for the inlier metric
 
@@ -39,10 +41,12 @@ struct KeyPointLossOptions {
 };
 
 struct KeyPointLossResult {
-  at::Tensor loss;             // scalar, differentiable
+  at::Tensor loss;             // scalar, differentiable: nll_term + matchability_weight * matchability_term
+  at::Tensor nll_term;         // joint NLL, summed over the batch (official), differentiable
+  at::Tensor matchability_term;  // coverage term, averaged over the images, differentiable
   double joint_nll = 0;        // value of the joint NLL term
   double matchability = 0;     // value of the coverage term
-  double percent_inliers = 0;  // share of A's top points whose GT warp lands within
+  double percent_inliers = NAN;  // (NaN when not computed) share of A's top points whose GT warp lands within
                                // inlier_threshold of one of B's (official tracked metric)
 };
 
@@ -56,5 +60,10 @@ KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch
 // (B, H, W, 4) and its validity (B, H, W). Returns NaN when no sampled point is valid.
 double PercentInliers(const at::Tensor& p_A, const at::Tensor& p_B, const at::Tensor& warp_A_to_B,
                       const at::Tensor& valid_A_to_B, int64_t samples, double threshold);
+
+// The same share for given keypoints kpts_A (B, K, 2), kpts_B (B, M, 2) (normalised):
+// the mean over all pairs' valid points (NaN when none is valid).
+double KeypointInlierShare(const at::Tensor& kpts_A, const at::Tensor& kpts_B, const at::Tensor& warp_A_to_B,
+                           const at::Tensor& valid_A_to_B, double threshold);
 
 }  // namespace dedode::train

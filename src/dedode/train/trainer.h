@@ -1,0 +1,80 @@
+// DeDoDe v2 detector training (official DeDoDe/train.py + experiments/dedode_detector.py,
+// with the v2 recipe of ../shared/papers/dedode_v2.tex): AdamW with an encoder and a
+// decoder learning rate, cosine annealing over the whole run, gradient-norm clipping,
+// KeyPointLoss with the v2 switches, MegaDepth pairs with shake + rotations + flip.
+//
+// Reproducibility: the pairs of step s come from a weighted draw seeded by (seed, s /
+// sample_chunk_steps) and each pair's shake/augmentation from (seed, s, slot), so a run
+// resumed from a checkpoint (model, optimiser, step; no other state exists) reproduces the
+// uninterrupted run exactly on the same machine and thread count.
+//
+// Data parallel: world_size processes each take batch_size / world_size consecutive
+// slots of every step and average gradients (train/distributed.h). The official joint NLL
+// is a sum over the batch, so each rank scales its NLL by world_size: the averaged
+// gradient then equals the single-process gradient of the whole batch (exact with per-pair
+// top-k, i.e. v2; BatchNorm statistics stay per rank, as in PyTorch DDP without SyncBN).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "dedode/train/distributed.h"
+#include "dedode/train/keypoint_loss.h"
+#include "dedode/train/megadepth_dataset.h"
+
+namespace dedode::train {
+
+struct TrainerOptions {
+  std::string preset = "L";           // detector architecture: L, B, or tiny (tests only)
+  std::string init_weights;           // DeDoDe detector .pth to start from ("" = fresh)
+  std::string vgg19_bn_weights;       // torchvision vgg19_bn .pth for the encoder (ImageNet init)
+  int64_t num_pairs = 10000;          // training pairs in total (v2: 10,000)
+  int batch_size = 7;                 // pairs per step over all ranks (v2: 7)
+  double encoder_lr = 2e-5;           // AdamW learning rate of the VGG encoder
+  double decoder_lr = 1e-4;           // AdamW learning rate of the decoder
+  double weight_decay = 1e-5;         // AdamW weight decay (official)
+  double grad_clip = 0.01;            // max global gradient norm (official clip_grad_norm_)
+  bool batchnorm_train = true;        // BatchNorm uses batch statistics (official); false freezes them
+  std::string device = "cpu";         // cpu or cuda
+  std::string precision = "fp32";     // fp32; on CUDA also fp16 (with loss scaling) or bf16 autocast
+  int threads = 0;                    // CPU threads (0 = all cores)
+  int64_t sample_chunk_steps = 1000;  // steps per weighted draw without replacement (official k)
+  int64_t log_every = 10;             // metrics line (with the inlier metric) every N steps
+  int64_t eval_every = 500;           // held-out evaluation every N steps (0 = start and end only)
+  int64_t eval_pairs = 100;           // held-out pairs per evaluation
+  int64_t eval_keypoints = 10000;     // detections per image in the evaluation
+  int64_t checkpoint_every = 500;     // checkpoint every N steps (0 = only at the end)
+  int64_t stop_after_steps = -1;      // end this run after N steps (schedule unchanged; -1 = run to the end)
+  bool resume = true;                 // continue from <output_dir>/checkpoints/latest when present
+  bool progress = true;               // progress bar on stderr (rank 0)
+  std::string output_dir = "dedode_train";  // checkpoints, metrics.jsonl, exported .pth
+  uint64_t seed = 0;                  // model init, pair draws, augmentation
+  KeyPointLossOptions loss;           // the objective (v2 switches by default)
+  MegaDepthDatasetOptions data;       // training pairs (split "train")
+  MegaDepthDatasetOptions eval_data;  // held-out pairs; empty data_root = `data` with split "test", no augmentation
+  DistributedOptions dist;            // rank / world size / rendezvous
+
+  void Check() const;
+  int64_t TotalSteps() const { return (num_pairs + batch_size - 1) / batch_size; }
+};
+
+struct TrainResult {
+  int64_t first_step = 0;                               // step this run started at (resume)
+  int64_t last_step = 0;                                // step after the last one run
+  std::vector<double> losses;                           // whole-batch loss of every step run
+  std::vector<std::pair<int64_t, double>> evaluations;  // (step, held-out percent inliers)
+  std::string exported;                                 // final .pth (when the schedule completed)
+};
+
+// Runs (or resumes) training. Writes <output_dir>/metrics.jsonl (one JSON object per line:
+// step metrics, evaluations), checkpoints under <output_dir>/checkpoints/ and, at the end,
+// <output_dir>/dedode_detector_<preset>.pth with the official state_dict keys.
+TrainResult TrainDetector(const TrainerOptions& options);
+
+// Reads a trainer configuration (JSON object whose keys are the option names above, with
+// "loss", "data", "eval_data", "dist" as nested objects); unknown keys are errors.
+TrainerOptions ReadTrainerConfig(const std::string& path);
+
+}  // namespace dedode::train

@@ -1,0 +1,214 @@
+#include "dedode/train/trainer.h"
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <fstream>
+#include <iostream>
+#include <numeric>
+#include <set>
+#include <unistd.h>
+
+#include "dedode/io/checkpoint.h"
+#include "dedode/models/detector.h"
+#include "dedode/models/state_dict.h"
+#include "dedode/synth/scene_generator.h"
+#include "dedode/train/megadepth_dataset.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::train {
+namespace {
+namespace fs = std::filesystem;
+
+// Four small synthetic scenes (three for training, one held out), made once.
+const std::string& DataRoot() {
+  static const std::string root = [] {
+    const std::string r = test::TempDir();
+    for (int s = 0; s < 4; ++s) {
+      synth::SceneGeneratorOptions o;
+      o.textures_dir = test::Shared("datasets/photos/train");
+      o.scene_name = s < 3 ? "synth000" + std::to_string(s) : "synth0100";
+      o.num_images = 6;
+      o.width = 192;
+      o.height = 144;
+      o.supersample = 1;
+      o.seed = uint64_t(11 + s);
+      o.sparse_points_per_image = 300;
+      synth::GenerateScene(r, o);
+    }
+    return r;
+  }();
+  return root;
+}
+
+TrainerOptions TinyOptions(const std::string& out, int size) {
+  TrainerOptions o;
+  o.preset = "tiny";
+  o.output_dir = out;
+  o.batch_size = 2;
+  o.encoder_lr = 1e-3;
+  o.decoder_lr = 1e-3;
+  o.progress = false;
+  o.log_every = 1;
+  o.eval_every = 0;
+  o.eval_pairs = 0;
+  o.checkpoint_every = 0;
+  o.loss.num_matches = 128;
+  o.loss.inlier_samples = 1024;
+  o.data.data_root = DataRoot();
+  o.data.test_scenes = {"synth0100"};
+  o.data.width = o.data.height = size;
+  o.data.shake = size / 16;
+  o.data.max_detections = 300;
+  o.eval_keypoints = 512;
+  return o;
+}
+
+TEST(MegaDepthDataset, SamplesPairsWithConsistentGeometry) {
+  MegaDepthDatasetOptions o;
+  o.data_root = DataRoot();
+  o.test_scenes = {"synth0100"};
+  o.width = o.height = 128;
+  const MegaDepthDataset d(o);
+  EXPECT_EQ(d.scene_names().size(), 3u);
+  ASSERT_GT(d.size(), 10);
+  const std::vector<int64_t> a = d.SampleItems(8, 1), b = d.SampleItems(8, 1), c = d.SampleItems(8, 2);
+  EXPECT_EQ(a, b);
+  EXPECT_NE(a, c);
+  EXPECT_EQ(std::set<int64_t>(a.begin(), a.end()).size(), a.size());  // without replacement
+  const PairBatch p = d.Get(a[0], 7), q = d.Get(a[0], 7);
+  p.Check("test");
+  EXPECT_TRUE(at::equal(p.im_A, q.im_A));
+  EXPECT_EQ(p.im_A.sizes(), at::IntArrayRef({1, 3, 128, 128}));
+  EXPECT_EQ(p.depth_A.sizes(), at::IntArrayRef({1, 128, 128}));
+  // Prior detections are present and mostly inside the image.
+  const at::Tensor dx = p.detections_A[0];
+  const int64_t legit = ((dx.select(1, 0) > 0) & (dx.select(1, 1) > 0) & (dx.select(1, 0) < 128) & (dx.select(1, 1) < 128)).sum().item<int64_t>();
+  EXPECT_GT(legit, 20);
+  // Missing detections are a clear error; asking for none works.
+  MegaDepthDatasetOptions bad = o;
+  bad.detections_dir = DataRoot() + "/nowhere";
+  EXPECT_THROW({ MegaDepthDataset x(bad); }, std::runtime_error);
+  bad.prior_detections = false;
+  EXPECT_NO_THROW({ MegaDepthDataset x(bad); });
+  MegaDepthDatasetOptions rect = o;
+  rect.width = 160;
+  EXPECT_THROW({ MegaDepthDataset x(rect); }, std::invalid_argument);  // rotations need square
+}
+
+// Training reduces the loss and raises the held-out inlier metric (tiny preset, CPU).
+TEST(Trainer, TinyDetectorLearnsOnSyntheticScenes) {
+  TrainerOptions o = TinyOptions(test::TempDir(), 128);
+  o.num_pairs = 2 * 240;
+  o.eval_pairs = 24;
+  o.log_every = 20;
+  const TrainResult r = TrainDetector(o);
+  ASSERT_EQ(int64_t(r.losses.size()), o.TotalSteps());
+  ASSERT_GE(r.evaluations.size(), 2u);
+  auto mean = [](const std::vector<double>& v, size_t a, size_t b) {
+    return std::accumulate(v.begin() + long(a), v.begin() + long(b), 0.0) / double(b - a);
+  };
+  const size_t n = r.losses.size();
+  const double first = mean(r.losses, 0, 20), last = mean(r.losses, n - 20, n);
+  const double e0 = r.evaluations.front().second, e1 = r.evaluations.back().second;
+  std::cout << "[train] tiny detector " << n << " steps: loss " << first << " -> " << last << ", held-out percent inliers "
+            << e0 << " -> " << e1 << "\n";
+  EXPECT_LT(last, first - 0.5);
+  EXPECT_GT(e1, e0 + 0.05);
+  EXPECT_GT(e1, 1.5 * e0);
+  ASSERT_FALSE(r.exported.empty());
+  // The export is an official-key state_dict that loads strictly into a detector...
+  const io::StateDict sd = io::LoadStateDict(r.exported);
+  EXPECT_TRUE(sd.Contains("encoder.layers.0.weight"));
+  EXPECT_TRUE(sd.Contains("decoder.layers.1.out_conv.weight"));
+  // ... and that Python's torch.load reads (Debian python3-torch).
+  if (test::RunCommand("/usr/bin/python3 -c 'import torch' 2>/dev/null") != 0) GTEST_SKIP() << "no python3-torch";
+  std::string out;
+  ASSERT_EQ(test::RunCommand("/usr/bin/python3 -c \"import torch; sd = torch.load('" + r.exported +
+                                 "'); print(len(sd), tuple(sd['encoder.layers.0.weight'].shape), "
+                                 "float(sd['decoder.layers.1.out_conv.weight'].abs().sum()) > 0)\"",
+                             &out),
+            0)
+      << out;
+  EXPECT_NE(out.find(std::to_string(sd.size()) + " (8, 3, 3, 3) True"), std::string::npos) << out;
+}
+
+// A run stopped after a checkpoint and resumed gives exactly the uninterrupted loss curve.
+TEST(Trainer, ResumeReproducesTheUninterruptedRun) {
+  TrainerOptions a = TinyOptions(test::TempDir(), 64);
+  a.num_pairs = 2 * 8;
+  const TrainResult full = TrainDetector(a);
+  ASSERT_EQ(full.losses.size(), 8u);
+  TrainerOptions b = a;
+  b.output_dir = test::TempDir();
+  b.stop_after_steps = 3;
+  const TrainResult part1 = TrainDetector(b);
+  ASSERT_EQ(part1.losses.size(), 3u);
+  ASSERT_TRUE(fs::exists(fs::path(b.output_dir) / "checkpoints" / "latest"));
+  b.stop_after_steps = -1;
+  const TrainResult part2 = TrainDetector(b);
+  EXPECT_EQ(part2.first_step, 3);
+  ASSERT_EQ(part2.losses.size(), 5u);
+  for (size_t k = 0; k < 8; ++k) {
+    const double resumed = k < 3 ? part1.losses[k] : part2.losses[k - 3];
+    EXPECT_EQ(resumed, full.losses[k]) << "step " << k;
+  }
+  // Same final weights.
+  const io::StateDict wa = io::LoadStateDict(full.exported), wb = io::LoadStateDict(part2.exported);
+  ASSERT_EQ(wa.size(), wb.size());
+  for (size_t k = 0; k < wa.size(); ++k) EXPECT_TRUE(at::equal(wa.entries[k].second, wb.entries[k].second)) << wa.entries[k].first;
+  // Resuming with a different schedule is refused.
+  TrainerOptions c = b;
+  c.num_pairs = 2 * 9;
+  EXPECT_THROW(TrainDetector(c), std::runtime_error);
+}
+
+// Two Gloo processes (loopback) with one pair each end with the weights of one process
+// with both pairs per step.
+TEST(Trainer, TwoProcessGlooEqualsCombinedBatch) {
+  TrainerOptions o = TinyOptions(test::TempDir(), 64);
+  o.num_pairs = 2 * 4;
+  o.batchnorm_train = false;  // batch statistics would differ per rank (no SyncBN)
+  // No clipping here: the official clip (norm 0.01) leaves per-element gradients of ~1e-8,
+  // the size of Adam's eps, where the different float summation order of 1 x 2 pairs and
+  // 2 x 1 pair is amplified (3e-5 weight difference after 4 steps, vs 2.5e-6 unclipped).
+  o.grad_clip = 1e6;
+  const TrainResult single = TrainDetector(o);
+  // Same options as a config file for the CLI, run as two processes.
+  const std::string dir = test::TempDir();
+  nlohmann::json cfg = {{"preset", "tiny"}, {"batch_size", 2}, {"num_pairs", o.num_pairs}, {"encoder_lr", o.encoder_lr},
+                        {"decoder_lr", o.decoder_lr}, {"progress", false}, {"log_every", 1}, {"eval_every", 0},
+                        {"eval_pairs", 0}, {"checkpoint_every", 0}, {"batchnorm_train", false}, {"grad_clip", o.grad_clip},
+                        {"loss", {{"num_matches", 128}, {"inlier_samples", 1024}}},
+                        {"data", {{"data_root", DataRoot()}, {"test_scenes", {"synth0100"}}, {"width", 64}, {"height", 64},
+                                  {"shake", 4}, {"max_detections", 300}}}};
+  std::ofstream(dir + "/train.json") << cfg.dump(2);
+  const int port = 20000 + int(getpid() % 20000);
+  const std::string cmd = test::CliPath() + " train detector --config " + dir + "/train.json --output " + dir +
+                          "/ddp --threads 1 --world-size 2 --master-port " + std::to_string(port);
+  std::string out;
+  ASSERT_EQ(test::RunCommand("(" + cmd + " --rank 1 > " + dir + "/rank1.log 2>&1 &) ; " + cmd + " --rank 0", &out), 0) << out;
+  std::cout << out;
+  const io::StateDict a = io::LoadStateDict(single.exported);
+  const io::StateDict b = io::LoadStateDict(dir + "/ddp/dedode_detector_tiny.pth");
+  ASSERT_EQ(a.size(), b.size());
+  // The trainer's initial weights (same seed), to show that training moved them.
+  torch::manual_seed(o.seed);
+  models::DeDoDeDetector fresh(models::DetectorTinyConfig());
+  const io::StateDict init = models::ModuleStateDict(*fresh);
+  double worst = 0, moved = 0;
+  for (size_t k = 0; k < a.size(); ++k) {
+    ASSERT_EQ(a.entries[k].first, b.entries[k].first);
+    if (!at::isFloatingType(a.entries[k].second.scalar_type())) continue;
+    worst = std::max(worst, test::MaxAbsDiff(a.entries[k].second, b.entries[k].second));
+    moved = std::max(moved, test::MaxAbsDiff(a.entries[k].second, init.entries[k].second));
+  }
+  std::cout << "[ddp] 2 x Gloo vs combined batch: max abs weight difference " << worst << " (training moved weights by up to " << moved << ")\n";
+  EXPECT_GT(moved, 1e-3);
+  EXPECT_LE(worst, 1e-5);
+}
+
+}  // namespace
+}  // namespace dedode::train
