@@ -5,11 +5,13 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include <filesystem>
+#include <fstream>
 
 #include "dedode/io/checkpoint.h"
 #include "dedode/io/npy.h"
 #include "dedode/models/descriptor.h"
 #include "dedode/models/state_dict.h"
+#include "dedode/train/prior_detections.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode {
@@ -18,7 +20,7 @@ namespace {
 std::string Cli() { return test::CliPath(); }
 
 TEST(Cli, HelpForEverySubcommand) {
-  for (const char* sub : {"", "info", "detect", "match"}) {
+  for (const char* sub : {"", "info", "detect", "match", "prep-detections", "train detector"}) {
     std::string out;
     const int rc = test::RunCommand(Cli() + " " + sub + " -h", &out);
     EXPECT_EQ(rc, 0) << sub << ": " << out;
@@ -197,6 +199,48 @@ TEST(Cli, MatchWithDescriptorGFile) {
   EXPECT_EQ(test::RunCommand(cmd + " --size 288x224", &out), 1);
   EXPECT_NE(out.find("multiples of 14"), std::string::npos) << out;
   EXPECT_NE(test::RunCommand(cmd + " --bogus-flag", &out), 0);
+}
+
+// synth writes a COLMAP model and detections; prep-detections rebuilds the same
+// detections from the model (text and binary); a tiny training run goes end to end.
+TEST(Cli, SynthPrepDetectionsAndTrain) {
+  const std::string dir = test::TempDir();
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli() + " synth --out " + dir + " --textures " + test::Shared("datasets/photos/train") +
+                                 " --num-scenes 2 --num-images 4 --size 160x120 --supersample 1 --seed 3",
+                             &out),
+            0)
+      << out;
+  const std::string scene = "synth0003";
+  const std::string model = dir + "/Undistorted_SfM/" + scene + "/sparse-txt";
+  const std::string want = dir + "/prep_scene_info/detections/detections_" + scene + ".npy";
+  ASSERT_TRUE(std::filesystem::exists(model + "/points3D.txt"));
+  ASSERT_EQ(test::RunCommand(Cli() + " prep-detections --model " + model + " --scene-info " + dir + "/prep_scene_info/" +
+                                 scene + ".npy --output " + dir + "/det.npy --output-3d " + dir + "/det3d.npy",
+                             &out),
+            0)
+      << out;
+  const auto a = train::LoadDetectionsNpy(want), b = train::LoadDetectionsNpy(dir + "/det.npy");
+  ASSERT_EQ(a.size(), 4u);
+  ASSERT_EQ(a.size(), b.size());
+  size_t total = 0;
+  for (size_t k = 0; k < a.size(); ++k) {
+    ASSERT_EQ(a[k].size(), b[k].size());
+    for (size_t r = 0; r < a[k].size(); ++r) EXPECT_EQ(a[k][r], b[k][r]);
+    total += a[k].size();
+  }
+  EXPECT_GT(total, 40u);
+  // Unknown config keys are refused by name; a tiny run trains and exports.
+  std::ofstream(dir + "/bad.json") << R"({"preset": "tiny", "batch_sise": 2})";
+  EXPECT_NE(test::RunCommand(Cli() + " train detector --config " + dir + "/bad.json", &out), 0);
+  EXPECT_NE(out.find("unknown option 'batch_sise'"), std::string::npos) << out;
+  std::ofstream(dir + "/ok.json") << R"({"preset": "tiny", "batch_size": 1, "num_pairs": 3, "eval_pairs": 2,
+      "eval_keypoints": 128, "progress": false, "loss": {"num_matches": 64, "inlier_samples": 256},
+      "data": {"data_root": ")" << dir << R"(", "test_scenes": ["synth0004"], "width": 64, "height": 64, "shake": 4}})";
+  ASSERT_EQ(test::RunCommand(Cli() + " train detector --config " + dir + "/ok.json --output " + dir + "/run", &out), 0) << out;
+  EXPECT_NE(out.find("trained steps 0 .. 3 of 3"), std::string::npos) << out;
+  EXPECT_TRUE(std::filesystem::exists(dir + "/run/dedode_detector_tiny.pth"));
+  EXPECT_TRUE(std::filesystem::exists(dir + "/run/metrics.jsonl"));
 }
 
 }  // namespace

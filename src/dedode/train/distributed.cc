@@ -2,11 +2,11 @@
 
 #include <ATen/ATen.h>
 
-#ifndef USE_C10D_GLOO
-#define USE_C10D_GLOO
-#endif
-#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#include <torch/csrc/distributed/c10d/ProcessGroup.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
+#ifdef DEDODE_HAVE_GLOO
+#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#endif
 #ifdef DEDODE_WITH_NCCL
 #ifndef USE_C10D_NCCL
 #define USE_C10D_NCCL
@@ -33,10 +33,28 @@ void DistributedOptions::Check() const {
   if (!(timeout_s > 0)) throw std::invalid_argument("distributed: timeout_s must be > 0");
 }
 
+// The concrete groups are kept by type: in libtorch 1.x they derive from c10d::ProcessGroup,
+// in 2.x from c10d::Backend; both have allreduce / broadcast / barrier.
 struct ProcessGroup::Impl {
   c10::intrusive_ptr<c10d::Store> store;
-  c10::intrusive_ptr<c10d::ProcessGroup> pg;
+#ifdef DEDODE_HAVE_GLOO
+  c10::intrusive_ptr<c10d::ProcessGroupGloo> gloo;
+#endif
+#ifdef DEDODE_WITH_NCCL
+  c10::intrusive_ptr<c10d::ProcessGroupNCCL> nccl;
+#endif
   bool host_staging = false;  // Gloo with CUDA tensors: reduce a host copy
+
+  template <typename F>
+  void Call(F&& f) {
+#ifdef DEDODE_WITH_NCCL
+    if (nccl) return f(*nccl);
+#endif
+#ifdef DEDODE_HAVE_GLOO
+    if (gloo) return f(*gloo);
+#endif
+    throw std::logic_error("distributed: no process group");
+  }
 };
 
 ProcessGroup::ProcessGroup(const DistributedOptions& o, const at::Device& device) : options_(o) {
@@ -64,12 +82,15 @@ ProcessGroup::ProcessGroup(const DistributedOptions& o, const at::Device& device
     if (!device.is_cuda()) throw std::invalid_argument("distributed: the NCCL backend needs --device cuda");
     auto opts = c10d::ProcessGroupNCCL::Options::create();
     opts->timeout = timeout;
-    impl_->pg = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, o.rank, o.world_size, opts);
+    impl_->nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, o.rank, o.world_size, opts);
 #else
     throw std::invalid_argument("distributed: this build has no NCCL (configure with -DDEDODE_WITH_NCCL=ON "
                                 "against a CUDA libtorch), use --backend gloo");
 #endif
   } else {
+#ifndef DEDODE_HAVE_GLOO
+    throw std::runtime_error("distributed: this build has no Gloo (install libgloo-dev and reconfigure)");
+#else
     auto opts = c10d::ProcessGroupGloo::Options::create(timeout);
     // Interface: $GLOO_SOCKET_IFNAME if set (as torch.distributed), loopback for a local
     // master, else the address this machine's hostname resolves to.
@@ -79,8 +100,9 @@ ProcessGroup::ProcessGroup(const DistributedOptions& o, const at::Device& device
                             : local           ? c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1")
                                               : c10d::ProcessGroupGloo::createDefaultDevice());
     opts->threads = 2;
-    impl_->pg = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, o.rank, o.world_size, opts);
+    impl_->gloo = c10::make_intrusive<c10d::ProcessGroupGloo>(impl_->store, o.rank, o.world_size, opts);
     impl_->host_staging = device.is_cuda();
+#endif
   }
   backend_ = backend;
 }
@@ -99,7 +121,7 @@ void ProcessGroup::AllReduce(const std::vector<at::Tensor>& tensors, bool mean) 
     at::Tensor flat = at::cat(flat_parts);
     if (impl_->host_staging) flat = flat.cpu();
     std::vector<at::Tensor> v{flat};
-    impl_->pg->allreduce(v)->wait();
+    impl_->Call([&](auto& pg) { pg.allreduce(v)->wait(); });
     if (mean) flat.div_(options_.world_size);
     int64_t offset = 0;
     for (const at::Tensor& t : group) {
@@ -122,14 +144,14 @@ void ProcessGroup::Broadcast(const std::vector<at::Tensor>& tensors, int root) {
     if (!t.defined()) continue;
     at::Tensor buf = impl_->host_staging ? t.cpu() : t.contiguous();
     std::vector<at::Tensor> v{buf};
-    impl_->pg->broadcast(v, bo)->wait();
+    impl_->Call([&](auto& pg) { pg.broadcast(v, bo)->wait(); });
     if (!buf.is_same(t)) const_cast<at::Tensor&>(t).copy_(buf);
   }
 }
 
 void ProcessGroup::Barrier() {
   if (options_.world_size == 1) return;
-  impl_->pg->barrier()->wait();
+  impl_->Call([&](auto& pg) { pg.barrier()->wait(); });
 }
 
 }  // namespace dedode::train

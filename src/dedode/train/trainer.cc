@@ -7,6 +7,7 @@
 #include <torch/nn/utils/clip_grad.h>
 #include <torch/optim/adamw.h>
 #include <torch/serialize.h>
+#include <torch/version.h>
 
 #include <algorithm>
 #include <cmath>
@@ -25,12 +26,24 @@
 #include "dedode/train/gt_warp.h"
 #include "dedode/util/progress.h"
 #include "dedode/util/stopwatch.h"
+#include "dedode/util/weights.h"
 
 namespace dedode::train {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
 namespace {
+
+// CUDA autocast switch across libtorch versions (per-device API from 2.4 on).
+void SetCudaAutocast(bool on, at::ScalarType dtype) {
+#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
+  at::autocast::set_autocast_dtype(at::kCUDA, dtype);
+  at::autocast::set_autocast_enabled(at::kCUDA, on);
+#else
+  at::autocast::set_autocast_gpu_dtype(dtype);
+  at::autocast::set_enabled(on);
+#endif
+}
 
 uint64_t Mix(uint64_t a, uint64_t b) {  // splitmix64 of a combination
   uint64_t z = a * 0x9E3779B97F4A7C15ULL + b + 0x632BE59BD9B4E019ULL;
@@ -136,8 +149,9 @@ TrainResult TrainDetector(const TrainerOptions& o) {
   // Model: same seed on every rank, then rank 0's weights broadcast.
   torch::manual_seed(o.seed);
   models::DeDoDeDetector model(PresetConfig(o.preset));
-  if (!o.vgg19_bn_weights.empty()) LoadVggEncoder(*model, o.vgg19_bn_weights);
-  if (!o.init_weights.empty()) models::LoadStateDictStrict(*model, io::LoadStateDict(o.init_weights), "a DeDoDe detector");
+  if (!o.vgg19_bn_weights.empty()) LoadVggEncoder(*model, util::ResolveWeights(o.vgg19_bn_weights));
+  if (!o.init_weights.empty())
+    models::LoadStateDictStrict(*model, io::LoadStateDict(util::ResolveWeights(o.init_weights)), "a DeDoDe detector");
   model->to(device);
   {
     std::vector<at::Tensor> all;
@@ -279,13 +293,10 @@ TrainResult TrainDetector(const TrainerOptions& o) {
     optim.zero_grad();
     at::Tensor logits;
     {
-      if (autocast) {
-        at::autocast::set_enabled(true);
-        at::autocast::set_autocast_gpu_dtype(o.precision == "fp16" ? at::kHalf : at::kBFloat16);
-      }
+      if (autocast) SetCudaAutocast(true, o.precision == "fp16" ? at::kHalf : at::kBFloat16);
       logits = model->forward(at::cat({batch.im_A, batch.im_B}));
       if (autocast) {
-        at::autocast::set_enabled(false);
+        SetCudaAutocast(false, at::kFloat);
         at::autocast::clear_cache();
       }
     }

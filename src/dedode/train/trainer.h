@@ -28,8 +28,8 @@ namespace dedode::train {
 
 struct TrainerOptions {
   std::string preset = "L";           // detector architecture: L, B, or tiny (tests only)
-  std::string init_weights;           // DeDoDe detector .pth to start from ("" = fresh)
-  std::string vgg19_bn_weights;       // torchvision vgg19_bn .pth for the encoder (ImageNet init)
+  std::string init_weights;           // DeDoDe detector .pth to start from ("" = fresh); path or weights-dir name
+  std::string vgg19_bn_weights;       // torchvision vgg19_bn .pth (e.g. vgg19_bn-c79401a0.pth) for the encoder
   int64_t num_pairs = 10000;          // training pairs in total (v2: 10,000)
   int batch_size = 7;                 // pairs per step over all ranks (v2: 7)
   double encoder_lr = 2e-5;           // AdamW learning rate of the VGG encoder

@@ -16,6 +16,7 @@
 #include "dedode/models/state_dict.h"
 #include "dedode/synth/scene_generator.h"
 #include "dedode/train/megadepth_dataset.h"
+#include "dedode/util/allocator.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::train {
@@ -100,8 +101,9 @@ TEST(MegaDepthDataset, SamplesPairsWithConsistentGeometry) {
 
 // Training reduces the loss and raises the held-out inlier metric (tiny preset, CPU).
 TEST(Trainer, TinyDetectorLearnsOnSyntheticScenes) {
+  util::KeepFreedMemory();  // as the CLI does (page faults otherwise dominate)
   TrainerOptions o = TinyOptions(test::TempDir(), 128);
-  o.num_pairs = 2 * 240;
+  o.num_pairs = 2 * 200;
   o.eval_pairs = 24;
   o.log_every = 20;
   const TrainResult r = TrainDetector(o);
@@ -116,8 +118,8 @@ TEST(Trainer, TinyDetectorLearnsOnSyntheticScenes) {
   std::cout << "[train] tiny detector " << n << " steps: loss " << first << " -> " << last << ", held-out percent inliers "
             << e0 << " -> " << e1 << "\n";
   EXPECT_LT(last, first - 0.5);
-  EXPECT_GT(e1, e0 + 0.05);
-  EXPECT_GT(e1, 1.5 * e0);
+  EXPECT_GT(e1, e0 + 0.1);  // measured 0.012 -> 0.27 with the CLI (docs/TRAINING.md)
+  EXPECT_GT(e1, 3 * e0);
   ASSERT_FALSE(r.exported.empty());
   // The export is an official-key state_dict that loads strictly into a detector...
   const io::StateDict sd = io::LoadStateDict(r.exported);
