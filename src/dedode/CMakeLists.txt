@@ -4,6 +4,7 @@ set(DEDODE_SOURCES
   io/checkpoint.cc
   io/npy.cc
   io/image.cc
+  io/image_header.cc
   io/numpy_pickle.cc
   io/pickle_writer.cc
   io/depth_h5.cc
@@ -105,6 +106,7 @@ if(DEDODE_BUILD_TESTS)
     train/colmap_model_test.cc
     synth/sparse_model_test.cc
     train/trainer_test.cc
+    io/hostile_inputs_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
   target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)

@@ -1,10 +1,13 @@
 #include "dedode/io/image.h"
 
+#include "dedode/io/image_header.h"
+
 #include <ATen/ATen.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include <cmath>
+#include <cstdlib>
 #include <fstream>
 #include <stdexcept>
 #include <vector>
@@ -136,8 +139,32 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   if (!f) throw std::runtime_error(path + ": image file not found or not readable");
   const auto bytes = static_cast<int64_t>(f.tellg());
   if (bytes <= 0) throw std::runtime_error(path + ": image file is empty");
+  // Declared size first: refuse absurd images before a decoder allocates their pixels.
+  std::string prefix(size_t(std::min<int64_t>(bytes, 1 << 16)), '\0');
+  f.seekg(0);
+  f.read(prefix.data(), std::streamsize(prefix.size()));
   f.close();
-  // OpenCV's decoders refuse images above OPENCV_IO_MAX_IMAGE_PIXELS (2^30) themselves.
+  if (const auto h = ReadImageHeader(prefix, path)) {
+    const int64_t pixels = h->width * h->height;
+    if (pixels > options.max_pixels)
+      throw std::runtime_error(path + ": " + h->format + " header declares " + std::to_string(h->width) + "x" +
+                               std::to_string(h->height) + " pixels, above the limit of " +
+                               std::to_string(options.max_pixels));
+    if (pixels > options.max_pixels_per_byte * bytes + (1 << 16))
+      throw std::runtime_error(path + ": " + h->format + " header declares " + std::to_string(h->width) + "x" +
+                               std::to_string(h->height) + " pixels in a file of only " + std::to_string(bytes) +
+                               " bytes (truncated or hostile)");
+    if (h->width < options.min_side || h->height < options.min_side)
+      throw std::runtime_error(path + ": image is " + std::to_string(h->width) + "x" + std::to_string(h->height) +
+                               ", smaller than the minimum side of " + std::to_string(options.min_side) + " pixels");
+  }
+  // Other formats: OpenCV's own bound, set to our default limit unless the user chose one.
+  static const bool env_set = [] {
+    if (!std::getenv("OPENCV_IO_MAX_IMAGE_PIXELS"))
+      setenv("OPENCV_IO_MAX_IMAGE_PIXELS", std::to_string(ImageReadOptions().max_pixels).c_str(), 0);
+    return true;
+  }();
+  (void)env_set;
   cv::Mat img = cv::imread(path, cv::IMREAD_UNCHANGED);
   if (img.empty())
     throw std::runtime_error(path + ": not a decodable image (" + std::to_string(bytes) + " bytes)");

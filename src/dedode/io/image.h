@@ -18,6 +18,8 @@ namespace dedode::io {
 struct ImageReadOptions {
   int min_side = 8;                      // smaller images are refused (one stride-8 cell)
   int64_t max_pixels = 20000LL * 20000;  // larger images are refused before decoding
+  int64_t max_pixels_per_byte = 1100;    // declared pixels per file byte above this are refused
+                                         // before decoding (deflate's limit is ~1032:1)
 };
 
 // Decodes `path` into RGB order: CV_8UC3 for 8-bit files, CV_16UC3 for 16-bit ones.

@@ -86,13 +86,19 @@ class Unpickler {
       : d_(data), hooks_(hooks), source_(source), lim_(limits) {}
 
   ~Unpickler() {
-    // On failure, break any reference cycle so nothing leaks.
-    if (!ok_)
+    // On failure, break any reference cycle so nothing leaks, and take the graph apart
+    // without recursion: hold every container first, then empty them all, so no
+    // destructor ever runs down a long chain (a 10^6-deep list would overflow the stack).
+    if (!ok_) {
+      std::vector<PickleValuePtr> all;
+      all.reserve(containers_.size());
       for (auto& w : containers_)
-        if (auto c = w.lock()) {
-          c->items.clear();
-          c->dict.clear();
-        }
+        if (auto c = w.lock()) all.push_back(std::move(c));
+      for (auto& c : all) {
+        c->items.clear();
+        c->dict.clear();
+      }
+    }
   }
 
   PickleValuePtr Run() {
@@ -125,6 +131,14 @@ class Unpickler {
   bool ok_ = false;
   std::vector<PickleValuePtr> stack_;
   std::vector<size_t> marks_;
+  // Key -> position of every dict built here ("s" + str or "i" + int), see SetItems.
+  // Entries are checked against the dict (size, key) before use: an address can be reused
+  // by a later dict after the first one was freed.
+  struct DictIndex {
+    size_t size = 0;
+    std::unordered_map<std::string, size_t> pos;
+  };
+  std::unordered_map<const PickleValue*, DictIndex> dict_index_;
   std::unordered_map<uint64_t, PickleValuePtr> memo_;
   std::vector<std::weak_ptr<PickleValue>> containers_;
 
@@ -216,19 +230,44 @@ class Unpickler {
   void SetItems(PickleValue& d, std::vector<PickleValuePtr>& kv) {
     if (kv.size() % 2) Fail("odd number of items for SETITEMS");
     if (d.kind != Kind::kDict) Fail("SETITEM(S) on " + d.Describe());
+    // Python dict semantics: an existing str/int key is overwritten in place. A hash index
+    // per dict keeps this O(1) per key (a linear scan would let a file with millions of
+    // keys run for hours).
+    auto key_of = [](const PickleValue& k) {
+      return k.kind == Kind::kString ? "s" + k.s : "i" + std::to_string(k.i);
+    };
+    auto indexable = [](const PickleValue& k) { return k.kind == Kind::kString || k.kind == Kind::kInt; };
+    DictIndex& index = dict_index_[&d];
+    auto rebuild = [&] {
+      index.pos.clear();
+      for (size_t n = 0; n < d.dict.size(); ++n)
+        if (indexable(*d.dict[n].first)) index.pos.emplace(key_of(*d.dict[n].first), n);
+      index.size = d.dict.size();
+    };
+    if (index.size != d.dict.size()) rebuild();
     for (size_t k = 0; k < kv.size(); k += 2) {
-      // Python dict semantics: an existing key is overwritten in place.
-      bool replaced = false;
-      if (kv[k]->kind == Kind::kString || kv[k]->kind == Kind::kInt)
-        for (auto& [key, val] : d.dict)
-          if (key->kind == kv[k]->kind && key->s == kv[k]->s && key->i == kv[k]->i) {
-            val = kv[k + 1];
-            replaced = true;
-            break;
+      if (indexable(*kv[k])) {
+        const std::string key = key_of(*kv[k]);
+        auto found = index.pos.find(key);
+        if (found != index.pos.end()) {
+          const bool in_range = found->second < d.dict.size();
+          const PickleValue* old = in_range ? d.dict[found->second].first.get() : nullptr;
+          if (!old || old->kind != kv[k]->kind || old->s != kv[k]->s || old->i != kv[k]->i) {
+            rebuild();  // stale (reused address): index again, then look up again
+            found = index.pos.find(key);
           }
-      if (!replaced) d.dict.emplace_back(kv[k], kv[k + 1]);
+        }
+        if (found != index.pos.end()) {
+          d.dict[found->second].second = kv[k + 1];
+          continue;
+        }
+        index.pos.emplace(key, d.dict.size());
+      }
+      d.dict.emplace_back(kv[k], kv[k + 1]);
+      index.size = d.dict.size();
     }
   }
+
   void Append(PickleValue& list, std::vector<PickleValuePtr>& items) {
     if (list.kind != Kind::kList && list.kind != Kind::kSet)
       Fail("APPEND(S)/ADDITEMS on " + list.Describe());
@@ -251,11 +290,22 @@ class Unpickler {
     if (b.size() < 8 && (static_cast<unsigned char>(b.back()) & 0x80)) v |= ~uint64_t(0) << (8 * b.size());
     return static_cast<int64_t>(v);
   }
+  // Runs a caller hook; its errors are reported with the source and byte offset.
+  template <typename F>
+  PickleValuePtr Hook(F&& f) {
+    try {
+      return f();
+    } catch (const std::exception& e) {
+      const std::string what = e.what();
+      if (what.rfind(source_, 0) == 0) throw;  // already names the input
+      Fail(what);
+    }
+  }
   PickleValuePtr Reduce(const PickleValuePtr& callable, const PickleValuePtr& args, const char* op) {
     if (callable->kind != Kind::kGlobal)
       Fail(std::string(op) + " on " + callable->Describe() + " (only allow-listed globals)");
     if (args->kind != Kind::kTuple) Fail(std::string(op) + " arguments are " + args->Describe());
-    PickleValuePtr r = hooks_.reduce ? hooks_.reduce(callable->s, *args) : nullptr;
+    PickleValuePtr r = hooks_.reduce ? Hook([&] { return hooks_.reduce(callable->s, *args); }) : nullptr;
     if (!r) Fail("refused to call " + callable->s + ": it is not on the allow-list");
     return New(r);
   }
@@ -475,14 +525,14 @@ class Unpickler {
       case 'b': {
         auto state = Pop();
         auto obj = Pop();
-        PickleValuePtr r = hooks_.build ? hooks_.build(obj, *state) : nullptr;
+        PickleValuePtr r = hooks_.build ? Hook([&] { return hooks_.build(obj, *state); }) : nullptr;
         if (!r) Fail("refused BUILD (setstate) on " + obj->Describe());
         Push(New(r));
         return;
       }
       case 'Q': {
         auto pid = Pop();
-        PickleValuePtr r = hooks_.persistent_load ? hooks_.persistent_load(*pid) : nullptr;
+        PickleValuePtr r = hooks_.persistent_load ? Hook([&] { return hooks_.persistent_load(*pid); }) : nullptr;
         if (!r) Fail("refused persistent id " + pid->Describe());
         Push(New(r));
         return;

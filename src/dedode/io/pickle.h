@@ -55,9 +55,9 @@ struct PickleValue {
 
 struct PickleLimits {
   size_t max_stack = 1 << 20;          // values on the stack (all marks together)
-  size_t max_memo = 1 << 22;           // memo entries
+  size_t max_memo = 1 << 20;           // memo entries (~60 bytes each)
   int max_depth = 256;                 // nesting of containers
-  size_t max_values = 1 << 22;         // values created in total (bounds memory)
+  size_t max_values = 1 << 19;         // values created in total (~220 bytes each: <= ~120 MB)
 };
 
 // What the caller allows. Each hook gets the global's "module.name" and returns a value,

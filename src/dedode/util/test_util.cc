@@ -1,8 +1,12 @@
 #include "dedode/util/test_util.h"
 
+#include <sys/wait.h>
+#include <unistd.h>
+
 #include <ATen/ATen.h>
 
 #include <atomic>
+#include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -68,6 +72,73 @@ void WriteBytes(const std::string& path, const std::string& bytes) {
   std::ofstream out(path, std::ios::binary);
   out << bytes;
   if (!out) throw std::runtime_error("cannot write " + path);
+}
+
+namespace {
+
+// VmRSS / VmHWM of this process in KiB.
+int64_t StatusKiB(const char* field) {
+  std::ifstream f("/proc/self/status");
+  std::string line;
+  const std::string key = std::string(field) + ":";
+  while (std::getline(f, line))
+    if (line.rfind(key, 0) == 0) return std::stoll(line.substr(key.size()));
+  return -1;
+}
+
+}  // namespace
+
+IsolatedRun RunIsolated(const std::function<void()>& f) {
+  int fds[2];
+  if (pipe(fds) != 0) throw std::runtime_error("RunIsolated: pipe failed");
+  const auto t0 = std::chrono::steady_clock::now();
+  const pid_t pid = fork();
+  if (pid < 0) throw std::runtime_error("RunIsolated: fork failed");
+  if (pid == 0) {
+    close(fds[0]);
+    // Reset the peak to the current resident size, so the growth is this case's alone.
+    { std::ofstream("/proc/self/clear_refs") << "5"; }
+    const int64_t start = StatusKiB("VmRSS");
+    std::string msg;
+    char threw = 0;
+    try {
+      f();
+    } catch (const std::exception& e) {
+      threw = 1;
+      msg = e.what();
+    } catch (...) {
+      threw = 1;
+      msg = "(non-standard exception)";
+    }
+    const int64_t peak = StatusKiB("VmHWM");
+    const std::string out = std::string(1, threw) + std::to_string(peak - start) + "\n" + msg;
+    size_t off = 0;
+    while (off < out.size()) {
+      const ssize_t n = write(fds[1], out.data() + off, out.size() - off);
+      if (n <= 0) break;
+      off += size_t(n);
+    }
+    close(fds[1]);
+    _exit(0);
+  }
+  close(fds[1]);
+  std::string got;
+  char buf[4096];
+  ssize_t n;
+  while ((n = read(fds[0], buf, sizeof buf)) > 0) got.append(buf, size_t(n));
+  close(fds[0]);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  IsolatedRun r;
+  r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  if (WIFSIGNALED(status)) r.signal = WTERMSIG(status);
+  if (!got.empty()) {
+    r.threw = got[0] == 1;
+    const size_t nl = got.find('\n');
+    r.rss_growth_mib = double(std::stoll(got.substr(1, nl - 1))) / 1024.0;
+    r.message = got.substr(nl + 1);
+  }
+  return r;
 }
 
 }  // namespace dedode::test

@@ -4,6 +4,7 @@
 
 #include <ATen/core/Tensor.h>
 
+#include <functional>
 #include <string>
 
 namespace dedode::test {
@@ -23,5 +24,18 @@ double MaxAbsDiff(const at::Tensor& a, const at::Tensor& b);
 // Whole file as bytes / write bytes.
 std::string ReadBytes(const std::string& path);
 void WriteBytes(const std::string& path, const std::string& bytes);
+
+// Runs `f` in a forked child process and reports what happened: whether it threw (and
+// the message), the growth of the child's peak resident memory over its resident memory
+// at the start (MiB), and the signal that killed it (0 if none). For hostile-input tests:
+// a crash or an allocation is contained and measured.
+struct IsolatedRun {
+  bool threw = false;
+  std::string message;
+  double rss_growth_mib = 0;
+  int signal = 0;
+  double seconds = 0;
+};
+IsolatedRun RunIsolated(const std::function<void()>& f);
 
 }  // namespace dedode::test
