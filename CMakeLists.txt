@@ -10,6 +10,7 @@ endif()
 
 option(DEDODE_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(DEDODE_USE_PCH "Precompile the libtorch headers" ON)
+option(DEDODE_BUILD_FUZZERS "Build the libFuzzer targets (clang; see scripts/fuzz.sh)" OFF)
 option(DEDODE_WITH_NCCL "Data-parallel training with NCCL (needs a CUDA libtorch built with NCCL)" OFF)
 set(DEDODE_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH
     "The shared/ folder with fixtures and datasets (used by tests)")

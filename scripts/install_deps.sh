@@ -9,6 +9,7 @@ PKGS=(
   libcli11-dev nlohmann-json3-dev libspdlog-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3-numpy python3-torch
+  clang-14 libclang-rt-14-dev
 )
 missing=()
 for p in "${PKGS[@]}"; do

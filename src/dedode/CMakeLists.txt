@@ -124,3 +124,22 @@ if(DEDODE_BUILD_TESTS)
   include(GoogleTest)
   gtest_discover_tests(dedode_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
 endif()
+
+# libFuzzer targets (scripts/fuzz.sh builds them with clang and ASan/UBSan). The readers
+# under test are compiled into a small library of their own so the fuzz build does not
+# compile the whole project with instrumentation.
+if(DEDODE_BUILD_FUZZERS)
+  add_library(dedode_readers STATIC
+    io/zip_archive.cc io/pickle.cc io/checkpoint.cc io/npy.cc io/image.cc io/image_header.cc
+    io/numpy_pickle.cc io/pickle_writer.cc eval/pose_pairs.cc geometry/pose.cc
+    train/colmap_model.cc train/prior_detections.cc)
+  target_include_directories(dedode_readers PUBLIC ${CMAKE_SOURCE_DIR}/src)
+  target_link_libraries(dedode_readers PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} nlohmann_json::nlohmann_json ZLIB::ZLIB)
+  target_compile_options(dedode_readers PRIVATE -fsanitize=fuzzer-no-link)
+  foreach(t pickle checkpoint npy scene image)
+    add_executable(fuzz_${t} fuzz/fuzz_${t}.cc)
+    target_link_libraries(fuzz_${t} PRIVATE dedode_readers)
+    target_compile_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)
+    target_link_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)
+  endforeach()
+endif()

@@ -1,0 +1,123 @@
+#!/usr/bin/env bash
+# Builds the libFuzzer targets (src/dedode/fuzz) with clang-14 + ASan + UBSan and runs each
+# for SECONDS (default 30), seeded from the real fixtures in ../shared. Prints, per target:
+# executions, executions/s, corpus size, crashes/leaks/timeouts; exits non-zero on any.
+#   bash scripts/fuzz.sh [SECONDS] [TARGET...]      TARGET in pickle checkpoint npy scene image
+# Corpora persist in build-fuzz/corpus/<target>; crash inputs go to build-fuzz/artifacts/<target>.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SECONDS_PER_TARGET=${1:-30}
+shift || true
+TARGETS=("$@")
+[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(pickle checkpoint npy scene image)
+SHARED=${DEDODE_SHARED_DIR:-$(cd .. && pwd)/shared}
+B=${FUZZ_BUILD_DIR:-build-fuzz}
+bash scripts/install_deps.sh >/dev/null
+if [ ! -f "$B/CMakeCache.txt" ]; then
+  CC=clang-14 CXX=clang++-14 cmake -S . -B "$B" -G Ninja -DCMAKE_BUILD_TYPE=RelWithDebInfo \
+    -DDEDODE_BUILD_FUZZERS=ON -DDEDODE_BUILD_TESTS=OFF -DDEDODE_USE_PCH=OFF \
+    -DCMAKE_CXX_COMPILER_LAUNCHER=ccache \
+    -DCMAKE_CXX_FLAGS="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer" >/dev/null
+fi
+cmake --build "$B" -j "$(nproc)" --target $(printf 'fuzz_%s ' "${TARGETS[@]}")
+
+# Seeds from the fixtures (small files only; libFuzzer mutates them).
+SEEDS="$B/seeds"
+if [ ! -d "$SEEDS" ]; then
+  mkdir -p "$SEEDS"/{pickle,checkpoint,npy,scene,image}
+  REF="$SHARED/fixtures/reference"
+  /usr/bin/python3 - "$REF" "$SHARED" "$SEEDS" <<'PY'
+import glob, io, os, sys, zipfile
+ref, shared, seeds = sys.argv[1:4]
+# Pickles: data.pkl of every fixture checkpoint, and the LoFTR scene infos.
+for p in glob.glob(os.path.join(ref, "*.pth")):
+    with zipfile.ZipFile(p) as z:
+        for n in z.namelist():
+            if n.endswith("data.pkl"):
+                open(os.path.join(seeds, "pickle", os.path.basename(p) + ".pkl"), "wb").write(z.read(n))
+for p in glob.glob(os.path.join(shared, "fixtures/megadepth1500_scene_info/*.npz"))[:2]:
+    data = open(p, "rb").read()
+    open(os.path.join(seeds, "pickle", os.path.basename(p)), "wb").write(data)
+    open(os.path.join(seeds, "scene", os.path.basename(p)), "wb").write(b"\x01" + data)
+# Small checkpoints written by torch.save, plus the tiny DINOv2 fixture.
+try:
+    import torch
+    for i, sd in enumerate([{"w": torch.zeros(3)}, {"a.weight": torch.arange(6.).view(2, 3), "a.b": torch.ones(2, dtype=torch.int64)},
+                            {"model": {"x": torch.ones(1, dtype=torch.float16)}}]):
+        torch.save(sd, os.path.join(seeds, "checkpoint", f"small{i}.pth"))
+except Exception as e:
+    print("no python3-torch for checkpoint seeds:", e)
+os.system(f"cp '{ref}/dinov2_tiny_random.pth' '{seeds}/checkpoint/'")
+# .npy files below 100 kB.
+for p in glob.glob(os.path.join(ref, "*.npy")):
+    if os.path.getsize(p) < 100_000:
+        os.system(f"cp '{p}' '{seeds}/npy/'")
+# Images: the homography pair and two photos, downscaled and re-encoded small.
+try:
+    import numpy as np
+except Exception:
+    np = None
+PY
+  for f in "$SHARED"/fixtures/homography/*.png "$SHARED"/fixtures/reference/im_A.jpg; do
+    [ -f "$f" ] || continue
+    # Small re-encodings keep executions fast; OpenCV is in the build anyway.
+    :
+  done
+fi
+# Image and scene seeds made by our own binaries (small PNG/JPEG/BMP/WebP, pairs file, COLMAP model).
+if [ ! -f "$SEEDS/.made" ]; then
+  cmake --build build --target dedode_cli -j "$(nproc)" >/dev/null 2>&1 || true
+  if [ -x build/src/dedode/dedode ]; then
+    T=$(mktemp -d)
+    build/src/dedode/dedode synth --out "$T" --textures "$SHARED/datasets/photos/train" --num-scenes 1 --num-images 3 \
+      --size 64x48 --supersample 1 --seed 1 >/dev/null
+    img=$(ls "$T"/Undistorted_SfM/*/images/*.jpg | head -1)
+    cp "$img" "$SEEDS/image/synth.jpg"
+    /usr/bin/python3 - "$T" "$SEEDS" <<'PY'
+import glob, os, struct, sys
+t, seeds = sys.argv[1:3]
+pairs = open(os.path.join(t, "pairs_calibrated.txt"), "rb").read()
+open(os.path.join(seeds, "scene", "pairs.txt"), "wb").write(b"\x00" + pairs)
+det = glob.glob(os.path.join(t, "prep_scene_info/detections/*.npy"))[0]
+open(os.path.join(seeds, "scene", "detections.npy"), "wb").write(b"\x02" + open(det, "rb").read())
+info = glob.glob(os.path.join(t, "prep_scene_info/*.npy"))[0]
+open(os.path.join(seeds, "scene", "info.npy"), "wb").write(b"\x03" + open(info, "rb").read())
+m = glob.glob(os.path.join(t, "Undistorted_SfM/*/sparse-txt"))[0]
+c, i, p = (open(os.path.join(m, f), "rb").read() for f in ("cameras.txt", "images.txt", "points3D.txt"))
+c, i = c[:65535], i[:65535]
+open(os.path.join(seeds, "scene", "colmap_text"), "wb").write(b"\x04" + struct.pack("<HH", len(c), len(i)) + c + i + p[:20000])
+PY
+    for ext in png bmp webp pgm; do
+      /usr/bin/python3 -c "import cv2" 2>/dev/null && /usr/bin/python3 -c "import cv2; im=cv2.imread('$img'); cv2.imwrite('$SEEDS/image/synth.$ext', im[:24,:32])" || true
+    done
+    rm -rf "$T"
+  fi
+  cp "$SHARED"/fixtures/homography/*.png "$SEEDS/image/" 2>/dev/null || true
+  find "$SEEDS/image" -size +200k -delete
+  touch "$SEEDS/.made"
+fi
+
+status=0
+printf '%-11s %8s %12s %10s %8s %8s\n' target seconds executions exec/s corpus findings
+for t in "${TARGETS[@]}"; do
+  C="$B/corpus/$t"; A="$B/artifacts/$t"
+  mkdir -p "$C" "$A"
+  log="$B/fuzz_$t.log"
+  set +e
+  ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:allocator_may_return_null=1} UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+    "$B/src/dedode/fuzz_$t" "$C" "$SEEDS/$t" -max_total_time="$SECONDS_PER_TARGET" -timeout=10 -rss_limit_mb=2048 \
+    -max_len=262144 -print_final_stats=1 -artifact_prefix="$A/" >"$log" 2>&1
+  rc=$?
+  set -e
+  execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
+  eps=$(grep -o 'stat::average_exec_per_sec: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)
+  corpus=$(ls "$C" | wc -l)
+  findings=$(ls "$A" | wc -l)
+  printf '%-11s %8s %12s %10s %8s %8s\n' "$t" "$SECONDS_PER_TARGET" "$execs" "$eps" "$corpus" "$findings"
+  if [ $rc -ne 0 ] || [ "$findings" -ne 0 ]; then
+    status=1
+    echo "fuzz_$t: exit $rc, see $log and $A" >&2
+    tail -30 "$log" >&2
+  fi
+done
+exit $status
