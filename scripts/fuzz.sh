@@ -103,10 +103,12 @@ for t in "${TARGETS[@]}"; do
   C="$B/corpus/$t"; A="$B/artifacts/$t"
   mkdir -p "$C" "$A"
   log="$B/fuzz_$t.log"
+  maxlen=262144
+  [ "$t" = pickle ] && maxlen=65536  # whole-file pickles: smaller inputs, many more executions
   set +e
   ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:allocator_may_return_null=1} UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     "$B/src/dedode/fuzz_$t" "$C" "$SEEDS/$t" -max_total_time="$SECONDS_PER_TARGET" -timeout=10 -rss_limit_mb=2048 \
-    -max_len=262144 -print_final_stats=1 -artifact_prefix="$A/" >"$log" 2>&1
+    -max_len=$maxlen -print_final_stats=1 -artifact_prefix="$A/" >"$log" 2>&1
   rc=$?
   set -e
   execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "$log" | grep -o '[0-9]*$' || echo 0)

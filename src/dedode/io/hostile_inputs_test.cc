@@ -229,6 +229,11 @@ TEST(HostileInputs, Images) {
     WriteFile(dir + "/huge.png", png_header(100000, 100000));
     ReadImageRgb(dir + "/huge.png");
   }, {"huge.png", "100000x100000", "limit"});
+  // Found by fuzz_image: sides near 2^32 made the pixel count overflow (UBSan).
+  ExpectRefused("PNG declaring 3318072773 x 3318072773", [&] {
+    WriteFile(dir + "/ovf.png", png_header(3318072773u, 3318072773u));
+    ReadImageRgb(dir + "/ovf.png");
+  }, {"ovf.png", "3318072773x3318072773", "limit"});
   ExpectRefused("PNG declaring 15000 x 15000 in 100 bytes", [&] {
     WriteFile(dir + "/lie.png", png_header(15000, 15000));
     ReadImageRgb(dir + "/lie.png");

@@ -145,12 +145,13 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   f.read(prefix.data(), std::streamsize(prefix.size()));
   f.close();
   if (const auto h = ReadImageHeader(prefix, path)) {
-    const int64_t pixels = h->width * h->height;
-    if (pixels > options.max_pixels)
+    // In double: declared sides go up to 2^32 each, their product overflows int64.
+    const double pixels = double(h->width) * double(h->height);
+    if (pixels > double(options.max_pixels))
       throw std::runtime_error(path + ": " + h->format + " header declares " + std::to_string(h->width) + "x" +
                                std::to_string(h->height) + " pixels, above the limit of " +
                                std::to_string(options.max_pixels));
-    if (pixels > options.max_pixels_per_byte * bytes + (1 << 16))
+    if (pixels > double(options.max_pixels_per_byte) * double(bytes) + 65536.0)
       throw std::runtime_error(path + ": " + h->format + " header declares " + std::to_string(h->width) + "x" +
                                std::to_string(h->height) + " pixels in a file of only " + std::to_string(bytes) +
                                " bytes (truncated or hostile)");

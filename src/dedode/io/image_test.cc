@@ -97,10 +97,13 @@ TEST(Image, BadFilesGiveClearErrors) {
   expect(dir + "/text.jpg", "not a decodable image");
   cv::imwrite(dir + "/tiny.png", cv::Mat(1, 1, CV_8UC3, cv::Scalar(1, 2, 3)));
   expect(dir + "/tiny.png", "smaller than the minimum");
-  // A truncated JPEG.
+  // A JPEG cut to 200 or 1500 bytes: refused from its header (1600x1185 pixels cannot be
+  // coded in so few bytes) before the decoder runs.
   const std::string jpg = test::ReadBytes(test::Reference("im_A.jpg"));
   test::WriteBytes(dir + "/cut.jpg", jpg.substr(0, 200));
-  expect(dir + "/cut.jpg", "not a decodable image");
+  expect(dir + "/cut.jpg", "in a file of only 200 bytes");
+  test::WriteBytes(dir + "/header_only.jpg", jpg.substr(0, 1500));
+  expect(dir + "/header_only.jpg", "truncated or hostile");
 }
 
 }  // namespace

@@ -100,10 +100,16 @@ TEST(MegaDepthDataset, SamplesPairsWithConsistentGeometry) {
 }
 
 // Training reduces the loss and raises the held-out inlier metric (tiny preset, CPU).
+// The sanitizer build (scripts/sanitize.sh) allocates ~10x slower, so it runs 60 steps.
+#if defined(__SANITIZE_ADDRESS__)
+constexpr int kLearnSteps = 60, kWindow = 10;
+#else
+constexpr int kLearnSteps = 200, kWindow = 20;
+#endif
 TEST(Trainer, TinyDetectorLearnsOnSyntheticScenes) {
   util::KeepFreedMemory();  // as the CLI does (page faults otherwise dominate)
   TrainerOptions o = TinyOptions(test::TempDir(), 128);
-  o.num_pairs = 2 * 200;
+  o.num_pairs = 2 * kLearnSteps;
   o.eval_pairs = 24;
   o.log_every = 20;
   const TrainResult r = TrainDetector(o);
@@ -113,11 +119,11 @@ TEST(Trainer, TinyDetectorLearnsOnSyntheticScenes) {
     return std::accumulate(v.begin() + long(a), v.begin() + long(b), 0.0) / double(b - a);
   };
   const size_t n = r.losses.size();
-  const double first = mean(r.losses, 0, 20), last = mean(r.losses, n - 20, n);
+  const double first = mean(r.losses, 0, kWindow), last = mean(r.losses, n - kWindow, n);
   const double e0 = r.evaluations.front().second, e1 = r.evaluations.back().second;
   std::cout << "[train] tiny detector " << n << " steps: loss " << first << " -> " << last << ", held-out percent inliers "
             << e0 << " -> " << e1 << "\n";
-  EXPECT_LT(last, first - 0.5);
+  EXPECT_LT(last, first - (kLearnSteps >= 200 ? 0.5 : 0.1));
   EXPECT_GT(e1, e0 + 0.1);  // measured 0.012 -> 0.27 with the CLI (docs/TRAINING.md)
   EXPECT_GT(e1, 3 * e0);
   ASSERT_FALSE(r.exported.empty());
