@@ -52,17 +52,7 @@ os.system(f"cp '{ref}/dinov2_tiny_random.pth' '{seeds}/checkpoint/'")
 for p in glob.glob(os.path.join(ref, "*.npy")):
     if os.path.getsize(p) < 100_000:
         os.system(f"cp '{p}' '{seeds}/npy/'")
-# Images: the homography pair and two photos, downscaled and re-encoded small.
-try:
-    import numpy as np
-except Exception:
-    np = None
 PY
-  for f in "$SHARED"/fixtures/homography/*.png "$SHARED"/fixtures/reference/im_A.jpg; do
-    [ -f "$f" ] || continue
-    # Small re-encodings keep executions fast; OpenCV is in the build anyway.
-    :
-  done
 fi
 # Image and scene seeds made by our own binaries (small PNG/JPEG/BMP/WebP, pairs file, COLMAP model).
 if [ ! -f "$SEEDS/.made" ]; then
@@ -88,7 +78,7 @@ c, i = c[:65535], i[:65535]
 open(os.path.join(seeds, "scene", "colmap_text"), "wb").write(b"\x04" + struct.pack("<HH", len(c), len(i)) + c + i + p[:20000])
 PY
     for ext in png bmp webp pgm; do
-      /usr/bin/python3 -c "import cv2" 2>/dev/null && /usr/bin/python3 -c "import cv2; im=cv2.imread('$img'); cv2.imwrite('$SEEDS/image/synth.$ext', im[:24,:32])" || true
+      /usr/bin/python3 -c "import cv2" 2>/dev/null && /usr/bin/python3 -c "import cv2; im=cv2.imread('$img')[:24,:32]; cv2.imwrite('$SEEDS/image/synth.$ext', cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) if '$ext' == 'pgm' else im)" || true
     done
     rm -rf "$T"
   fi
