@@ -58,12 +58,11 @@ void RegisterTrain(CLI::App& app, Action* run) {
   det->add_option("--threads", f->threads, "Overrides threads (0 = all cores)");
   det->add_option("--steps", f->steps, "Stop this run after N steps (the schedule still spans num_pairs)");
   det->add_flag("--no-resume", f->no_resume, "Start fresh even if a checkpoint exists");
-  auto* rank = det->add_option("--rank", f->dist.rank, "Data-parallel rank (with --world-size)")->capture_default_str();
+  det->add_option("--rank", f->dist.rank, "Data-parallel rank (with --world-size)")->capture_default_str();
   det->add_option("--world-size", f->dist.world_size, "Number of data-parallel processes")->capture_default_str();
   det->add_option("--master-addr", f->dist.master_addr, "Address of rank 0 (rendezvous)")->capture_default_str();
   det->add_option("--master-port", f->dist.master_port, "TCP port of the rendezvous")->capture_default_str();
   det->add_option("--backend", f->dist.backend, "auto, gloo or nccl")->capture_default_str();
-  (void)rank;
   det->callback([run, f, det] {
     f->dist_given = det->count("--rank") || det->count("--world-size") || det->count("--master-addr") ||
                     det->count("--master-port") || det->count("--backend");

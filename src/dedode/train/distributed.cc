@@ -126,8 +126,7 @@ void ProcessGroup::AllReduce(const std::vector<at::Tensor>& tensors, bool mean) 
     int64_t offset = 0;
     for (const at::Tensor& t : group) {
       const int64_t n = t.numel();
-      at::Tensor& dst = const_cast<at::Tensor&>(t);
-      dst.copy_(flat.narrow(0, offset, n).view(t.sizes()));
+      t.copy_(flat.narrow(0, offset, n).view(t.sizes()));
       offset += n;
     }
   }
@@ -145,7 +144,7 @@ void ProcessGroup::Broadcast(const std::vector<at::Tensor>& tensors, int root) {
     at::Tensor buf = impl_->host_staging ? t.cpu() : t.contiguous();
     std::vector<at::Tensor> v{buf};
     impl_->Call([&](auto& pg) { pg.broadcast(v, bo)->wait(); });
-    if (!buf.is_same(t)) const_cast<at::Tensor&>(t).copy_(buf);
+    if (!buf.is_same(t)) t.copy_(buf);  // copy_ writes the shared storage
   }
 }
 
