@@ -18,6 +18,7 @@ set(DEDODE_SOURCES
   models/dinov2.cc
   kernels/depthwise.cc
   kernels/matmul.cc
+  kernels/bilinear_taps.cc
   feature/keypoints.cc
   feature/describe.cc
   feature/matcher.cc
@@ -99,6 +100,8 @@ if(DEDODE_BUILD_TESTS)
     io/depth_h5_test.cc
     synth/scene_generator_test.cc
     models/fused_net_test.cc
+    kernels/bilinear_taps_test.cc
+    util/allocator_test.cc
     models/dinov2_test.cc
     models/descriptor_g_test.cc
     train/keypoint_loss_test.cc

@@ -59,10 +59,13 @@ int RunBench(BenchFlags& f) {
   }
   const at::Tensor x = img.tensor.to(dev);
   const int64_t H = x.size(2), W = x.size(3);
+  const double rss_loaded = util::CurrentRssMiB();
+  util::ResetPeakRss();
   c10::InferenceMode guard;
   auto sync = [&] {
     if (dev.is_cuda()) at::zeros({1}, at::TensorOptions().device(dev)).cpu();  // waits for the stream
   };
+  at::Tensor last_keypoints, last_descriptions;
   for (int r = 0; r <= f.runs; ++r) {  // run 0 is a warm-up
     models::StageTimes s;
     sync();
@@ -76,14 +79,11 @@ int RunBench(BenchFlags& f) {
     const double samp_ms = Ms(t0);
     models::StageTimes sd;
     t0 = Clock::now();
-    at::Tensor grid = fdesc.Forward(x, &sd);
+    const at::Tensor d = fdesc.Describe(x, k.normalized, &sd);
     sync();
     const double desc_ms = Ms(t0);
-    t0 = Clock::now();
-    const at::Tensor d = feature::SampleDescriptions(grid, k.normalized);
-    sync();
-    const double ds_ms = Ms(t0);
-    grid = at::Tensor();
+    last_keypoints = k.normalized;
+    last_descriptions = d;
     if (r == 0) continue;
     t["detector encoder"].push_back(s.encoder_ms);
     t["detector decoder"].push_back(s.decoder_ms);
@@ -92,9 +92,33 @@ int RunBench(BenchFlags& f) {
     t["descriptor encoder"].push_back(sd.encoder_ms);
     t["descriptor decoder"].push_back(sd.decoder_ms);
     t["descriptor total"].push_back(desc_ms);
-    t["describe (grid_sample)"].push_back(ds_ms);
-    t["detect+describe"].push_back(det_ms + samp_ms + desc_ms + ds_ms);
+    t["describe (sampling at keypoints, in decoder)"].push_back(sd.sample_ms);
+    t["detect+describe"].push_back(det_ms + samp_ms + desc_ms);
   }
+  const double rss_pipeline = util::PeakRssMiB();  // networks loaded + detect + describe
+  nlohmann::json accuracy;
+  if (prec != models::Precision::kFloat32) {
+    // Reduced precision vs fp32 on the same image: share of the fp32 top-k keypoints
+    // found at the same pixel, and the cosine similarity of descriptions at the fp32
+    // keypoints.
+    const models::FusedNet det32 = models::FusedNet::FromDetector(*det, models::Precision::kFloat32, dev);
+    const models::FusedNet desc32 = models::FusedNet::FromDescriptor(*desc, models::Precision::kFloat32, dev);
+    const feature::Keypoints k32 = feature::SampleKeypoints(feature::ScoreMap(det32.Forward(x)), opts.keypoints);
+    auto pixel_ids = [&](const at::Tensor& n) {
+      const at::Tensor p = feature::ToPixelCoords(n[0].cpu(), int(W), int(H)).floor().to(at::kLong);
+      return p.select(1, 1) * W + p.select(1, 0);
+    };
+    const double same =
+        at::isin(pixel_ids(k32.normalized), pixel_ids(last_keypoints)).to(at::kDouble).mean().item<double>();
+    const at::Tensor da = desc32.Describe(x, k32.normalized)[0], db = fdesc.Describe(x, k32.normalized)[0];
+    const double cos = at::cosine_similarity(da.cpu(), db.cpu(), 1).mean().item<double>();
+    accuracy["topk_identical_to_fp32"] = same;
+    accuracy["description_cosine_to_fp32"] = cos;
+    std::cout << "accuracy vs fp32: " << std::setprecision(2) << std::fixed << same * 100 << "% of the fp32 top-"
+              << opts.keypoints.num_keypoints << " keypoints identical; description cosine similarity "
+              << std::setprecision(4) << cos << " (mean over the fp32 keypoints)\n";
+  }
+  std::map<std::string, double> match_extra_mib;
   std::stringstream sizes(f.match_sizes);
   std::string tok;
   std::vector<int64_t> match_n;
@@ -105,6 +129,8 @@ int RunBench(BenchFlags& f) {
     const at::Tensor a = at::randn({n, 256}, at::TensorOptions().device(dev));
     const at::Tensor b = (a.index_select(0, at::randperm(n, at::TensorOptions().dtype(at::kLong).device(dev))) +
                           0.3 * at::randn({n, 256}, at::TensorOptions().device(dev)));
+    const double before = util::CurrentRssMiB();
+    util::ResetPeakRss();
     for (int r = 0; r < f.runs; ++r) {
       sync();
       t0 = Clock::now();
@@ -112,6 +138,7 @@ int RunBench(BenchFlags& f) {
       sync();
       t["match " + std::to_string(n) + "x" + std::to_string(n)].push_back(Ms(t0));
     }
+    match_extra_mib["match " + std::to_string(n) + "x" + std::to_string(n)] = util::PeakRssMiB() - before;
   }
   const double det_flops = fdet.ConvFlops(H, W), desc_flops = fdesc.ConvFlops(H, W);
   nlohmann::json j;
@@ -137,9 +164,16 @@ int RunBench(BenchFlags& f) {
     std::cout << " |\n";
     j["median_ms"][name] = m;
   }
-  j["peak_rss_mib"] = util::PeakRssMiB();
+  if (!accuracy.empty()) j["accuracy"] = accuracy;
+  j["rss_after_load_mib"] = rss_loaded;
+  j["peak_rss_detect_describe_mib"] = rss_pipeline;
   std::cout << "convolutions: detector " << std::setprecision(1) << det_flops / 1e9 << " GFLOP, descriptor "
-            << desc_flops / 1e9 << " GFLOP; peak RSS " << util::PeakRssMiB() << " MiB\n";
+            << desc_flops / 1e9 << " GFLOP\n";
+  std::cout << "RSS: " << rss_loaded << " MiB after loading, peak " << rss_pipeline << " MiB over detect + describe\n";
+  for (const auto& [name, mib] : match_extra_mib) {
+    std::cout << "peak extra RSS, " << name << ": " << mib << " MiB\n";
+    j["peak_extra_rss_mib"][name] = mib;
+  }
   if (!f.output.empty()) WriteText(f.output, j.dump(1) + "\n");
   return 0;
 }

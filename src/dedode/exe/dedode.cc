@@ -7,7 +7,7 @@
 #include "dedode/util/allocator.h"
 
 int main(int argc, char** argv) {
-  dedode::util::KeepFreedMemory();
+  dedode::util::InstallCachingAllocator();
   CLI::App app{"dedode: DeDoDe v2 keypoints, descriptions and matching (C++/libtorch)"};
   app.require_subcommand(1);
   app.option_defaults()->always_capture_default()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);

@@ -77,12 +77,15 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image) {
   f.keypoints = ToPixelCoords(f.normalized, f.width, f.height);
   if (descriptor_) {
     t0 = util::Clock::now();
-    at::Tensor grid =
-        options_.reference_engine ? (*descriptor_)->forward(x) : fused_descriptor_.Forward(x, &f.descriptor_stages);
-    const auto tg = util::Clock::now();
-    f.descriptions = SampleDescriptions(grid, k.normalized)[0].to(at::kCPU);
-    grid = at::Tensor();
-    f.describe_sample_ms = MsSince(tg);
+    if (options_.reference_engine) {
+      at::Tensor grid = (*descriptor_)->forward(x);
+      const auto tg = util::Clock::now();
+      f.descriptions = SampleDescriptions(grid, k.normalized)[0].to(at::kCPU);
+      f.describe_sample_ms = MsSince(tg);
+    } else {
+      // Sampled inside the engine (no full-resolution grid); timed as decoder time.
+      f.descriptions = fused_descriptor_.Describe(x, k.normalized, &f.descriptor_stages)[0].to(at::kCPU);
+    }
     if (!at::isfinite(f.descriptions).all().item<bool>())
       throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
     f.describe_ms = MsSince(t0);

@@ -35,7 +35,8 @@ struct ImageFeatures {
   double detect_ms = 0, describe_ms = 0;  // wall time of each network (incl. sampling)
   models::StageTimes detector_stages, descriptor_stages;  // encoder / decoder split (fused engine)
   double sampling_ms = 0;      // score map + top-k
-  double describe_sample_ms = 0;  // grid_sample of the descriptions
+  double describe_sample_ms = 0;  // grid_sample of the descriptions (reference engine; the fused
+                                  // engine samples inside its decoder)
 };
 
 class Extractor {

@@ -9,6 +9,7 @@
 #include <chrono>
 #include <stdexcept>
 
+#include "dedode/kernels/bilinear_taps.h"
 #include "dedode/kernels/depthwise.h"
 #include "dedode/util/stopwatch.h"
 
@@ -111,7 +112,16 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
       auto* c2 = children.at(3)->as<torch::nn::Conv2dImpl>();
       return std::make_pair(fold(*c1, bn, 1.0, depthwise), fold(*c2, nullptr, 1.0, false));
     };
-    std::tie(L.block1_a, L.block1_b) = block(*r.block1, false);
+    Conv block1_a;
+    std::tie(block1_a, L.block1_b) = block(*r.block1, false);
+    // block1's first 1x1 conv over cat(features, context) = W_f features + W_c context:
+    // split so the concatenation is never built.
+    const int64_t ctx = li == 0 ? 0 : decoder.levels()[li - 1].refiner.out_dim - f.num_prototypes_;
+    const int64_t feat = block1_a.weight.size(1) - ctx;
+    if (feat <= 0) throw std::logic_error("decoder level " + dl.scale + ": context wider than block1's input");
+    L.block1_feat = {block1_a.weight.narrow(1, 0, feat).contiguous(at::MemoryFormat::ChannelsLast), block1_a.bias, 1, 1};
+    if (ctx > 0)
+      L.block1_ctx = {block1_a.weight.narrow(1, feat, ctx).contiguous(at::MemoryFormat::ChannelsLast), at::Tensor(), 1, 1};
     for (const auto& hb : r.hidden_blocks->children()) L.hidden.push_back(block(*hb, true));
     const Conv out = fold(*r.out_conv, nullptr, L.residual ? 1.0 / 1.4 : 1.0, false);
     const int64_t P = f.num_prototypes_, total = out.weight.size(0);
@@ -160,13 +170,25 @@ std::vector<at::Tensor> FusedNet::Encode(const at::Tensor& input) const {
 }
 
 at::Tensor FusedNet::Forward(const at::Tensor& images, StageTimes* times) const {
-  if (!defined()) throw std::logic_error("FusedNet::Forward on an empty engine");
+  return Run(images, nullptr, times);
+}
+
+at::Tensor FusedNet::Describe(const at::Tensor& images, const at::Tensor& keypoints, StageTimes* times) const {
+  if (mode_ != UpsampleMode::kBilinear)
+    throw std::logic_error("FusedNet::Describe is for descriptors (bilinear decoders); use Forward");
+  if (keypoints.dim() != 3 || keypoints.size(2) != 2 || keypoints.size(0) != images.size(0))
+    throw std::invalid_argument("FusedNet::Describe: keypoints must be (B, K, 2) with the images' B = " +
+                                std::to_string(images.size(0)));
+  return Run(images, &keypoints, times);
+}
+
+at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, StageTimes* times) const {
+  if (!defined()) throw std::logic_error("FusedNet: empty engine");
   CheckImageBatch(images, "FusedNet");
   c10::InferenceMode guard;
   const at::ScalarType dt = Dtype(precision_);
   auto t0 = Clock::now();
-  const at::Tensor x = images.to(device_, dt).contiguous(at::MemoryFormat::ChannelsLast);
-  std::vector<at::Tensor> feats = Encode(x);
+  std::vector<at::Tensor> feats = Encode(images.to(device_, dt).contiguous(at::MemoryFormat::ChannelsLast));
   if (dino_) {
     // Frozen DINOv2 patch tokens (stride 14) as the coarsest feature map, in the ViT's
     // own storage dtype, handed to the decoder in its dtype.
@@ -177,28 +199,49 @@ at::Tensor FusedNet::Forward(const at::Tensor& images, StageTimes* times) const 
   if (times) times->encoder_ms += Ms(t0);
   t0 = Clock::now();
   const size_t n = feats.size();
-  std::vector<at::Tensor> converted;
-  if (decoder_dtype_ != dt) {
-    for (const auto& t : feats) converted.push_back(t.to(decoder_dtype_).contiguous(at::MemoryFormat::ChannelsLast));
-  }
-  const std::vector<at::Tensor>& fs = converted.empty() ? feats : converted;
   if (n != levels_.size()) throw std::logic_error("FusedNet: feature / level count mismatch");
-  at::Tensor out, context;
+  std::vector<std::vector<int64_t>> sizes;
+  for (const auto& t : feats) sizes.push_back({t.size(2), t.size(3)});
+  at::Tensor out, context, result;
   for (size_t i = 0; i < n; ++i) {
     const Level& L = levels_[i];
-    const at::Tensor& f = fs[n - 1 - i];
-    at::Tensor in = context.defined() ? at::cat({f, context}, 1) : f;
-    if (!in.is_contiguous(at::MemoryFormat::ChannelsLast)) in = in.contiguous(at::MemoryFormat::ChannelsLast);
-    at::Tensor x0 = RunConv(RunConv(in, L.block1_a, true), L.block1_b, false);
-    in = at::Tensor();
+    // Each feature map is released once its level has read it (bounded peak memory).
+    at::Tensor f = std::move(feats[n - 1 - i]);
+    if (f.scalar_type() != decoder_dtype_) f = f.to(decoder_dtype_);
+    if (!f.is_contiguous(at::MemoryFormat::ChannelsLast)) f = f.contiguous(at::MemoryFormat::ChannelsLast);
+    at::Tensor a = RunConv(f, L.block1_feat, false);
+    f = at::Tensor();
+    if (context.defined()) {
+      if (!L.block1_ctx.weight.defined()) throw std::logic_error("FusedNet: context without block1 weights");
+      a.add_(RunConv(context, L.block1_ctx, false));
+      context = at::Tensor();
+    }
+    at::Tensor x0 = RunConv(a.relu_(), L.block1_b, false);
+    a = at::Tensor();
     at::Tensor h = x0;
     for (const auto& [dw, pw] : L.hidden) h = RunConv(RunConv(h, dw, true), pw, false);
     if (L.residual) h = L.hidden.empty() ? h * 2 : h.add_(x0);  // the 1/1.4 is in out_conv
     x0 = at::Tensor();
+    const bool last = i + 1 == n;
+    if (last && keypoints) {
+      // Descriptions at the keypoints without the full-resolution grid: sampling is linear,
+      // so sample(up(out) + W h + b) = sample(up(out)) + W sample(h) + b * (tap weights).
+      const auto ts = Clock::now();
+      const kernels::BilinearTaps taps = kernels::GridSampleTaps(keypoints->to(device_), h.size(2), h.size(3));
+      const at::Tensor w = L.out_proto.weight.reshape({num_prototypes_, h.size(1)}).to(at::kFloat);
+      result = at::matmul(kernels::GatherTaps(h, taps), w.t())
+                   .add_(kernels::TapWeightSum(taps).unsqueeze(2) * L.out_proto.bias.to(at::kFloat));
+      if (out.defined())
+        result.add_(kernels::GatherTaps(out, kernels::ComposeUpsampleTaps(taps, h.size(2), h.size(3), out.size(2),
+                                                                           out.size(3))));
+      if (times) times->sample_ms += Ms(ts);
+      break;
+    }
     if (!out.defined()) {
       out = RunConv(h, L.out_proto, false).to(at::kFloat).contiguous(at::MemoryFormat::ChannelsLast);
-    } else if (out.device().is_cpu()) {
-      // out += W_p h + b_p in place (NHWC rows are pixels): no second full-size tensor.
+    } else if (last && out.device().is_cpu() && num_prototypes_ > 1) {
+      // The full-resolution grid: out += W_p h + b_p in place (NHWC rows are pixels), no
+      // second D x H x W tensor.
       const int64_t pixels = h.size(0) * h.size(2) * h.size(3);
       at::Tensor o2 = out.permute({0, 2, 3, 1}).view({pixels, num_prototypes_});
       const at::Tensor h2 = h.permute({0, 2, 3, 1}).reshape({pixels, h.size(1)}).to(at::kFloat);
@@ -207,18 +250,20 @@ at::Tensor FusedNet::Forward(const at::Tensor& images, StageTimes* times) const 
     } else {
       out.add_(RunConv(h, L.out_proto, false));
     }
-    if (i + 1 < n) {
-      const std::vector<int64_t> size = {feats[n - 2 - i].size(2), feats[n - 2 - i].size(3)};
+    if (!last) {
+      const std::vector<int64_t>& size = sizes[n - 2 - i];
       context = at::upsample_bilinear2d(RunConv(h, L.out_context, false).to(at::kFloat), size, false)
                     .to(decoder_dtype_)
                     .contiguous(at::MemoryFormat::ChannelsLast);
+      h = at::Tensor();
+      if (keypoints && i + 2 == n) continue;  // the last level samples across this upsampling
       out = (mode_ == UpsampleMode::kBicubic ? at::upsample_bicubic2d(out, size, false)
                                              : at::upsample_bilinear2d(out, size, false))
                 .contiguous(at::MemoryFormat::ChannelsLast);
     }
   }
   if (times) times->decoder_ms += Ms(t0);
-  return out;  // channels-last: a 256 x H x W description grid is not copied to NCHW
+  return keypoints ? result : out;  // the grid is channels-last: not copied to NCHW
 }
 
 double FusedNet::ConvFlops(int64_t H, int64_t W) const {
@@ -243,7 +288,8 @@ double FusedNet::ConvFlops(int64_t H, int64_t W) const {
     const auto [lh, lw] = sizes[sizes.size() - 1 - i];
     auto cf = [&](const Conv& c) { return 2.0 * lh * lw * c.weight.size(0) * c.weight.size(1) * c.kernel * c.kernel; };
     const Level& L = levels_[i];
-    flops += cf(L.block1_a) + cf(L.block1_b) + cf(L.out_proto) + cf(L.out_context);
+    flops += cf(L.block1_feat) + cf(L.block1_b) + cf(L.out_proto) + cf(L.out_context);
+    if (L.block1_ctx.weight.defined()) flops += cf(L.block1_ctx);
     for (const auto& [a, b] : L.hidden) flops += cf(a) + cf(b);
   }
   return flops;

@@ -27,7 +27,8 @@ const char* PrecisionName(Precision p);
 
 struct StageTimes {
   double encoder_ms = 0;   // VGG19-BN
-  double decoder_ms = 0;   // ConvRefiner levels + upsampling
+  double decoder_ms = 0;   // ConvRefiner levels + upsampling (incl. sample_ms)
+  double sample_ms = 0;    // Describe: sampling the last levels at the keypoints
 };
 
 class FusedNet {
@@ -40,6 +41,12 @@ class FusedNet {
   // channels-last memory format (logits for the detector, the description grid for the
   // descriptor); feature::SampleDescriptions reads it without a layout copy.
   at::Tensor Forward(const at::Tensor& images, StageTimes* times = nullptr) const;
+  // Descriptors only: descriptions at normalised keypoints (B, K, 2) (grid_sample
+  // convention, see kernels/bilinear_taps.h), (B, K, D) float32, equal to sampling
+  // Forward's grid but without building it (the last level is sampled before its 1x1
+  // output conv and across the upsampling from the level before): saves the
+  // D x H x W float grid (630 MB for B at 784x784) and its accumulation.
+  at::Tensor Describe(const at::Tensor& images, const at::Tensor& keypoints, StageTimes* times = nullptr) const;
   bool defined() const { return !levels_.empty(); }
   Precision precision() const { return precision_; }
   // Multiply-accumulate count x 2 of all convolutions for an H x W input.
@@ -52,7 +59,8 @@ class FusedNet {
   };
   struct Level {
     std::string scale;
-    Conv block1_a, block1_b;
+    Conv block1_feat, block1_ctx;  // block1's first conv split by input: features | context
+    Conv block1_b;
     Conv out_proto, out_context;  // out_conv split: the prototypes' rows and the context's
     std::vector<std::pair<Conv, Conv>> hidden;  // (depthwise + BN + ReLU, 1x1)
     bool residual = true;
@@ -67,6 +75,7 @@ class FusedNet {
   DinoV2 dino_{nullptr};                       // descriptor G: the frozen ViT
   c10::Device device_{c10::kCPU};
 
+  at::Tensor Run(const at::Tensor& images, const at::Tensor* keypoints, StageTimes* times) const;
   at::Tensor RunConv(const at::Tensor& x, const Conv& c, bool relu) const;
   std::vector<at::Tensor> Encode(const at::Tensor& x) const;
   static FusedNet Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode, Precision p, const c10::Device& d);

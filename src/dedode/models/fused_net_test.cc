@@ -51,6 +51,34 @@ TEST(FusedNet, DescriptorFp32MatchesOfficial) {
   EXPECT_LE(err, 1e-3);
 }
 
+TEST(FusedNet, DescribeWithoutGridEqualsSampledGrid) {
+  // Describe samples the last level before its 1x1 conv and across the upsampling of
+  // the level before; it must equal grid_sample of Forward's full grid, and the official
+  // descriptions, including points near and past the border (zeros padding).
+  DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
+  const FusedNet net = FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU);
+  const at::Tensor x = InputBatch();
+  const at::Tensor kp = io::ReadNpy(test::Reference("detector_L_keypoints_A.npy"));
+  const at::Tensor d = net.Describe(x.narrow(0, 0, 1), kp);
+  const double err_official = test::MaxAbsDiff(d, io::ReadNpy(test::Reference("descriptor_B_descriptions_A.npy")));
+  std::cout << "[parity] fused fp32 descriptor B without the grid: max abs error " << err_official << "\n";
+  EXPECT_LE(err_official, 1e-3);
+  at::manual_seed(3);
+  const at::Tensor pts = at::rand({2, 300, 2}) * 2.04 - 1.02;  // batch of 2, some outside [-1, 1]
+  const at::Tensor grid = net.Forward(x);
+  const at::Tensor ref = feature::SampleDescriptions(grid.contiguous(), pts);  // at::grid_sampler
+  const at::Tensor got = net.Describe(x, pts);
+  ASSERT_EQ(got.sizes(), ref.sizes());
+  const double err = test::MaxAbsDiff(got, ref);
+  std::cout << "[describe] sampled without the grid vs grid_sample of the grid: max abs error " << err
+            << " (max |description| " << ref.abs().max().item<double>() << ")\n";
+  EXPECT_LE(err, 1e-4 * std::max(1.0, ref.abs().max().item<double>()));
+  EXPECT_THROW(net.Describe(x, pts.narrow(0, 0, 1)), std::invalid_argument);  // batch mismatch
+  EXPECT_THROW(net.Describe(x, at::zeros({2, 5, 3})), std::invalid_argument);
+  DeDoDeDetector det = LoadDetector(test::Reference("detector_L_random.pth"));
+  EXPECT_THROW(FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU).Describe(x, pts), std::logic_error);
+}
+
 TEST(FusedNet, Bf16IsCloseToFp32) {
   if (!at::hasMKLDNN()) GTEST_SKIP() << "no oneDNN in this libtorch";
   DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));

@@ -107,7 +107,7 @@ constexpr int kLearnSteps = 60, kWindow = 10;
 constexpr int kLearnSteps = 200, kWindow = 20;
 #endif
 TEST(Trainer, TinyDetectorLearnsOnSyntheticScenes) {
-  util::KeepFreedMemory();  // as the CLI does (page faults otherwise dominate)
+  util::InstallCachingAllocator();  // as the CLI does (page faults otherwise dominate)
   TrainerOptions o = TinyOptions(test::TempDir(), 128);
   o.num_pairs = 2 * kLearnSteps;
   o.eval_pairs = 24;

@@ -1,23 +1,216 @@
 #include "dedode/util/allocator.h"
 
-#include <malloc.h>
-#include <cstdlib>
+#include <c10/core/CPUAllocator.h>
+#include <sys/mman.h>
 #include <sys/resource.h>
 
-namespace dedode::util {
+#include <cstdlib>
+#include <iterator>
+#include <map>
+#include <mutex>
+#include <new>
+#include <stdexcept>
+#include <unordered_map>
+#include <fstream>
+#include <sstream>
+#include <string>
 
-void KeepFreedMemory() {
-  if (const char* e = std::getenv("DEDODE_DEFAULT_MALLOC"); e && *e == '1') return;  // opt out
-#ifdef M_MMAP_THRESHOLD
-  mallopt(M_MMAP_THRESHOLD, 1 << 30);  // serve up to 1 GiB from the heap, not fresh mmaps
-  mallopt(M_TRIM_THRESHOLD, 1 << 30);  // keep up to 1 GiB of freed heap for reuse
+namespace dedode::util {
+namespace {
+
+// A "<key>:  <n> kB" line of /proc/self/status, in MiB; negative when absent.
+double StatusMiB(const char* key) {
+  std::ifstream in("/proc/self/status");
+  std::string line;
+  const std::string k = std::string(key) + ":";
+  while (std::getline(in, line)) {
+    if (line.compare(0, k.size(), k) != 0) continue;
+    std::istringstream s(line.substr(k.size()));
+    double kib = -1;
+    s >> kib;
+    return kib < 0 ? -1 : kib / 1024.0;
+  }
+  return -1;
+}
+
+#if defined(__linux__) && !defined(__SANITIZE_ADDRESS__)
+#define DEDODE_CACHING_ALLOCATOR 1
+#endif
+
+#ifdef DEDODE_CACHING_ALLOCATOR
+class CachingCpuAllocator;
+CachingCpuAllocator* g_allocator = nullptr;
+
+// Data pointer == context (oneDNN's ideep allocates through raw_allocate, which needs
+// that), so blocks are found by address.
+class CachingCpuAllocator final : public c10::Allocator {
+ public:
+  explicit CachingCpuAllocator(c10::Allocator* fallback) : fallback_(fallback) {}
+
+  void SetOptions(const CachingAllocatorOptions& o) {
+    std::lock_guard<std::mutex> lock(mutex_);
+    options_ = o;
+    TrimLocked(options_.max_cached_bytes);
+  }
+
+  c10::DataPtr allocate(size_t n) const override {
+    auto* self = const_cast<CachingCpuAllocator*>(this);  // c10::Allocator::allocate is const
+    if (n < self->MinBlock()) {
+      c10::DataPtr small = fallback_->allocate(n);
+      void* p = small.release_context();  // the default allocator: context == data
+      return c10::DataPtr(p, p, &CachingCpuAllocator::Free, c10::Device(c10::DeviceType::CPU));
+    }
+    void* p = self->AllocateBlock(n);
+    return c10::DataPtr(p, p, &CachingCpuAllocator::Free, c10::Device(c10::DeviceType::CPU));
+  }
+  c10::DeleterFnPtr raw_deleter() const override { return &CachingCpuAllocator::Free; }
+
+  void Release() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    TrimLocked(0);
+  }
+
+  CachingAllocatorStats Stats() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return stats_;
+  }
+
+ private:
+  static size_t RoundUp(size_t n) {
+    const size_t unit = n >= (size_t(4) << 20) ? (size_t(2) << 20) : (size_t(64) << 10);
+    return (n + unit - 1) / unit * unit;
+  }
+
+  size_t MinBlock() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return options_.min_block_bytes;
+  }
+
+  void* AllocateBlock(size_t n) {
+    const size_t want = RoundUp(n);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      auto it = free_.lower_bound(want);
+      if (it != free_.end() && double(it->first) <= double(want) * (1.0 + options_.max_slack)) {
+        const size_t size = it->first;
+        void* p = it->second;
+        free_.erase(it);
+        stats_.cached_bytes -= size;
+        stats_.live_bytes += size;
+        ++stats_.hits;
+        live_.emplace(p, size);
+        return p;
+      }
+      ++stats_.misses;
+      // Keep cached + new within the bound before mapping more.
+      TrimLocked(options_.max_cached_bytes > want ? options_.max_cached_bytes - want : 0);
+    }
+    void* p = mmap(nullptr, want, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) {
+      Release();  // give the cache back and try once more
+      p = mmap(nullptr, want, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+      if (p == MAP_FAILED) throw std::bad_alloc();
+    }
+#ifdef MADV_HUGEPAGE
+    if (options_.huge_pages) madvise(p, want, MADV_HUGEPAGE);
+#endif
+    std::lock_guard<std::mutex> lock(mutex_);
+    stats_.live_bytes += want;
+    live_.emplace(p, want);
+    return p;
+  }
+
+  static void Free(void* p) {
+    if (!p) return;
+    CachingCpuAllocator* self = g_allocator;
+    {
+      std::lock_guard<std::mutex> lock(self->mutex_);
+      auto it = self->live_.find(p);
+      if (it != self->live_.end()) {
+        const size_t size = it->second;
+        self->live_.erase(it);
+        self->stats_.live_bytes -= size;
+        self->free_.emplace(size, p);
+        self->stats_.cached_bytes += size;
+        self->TrimLocked(self->options_.max_cached_bytes);
+        return;
+      }
+    }
+    self->fallback_->raw_deleter()(p);  // a small block of the default allocator
+  }
+
+  // Unmaps free blocks, largest first, until at most `limit` bytes stay cached.
+  void TrimLocked(size_t limit) {
+    while (stats_.cached_bytes > limit && !free_.empty()) {
+      auto it = std::prev(free_.end());
+      stats_.cached_bytes -= it->first;
+      munmap(it->second, it->first);
+      free_.erase(it);
+    }
+  }
+
+  c10::Allocator* fallback_;
+  CachingAllocatorOptions options_;
+  std::mutex mutex_;
+  std::multimap<size_t, void*> free_;
+  std::unordered_map<void*, size_t> live_;
+  CachingAllocatorStats stats_;
+};
+
+std::mutex g_install_mutex;
+#endif
+
+}  // namespace
+
+bool InstallCachingAllocator(const CachingAllocatorOptions& options) {
+  if (const char* e = std::getenv("DEDODE_DEFAULT_MALLOC"); e && *e == '1') return false;  // opt out
+#ifdef DEDODE_CACHING_ALLOCATOR
+  if (options.max_slack < 0) throw std::invalid_argument("CachingAllocatorOptions::max_slack must be >= 0");
+  std::lock_guard<std::mutex> lock(g_install_mutex);
+  if (!g_allocator) {
+    g_allocator = new CachingCpuAllocator(c10::GetCPUAllocator());  // lives to the end of the process
+    c10::SetCPUAllocator(g_allocator, /*priority=*/1);
+  }
+  g_allocator->SetOptions(options);
+  return true;
+#else
+  (void)options;
+  return false;
 #endif
 }
 
+void ReleaseCachedMemory() {
+#ifdef DEDODE_CACHING_ALLOCATOR
+  if (g_allocator) g_allocator->Release();
+#endif
+}
+
+CachingAllocatorStats GetCachingAllocatorStats() {
+#ifdef DEDODE_CACHING_ALLOCATOR
+  if (g_allocator) return g_allocator->Stats();
+#endif
+  return {};
+}
+
 double PeakRssMiB() {
+  const double hwm = StatusMiB("VmHWM");  // honours clear_refs resets
+  if (hwm >= 0) return hwm;
   rusage u{};
   getrusage(RUSAGE_SELF, &u);
   return double(u.ru_maxrss) / 1024.0;  // ru_maxrss is in KiB on Linux
+}
+
+double CurrentRssMiB() {
+  const double rss = StatusMiB("VmRSS");
+  return rss < 0 ? 0 : rss;
+}
+
+bool ResetPeakRss() {
+  std::ofstream f("/proc/self/clear_refs");
+  if (!f) return false;
+  f << "5";
+  f.flush();
+  return bool(f);
 }
 
 }  // namespace dedode::util

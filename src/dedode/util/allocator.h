@@ -1,15 +1,49 @@
-// glibc malloc returns freed blocks above 128 KiB to the kernel at once; every new
-// activation tensor (up to hundreds of MB here) is then page-faulted in again, which made
-// inference spend most of its time in the kernel (measured: 3-7x slower 1x1 convolutions).
-// KeepFreedMemory() raises the mmap and trim thresholds so freed tensors are reused.
+// Host memory for inference. Activations here are tens to hundreds of MB and have the
+// same sizes on every image; glibc returns such blocks to the kernel when they are freed
+// and every new tensor is page-faulted in again, which made inference spend most of its
+// time in the kernel (measured: 3-12x slower 1x1 convolutions).
+//
+// InstallCachingAllocator() replaces libtorch's CPU allocator with a caching one: blocks
+// of at least `min_block_bytes` are mapped once (transparent huge pages requested), kept
+// when freed and handed out again to requests of about the same size; the free blocks it
+// keeps are bounded by `max_cached_bytes`. Smaller requests go to libtorch's default
+// allocator. (PyTorch's CUDA caching allocator follows the same idea on the GPU.)
 #pragma once
+
+#include <cstddef>
 
 namespace dedode::util {
 
-// Call once at start-up (the dedode CLI does). Safe to call more than once.
-void KeepFreedMemory();
+struct CachingAllocatorOptions {
+  size_t min_block_bytes = size_t(1) << 20;   // smaller requests use libtorch's default allocator
+  double max_slack = 0.25;                    // a free block serves requests >= its size / (1 + slack)
+  size_t max_cached_bytes = size_t(1) << 30;  // free blocks kept at most (the largest are unmapped first)
+  bool huge_pages = true;                     // madvise(MADV_HUGEPAGE) on new blocks (fewer page faults)
+};
 
-// Peak resident set size of this process so far, in MiB.
+// Call once at start-up, before the first large tensor (the dedode CLI does). Later calls
+// only update the options. Not installed (returns false) when DEDODE_DEFAULT_MALLOC=1 is
+// set, under AddressSanitizer (it must see every heap block) or off Linux.
+bool InstallCachingAllocator(const CachingAllocatorOptions& options = {});
+
+// Unmaps every cached free block (live tensors are untouched), like torch.cuda.empty_cache.
+void ReleaseCachedMemory();
+
+struct CachingAllocatorStats {
+  size_t live_bytes = 0;    // in blocks held by tensors
+  size_t cached_bytes = 0;  // in free blocks kept for reuse
+  size_t hits = 0, misses = 0;
+};
+CachingAllocatorStats GetCachingAllocatorStats();
+
+// Peak resident set size of this process (since start or the last ResetPeakRss), in MiB.
 double PeakRssMiB();
+
+// Resident set size now, in MiB (0 where /proc is unavailable).
+double CurrentRssMiB();
+
+// Restarts the peak RSS count at the current RSS (Linux: /proc/self/clear_refs, "5").
+// Returns false where that is not supported; PeakRssMiB then stays the process peak.
+bool ResetPeakRss();
 
 }  // namespace dedode::util

@@ -1,0 +1,77 @@
+#include "dedode/util/allocator.h"
+
+#include <ATen/ATen.h>
+#include <c10/core/CPUAllocator.h>
+#include <gtest/gtest.h>
+
+namespace dedode::util {
+namespace {
+
+TEST(CachingAllocator, ReusesFreedBlocksAndBoundsTheCache) {
+  CachingAllocatorOptions o;
+  o.max_cached_bytes = size_t(64) << 20;
+  if (!InstallCachingAllocator(o)) GTEST_SKIP() << "caching allocator not installed here (sanitizer or opt-out)";
+  ReleaseCachedMemory();
+  const CachingAllocatorStats s0 = GetCachingAllocatorStats();
+  void* first = nullptr;
+  {
+    at::Tensor t = at::full({int64_t(4) << 20}, 3.0f);  // 16 MiB
+    first = t.data_ptr();
+    EXPECT_EQ(t.sum().item<double>(), 3.0 * (4 << 20));
+    EXPECT_GE(GetCachingAllocatorStats().live_bytes, s0.live_bytes + (size_t(16) << 20));
+  }
+  EXPECT_GE(GetCachingAllocatorStats().cached_bytes, size_t(16) << 20);
+  {
+    // A slightly smaller request is served from the freed block; its old values are there
+    // (no zeroing) and the new tensor works.
+    at::Tensor t = at::empty({(int64_t(4) << 20) - 1000});
+    EXPECT_EQ(t.data_ptr(), first);
+    t.fill_(1.0f);
+    EXPECT_EQ(t.sum().item<double>(), double((4 << 20) - 1000));
+  }
+  const CachingAllocatorStats s1 = GetCachingAllocatorStats();
+  EXPECT_GE(s1.hits, s0.hits + 1);
+  {
+    // Much smaller: not served from the 16 MiB block (slack 25%).
+    at::Tensor t = at::empty({int64_t(1) << 20});
+    EXPECT_NE(t.data_ptr(), first);
+  }
+  // Freeing more than the bound keeps at most max_cached_bytes.
+  {
+    std::vector<at::Tensor> many;
+    for (int i = 0; i < 8; ++i) many.push_back(at::ones({int64_t(4) << 20}));
+  }
+  EXPECT_LE(GetCachingAllocatorStats().cached_bytes, o.max_cached_bytes);
+  // Small tensors and oneDNN-style raw allocations go through the same allocator.
+  c10::Allocator* a = c10::GetCPUAllocator();
+  for (size_t n : {size_t(100), size_t(8) << 20}) {
+    void* p = a->raw_allocate(n);
+    ASSERT_NE(p, nullptr);
+    static_cast<char*>(p)[n - 1] = 7;
+    a->raw_deallocate(p);
+  }
+  ReleaseCachedMemory();
+  EXPECT_EQ(GetCachingAllocatorStats().cached_bytes, 0u);
+  EXPECT_THROW(InstallCachingAllocator({size_t(1) << 20, -1.0}), std::invalid_argument);
+  InstallCachingAllocator();  // back to the defaults
+}
+
+TEST(CachingAllocator, PeakRssCanBeReset) {
+  const bool caching = InstallCachingAllocator();
+  EXPECT_GT(CurrentRssMiB(), 0);
+  {
+    at::Tensor t = at::ones({int64_t(64) << 20});  // 256 MiB, touched
+    EXPECT_GE(PeakRssMiB(), CurrentRssMiB() - 1);
+    EXPECT_GE(CurrentRssMiB(), 256);
+  }
+  const double high = PeakRssMiB();
+  ReleaseCachedMemory();
+  if (!ResetPeakRss()) GTEST_SKIP() << "no /proc/self/clear_refs";
+  EXPECT_LE(PeakRssMiB(), CurrentRssMiB() + 64);
+  // The freed 256 MiB went back to the kernel (with the caching allocator: on release),
+  // so the restarted peak is well below the old one.
+  if (caching) EXPECT_LT(PeakRssMiB(), high - 200);
+}
+
+}  // namespace
+}  // namespace dedode::util
