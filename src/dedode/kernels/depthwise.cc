@@ -9,6 +9,12 @@
 #include <stdexcept>
 #include <vector>
 
+#if defined(__GNUC__) && defined(__x86_64__)
+#include <immintrin.h>
+// GCC 12 reports its own AVX-512 intrinsics' undefined-mask temporaries as maybe uninitialised.
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
+
 namespace dedode::kernels {
 namespace {
 
@@ -57,6 +63,67 @@ void InteriorRow(const T* __restrict in, T* __restrict out, const float* __restr
   }
 }
 
+#if defined(__GNUC__) && defined(__x86_64__)
+#define DEDODE_DEPTHWISE_AVX512 1
+// AVX-512 interior row, register-blocked: 8 adjacent output pixels of one 16-channel
+// slice accumulate at once, so each input vector loaded for a kernel row serves up to k
+// outputs (12 loads per 40 FMAs for k = 5 instead of 2 loads per FMA); the k weights of
+// that kernel row stay in registers. 8 + k + 1 vector registers.
+__attribute__((target("avx512f"))) inline __m512 LoadVec(const float* p) { return _mm512_loadu_ps(p); }
+__attribute__((target("avx512f"))) inline __m512 LoadVec(const uint16_t* p) {
+  const __m512i u = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p)));
+  return _mm512_castsi512_ps(_mm512_slli_epi32(u, 16));
+}
+__attribute__((target("avx512f"))) inline void StoreVec(float* p, __m512 v) { _mm512_storeu_ps(p, v); }
+__attribute__((target("avx512f"))) inline void StoreVec(uint16_t* p, __m512 v) {
+  // Round to nearest even, as Store(uint16_t*, float) above.
+  const __m512i u = _mm512_castps_si512(v);
+  const __m512i lsb = _mm512_and_si512(_mm512_srli_epi32(u, 16), _mm512_set1_epi32(1));
+  const __m512i r = _mm512_srli_epi32(_mm512_add_epi32(_mm512_add_epi32(u, _mm512_set1_epi32(0x7FFF)), lsb), 16);
+  _mm256_storeu_si256(reinterpret_cast<__m256i*>(p), _mm512_cvtepi32_epi16(r));
+}
+
+template <typename T, int K>
+__attribute__((target("avx512f"))) void InteriorRowAvx512(const T* __restrict in, T* __restrict out,
+                                                          const float* __restrict w, const float* __restrict b,
+                                                          int W, int C, int y, int xbegin, int xend, bool relu) {
+  constexpr int R = K / 2, XB = 8;
+  const __m512 bias = _mm512_loadu_ps(b), zero = _mm512_setzero_ps();
+  int x = xbegin;
+  for (; x + XB <= xend; x += XB) {
+    __m512 acc[XB];
+#pragma GCC unroll 8
+    for (int i = 0; i < XB; ++i) acc[i] = bias;
+    for (int dy = 0; dy < K; ++dy) {
+      const T* row = in + (size_t(y + dy - R) * W + (x - R)) * C;
+      __m512 wk[K];
+#pragma GCC unroll 7
+      for (int dx = 0; dx < K; ++dx) wk[dx] = _mm512_loadu_ps(w + (dy * K + dx) * kLanes);
+#pragma GCC unroll 16
+      for (int j = 0; j < XB + K - 1; ++j) {  // input column x - R + j feeds outputs j - dx
+        const __m512 v = LoadVec(row + size_t(j) * C);
+#pragma GCC unroll 7
+        for (int dx = 0; dx < K; ++dx) {
+          const int i = j - dx;
+          if (i >= 0 && i < XB) acc[i] = _mm512_fmadd_ps(v, wk[dx], acc[i]);
+        }
+      }
+    }
+    T* o = out + (size_t(y) * W + x) * C;
+#pragma GCC unroll 8
+    for (int i = 0; i < XB; ++i) StoreVec(o + size_t(i) * C, relu ? _mm512_max_ps(acc[i], zero) : acc[i]);
+  }
+  if (x < xend) InteriorRow<T, K>(in, out, w, b, W, C, y, x, xend, relu);
+}
+
+bool HaveAvx512() {
+  static const bool have = __builtin_cpu_supports("avx512f");
+  return have;
+}
+#else
+bool HaveAvx512() { return false; }
+#endif
+
 // Any pixel range of a row, any slice width (borders and the channel tail): bounds-checked.
 template <typename T, int K>
 void GenericRow(const T* in, T* out, const float* w, const float* b, int H, int W, int C, int y, int xbegin,
@@ -86,7 +153,12 @@ void RowSlice(const T* in, T* out, const float* w, const float* b, int H, int W,
   const bool interior_row = y >= R && y < H - R && W > 2 * R;
   if (lanes == kLanes && interior_row) {
     GenericRow<T, K>(in + c0, out + c0, w, b, H, W, C, y, 0, R, lanes, relu);
-    InteriorRow<T, K>(in + c0, out + c0, w, b, W, C, y, R, W - R, relu);
+#ifdef DEDODE_DEPTHWISE_AVX512
+    if (HaveAvx512())
+      InteriorRowAvx512<T, K>(in + c0, out + c0, w, b, W, C, y, R, W - R, relu);
+    else
+#endif
+      InteriorRow<T, K>(in + c0, out + c0, w, b, W, C, y, R, W - R, relu);
     GenericRow<T, K>(in + c0, out + c0, w, b, H, W, C, y, W - R, W, lanes, relu);
   } else {
     GenericRow<T, K>(in + c0, out + c0, w, b, H, W, C, y, 0, W, lanes, relu);
@@ -152,6 +224,8 @@ void RunBf16(const at::Tensor& x, at::Tensor& out, const std::vector<float>& w, 
 
 }  // namespace
 
+bool DepthwiseHasFastBf16() { return HaveAvx512(); }
+
 at::Tensor DepthwiseConvNhwc(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias, bool relu) {
   if (!x.defined() || x.dim() != 4 || !x.device().is_cpu())
     throw std::invalid_argument("DepthwiseConvNhwc: expected a 4-D CPU tensor");
@@ -177,11 +251,14 @@ at::Tensor DepthwiseConvNhwc(const at::Tensor& x, const at::Tensor& weight, cons
   }
   at::Tensor out = at::empty(x.sizes(), x.options().memory_format(at::MemoryFormat::ChannelsLast));
   const bool bf16 = x.scalar_type() == at::kBFloat16;
+  // bfloat16 with AVX-512: converted in registers by the vector kernel; otherwise through
+  // an fp32 scratch (RunBf16).
+  const bool direct = !bf16 || HaveAvx512();
   switch (k) {
-    case 1: bf16 ? RunBf16<1>(x, out, w, b, relu) : Run<float, 1>(x, out, w, b, relu); break;
-    case 3: bf16 ? RunBf16<3>(x, out, w, b, relu) : Run<float, 3>(x, out, w, b, relu); break;
-    case 5: bf16 ? RunBf16<5>(x, out, w, b, relu) : Run<float, 5>(x, out, w, b, relu); break;
-    case 7: bf16 ? RunBf16<7>(x, out, w, b, relu) : Run<float, 7>(x, out, w, b, relu); break;
+    case 1: !direct ? RunBf16<1>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 1>(x, out, w, b, relu) : Run<float, 1>(x, out, w, b, relu); break;
+    case 3: !direct ? RunBf16<3>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 3>(x, out, w, b, relu) : Run<float, 3>(x, out, w, b, relu); break;
+    case 5: !direct ? RunBf16<5>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 5>(x, out, w, b, relu) : Run<float, 5>(x, out, w, b, relu); break;
+    case 7: !direct ? RunBf16<7>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 7>(x, out, w, b, relu) : Run<float, 7>(x, out, w, b, relu); break;
   }
   return out;
 }

@@ -58,9 +58,10 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
   f.device_ = dev;
   f.num_prototypes_ = decoder.num_prototypes();
   at::ScalarType dt = Dtype(p);
-  // On CPU the decoder (small-channel 1x1 and depthwise convolutions, memory bound) is
-  // faster in fp32 than in bf16 (measured, docs/BENCHMARKS.md): bf16 covers the encoder.
-  const at::ScalarType decoder_dt = (p == Precision::kBFloat16 && dev.is_cpu()) ? at::kFloat : dt;
+  // On CPU the decoder (depthwise 5x5 + small 1x1 convolutions, memory bound) gains from
+  // bf16 only with the AVX-512 depthwise kernel; without it, it stays fp32 (faster there).
+  const at::ScalarType decoder_dt =
+      (p == Precision::kBFloat16 && dev.is_cpu() && !kernels::DepthwiseHasFastBf16()) ? at::kFloat : dt;
   f.decoder_dtype_ = decoder_dt;
   // conv -> BN folding: w' = w * s, b' = (b - mean) * s + beta, s = gamma / sqrt(var + eps);
   // `scale` multiplies the conv's input (the residual's 1/1.4 folded into out_conv).
@@ -92,6 +93,15 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
       auto* bn = layers[i + 1]->as<torch::nn::BatchNorm2dImpl>();
       if (!bn) throw std::logic_error("VGG layout: conv without BN");
       f.vgg_.push_back(fold(*conv, bn, 1.0, false));
+      if (convs == 0 && dt != at::kFloat) {
+        // Reduced precision keeps the first conv (3 -> 64, 0.3% of the FLOPs) in fp32 on the
+        // fp32 image: rounding the normalised image itself to bf16 (8-bit mantissa, about
+        // one grey level) cost 2% of the top-10k keypoints (measured, docs/BENCHMARKS.md).
+        const at::ScalarType keep = dt;
+        dt = at::kFloat;
+        f.first_fp32_ = fold(*conv, bn, 1.0, false);
+        dt = keep;
+      }
       ++convs;
     } else if (layers[i]->as<torch::nn::MaxPool2dImpl>()) {
       f.pool_after_.push_back(convs - 1);
@@ -159,6 +169,10 @@ std::vector<at::Tensor> FusedNet::Encode(const at::Tensor& input) const {
   at::Tensor x = input;
   size_t pool = 0;
   for (size_t i = 0; i < vgg_.size(); ++i) {
+    if (i == 0 && first_fp32_.weight.defined()) {
+      x = RunConv(x.to(at::kFloat), first_fp32_, true).to(Dtype(precision_)).contiguous(at::MemoryFormat::ChannelsLast);
+      continue;
+    }
     x = RunConv(x, vgg_[i], true);
     if (pool < pool_after_.size() && pool_after_[pool] == int(i)) {
       feats.push_back(x);
@@ -188,7 +202,8 @@ at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, 
   c10::InferenceMode guard;
   const at::ScalarType dt = Dtype(precision_);
   auto t0 = Clock::now();
-  std::vector<at::Tensor> feats = Encode(images.to(device_, dt).contiguous(at::MemoryFormat::ChannelsLast));
+  const at::ScalarType input_dt = first_fp32_.weight.defined() ? at::kFloat : dt;
+  std::vector<at::Tensor> feats = Encode(images.to(device_, input_dt).contiguous(at::MemoryFormat::ChannelsLast));
   if (dino_) {
     // Frozen DINOv2 patch tokens (stride 14) as the coarsest feature map, in the ViT's
     // own storage dtype, handed to the decoder in its dtype.

@@ -19,7 +19,7 @@ namespace dedode::models {
 
 enum class Precision {
   kFloat32,   // reference precision
-  kBFloat16,  // bf16 weights and activations (CUDA; on CPU the encoder only, see .cc)
+  kBFloat16,  // bf16 weights and activations (first conv fp32; decoder fp32 on CPUs without AVX-512)
   kFloat16,   // fp16 weights and activations (CUDA only)
 };
 Precision ParsePrecision(const std::string& name);  // "fp32" | "bf16" | "fp16"
@@ -65,13 +65,14 @@ class FusedNet {
     std::vector<std::pair<Conv, Conv>> hidden;  // (depthwise + BN + ReLU, 1x1)
     bool residual = true;
   };
-  std::vector<Conv> vgg_;        // 16 conv+BN(+ReLU)
+  std::vector<Conv> vgg_;        // the VGG convs (+BN, ReLU)
+  Conv first_fp32_;              // reduced precision: vgg_[0] in fp32 on the fp32 image (see .cc)
   std::vector<int> pool_after_;  // indices into vgg_ after which a 2x2 max-pool follows
   std::vector<Level> levels_;
   int num_prototypes_ = 1;
   UpsampleMode mode_ = UpsampleMode::kBilinear;
   Precision precision_ = Precision::kFloat32;
-  at::ScalarType decoder_dtype_ = at::kFloat;  // fp32 on CPU even for bf16 (faster there)
+  at::ScalarType decoder_dtype_ = at::kFloat;  // bf16 on CPU only with the fast depthwise kernel
   DinoV2 dino_{nullptr};                       // descriptor G: the frozen ViT
   c10::Device device_{c10::kCPU};
 

@@ -109,17 +109,19 @@ TEST(FusedNet, Bf16DetectorKeepsTopKeypoints) {
   for (int b = 0; b < 2; ++b) {
     const double same = at::isin(idx(k32.normalized[b]), idx(k16.normalized[b])).to(at::kDouble).mean().item<double>();
     std::cout << "[bf16] detector L top-2048 keypoints identical to fp32 (image " << b << "): " << same * 100 << "%\n";
-    // Regression guard only: issue #5 asks for >= 95%; measured 89.8% / 92.3% with the
-    // random fixture weights (bf16 encoder, fp32 decoder), so the target is not met yet.
-    EXPECT_GE(same, 0.85);
+    // Regression guard only: issue #5 asks for >= 95%; measured 91.7% / 93.6% with the
+    // random fixture weights (bf16 throughout, first conv fp32), so the target is not met.
+    EXPECT_GE(same, 0.88);
   }
 }
 
 TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
   c10::InferenceMode guard;
-  for (int C : {20, 64}) {
+  // Widths 9 (only scalar interior pixels), 29 (three 8-pixel AVX-512 blocks + a tail for
+  // k = 5) and channel counts with and without a partial 16-channel slice.
+  for (const auto& [C, Wd] : std::vector<std::pair<int, int>>{{20, 9}, {64, 9}, {32, 29}, {48, 29}, {20, 29}}) {
     for (int k : {3, 5}) {
-      const at::Tensor x = at::randn({2, C, 13, 9}).contiguous(at::MemoryFormat::ChannelsLast);
+      const at::Tensor x = at::randn({2, C, 13, Wd}).contiguous(at::MemoryFormat::ChannelsLast);
       const at::Tensor w = at::randn({C, 1, k, k}), b = at::randn({C});
       const at::Tensor ref = at::conv2d(x.contiguous(), w, b, 1, k / 2, 1, C);
       EXPECT_LT(test::MaxAbsDiff(kernels::DepthwiseConvNhwc(x, w, b, false), ref), 1e-4);
@@ -127,7 +129,9 @@ TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
       const at::Tensor xb = x.to(at::kBFloat16);
       const at::Tensor rb = at::conv2d(xb.to(at::kFloat).contiguous(), w, b, 1, k / 2, 1, C);
       EXPECT_LT(test::MaxAbsDiff(kernels::DepthwiseConvNhwc(xb, w, b, false).to(at::kFloat), rb),
-                0.02 * rb.abs().max().item<double>());
+                0.01 * rb.abs().max().item<double>());
+      EXPECT_LT(test::MaxAbsDiff(kernels::DepthwiseConvNhwc(xb, w, b, true).to(at::kFloat), rb.relu()),
+                0.01 * rb.abs().max().item<double>());
     }
   }
   EXPECT_THROW(kernels::DepthwiseConvNhwc(at::zeros({1, 4, 5, 5}), at::zeros({4, 1, 5, 5}), at::zeros({4}), false),
