@@ -19,6 +19,7 @@ set(DEDODE_SOURCES
   kernels/depthwise.cc
   kernels/matmul.cc
   kernels/bilinear_taps.cc
+  kernels/dual_softmax.cc
   feature/keypoints.cc
   feature/describe.cc
   feature/matcher.cc

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "dedode/kernels/dual_softmax.h"
 #include "dedode/kernels/matmul.h"
 #include "dedode/models/state_dict.h"
 
@@ -62,6 +63,8 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
   // Keep the similarities between the passes when they fit in the other half.
   const bool keep = N * M * 4 <= budget / 2;
   std::vector<at::Tensor> kept;
+  // CPU + AVX-512: fused single-read strip passes (kernels/dual_softmax.h).
+  const bool fused = o.fused_kernels && a.device().is_cpu() && kernels::DualSoftmaxKernelsAvailable();
 
   // Pass 1: row log-sum-exps (complete per strip) and column log-sum-exps (online over
   // strips). One exp per entry: both sums share the strip's maximum as shift, which is
@@ -76,6 +79,18 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
     if (keep) kept.push_back(s);
     const auto [smin, smax] = at::aminmax(s);
     at::Tensor shift, e;
+    if ((smax - smin).item<double>() < 80.0 && fused) {
+      // One read of the strip: row sums and this strip's column sums of exp(s - smax).
+      const float sm = smax.item<float>();
+      shift = smax.expand({M});
+      at::Tensor rs = at::empty({n}, a.options()), cs = at::zeros({M}, a.options());
+      kernels::StripExpSums(s.contiguous(), sm, rs, cs);
+      row_lse.narrow(0, r0, n).copy_(rs.log_().add_(sm));
+      const at::Tensor nshift = at::maximum(col_shift, shift);
+      col_sum = col_sum * (col_shift - nshift).exp() + cs * (shift - nshift).exp();
+      col_shift = nshift;
+      continue;
+    }
     if ((smax - smin).item<double>() < 80.0) {
       shift = smax.expand({M});
       e = (s - smax).exp_();
@@ -101,6 +116,11 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
   for (int64_t r0 = 0, strip = 0; r0 < N; r0 += rows, ++strip) {
     const int64_t n = std::min(rows, N - r0);
     at::Tensor s = keep ? std::move(kept[size_t(strip)]) : kernels::MatMulNT(a.narrow(0, r0, n), b);
+    if (fused) {
+      at::Tensor ra = row_arg.narrow(0, r0, n);
+      kernels::StripArgmax(s.contiguous(), half_col, half_row.narrow(0, r0, n), r0, ra, col_best, col_arg);
+      continue;
+    }
     row_arg.narrow(0, r0, n).copy_(std::get<1>((s - half_col.unsqueeze(0)).max(1)));
     auto [cv, ci] = s.sub_(half_row.narrow(0, r0, n).unsqueeze(1)).max(0);
     const at::Tensor better = cv > col_best;  // strict: earlier rows win ties, like argmax

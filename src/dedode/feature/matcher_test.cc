@@ -1,9 +1,11 @@
 #include "dedode/feature/matcher.h"
 
 #include <ATen/ATen.h>
+#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 
 #include "dedode/io/npy.h"
+#include "dedode/kernels/dual_softmax.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::feature {
@@ -54,6 +56,54 @@ TEST(Matcher, AgreesWithDenseFormulaOnRandomData) {
   EXPECT_TRUE(at::equal(m.indices, ref));
   const at::Tensor rp = P.index({ref.select(1, 0), ref.select(1, 1)});
   EXPECT_LT(test::MaxAbsDiff(m.probabilities, rp), 1e-6);
+}
+
+TEST(Matcher, FusedKernelsEqualTensorOpsOverManyStrips) {
+  // 3000 x 2037 (a tail of 5 after the 16-wide vectors) with a 4 MB budget: many strips,
+  // both passes recomputed; identical matches, probabilities to float rounding.
+  at::manual_seed(5);
+  const at::Tensor a = at::randn({3000, 64}), b = at::cat({a.narrow(0, 0, 2000) + 0.2 * at::randn({2000, 64}),
+                                                           at::randn({37, 64})});
+  MatcherOptions o;
+  o.memory_budget_mb = 4;
+  const Matches fused = DualSoftmaxMatch(a, b, o);
+  o.fused_kernels = false;
+  const Matches plain = DualSoftmaxMatch(a, b, o);
+  ASSERT_GT(plain.indices.size(0), 1000);
+  EXPECT_TRUE(at::equal(fused.indices, plain.indices));
+  EXPECT_LT(test::MaxAbsDiff(fused.probabilities, plain.probabilities), 1e-5);
+}
+
+TEST(DualSoftmaxKernels, StripPassesEqualTensorOpsIncludingTies) {
+  if (!kernels::DualSoftmaxKernelsAvailable()) GTEST_SKIP() << "no AVX-512 here";
+  at::manual_seed(6);
+  const int threads = at::get_num_threads();
+  at::set_num_threads(2);  // two row ranges per strip, merged in row order
+  // Integer-valued similarities make ties common: first index wins along rows, the
+  // earlier row along columns (also across the per-thread row ranges).
+  const at::Tensor s = at::randint(0, 6, {101, 70}).to(at::kFloat);
+  const at::Tensor hc = at::randint(0, 3, {70}).to(at::kFloat), hr = at::randint(0, 3, {101}).to(at::kFloat);
+  at::Tensor rs = at::empty({101}), cs = at::full({70}, 2.0f);
+  kernels::StripExpSums(s, 6.0f, rs, cs);
+  const at::Tensor e = (s - 6).exp();
+  EXPECT_LT(test::MaxAbsDiff(rs, e.sum(1)), 1e-5 * 70);
+  EXPECT_LT(test::MaxAbsDiff(cs, e.sum(0) + 2), 1e-5 * 101);
+  at::Tensor ra = at::empty({101}, at::kLong);
+  at::Tensor cb = at::full({70}, -INFINITY), ca = at::zeros({70}, at::kLong);
+  // Two strips: rows 0..49 then 50..100 (row0 = 50), as the matcher calls it.
+  at::Tensor ra1 = ra.narrow(0, 0, 50), ra2 = ra.narrow(0, 50, 51);
+  kernels::StripArgmax(s.narrow(0, 0, 50).contiguous(), hc, hr.narrow(0, 0, 50), 0, ra1, cb, ca);
+  kernels::StripArgmax(s.narrow(0, 50, 51).contiguous(), hc, hr.narrow(0, 50, 51), 50, ra2, cb, ca);
+  const at::Tensor r = s - hc.unsqueeze(0), c = s - hr.unsqueeze(1);
+  EXPECT_TRUE(at::equal(ra, std::get<1>(r.max(1))));
+  // First maximal row per column (torch's max may pick any tie on some builds: compute it).
+  const at::Tensor cmax = std::get<0>(c.max(0));
+  const at::Tensor first = (c == cmax.unsqueeze(0)).to(at::kInt).argmax(0);
+  EXPECT_TRUE(at::equal(cb, cmax));
+  EXPECT_TRUE(at::equal(ca, first.to(at::kLong)));
+  EXPECT_THROW(kernels::StripExpSums(s.t(), 6.0f, rs, cs), std::invalid_argument);  // not contiguous
+  EXPECT_THROW(kernels::StripArgmax(s, hc.narrow(0, 0, 5), hr, 0, ra, cb, ca), std::invalid_argument);
+  at::set_num_threads(threads);
 }
 
 TEST(Matcher, BadInputsAreClearErrors) {
