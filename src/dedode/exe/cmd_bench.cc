@@ -130,7 +130,9 @@ int RunBench(BenchFlags& f) {
     const at::Tensor b = (a.index_select(0, at::randperm(n, at::TensorOptions().dtype(at::kLong).device(dev))) +
                           0.3 * at::randn({n, 256}, at::TensorOptions().device(dev)));
     const double before = util::CurrentRssMiB();
+    const size_t live_before = util::GetCachingAllocatorStats().live_bytes;
     util::ResetPeakRss();
+    util::ResetPeakLiveBytes();
     for (int r = 0; r < f.runs; ++r) {
       sync();
       t0 = Clock::now();
@@ -138,9 +140,32 @@ int RunBench(BenchFlags& f) {
       sync();
       t["match " + std::to_string(n) + "x" + std::to_string(n)].push_back(Ms(t0));
     }
-    match_extra_mib["match " + std::to_string(n) + "x" + std::to_string(n)] = util::PeakRssMiB() - before;
+    // The larger of the RSS growth and the blocks the matcher held at once (the latter
+    // counts memory reused from the cache of the networks' activations too).
+    const double held = double(util::GetCachingAllocatorStats().peak_live_bytes - live_before) / (1 << 20);
+    match_extra_mib["match " + std::to_string(n) + "x" + std::to_string(n)] =
+        std::max(util::PeakRssMiB() - before, held);
   }
   const double det_flops = fdet.ConvFlops(H, W), desc_flops = fdesc.ConvFlops(H, W);
+  // Conv peak probe (the reference): a 256 -> 256 3x3 convolution on a 196 x 196
+  // NHWC map (the encoder's scale-4 shape) through oneDNN, in the run's dtype.
+  double probe_gflops = 0;
+  {
+    const auto dt = prec == models::Precision::kFloat32 ? at::kFloat
+                    : prec == models::Precision::kBFloat16 ? at::kBFloat16 : at::kHalf;
+    const auto o = at::TensorOptions().device(dev).dtype(dt);
+    const at::Tensor px = at::randn({1, 256, 196, 196}, o).contiguous(at::MemoryFormat::ChannelsLast);
+    const at::Tensor pw = (at::randn({256, 256, 3, 3}, o) * 0.02).contiguous(at::MemoryFormat::ChannelsLast);
+    std::vector<double> ms;
+    for (int r = 0; r < 6; ++r) {
+      sync();
+      t0 = Clock::now();
+      at::conv2d(px, pw, {}, 1, 1);
+      sync();
+      if (r > 0) ms.push_back(Ms(t0));
+    }
+    probe_gflops = 2.0 * 196 * 196 * 256 * 256 * 9 / Median(ms) / 1e6;
+  }
   nlohmann::json j;
   j["image"] = f.image;
   j["size"] = {W, H};
@@ -167,8 +192,13 @@ int RunBench(BenchFlags& f) {
   if (!accuracy.empty()) j["accuracy"] = accuracy;
   j["rss_after_load_mib"] = rss_loaded;
   j["peak_rss_detect_describe_mib"] = rss_pipeline;
+  const double det_gflops = det_flops / Median(t["detector total"]) / 1e6;
   std::cout << "convolutions: detector " << std::setprecision(1) << det_flops / 1e9 << " GFLOP, descriptor "
             << desc_flops / 1e9 << " GFLOP\n";
+  std::cout << "conv peak probe (256 -> 256 3x3, 196x196 NHWC): " << probe_gflops << " GFLOP/s; detector at "
+            << std::setprecision(0) << 100.0 * det_gflops / probe_gflops << "% of it\n" << std::setprecision(1);
+  j["conv_probe_gflops"] = probe_gflops;
+  j["detector_share_of_probe"] = det_gflops / probe_gflops;
   std::cout << "RSS: " << rss_loaded << " MiB after loading, peak " << rss_pipeline << " MiB over detect + describe\n";
   for (const auto& [name, mib] : match_extra_mib) {
     std::cout << "peak extra RSS, " << name << ": " << mib << " MiB\n";

@@ -4,6 +4,7 @@
 #include <sys/mman.h>
 #include <sys/resource.h>
 
+#include <algorithm>
 #include <cstdlib>
 #include <iterator>
 #include <map>
@@ -75,6 +76,11 @@ class CachingCpuAllocator final : public c10::Allocator {
     return stats_;
   }
 
+  void ResetPeak() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    stats_.peak_live_bytes = stats_.live_bytes;
+  }
+
  private:
   static size_t RoundUp(size_t n) {
     const size_t unit = n >= (size_t(4) << 20) ? (size_t(2) << 20) : (size_t(64) << 10);
@@ -97,6 +103,7 @@ class CachingCpuAllocator final : public c10::Allocator {
         free_.erase(it);
         stats_.cached_bytes -= size;
         stats_.live_bytes += size;
+        stats_.peak_live_bytes = std::max(stats_.peak_live_bytes, stats_.live_bytes);
         ++stats_.hits;
         live_.emplace(p, size);
         return p;
@@ -116,6 +123,7 @@ class CachingCpuAllocator final : public c10::Allocator {
 #endif
     std::lock_guard<std::mutex> lock(mutex_);
     stats_.live_bytes += want;
+    stats_.peak_live_bytes = std::max(stats_.peak_live_bytes, stats_.live_bytes);
     live_.emplace(p, want);
     return p;
   }
@@ -182,6 +190,12 @@ bool InstallCachingAllocator(const CachingAllocatorOptions& options) {
 void ReleaseCachedMemory() {
 #ifdef DEDODE_CACHING_ALLOCATOR
   if (g_allocator) g_allocator->Release();
+#endif
+}
+
+void ResetPeakLiveBytes() {
+#ifdef DEDODE_CACHING_ALLOCATOR
+  if (g_allocator) g_allocator->ResetPeak();
 #endif
 }
 

@@ -32,9 +32,13 @@ void ReleaseCachedMemory();
 struct CachingAllocatorStats {
   size_t live_bytes = 0;    // in blocks held by tensors
   size_t cached_bytes = 0;  // in free blocks kept for reuse
+  size_t peak_live_bytes = 0;  // largest live_bytes since install or ResetPeakLiveBytes()
   size_t hits = 0, misses = 0;
 };
 CachingAllocatorStats GetCachingAllocatorStats();
+
+// Restarts peak_live_bytes at the current live_bytes (to measure one stage's working set).
+void ResetPeakLiveBytes();
 
 // Peak resident set size of this process (since start or the last ResetPeakRss), in MiB.
 double PeakRssMiB();

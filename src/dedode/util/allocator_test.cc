@@ -13,6 +13,7 @@ TEST(CachingAllocator, ReusesFreedBlocksAndBoundsTheCache) {
   if (!InstallCachingAllocator(o)) GTEST_SKIP() << "caching allocator not installed here (sanitizer or opt-out)";
   ReleaseCachedMemory();
   const CachingAllocatorStats s0 = GetCachingAllocatorStats();
+  ResetPeakLiveBytes();
   void* first = nullptr;
   {
     at::Tensor t = at::full({int64_t(4) << 20}, 3.0f);  // 16 MiB
@@ -21,6 +22,9 @@ TEST(CachingAllocator, ReusesFreedBlocksAndBoundsTheCache) {
     EXPECT_GE(GetCachingAllocatorStats().live_bytes, s0.live_bytes + (size_t(16) << 20));
   }
   EXPECT_GE(GetCachingAllocatorStats().cached_bytes, size_t(16) << 20);
+  EXPECT_GE(GetCachingAllocatorStats().peak_live_bytes, s0.live_bytes + (size_t(16) << 20));
+  ResetPeakLiveBytes();
+  EXPECT_EQ(GetCachingAllocatorStats().peak_live_bytes, GetCachingAllocatorStats().live_bytes);
   {
     // A slightly smaller request is served from the freed block; its old values are there
     // (no zeroing) and the new tensor works.

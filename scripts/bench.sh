@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# One command for the inference speed numbers of docs/BENCHMARKS.md (issue #5): installs
+# dependencies, builds, then runs `dedode bench` on the fixture image and checkpoints (speed
+# does not depend on the weights' values) for fp32 and bf16 at 784x784 (10k and 30k
+# keypoints; matching 10k x 10k and 30k x 30k) and 512x512. Results: out/bench/*.json and
+# the printed tables.
+#   bash scripts/bench.sh            # RUNS=3 DEVICE=cpu by default
+#   DEVICE=cuda PRECISIONS="fp32 fp16 bf16" bash scripts/bench.sh
+# With OFFICIAL_DEDODE=/path/to/a/checkout/of/Parskatt/DeDoDe it also times the official
+# Python code (Debian python3-torch + python3-torchvision) with scripts/bench_official.py.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/install_deps.sh
+bash scripts/build.sh
+REF=${DEDODE_SHARED_DIR:-../shared}/fixtures/reference
+RUNS=${RUNS:-3}
+DEVICE=${DEVICE:-cpu}
+PRECISIONS=${PRECISIONS:-fp32 bf16}
+THREADS=${THREADS:-0}
+mkdir -p out/bench
+bench() {  # name, extra flags...
+  local name=$1
+  shift
+  echo "== $name"
+  ./build/src/dedode/dedode bench "$REF/im_A.jpg" --detector "$REF/detector_L_random.pth" \
+    --descriptor "$REF/descriptor_B_random.pth" --device "$DEVICE" --threads "$THREADS" --runs "$RUNS" \
+    -o "out/bench/$name.json" "$@"
+}
+for p in $PRECISIONS; do
+  bench "784_10k_$p" --precision "$p" --match-sizes 10000,30000
+  bench "784_30k_$p" --precision "$p" -n 30000 --match-sizes ""
+  bench "512_10k_$p" --precision "$p" --size 512x512 --match-sizes ""
+done
+if [ -n "${OFFICIAL_DEDODE:-}" ]; then
+  echo "== official DeDoDe ($OFFICIAL_DEDODE), fp32 CPU"
+  python3 scripts/bench_official.py --repo "$OFFICIAL_DEDODE" --reference "$REF" --threads "$(nproc)" |
+    tee out/bench/official.txt
+fi
+echo "bench: wrote out/bench/"
