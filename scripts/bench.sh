@@ -7,7 +7,8 @@
 #   bash scripts/bench.sh            # RUNS=3 DEVICE=cpu by default
 #   DEVICE=cuda PRECISIONS="fp32 fp16 bf16" bash scripts/bench.sh
 # With OFFICIAL_DEDODE=/path/to/a/checkout/of/Parskatt/DeDoDe it also times the official
-# Python code (Debian python3-torch + python3-torchvision) with scripts/bench_official.py.
+# Python code (Debian python3-torch + python3-torchvision; $PYTHON, default /usr/bin/python3)
+# with scripts/bench_official.py.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install_deps.sh
@@ -33,7 +34,7 @@ for p in $PRECISIONS; do
 done
 if [ -n "${OFFICIAL_DEDODE:-}" ]; then
   echo "== official DeDoDe ($OFFICIAL_DEDODE), fp32 CPU"
-  python3 scripts/bench_official.py --repo "$OFFICIAL_DEDODE" --reference "$REF" --threads "$(nproc)" |
+  "${PYTHON:-/usr/bin/python3}" scripts/bench_official.py --repo "$OFFICIAL_DEDODE" --reference "$REF" --threads "$(nproc)" |
     tee out/bench/official.txt
 fi
 echo "bench: wrote out/bench/"

@@ -20,6 +20,24 @@ void UpsampleAxis(const at::Tensor& pos, int64_t in, int64_t out, at::Tensor& lo
   hi = (lo + 1).clamp_max(in - 1);
 }
 
+// out[k] = sum_t w[k, t] * rows[idx[k, t]] (float accumulation), points in parallel.
+template <typename T>
+void GatherRowsCpu(const T* src, const int64_t* ip, const float* wp, int64_t points, int64_t T_, int64_t C,
+                   float* dst) {
+  at::parallel_for(0, points, 64, [&](int64_t begin, int64_t end) {
+    for (int64_t k = begin; k < end; ++k) {
+      float* o = dst + k * C;
+      for (int64_t c = 0; c < C; ++c) o[c] = 0.0f;
+      for (int64_t t = 0; t < T_; ++t) {
+        const float w = wp[k * T_ + t];
+        if (w == 0.0f) continue;
+        const T* r = src + ip[k * T_ + t] * C;
+        for (int64_t c = 0; c < C; ++c) o[c] += w * float(r[c]);
+      }
+    }
+  });
+}
+
 }  // namespace
 
 BilinearTaps GridSampleTaps(const at::Tensor& keypoints, int64_t H, int64_t W) {
@@ -69,25 +87,15 @@ at::Tensor GatherTaps(const at::Tensor& grid, const BilinearTaps& taps) {
   const at::Tensor index = (base + taps.y.to(grid.device()) * W + taps.x.to(grid.device())).view({B * K, T});
   const at::Tensor weight = taps.weight.to(grid.device(), at::kFloat).view({B * K, 1, T});
   at::Tensor out = at::empty({B * K, C}, grid.options().dtype(at::kFloat));
-  if (rows.device().is_cpu() && rows.scalar_type() == at::kFloat) {
+  if (rows.device().is_cpu() && (rows.scalar_type() == at::kFloat || rows.scalar_type() == at::kBFloat16)) {
     // CPU: accumulate each point's weighted rows in place (one output row in L1 at a time).
     const at::Tensor idx = index.contiguous(), wt = weight.contiguous();
-    const float* src = rows.data_ptr<float>();
-    const int64_t* ip = idx.data_ptr<int64_t>();
-    const float* wp = wt.data_ptr<float>();
-    float* dst = out.data_ptr<float>();
-    at::parallel_for(0, B * K, 64, [&](int64_t begin, int64_t end) {
-      for (int64_t k = begin; k < end; ++k) {
-        float* o = dst + k * C;
-        for (int64_t c = 0; c < C; ++c) o[c] = 0.0f;
-        for (int64_t t = 0; t < T; ++t) {
-          const float w = wp[k * T + t];
-          if (w == 0.0f) continue;
-          const float* r = src + ip[k * T + t] * C;
-          for (int64_t c = 0; c < C; ++c) o[c] += w * r[c];
-        }
-      }
-    });
+    if (rows.scalar_type() == at::kFloat)
+      GatherRowsCpu(rows.data_ptr<float>(), idx.data_ptr<int64_t>(), wt.data_ptr<float>(), B * K, T, C,
+                    out.data_ptr<float>());
+    else
+      GatherRowsCpu(rows.data_ptr<at::BFloat16>(), idx.data_ptr<int64_t>(), wt.data_ptr<float>(), B * K, T, C,
+                    out.data_ptr<float>());
     return out.view({B, K, C});
   }
   // Elsewhere: chunks of points keep the gathered (chunk, T, C) rows around 32 MB.

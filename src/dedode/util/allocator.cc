@@ -34,7 +34,12 @@ double StatusMiB(const char* key) {
   return -1;
 }
 
-#if defined(__linux__) && !defined(__SANITIZE_ADDRESS__)
+#if defined(__has_feature)
+#if __has_feature(address_sanitizer) || __has_feature(memory_sanitizer)
+#define DEDODE_SANITIZED_HEAP 1
+#endif
+#endif
+#if defined(__linux__) && !defined(__SANITIZE_ADDRESS__) && !defined(DEDODE_SANITIZED_HEAP)
 #define DEDODE_CACHING_ALLOCATOR 1
 #endif
 
