@@ -46,6 +46,8 @@ BilinearTaps GridSampleTaps(const at::Tensor& keypoints, int64_t H, int64_t W) {
                                 " dimensions");
   if (H < 1 || W < 1) throw std::invalid_argument("GridSampleTaps: empty grid");
   const at::Tensor kp = keypoints.to(at::kFloat);
+  if (kp.numel() > 0 && !at::isfinite(kp).all().item<bool>())
+    throw std::invalid_argument("GridSampleTaps: keypoints must be finite (NaN or inf given)");
   const at::Tensor px = ((kp.select(2, 0) + 1) * float(W) - 1) / 2, py = ((kp.select(2, 1) + 1) * float(H) - 1) / 2;
   const at::Tensor x0 = px.floor(), y0 = py.floor();
   const at::Tensor fx = px - x0, fy = py - y0;
@@ -80,6 +82,16 @@ at::Tensor GatherTaps(const at::Tensor& grid, const BilinearTaps& taps) {
   if (taps.y.dim() != 3 || taps.y.size(0) != B)
     throw std::invalid_argument("GatherTaps: taps must be (B, K, T) with the grid's batch size " + std::to_string(B));
   const int64_t K = taps.y.size(1), T = taps.y.size(2);
+  if (taps.x.sizes() != taps.y.sizes() || taps.weight.sizes() != taps.y.sizes())
+    throw std::invalid_argument("GatherTaps: taps y, x and weight must have the same (B, K, T) shape");
+  if (taps.y.numel() > 0) {
+    // The CPU loop reads rows by these indices: refuse any outside the grid.
+    const auto [ymin, ymax] = at::aminmax(taps.y);
+    const auto [xmin, xmax] = at::aminmax(taps.x);
+    if (ymin.item<int64_t>() < 0 || ymax.item<int64_t>() >= H || xmin.item<int64_t>() < 0 || xmax.item<int64_t>() >= W)
+      throw std::invalid_argument("GatherTaps: tap outside the " + std::to_string(H) + "x" + std::to_string(W) +
+                                  " grid");
+  }
   const at::Tensor rows =
       grid.contiguous(at::MemoryFormat::ChannelsLast).permute({0, 2, 3, 1}).reshape({B * H * W, C}).contiguous();
   const at::Tensor base =

@@ -4,6 +4,8 @@
 #include <c10/core/InferenceMode.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
+
 #include "dedode/util/test_util.h"
 
 namespace dedode::kernels {
@@ -63,10 +65,16 @@ TEST(BilinearTaps, BadShapesAreClearErrors) {
   EXPECT_THROW(GridSampleTaps(at::zeros({3, 2}), 4, 4), std::invalid_argument);
   EXPECT_THROW(GridSampleTaps(at::zeros({1, 3, 3}), 4, 4), std::invalid_argument);
   EXPECT_THROW(GridSampleTaps(at::zeros({1, 3, 2}), 0, 4), std::invalid_argument);
+  EXPECT_THROW(GridSampleTaps(at::full({1, 3, 2}, NAN), 4, 4), std::invalid_argument);
+  EXPECT_EQ(GatherTaps(at::zeros({1, 3, 4, 4}), GridSampleTaps(at::zeros({1, 0, 2}), 4, 4)).sizes(),
+            (at::IntArrayRef{1, 0, 3}));  // no points
   const BilinearTaps t = GridSampleTaps(at::zeros({1, 3, 2}), 4, 4);
   EXPECT_THROW(ComposeUpsampleTaps(t, 4, 4, 8, 8), std::invalid_argument);  // not an upsampling
   EXPECT_THROW(GatherTaps(at::zeros({2, 3, 4, 4}), t), std::invalid_argument);  // batch mismatch
   EXPECT_THROW(GatherTaps(at::zeros({3, 4, 4}), t), std::invalid_argument);
+  BilinearTaps bad = t;
+  bad.x = t.x + 4;  // one past the right edge
+  EXPECT_THROW(GatherTaps(at::zeros({1, 3, 4, 4}), bad), std::invalid_argument);
 }
 
 }  // namespace

@@ -144,8 +144,10 @@ bool DualSoftmaxKernelsAvailable() { return CpuHasAvx512(); }
 void StripExpSums(const at::Tensor& s, float shift, at::Tensor& row_sum, at::Tensor& col_sum) {
   Check(s);
   const int64_t n = s.size(0), M = s.size(1);
-  if (row_sum.numel() != n || col_sum.numel() != M || !row_sum.is_contiguous() || !col_sum.is_contiguous())
-    throw std::invalid_argument("StripExpSums: row_sum must have n and col_sum M contiguous entries");
+  if (row_sum.numel() != n || col_sum.numel() != M || !row_sum.is_contiguous() || !col_sum.is_contiguous() ||
+      row_sum.scalar_type() != at::kFloat || col_sum.scalar_type() != at::kFloat || !row_sum.device().is_cpu() ||
+      !col_sum.device().is_cpu())
+    throw std::invalid_argument("StripExpSums: row_sum must have n and col_sum M contiguous float32 CPU entries");
 #ifdef DEDODE_DUAL_SOFTMAX_AVX512
   const auto ranges = RowRanges(n);
   std::vector<at::Tensor> partial(ranges.size());
@@ -167,9 +169,13 @@ void StripArgmax(const at::Tensor& s, const at::Tensor& half_col, const at::Tens
   Check(s);
   const int64_t n = s.size(0), M = s.size(1);
   if (half_col.numel() != M || half_row.numel() != n || row_arg.numel() != n || col_best.numel() != M ||
-      col_arg.numel() != M || row_arg.scalar_type() != at::kLong || col_arg.scalar_type() != at::kLong)
+      col_arg.numel() != M || row_arg.scalar_type() != at::kLong || col_arg.scalar_type() != at::kLong ||
+      half_col.scalar_type() != at::kFloat || half_row.scalar_type() != at::kFloat ||
+      col_best.scalar_type() != at::kFloat || !row_arg.is_contiguous() || !col_best.is_contiguous() ||
+      !col_arg.is_contiguous() || !row_arg.device().is_cpu() || !col_best.device().is_cpu() ||
+      !col_arg.device().is_cpu() || !half_col.device().is_cpu() || !half_row.device().is_cpu())
     throw std::invalid_argument("StripArgmax: half_col / col_best / col_arg need M entries, half_row / row_arg n "
-                                "(indices int64)");
+                                "(contiguous CPU; values float32, indices int64)");
 #ifdef DEDODE_DUAL_SOFTMAX_AVX512
   const at::Tensor hc = half_col.contiguous(), hr = half_row.contiguous();
   const auto ranges = RowRanges(n);
