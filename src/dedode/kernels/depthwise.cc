@@ -1,5 +1,7 @@
 #include "dedode/kernels/depthwise.h"
 
+#include "dedode/kernels/cpu_features.h"
+
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 #include <c10/util/BFloat16.h>
@@ -116,13 +118,9 @@ __attribute__((target("avx512f"))) void InteriorRowAvx512(const T* __restrict in
   if (x < xend) InteriorRow<T, K>(in, out, w, b, W, C, y, x, xend, relu);
 }
 
-bool HaveAvx512() {
-  static const bool have = __builtin_cpu_supports("avx512f");
-  return have;
-}
-#else
-bool HaveAvx512() { return false; }
 #endif
+
+bool HaveAvx512() { return CpuHasAvx512F(); }
 
 // Any pixel range of a row, any slice width (borders and the channel tail): bounds-checked.
 template <typename T, int K>

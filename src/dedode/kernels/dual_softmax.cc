@@ -1,5 +1,7 @@
 #include "dedode/kernels/dual_softmax.h"
 
+#include "dedode/kernels/cpu_features.h"
+
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 
@@ -129,17 +131,17 @@ __attribute__((target("avx512f"))) void ArgmaxRows(const float* s, int64_t M, co
   }
 }
 
-bool CpuHasAvx512() {
-  static const bool have = __builtin_cpu_supports("avx512f");
-  return have;
-}
-#else
-bool CpuHasAvx512() { return false; }
 #endif
 
 }  // namespace
 
-bool DualSoftmaxKernelsAvailable() { return CpuHasAvx512(); }
+bool DualSoftmaxKernelsAvailable() {
+#ifdef DEDODE_DUAL_SOFTMAX_AVX512
+  return CpuHasAvx512F();
+#else
+  return false;
+#endif
+}
 
 void StripExpSums(const at::Tensor& s, float shift, at::Tensor& row_sum, at::Tensor& col_sum) {
   Check(s);
