@@ -65,7 +65,7 @@ int RunBench(BenchFlags& f) {
   auto sync = [&] {
     if (dev.is_cuda()) at::zeros({1}, at::TensorOptions().device(dev)).cpu();  // waits for the stream
   };
-  at::Tensor last_keypoints, last_descriptions;
+  at::Tensor last_keypoints;  // of the last timed run, for the accuracy comparison
   for (int r = 0; r <= f.runs; ++r) {  // run 0 is a warm-up
     models::StageTimes s;
     sync();
@@ -79,11 +79,10 @@ int RunBench(BenchFlags& f) {
     const double samp_ms = Ms(t0);
     models::StageTimes sd;
     t0 = Clock::now();
-    const at::Tensor d = fdesc.Describe(x, k.normalized, &sd);
+    fdesc.Describe(x, k.normalized, &sd);
     sync();
     const double desc_ms = Ms(t0);
     last_keypoints = k.normalized;
-    last_descriptions = d;
     if (r == 0) continue;
     t["detector encoder"].push_back(s.encoder_ms);
     t["detector decoder"].push_back(s.decoder_ms);
@@ -151,9 +150,7 @@ int RunBench(BenchFlags& f) {
   // NHWC map (the encoder's scale-4 shape) through oneDNN, in the run's dtype.
   double probe_gflops = 0;
   {
-    const auto dt = prec == models::Precision::kFloat32 ? at::kFloat
-                    : prec == models::Precision::kBFloat16 ? at::kBFloat16 : at::kHalf;
-    const auto o = at::TensorOptions().device(dev).dtype(dt);
+    const auto o = at::TensorOptions().device(dev).dtype(models::PrecisionDtype(prec));
     const at::Tensor px = at::randn({1, 256, 196, 196}, o).contiguous(at::MemoryFormat::ChannelsLast);
     const at::Tensor pw = (at::randn({256, 256, 3, 3}, o) * 0.02).contiguous(at::MemoryFormat::ChannelsLast);
     std::vector<double> ms;

@@ -78,30 +78,28 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
     at::Tensor s = kernels::MatMulNT(a.narrow(0, r0, n), b);
     if (keep) kept.push_back(s);
     const auto [smin, smax] = at::aminmax(s);
-    at::Tensor shift, e;
-    if ((smax - smin).item<double>() < 80.0 && fused) {
-      // One read of the strip: row sums and this strip's column sums of exp(s - smax).
-      const float sm = smax.item<float>();
-      shift = smax.expand({M});
-      at::Tensor rs = at::empty({n}, a.options()), cs = at::zeros({M}, a.options());
-      kernels::StripExpSums(s.contiguous(), sm, rs, cs);
-      row_lse.narrow(0, r0, n).copy_(rs.log_().add_(sm));
-      const at::Tensor nshift = at::maximum(col_shift, shift);
-      col_sum = col_sum * (col_shift - nshift).exp() + cs * (shift - nshift).exp();
-      col_shift = nshift;
-      continue;
-    }
+    at::Tensor shift, strip_col_sum;  // this strip's column sums of exp(s - shift)
     if ((smax - smin).item<double>() < 80.0) {
       shift = smax.expand({M});
-      e = (s - smax).exp_();
-      row_lse.narrow(0, r0, n).copy_(e.sum(1).log_().add_(smax));
+      if (fused) {
+        // One read of the strip for both sums.
+        const float sm = smax.item<float>();
+        at::Tensor rs = at::empty({n}, a.options());
+        strip_col_sum = at::zeros({M}, a.options());
+        kernels::StripExpSums(s.contiguous(), sm, rs, strip_col_sum);
+        row_lse.narrow(0, r0, n).copy_(rs.log_().add_(sm));
+      } else {
+        const at::Tensor e = (s - smax).exp_();
+        row_lse.narrow(0, r0, n).copy_(e.sum(1).log_().add_(smax));
+        strip_col_sum = e.sum(0);
+      }
     } else {
       row_lse.narrow(0, r0, n).copy_(at::logsumexp(s, {1}));
       shift = std::get<0>(s.max(0));
-      e = (s - shift).exp_();
+      strip_col_sum = (s - shift).exp_().sum(0);
     }
     const at::Tensor nshift = at::maximum(col_shift, shift);
-    col_sum = col_sum * (col_shift - nshift).exp() + e.sum(0) * (shift - nshift).exp();
+    col_sum = col_sum * (col_shift - nshift).exp() + strip_col_sum * (shift - nshift).exp();
     col_shift = nshift;
   }
   const at::Tensor col_lse = col_shift + col_sum.log();

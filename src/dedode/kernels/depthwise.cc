@@ -120,8 +120,6 @@ __attribute__((target("avx512f"))) void InteriorRowAvx512(const T* __restrict in
 
 #endif
 
-bool HaveAvx512() { return CpuHasAvx512F(); }
-
 // Any pixel range of a row, any slice width (borders and the channel tail): bounds-checked.
 template <typename T, int K>
 void GenericRow(const T* in, T* out, const float* w, const float* b, int H, int W, int C, int y, int xbegin,
@@ -152,7 +150,7 @@ void RowSlice(const T* in, T* out, const float* w, const float* b, int H, int W,
   if (lanes == kLanes && interior_row) {
     GenericRow<T, K>(in + c0, out + c0, w, b, H, W, C, y, 0, R, lanes, relu);
 #ifdef DEDODE_DEPTHWISE_AVX512
-    if (HaveAvx512())
+    if (CpuHasAvx512F())
       InteriorRowAvx512<T, K>(in + c0, out + c0, w, b, W, C, y, R, W - R, relu);
     else
 #endif
@@ -222,7 +220,7 @@ void RunBf16(const at::Tensor& x, at::Tensor& out, const std::vector<float>& w, 
 
 }  // namespace
 
-bool DepthwiseHasFastBf16() { return HaveAvx512(); }
+bool DepthwiseHasFastBf16() { return CpuHasAvx512F(); }
 
 at::Tensor DepthwiseConvNhwc(const at::Tensor& x, const at::Tensor& weight, const at::Tensor& bias, bool relu) {
   if (!x.defined() || x.dim() != 4 || !x.device().is_cpu())
@@ -251,7 +249,7 @@ at::Tensor DepthwiseConvNhwc(const at::Tensor& x, const at::Tensor& weight, cons
   const bool bf16 = x.scalar_type() == at::kBFloat16;
   // bfloat16 with AVX-512: converted in registers by the vector kernel; otherwise through
   // an fp32 scratch (RunBf16).
-  const bool direct = !bf16 || HaveAvx512();
+  const bool direct = !bf16 || CpuHasAvx512F();
   switch (k) {
     case 1: !direct ? RunBf16<1>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 1>(x, out, w, b, relu) : Run<float, 1>(x, out, w, b, relu); break;
     case 3: !direct ? RunBf16<3>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 3>(x, out, w, b, relu) : Run<float, 3>(x, out, w, b, relu); break;

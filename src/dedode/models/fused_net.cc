@@ -19,7 +19,9 @@ namespace {
 using util::Clock;
 const auto Ms = util::MsSince;
 
-at::ScalarType Dtype(Precision p) {
+}  // namespace
+
+at::ScalarType PrecisionDtype(Precision p) {
   switch (p) {
     case Precision::kFloat32: return at::kFloat;
     case Precision::kBFloat16: return at::kBFloat16;
@@ -27,8 +29,6 @@ at::ScalarType Dtype(Precision p) {
   }
   return at::kFloat;
 }
-
-}  // namespace
 
 Precision ParsePrecision(const std::string& n) {
   if (n == "fp32" || n == "float32") return Precision::kFloat32;
@@ -57,15 +57,17 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
   f.precision_ = p;
   f.device_ = dev;
   f.num_prototypes_ = decoder.num_prototypes();
-  at::ScalarType dt = Dtype(p);
+  at::ScalarType dt = PrecisionDtype(p);
   // On CPU the decoder (depthwise 5x5 + small 1x1 convolutions, memory bound) gains from
   // bf16 only with the AVX-512 depthwise kernel; without it, it stays fp32 (faster there).
   const at::ScalarType decoder_dt =
       (p == Precision::kBFloat16 && dev.is_cpu() && !kernels::DepthwiseHasFastBf16()) ? at::kFloat : dt;
   f.decoder_dtype_ = decoder_dt;
   // conv -> BN folding: w' = w * s, b' = (b - mean) * s + beta, s = gamma / sqrt(var + eps);
-  // `scale` multiplies the conv's input (the residual's 1/1.4 folded into out_conv).
-  auto fold = [&](torch::nn::Conv2dImpl& conv, torch::nn::BatchNorm2dImpl* bn, double scale, bool depthwise) {
+  // `scale` multiplies the conv's input (the residual's 1/1.4 folded into out_conv); `to`
+  // is the weights' compute dtype.
+  auto fold = [&](torch::nn::Conv2dImpl& conv, torch::nn::BatchNorm2dImpl* bn, double scale, bool depthwise,
+                  at::ScalarType to) {
     at::Tensor w = conv.weight.detach().to(at::kDouble);
     at::Tensor b = conv.bias.defined() ? conv.bias.detach().to(at::kDouble) : at::zeros({w.size(0)}, at::kDouble);
     if (bn) {
@@ -80,9 +82,9 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
     c.groups = int(conv.options.groups());
     // Depthwise weights stay float32 for the CPU kernel (which accumulates in fp32).
     const bool own_kernel = depthwise && dev.is_cpu();
-    const at::ScalarType wdt = own_kernel ? at::kFloat : dt;
+    const at::ScalarType wdt = own_kernel ? at::kFloat : to;
     c.weight = w.to(dev, wdt).contiguous(at::MemoryFormat::ChannelsLast);
-    c.bias = b.to(dev, own_kernel ? at::kFloat : dt);
+    c.bias = b.to(dev, wdt);
     return c;
   };
   // VGG: layers are conv, bn, relu (x16) with max-pools in between.
@@ -92,16 +94,12 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
     if (auto* conv = layers[i]->as<torch::nn::Conv2dImpl>()) {
       auto* bn = layers[i + 1]->as<torch::nn::BatchNorm2dImpl>();
       if (!bn) throw std::logic_error("VGG layout: conv without BN");
-      f.vgg_.push_back(fold(*conv, bn, 1.0, false));
-      if (convs == 0 && dt != at::kFloat) {
-        // Reduced precision keeps the first conv (3 -> 64, 0.3% of the FLOPs) in fp32 on the
-        // fp32 image: rounding the normalised image itself to bf16 (8-bit mantissa, about
-        // one grey level) cost 2% of the top-10k keypoints (measured, docs/BENCHMARKS.md).
-        const at::ScalarType keep = dt;
-        dt = at::kFloat;
-        f.first_fp32_ = fold(*conv, bn, 1.0, false);
-        dt = keep;
-      }
+      // Reduced precision keeps the first conv (3 -> 64, 0.3% of the FLOPs) in fp32 on the
+      // fp32 image: rounding the normalised image itself to bf16 (8-bit mantissa, about one
+      // grey level) cost 2% of the top-10k keypoints (measured, docs/BENCHMARKS.md).
+      const bool fp32_here = convs == 0 && dt != at::kFloat;
+      if (fp32_here) f.first_conv_fp32_ = true;
+      f.vgg_.push_back(fold(*conv, bn, 1.0, false, fp32_here ? at::kFloat : dt));
       ++convs;
     } else if (layers[i]->as<torch::nn::MaxPool2dImpl>()) {
       f.pool_after_.push_back(convs - 1);
@@ -120,7 +118,7 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
       auto* c1 = children.at(0)->as<torch::nn::Conv2dImpl>();
       auto* bn = children.at(1)->as<torch::nn::BatchNorm2dImpl>();
       auto* c2 = children.at(3)->as<torch::nn::Conv2dImpl>();
-      return std::make_pair(fold(*c1, bn, 1.0, depthwise), fold(*c2, nullptr, 1.0, false));
+      return std::make_pair(fold(*c1, bn, 1.0, depthwise, dt), fold(*c2, nullptr, 1.0, false, dt));
     };
     Conv block1_a;
     std::tie(block1_a, L.block1_b) = block(*r.block1, false);
@@ -133,7 +131,7 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
     if (ctx > 0)
       L.block1_ctx = {block1_a.weight.narrow(1, feat, ctx).contiguous(at::MemoryFormat::ChannelsLast), at::Tensor(), 1, 1};
     for (const auto& hb : r.hidden_blocks->children()) L.hidden.push_back(block(*hb, true));
-    const Conv out = fold(*r.out_conv, nullptr, L.residual ? 1.0 / 1.4 : 1.0, false);
+    const Conv out = fold(*r.out_conv, nullptr, L.residual ? 1.0 / 1.4 : 1.0, false, dt);
     const int64_t P = f.num_prototypes_, total = out.weight.size(0);
     L.out_proto = {out.weight.narrow(0, 0, P).contiguous(at::MemoryFormat::ChannelsLast), out.bias.narrow(0, 0, P).contiguous(), 1, 1};
     L.out_context = {out.weight.narrow(0, P, total - P).contiguous(at::MemoryFormat::ChannelsLast),
@@ -169,11 +167,9 @@ std::vector<at::Tensor> FusedNet::Encode(const at::Tensor& input) const {
   at::Tensor x = input;
   size_t pool = 0;
   for (size_t i = 0; i < vgg_.size(); ++i) {
-    if (i == 0 && first_fp32_.weight.defined()) {
-      x = RunConv(x.to(at::kFloat), first_fp32_, true).to(Dtype(precision_)).contiguous(at::MemoryFormat::ChannelsLast);
-      continue;
-    }
     x = RunConv(x, vgg_[i], true);
+    if (i == 0 && first_conv_fp32_)  // fp32 image in, compute dtype out
+      x = x.to(PrecisionDtype(precision_)).contiguous(at::MemoryFormat::ChannelsLast);
     if (pool < pool_after_.size() && pool_after_[pool] == int(i)) {
       feats.push_back(x);
       ++pool;
@@ -200,9 +196,9 @@ at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, 
   if (!defined()) throw std::logic_error("FusedNet: empty engine");
   CheckImageBatch(images, "FusedNet");
   c10::InferenceMode guard;
-  const at::ScalarType dt = Dtype(precision_);
+  const at::ScalarType dt = PrecisionDtype(precision_);
   auto t0 = Clock::now();
-  const at::ScalarType input_dt = first_fp32_.weight.defined() ? at::kFloat : dt;
+  const at::ScalarType input_dt = first_conv_fp32_ ? at::kFloat : dt;
   std::vector<at::Tensor> feats = Encode(images.to(device_, input_dt).contiguous(at::MemoryFormat::ChannelsLast));
   if (dino_) {
     // Frozen DINOv2 patch tokens (stride 14) as the coarsest feature map, in the ViT's

@@ -24,6 +24,7 @@ enum class Precision {
 };
 Precision ParsePrecision(const std::string& name);  // "fp32" | "bf16" | "fp16"
 const char* PrecisionName(Precision p);
+at::ScalarType PrecisionDtype(Precision p);  // kFloat / kBFloat16 / kHalf
 
 struct StageTimes {
   double encoder_ms = 0;   // VGG19-BN
@@ -66,7 +67,7 @@ class FusedNet {
     bool residual = true;
   };
   std::vector<Conv> vgg_;        // the VGG convs (+BN, ReLU)
-  Conv first_fp32_;              // reduced precision: vgg_[0] in fp32 on the fp32 image (see .cc)
+  bool first_conv_fp32_ = false; // reduced precision: vgg_[0] is fp32, run on the fp32 image (see .cc)
   std::vector<int> pool_after_;  // indices into vgg_ after which a 2x2 max-pool follows
   std::vector<Level> levels_;
   int num_prototypes_ = 1;
