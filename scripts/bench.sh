@@ -4,7 +4,7 @@
 # does not depend on the weights' values) for fp32 and bf16 at 784x784 (10k and 30k
 # keypoints; matching 10k x 10k and 30k x 30k) and 512x512. Results: out/bench/*.json and
 # the printed tables.
-#   bash scripts/bench.sh            # RUNS=3 DEVICE=cpu by default
+#   bash scripts/bench.sh            # RUNS=3 DEVICE=cpu by default (+ fp32 Winograd, bf16 direct encoder)
 #   DEVICE=cuda PRECISIONS="fp32 fp16 bf16" bash scripts/bench.sh
 # With OFFICIAL_DEDODE=/path/to/a/checkout/of/Parskatt/DeDoDe it also times the official
 # Python code (Debian python3-torch + python3-torchvision; $PYTHON, default /usr/bin/python3)
@@ -32,6 +32,12 @@ for p in $PRECISIONS; do
   bench "784_30k_$p" --precision "$p" -n 30000 --match-sizes ""
   bench "512_10k_$p" --precision "$p" --size 512x512 --match-sizes ""
 done
+if [ "$DEVICE" = cpu ]; then
+  # fp32 with the oneDNN Winograd encoder (the default under bf16 on AVX-512 CPUs) and bf16
+  # with the ATen bf16 encoder, to separate the two effects.
+  bench "784_10k_fp32_winograd" --precision fp32 --encoder-conv winograd --match-sizes "" || true
+  bench "784_10k_bf16_direct" --precision bf16 --encoder-conv direct --match-sizes ""
+fi
 if [ -n "${OFFICIAL_DEDODE:-}" ]; then
   echo "== official DeDoDe ($OFFICIAL_DEDODE), fp32 CPU"
   "${PYTHON:-/usr/bin/python3}" scripts/bench_official.py --repo "$OFFICIAL_DEDODE" --reference "$REF" --threads "$(nproc)" |

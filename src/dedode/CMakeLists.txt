@@ -20,6 +20,7 @@ set(DEDODE_SOURCES
   kernels/matmul.cc
   kernels/bilinear_taps.cc
   kernels/dual_softmax.cc
+  kernels/onednn_vgg.cc
   feature/keypoints.cc
   feature/describe.cc
   feature/matcher.cc
@@ -64,6 +65,38 @@ else()
   message(WARNING "gloo headers not found (apt-get install libgloo-dev): data-parallel training disabled")
   set_source_files_properties(train/distributed.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 endif()
+# oneDNN called directly (Winograd encoder, kernels/onednn_vgg.h). Debian's libtorch links the
+# system libdnnl, so the headers of the same library (libdnnl-dev) are safe to use with it; an
+# official libtorch bundles its own oneDNN, so AUTO leaves it off there.
+set(DEDODE_WITH_ONEDNN AUTO CACHE STRING "Call oneDNN directly for the Winograd encoder: AUTO (on with Debian's libtorch), ON, OFF")
+find_path(DNNL_INCLUDE_DIR oneapi/dnnl/dnnl.hpp)
+find_library(DNNL_LIBRARY NAMES dnnl)
+set(_dedode_onednn OFF)
+if(DEDODE_WITH_ONEDNN STREQUAL "ON" OR (DEDODE_WITH_ONEDNN STREQUAL "AUTO" AND TORCH_INSTALL_PREFIX STREQUAL "/usr"))
+  if(DNNL_INCLUDE_DIR AND DNNL_LIBRARY)
+    set(_dedode_onednn ON)
+  elseif(DEDODE_WITH_ONEDNN STREQUAL "ON")
+    message(FATAL_ERROR "DEDODE_WITH_ONEDNN=ON but oneapi/dnnl/dnnl.hpp or libdnnl was not found (apt-get install libdnnl-dev)")
+  else()
+    message(WARNING "oneDNN headers not found (apt-get install libdnnl-dev): the Winograd encoder is disabled")
+  endif()
+endif()
+if(_dedode_onednn)
+  target_include_directories(dedode PRIVATE ${DNNL_INCLUDE_DIR})
+  target_link_libraries(dedode PUBLIC ${DNNL_LIBRARY})
+endif()
+# A generated header, not a -D flag, so the shared precompiled header stays valid.
+if(_dedode_onednn)
+  set(_dedode_onednn_value 1)
+else()
+  set(_dedode_onednn_value 0)
+endif()
+file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/build_config.h CONTENT
+"#pragma once
+#define DEDODE_HAVE_ONEDNN ${_dedode_onednn_value}
+")
+target_include_directories(dedode PRIVATE ${CMAKE_BINARY_DIR}/generated)
+message(STATUS "dedode: oneDNN Winograd encoder ${_dedode_onednn}")
 if(DEDODE_WITH_NCCL)
   target_compile_definitions(dedode PRIVATE DEDODE_WITH_NCCL USE_C10D_NCCL)
 endif()
@@ -102,6 +135,7 @@ if(DEDODE_BUILD_TESTS)
     synth/scene_generator_test.cc
     models/fused_net_test.cc
     kernels/bilinear_taps_test.cc
+    kernels/onednn_vgg_test.cc
     util/allocator_test.cc
     models/dinov2_test.cc
     models/descriptor_g_test.cc

@@ -44,12 +44,13 @@ int RunBench(BenchFlags& f) {
   if (f.runs < 1) throw std::invalid_argument("--runs must be >= 1");
   const c10::Device dev = feature::ParseDevice(opts.device);
   const models::Precision prec = models::ParsePrecision(opts.precision);
+  const models::EncoderConv enc = models::ParseEncoderConv(opts.encoder_conv);
   std::map<std::string, std::vector<double>> t;
   auto t0 = Clock::now();
   auto det = LoadDetectorFromFlags(f.common);
   auto desc = LoadDescriptorFromFlags(f.common);
-  const models::FusedNet fdet = models::FusedNet::FromDetector(*det, prec, dev);
-  const models::FusedNet fdesc = models::FusedNet::FromDescriptor(*desc, prec, dev);
+  const models::FusedNet fdet = models::FusedNet::FromDetector(*det, prec, dev, enc);
+  const models::FusedNet fdesc = models::FusedNet::FromDescriptor(*desc, prec, dev, enc);
   t["load"].push_back(Ms(t0));
   io::PreparedImage img;
   for (int r = 0; r < f.runs; ++r) {
@@ -96,12 +97,14 @@ int RunBench(BenchFlags& f) {
   }
   const double rss_pipeline = util::PeakRssMiB();  // networks loaded + detect + describe
   nlohmann::json accuracy;
-  if (prec != models::Precision::kFloat32) {
-    // Reduced precision vs fp32 on the same image: share of the fp32 top-k keypoints
-    // found at the same pixel, and the cosine similarity of descriptions at the fp32
-    // keypoints.
-    const models::FusedNet det32 = models::FusedNet::FromDetector(*det, models::Precision::kFloat32, dev);
-    const models::FusedNet desc32 = models::FusedNet::FromDescriptor(*desc, models::Precision::kFloat32, dev);
+  if (prec != models::Precision::kFloat32 || enc == models::EncoderConv::kWinograd) {
+    // Reduced precision (or Winograd) vs the fp32 direct engine on the same image: share of
+    // the fp32 top-k keypoints found at the same pixel, and the cosine similarity of
+    // descriptions at the fp32 keypoints.
+    const models::FusedNet det32 =
+        models::FusedNet::FromDetector(*det, models::Precision::kFloat32, dev, models::EncoderConv::kDirect);
+    const models::FusedNet desc32 =
+        models::FusedNet::FromDescriptor(*desc, models::Precision::kFloat32, dev, models::EncoderConv::kDirect);
     const feature::Keypoints k32 = feature::SampleKeypoints(feature::ScoreMap(det32.Forward(x)), opts.keypoints);
     auto pixel_ids = [&](const at::Tensor& n) {
       const at::Tensor p = feature::ToPixelCoords(n[0].cpu(), int(W), int(H)).floor().to(at::kLong);
@@ -113,7 +116,7 @@ int RunBench(BenchFlags& f) {
     const double cos = at::cosine_similarity(da.cpu(), db.cpu(), 1).mean().item<double>();
     accuracy["topk_identical_to_fp32"] = same;
     accuracy["description_cosine_to_fp32"] = cos;
-    std::cout << "accuracy vs fp32: " << std::setprecision(2) << std::fixed << same * 100 << "% of the fp32 top-"
+    std::cout << "accuracy vs fp32 direct: " << std::setprecision(2) << std::fixed << same * 100 << "% of the fp32 top-"
               << opts.keypoints.num_keypoints << " keypoints identical; description cosine similarity "
               << std::setprecision(4) << cos << " (mean over the fp32 keypoints)\n";
   }
@@ -170,11 +173,15 @@ int RunBench(BenchFlags& f) {
   j["device"] = opts.device;
   j["precision"] = opts.precision;
   j["threads"] = at::get_num_threads();
+  j["encoder_conv"] = opts.encoder_conv;
+  j["engine"]["detector"] = fdet.EngineSummary(H, W);
+  j["engine"]["descriptor"] = fdesc.EngineSummary(H, W);
   j["detector_gflop"] = det_flops / 1e9;
   j["descriptor_gflop"] = desc_flops / 1e9;
   std::cout << "dedode bench: " << W << "x" << H << ", " << opts.keypoints.num_keypoints << " keypoints, "
             << opts.device << ", " << opts.precision << ", " << at::get_num_threads() << " threads, median of "
-            << f.runs << " runs\n";
+            << f.runs << " runs\n"
+            << "detector: " << fdet.EngineSummary(H, W) << "\ndescriptor: " << fdesc.EngineSummary(H, W) << "\n";
   std::cout << "| stage | median ms | GFLOP/s |\n|---|---|---|\n";
   for (const auto& [name, v] : t) {
     const double m = Median(v);

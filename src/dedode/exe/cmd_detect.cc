@@ -55,6 +55,7 @@ int RunDetect(DetectFlags& f) {
     descriptor = LoadDescriptorFromFlags(f.common);
   feature::Extractor ex(detector, descriptor, opts);
   const feature::ImageFeatures feats = ex.ExtractFromPath(f.image);
+  std::cout << "engine: " << ex.EngineSummary() << "\n";
   std::cout << f.image << ": " << feats.keypoints.size(0) << " keypoints (" << feats.width << "x"
             << feats.height << "), detect " << feats.detect_ms << " ms";
   if (descriptor) std::cout << ", describe " << feats.describe_ms << " ms";

@@ -40,6 +40,7 @@ int RunMatch(MatchFlags& f) {
   const io::PreparedImage ia = io::PrepareImage(f.image_a, opts.size);
   const io::PreparedImage ib = io::PrepareImage(f.image_b, opts.size);
   const feature::ImageFeatures fa = ex.Extract(ia);
+  std::cout << "engine: " << ex.EngineSummary() << "\n";
   const feature::ImageFeatures fb = ex.Extract(ib);
   t0 = util::Clock::now();
   const feature::Matches m = feature::DualSoftmaxMatch(fa.descriptions.to(ex.device()),

@@ -37,9 +37,12 @@ Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDo
       device_(ParseDevice(options.device)) {
   options_.keypoints.Check();
   const models::Precision precision = models::ParsePrecision(options_.precision);
+  const models::EncoderConv encoder = models::ParseEncoderConv(options_.encoder_conv);
   if (options_.reference_engine) {
     if (precision != models::Precision::kFloat32)
       throw std::invalid_argument("the reference engine runs fp32 only");
+    if (encoder == models::EncoderConv::kWinograd)
+      throw std::invalid_argument("the reference engine runs the module graph (ATen convolutions); drop --encoder-conv winograd");
     detector_->to(device_);
     detector_->eval();
     if (descriptor_) {
@@ -47,9 +50,17 @@ Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDo
       (*descriptor_)->eval();
     }
   } else {
-    fused_detector_ = models::FusedNet::FromDetector(*detector_, precision, device_);
-    if (descriptor_) fused_descriptor_ = models::FusedNet::FromDescriptor(**descriptor_, precision, device_);
+    fused_detector_ = models::FusedNet::FromDetector(*detector_, precision, device_, encoder);
+    if (descriptor_) fused_descriptor_ = models::FusedNet::FromDescriptor(**descriptor_, precision, device_, encoder);
   }
+}
+
+std::string Extractor::EngineSummary() const {
+  if (options_.reference_engine) return "reference engine (module graph, fp32)";
+  const int64_t h = options_.size.height, w = options_.size.width;
+  std::string s = "detector: " + fused_detector_.EngineSummary(h, w);
+  if (descriptor_) s += " | descriptor: " + fused_descriptor_.EngineSummary(h, w);
+  return s;
 }
 
 ImageFeatures Extractor::Extract(const io::PreparedImage& image) {

@@ -23,6 +23,7 @@ struct ExtractorOptions {
   KeypointOptions keypoints;     // sampling options (default top-10k with coverage)
   std::string device = "cpu";    // "cpu", "cuda", "cuda:1", ...
   std::string precision = "fp32";  // fp32 | bf16 (CPU with oneDNN, CUDA) | fp16 (CUDA)
+  std::string encoder_conv = "auto";  // auto | direct | winograd: VGG 3x3 convolutions (models::EncoderConv)
   bool reference_engine = false; // run the plain module graph instead of the fused engine
 };
 
@@ -47,6 +48,9 @@ class Extractor {
   ImageFeatures Extract(const io::PreparedImage& image);
   ImageFeatures ExtractFromPath(const std::string& path);
   const ExtractorOptions& options() const { return options_; }
+  // Which engine, dtypes and convolution algorithms run (at the configured inference size),
+  // e.g. "detector: encoder fp32 oneDNN (conv 0-11 winograd (...)); decoder bf16 | descriptor: ...".
+  std::string EngineSummary() const;
   c10::Device device() const { return device_; }
 
  private:

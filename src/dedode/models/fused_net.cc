@@ -6,6 +6,7 @@
 #include <torch/nn/modules/conv.h>
 #include <torch/nn/modules/pooling.h>
 
+#include <algorithm>
 #include <chrono>
 #include <stdexcept>
 
@@ -37,6 +38,13 @@ Precision ParsePrecision(const std::string& n) {
   throw std::invalid_argument("precision must be fp32, bf16 or fp16, got '" + n + "'");
 }
 
+EncoderConv ParseEncoderConv(const std::string& n) {
+  if (n == "auto") return EncoderConv::kAuto;
+  if (n == "direct") return EncoderConv::kDirect;
+  if (n == "winograd") return EncoderConv::kWinograd;
+  throw std::invalid_argument("encoder convolution must be auto, direct or winograd, got '" + n + "'");
+}
+
 const char* PrecisionName(Precision p) {
   switch (p) {
     case Precision::kFloat32: return "fp32";
@@ -46,11 +54,27 @@ const char* PrecisionName(Precision p) {
   return "?";
 }
 
-FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode, Precision p, const c10::Device& dev) {
+FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode, Precision p, const c10::Device& dev,
+                         EncoderConv encoder) {
   if (p == Precision::kFloat16 && !dev.is_cuda())
     throw std::invalid_argument("fp16 inference is supported on CUDA only; use bf16 or fp32 on CPU");
   if (p == Precision::kBFloat16 && dev.is_cpu() && !at::hasMKLDNN())
     throw std::invalid_argument("bf16 on CPU needs a libtorch built with oneDNN (mkldnn)");
+  if (encoder == EncoderConv::kWinograd) {
+    if (!dev.is_cpu())
+      throw std::invalid_argument("the Winograd encoder runs on the CPU through oneDNN; on " + dev.str() +
+                                  " use encoder convolution auto or direct (cuDNN picks its algorithms)");
+    if (!kernels::OneDnnAvailable())
+      throw std::invalid_argument("the Winograd encoder needs dedode built with oneDNN (libdnnl-dev, -DDEDODE_WITH_ONEDNN=ON)");
+    if (!kernels::OneDnnHasWinograd())
+      throw std::invalid_argument("the Winograd encoder: oneDNN has no Winograd kernel for this CPU (needs AVX-512)");
+  }
+  // Reduced precision on the CPU: the VGG's early layers amplify bf16 rounding (one layer in
+  // bf16 costs up to 3% of the top-10k keypoints, docs/BENCHMARKS.md), and fp32 Winograd
+  // runs its 3x3 convolutions as fast as bf16 direct ones, so it is the default there.
+  const bool winograd = encoder == EncoderConv::kWinograd ||
+                        (encoder == EncoderConv::kAuto && p != Precision::kFloat32 && dev.is_cpu() &&
+                         kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd());
   c10::InferenceMode guard;
   FusedNet f;
   f.mode_ = mode;
@@ -97,13 +121,26 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
       // Reduced precision keeps the first conv (3 -> 64, 0.3% of the FLOPs) in fp32 on the
       // fp32 image: rounding the normalised image itself to bf16 (8-bit mantissa, about one
       // grey level) cost 2% of the top-10k keypoints (measured, docs/BENCHMARKS.md).
-      const bool fp32_here = convs == 0 && dt != at::kFloat;
-      if (fp32_here) f.first_conv_fp32_ = true;
+      const bool fp32_here = winograd || (convs == 0 && dt != at::kFloat);
+      if (fp32_here && !winograd) f.first_conv_fp32_ = true;
       f.vgg_.push_back(fold(*conv, bn, 1.0, false, fp32_here ? at::kFloat : dt));
       ++convs;
     } else if (layers[i]->as<torch::nn::MaxPool2dImpl>()) {
       f.pool_after_.push_back(convs - 1);
     }
+  }
+  if (winograd) {
+    std::vector<kernels::OneDnnVggLayer> chain;
+    for (size_t i = 0; i < f.vgg_.size(); ++i) {
+      Conv& c = f.vgg_[i];
+      c.weight = c.weight.contiguous();  // OIHW, shared with the chain (one fp32 copy)
+      const bool pooled = std::find(f.pool_after_.begin(), f.pool_after_.end(), int(i)) != f.pool_after_.end();
+      chain.push_back({c.weight, c.bias, pooled, pooled});
+    }
+    kernels::OneDnnVggOptions o;
+    o.winograd = true;
+    o.feature_dtype = decoder_dt;
+    f.winograd_ = kernels::OneDnnVgg(std::move(chain), o);
   }
   // Decoder levels.
   dt = decoder_dt;
@@ -141,12 +178,12 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
   return f;
 }
 
-FusedNet FusedNet::FromDetector(DeDoDeDetectorImpl& d, Precision p, const c10::Device& dev) {
-  return Build(*d.encoder, *d.decoder, UpsampleMode::kBicubic, p, dev);
+FusedNet FusedNet::FromDetector(DeDoDeDetectorImpl& d, Precision p, const c10::Device& dev, EncoderConv e) {
+  return Build(*d.encoder, *d.decoder, UpsampleMode::kBicubic, p, dev, e);
 }
 
-FusedNet FusedNet::FromDescriptor(DeDoDeDescriptorImpl& d, Precision p, const c10::Device& dev) {
-  FusedNet f = Build(*d.vgg, *d.decoder, UpsampleMode::kBilinear, p, dev);
+FusedNet FusedNet::FromDescriptor(DeDoDeDescriptorImpl& d, Precision p, const c10::Device& dev, EncoderConv e) {
+  FusedNet f = Build(*d.vgg, *d.decoder, UpsampleMode::kBilinear, p, dev, e);
   if (d.is_g()) {
     if (!d.dinov2()) throw std::logic_error("descriptor G without DINOv2");
     f.dino_ = d.dinov2();
@@ -163,6 +200,7 @@ at::Tensor FusedNet::RunConv(const at::Tensor& x, const Conv& c, bool relu) cons
 }
 
 std::vector<at::Tensor> FusedNet::Encode(const at::Tensor& input) const {
+  if (winograd_.defined()) return winograd_.Run(input);
   std::vector<at::Tensor> feats;
   at::Tensor x = input;
   size_t pool = 0;
@@ -198,7 +236,7 @@ at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, 
   c10::InferenceMode guard;
   const at::ScalarType dt = PrecisionDtype(precision_);
   auto t0 = Clock::now();
-  const at::ScalarType input_dt = first_conv_fp32_ ? at::kFloat : dt;
+  const at::ScalarType input_dt = first_conv_fp32_ || winograd_.defined() ? at::kFloat : dt;
   std::vector<at::Tensor> feats = Encode(images.to(device_, input_dt).contiguous(at::MemoryFormat::ChannelsLast));
   if (dino_) {
     // Frozen DINOv2 patch tokens (stride 14) as the coarsest feature map, in the ViT's
@@ -275,6 +313,17 @@ at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, 
   }
   if (times) times->decoder_ms += Ms(t0);
   return keypoints ? result : out;  // the grid is channels-last: not copied to NCHW
+}
+
+std::string FusedNet::EngineSummary(int64_t height, int64_t width) const {
+  const std::string dt = PrecisionName(precision_);
+  std::string s = "encoder ";
+  if (winograd_.defined())
+    s += "fp32 oneDNN (" + winograd_.Plan(1, height, width) + ")";
+  else
+    s += dt + " ATen direct" + (first_conv_fp32_ ? " (conv 0 fp32)" : "");
+  s += "; decoder " + std::string(decoder_dtype_ == at::kFloat ? "fp32" : decoder_dtype_ == at::kHalf ? "fp16" : "bf16");
+  return s;
 }
 
 double FusedNet::ConvFlops(int64_t H, int64_t W) const {

@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "dedode/kernels/onednn_vgg.h"
 #include "dedode/models/conv_refiner.h"
 #include "dedode/models/descriptor.h"
 #include "dedode/models/detector.h"
@@ -19,12 +20,20 @@ namespace dedode::models {
 
 enum class Precision {
   kFloat32,   // reference precision
-  kBFloat16,  // bf16 weights and activations (first conv fp32; decoder fp32 on CPUs without AVX-512)
+  kBFloat16,  // bf16 decoder; encoder per EncoderConv (default on AVX-512 CPUs: fp32 Winograd)
   kFloat16,   // fp16 weights and activations (CUDA only)
 };
 Precision ParsePrecision(const std::string& name);  // "fp32" | "bf16" | "fp16"
 const char* PrecisionName(Precision p);
 at::ScalarType PrecisionDtype(Precision p);  // kFloat / kBFloat16 / kHalf
+
+// How the VGG encoder's 3x3 convolutions run.
+enum class EncoderConv {
+  kAuto,      // fp32: kDirect (the parity path); bf16 on a CPU with oneDNN Winograd: kWinograd; else kDirect
+  kDirect,    // ATen convolutions (oneDNN direct / cuDNN) in the precision's dtype; under bf16 the first conv is fp32
+  kWinograd,  // CPU: fp32 Winograd F(4x4,3x3) through oneDNN (kernels/onednn_vgg.h), features handed over in the decoder's dtype
+};
+EncoderConv ParseEncoderConv(const std::string& name);  // "auto" | "direct" | "winograd"
 
 struct StageTimes {
   double encoder_ms = 0;   // VGG19-BN
@@ -35,8 +44,10 @@ struct StageTimes {
 class FusedNet {
  public:
   FusedNet() = default;
-  static FusedNet FromDetector(DeDoDeDetectorImpl& detector, Precision precision, const c10::Device& device);
-  static FusedNet FromDescriptor(DeDoDeDescriptorImpl& descriptor, Precision precision, const c10::Device& device);
+  static FusedNet FromDetector(DeDoDeDetectorImpl& detector, Precision precision, const c10::Device& device,
+                               EncoderConv encoder = EncoderConv::kAuto);
+  static FusedNet FromDescriptor(DeDoDeDescriptorImpl& descriptor, Precision precision, const c10::Device& device,
+                                 EncoderConv encoder = EncoderConv::kAuto);
 
   // images: (B, 3, H, W) normalised float. Returns (B, num_prototypes, H, W) float32 in
   // channels-last memory format (logits for the detector, the description grid for the
@@ -50,6 +61,8 @@ class FusedNet {
   at::Tensor Describe(const at::Tensor& images, const at::Tensor& keypoints, StageTimes* times = nullptr) const;
   bool defined() const { return !levels_.empty(); }
   Precision precision() const { return precision_; }
+  // What runs where, e.g. "encoder fp32 oneDNN (conv 0 direct, conv 1 winograd ...); decoder bf16".
+  std::string EngineSummary(int64_t height, int64_t width) const;
   // Multiply-accumulate count x 2 of all convolutions for an H x W input.
   double ConvFlops(int64_t height, int64_t width) const;
 
@@ -68,6 +81,7 @@ class FusedNet {
   };
   std::vector<Conv> vgg_;        // the VGG convs (+BN, ReLU)
   bool first_conv_fp32_ = false; // reduced precision: vgg_[0] is fp32, run on the fp32 image (see .cc)
+  kernels::OneDnnVgg winograd_;  // EncoderConv::kWinograd: the whole encoder (vgg_ then holds its fp32 weights)
   std::vector<int> pool_after_;  // indices into vgg_ after which a 2x2 max-pool follows
   std::vector<Level> levels_;
   int num_prototypes_ = 1;
@@ -80,7 +94,8 @@ class FusedNet {
   at::Tensor Run(const at::Tensor& images, const at::Tensor* keypoints, StageTimes* times) const;
   at::Tensor RunConv(const at::Tensor& x, const Conv& c, bool relu) const;
   std::vector<at::Tensor> Encode(const at::Tensor& x) const;
-  static FusedNet Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode, Precision p, const c10::Device& d);
+  static FusedNet Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode, Precision p, const c10::Device& d,
+                        EncoderConv encoder);
 };
 
 }  // namespace dedode::models

@@ -10,6 +10,7 @@
 #include "dedode/feature/keypoints.h"
 #include "dedode/io/npy.h"
 #include "dedode/kernels/depthwise.h"
+#include "dedode/kernels/onednn_vgg.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::models {
@@ -92,27 +93,65 @@ TEST(FusedNet, Bf16IsCloseToFp32) {
   EXPECT_THROW(FusedNet::FromDescriptor(*desc, Precision::kFloat16, c10::kCPU), std::invalid_argument);
 }
 
+// Share of the top-2048 keypoints of `a` found at the same pixel in `b`, per image.
+std::vector<double> SameTopKeypoints(const FusedNet& a, const FusedNet& b, const at::Tensor& x) {
+  feature::KeypointOptions o;
+  o.num_keypoints = 2048;
+  const auto ka = feature::SampleKeypoints(feature::ScoreMap(a.Forward(x)), o);
+  const auto kb = feature::SampleKeypoints(feature::ScoreMap(b.Forward(x)), o);
+  auto idx = [&](const at::Tensor& n) {
+    const at::Tensor p = feature::ToPixelCoords(n, int(x.size(3)), int(x.size(2))).floor().to(at::kLong);
+    return p.select(1, 1) * x.size(3) + p.select(1, 0);
+  };
+  std::vector<double> same;
+  for (int64_t i = 0; i < x.size(0); ++i)
+    same.push_back(at::isin(idx(ka.normalized[i]), idx(kb.normalized[i])).to(at::kDouble).mean().item<double>());
+  return same;
+}
+
 TEST(FusedNet, Bf16DetectorKeepsTopKeypoints) {
   if (!at::hasMKLDNN()) GTEST_SKIP() << "no oneDNN in this libtorch";
   DeDoDeDetector det = LoadDetector(test::Reference("detector_L_random.pth"));
   const at::Tensor x = InputBatch();
-  feature::KeypointOptions o;
-  o.num_keypoints = 2048;
-  const auto k32 = feature::SampleKeypoints(
-      feature::ScoreMap(FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU).Forward(x)), o);
-  const auto k16 = feature::SampleKeypoints(
-      feature::ScoreMap(FusedNet::FromDetector(*det, Precision::kBFloat16, c10::kCPU).Forward(x)), o);
-  auto idx = [](const at::Tensor& n) {
-    const at::Tensor p = feature::ToPixelCoords(n, 320, 256).floor().to(at::kLong);
-    return p.select(1, 1) * 320 + p.select(1, 0);
-  };
-  for (int b = 0; b < 2; ++b) {
-    const double same = at::isin(idx(k32.normalized[b]), idx(k16.normalized[b])).to(at::kDouble).mean().item<double>();
-    std::cout << "[bf16] detector L top-2048 keypoints identical to fp32 (image " << b << "): " << same * 100 << "%\n";
-    // Regression guard only: issue #5 asks for >= 95%; measured 91.7% / 93.6% with the
-    // random fixture weights (bf16 throughout, first conv fp32), so the target is not met.
-    EXPECT_GE(same, 0.88);
+  const FusedNet fp32 = FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU);
+  const bool winograd = kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd();
+  // The default bf16 engine: fp32 Winograd encoder + bf16 decoder where oneDNN has
+  // Winograd (issue #5 asks >= 95% of the top keypoints; 97.7% / 98.0% measured), else bf16
+  // throughout (first conv fp32): a regression guard at its level (91.7% / 93.6% measured).
+  const FusedNet bf16 = FusedNet::FromDetector(*det, Precision::kBFloat16, c10::kCPU);
+  std::cout << "[bf16] engine: " << bf16.EngineSummary(256, 320) << "\n";
+  const auto same = SameTopKeypoints(fp32, bf16, x);
+  for (size_t b = 0; b < same.size(); ++b) {
+    std::cout << "[bf16] detector L top-2048 keypoints identical to fp32 (image " << b << "): " << same[b] * 100 << "%\n";
+    EXPECT_GE(same[b], winograd ? 0.95 : 0.88);
   }
+  // bf16 throughout, as it runs without Winograd, so that path stays guarded here too.
+  const auto direct = SameTopKeypoints(fp32, FusedNet::FromDetector(*det, Precision::kBFloat16, c10::kCPU, EncoderConv::kDirect), x);
+  for (size_t b = 0; b < direct.size(); ++b) {
+    std::cout << "[bf16] bf16 direct encoder: top-2048 identical (image " << b << "): " << direct[b] * 100 << "%\n";
+    EXPECT_GE(direct[b], 0.88);
+  }
+}
+
+TEST(FusedNet, WinogradEncoderKeepsFp32Parity) {
+  if (!kernels::OneDnnAvailable() || !kernels::OneDnnHasWinograd()) GTEST_SKIP() << "no oneDNN Winograd here";
+  DeDoDeDetector det = LoadDetector(test::Reference("detector_L_random.pth"));
+  const FusedNet net = FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU, EncoderConv::kWinograd);
+  EXPECT_NE(net.EngineSummary(256, 320).find("winograd"), std::string::npos) << net.EngineSummary(256, 320);
+  const at::Tensor logits = net.Forward(InputBatch());
+  const double err = test::MaxAbsDiff(logits, io::ReadNpy(test::Reference("detector_L_logits.npy")));
+  std::cout << "[parity] fused fp32 Winograd detector L logits: max abs error " << err << "\n";
+  EXPECT_LE(err, 1e-3);  // the foundation's tolerance
+  const auto same = SameTopKeypoints(FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU), net, InputBatch());
+  for (double v : same) EXPECT_GE(v, 0.99);
+  DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
+  const FusedNet dnet = FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU, EncoderConv::kWinograd);
+  const at::Tensor kp = io::ReadNpy(test::Reference("detector_L_keypoints_A.npy"));
+  const double derr = test::MaxAbsDiff(dnet.Describe(io::ReadNpy(test::Reference("input_A.npy")), kp),
+                                       io::ReadNpy(test::Reference("descriptor_B_descriptions_A.npy")));
+  std::cout << "[parity] fused fp32 Winograd descriptor B: max abs error " << derr << "\n";
+  EXPECT_LE(derr, 1e-3);
+  EXPECT_THROW(ParseEncoderConv("fft"), std::invalid_argument);
 }
 
 TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {

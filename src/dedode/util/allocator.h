@@ -17,7 +17,7 @@ namespace dedode::util {
 struct CachingAllocatorOptions {
   size_t min_block_bytes = size_t(1) << 20;   // smaller requests use libtorch's default allocator
   double max_slack = 0.25;                    // a free block serves requests >= its size / (1 + slack)
-  size_t max_cached_bytes = size_t(1) << 30;  // free blocks kept at most (the largest are unmapped first)
+  size_t max_cached_bytes = size_t(2) << 30;  // free blocks kept at most, largest unmapped first (1 GiB refaulted the bf16 pipeline: +0.4 s per 784x784 image)
   bool huge_pages = true;                     // madvise(MADV_HUGEPAGE) on new blocks (fewer page faults)
 };
 

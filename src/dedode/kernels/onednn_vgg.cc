@@ -1,0 +1,339 @@
+#include "dedode/kernels/onednn_vgg.h"
+
+#include "dedode/build_config.h"
+
+#include <ATen/ATen.h>
+
+#include <map>
+#include <mutex>
+#include <sstream>
+#include <stdexcept>
+#include <tuple>
+#include <utility>
+
+#if DEDODE_HAVE_ONEDNN
+#include <oneapi/dnnl/dnnl.hpp>
+#endif
+
+namespace dedode::kernels {
+
+#if !DEDODE_HAVE_ONEDNN
+
+bool OneDnnAvailable() { return false; }
+bool OneDnnHasWinograd() { return false; }
+void ReleaseOneDnnScratch() {}
+struct OneDnnVgg::Impl {};
+namespace {
+[[noreturn]] void NoOneDnn() {
+  throw std::runtime_error(
+      "OneDnnVgg: dedode was built without oneDNN (install libdnnl-dev and configure with -DDEDODE_WITH_ONEDNN=ON)");
+}
+}  // namespace
+OneDnnVgg::OneDnnVgg(std::vector<OneDnnVggLayer>, const OneDnnVggOptions&) { NoOneDnn(); }
+std::vector<at::Tensor> OneDnnVgg::Run(const at::Tensor&) const { NoOneDnn(); }
+std::string OneDnnVgg::Plan(int64_t, int64_t, int64_t) const { NoOneDnn(); }
+
+#else
+
+namespace {
+
+using dnnl::memory;
+using Tag = memory::format_tag;
+using Dt = memory::data_type;
+
+dnnl::engine& Engine() {
+  static dnnl::engine engine(dnnl::engine::kind::cpu, 0);
+  return engine;
+}
+
+// 3x3, stride 1, zero padding 1, fused ReLU; layouts left to oneDNN ("any") so Winograd can
+// pick its blocked formats. Throws dnnl::error where the algorithm has no implementation.
+dnnl::convolution_forward::primitive_desc ConvPd(int64_t b, int64_t ci, int64_t co, int64_t h, int64_t w,
+                                                 bool winograd) {
+  dnnl::post_ops ops;
+  ops.append_eltwise(1.f, dnnl::algorithm::eltwise_relu, 0.f, 0.f);
+  dnnl::primitive_attr attr;
+  attr.set_post_ops(ops);
+  attr.set_scratchpad_mode(dnnl::scratchpad_mode::user);
+  const dnnl::convolution_forward::desc d(
+      dnnl::prop_kind::forward_inference,
+      winograd ? dnnl::algorithm::convolution_winograd : dnnl::algorithm::convolution_direct,
+      memory::desc({b, ci, h, w}, Dt::f32, Tag::any), memory::desc({co, ci, 3, 3}, Dt::f32, Tag::any),
+      memory::desc({co}, Dt::f32, Tag::x), memory::desc({b, co, h, w}, Dt::f32, Tag::any), {1, 1}, {1, 1}, {1, 1});
+  return dnnl::convolution_forward::primitive_desc(d, attr, Engine());
+}
+
+// Winograd where asked for and implemented for the shape, else direct.
+std::pair<dnnl::convolution_forward::primitive_desc, bool> ChooseConv(int64_t b, int64_t ci, int64_t co, int64_t h,
+                                                                      int64_t w, bool winograd) {
+  if (winograd) {
+    try {
+      return {ConvPd(b, ci, co, h, w, true), true};
+    } catch (const dnnl::error&) {  // no Winograd kernel for this shape: direct (Plan() reports it)
+    }
+  }
+  return {ConvPd(b, ci, co, h, w, false), false};
+}
+
+at::Tensor Buffer(const memory::desc& md) { return at::empty({int64_t(md.get_size())}, at::kByte); }
+
+struct LayerPlan {
+  dnnl::convolution_forward conv;
+  memory::desc src_md, dst_md;
+  bool reorder_src = false;  // previous output's layout differs from what this conv reads
+  dnnl::reorder src_reorder;
+  at::Tensor weights;        // reordered into the conv's weight layout (raw bytes)
+  memory::desc weights_md;
+  bool winograd = false;
+  std::string impl;
+  int64_t out_channels = 0, height = 0, width = 0;
+  // Feature map: dst -> NHWC tensor of the feature dtype.
+  dnnl::reorder feature_reorder;
+  memory::desc feature_md;
+  // Max-pool after this layer.
+  bool pool = false;
+  dnnl::pooling_forward pooling;
+  memory::desc pool_dst_md;
+};
+
+struct ShapePlan {
+  memory::desc input_md;  // NCHW float32, as the caller's contiguous tensor
+  std::vector<LayerPlan> layers;
+  size_t scratch_bytes = 0;
+};
+
+memory Mem(const memory::desc& md, const at::Tensor& t) { return memory(md, Engine(), t.data_ptr()); }
+
+// One scratchpad shared by every chain of the process (the detector and the descriptor run
+// one after the other) and kept between runs: Winograd's scratch (up to ~360 MiB at
+// 784x784) freed after each run would be the first block the caching allocator unmaps,
+// and faulting it in again made the 392x392 layers 7x slower (measured). A Run that finds
+// it in use by another thread takes a buffer of its own.
+struct ScratchArena {
+  std::mutex mutex;
+  at::Tensor buffer;
+};
+ScratchArena& Arena() {
+  static ScratchArena arena;
+  return arena;
+}
+
+}  // namespace
+
+void ReleaseOneDnnScratch() {
+  std::lock_guard<std::mutex> lock(Arena().mutex);
+  Arena().buffer = at::Tensor();
+}
+
+bool OneDnnAvailable() { return true; }
+
+bool OneDnnHasWinograd() {
+  static const bool has = [] {
+    try {
+      ConvPd(1, 64, 64, 32, 32, true);
+      return true;
+    } catch (const dnnl::error&) {
+      return false;
+    }
+  }();
+  return has;
+}
+
+struct OneDnnVgg::Impl {
+  std::vector<OneDnnVggLayer> layers;
+  OneDnnVggOptions options;
+  mutable std::mutex mutex;
+  mutable std::map<std::tuple<int64_t, int64_t, int64_t>, std::shared_ptr<const ShapePlan>> plans;
+
+  std::shared_ptr<const ShapePlan> Get(int64_t b, int64_t h, int64_t w) const {
+    std::lock_guard<std::mutex> lock(mutex);
+    auto key = std::make_tuple(b, h, w);
+    auto it = plans.find(key);
+    if (it != plans.end()) return it->second;
+    if (plans.size() >= 4) plans.clear();  // bounded: a plan holds a copy of the weights
+    auto plan = Build(b, h, w);
+    plans.emplace(key, plan);
+    return plan;
+  }
+
+  std::shared_ptr<const ShapePlan> Build(int64_t b, int64_t h, int64_t w) const {
+    auto plan = std::make_shared<ShapePlan>();
+    plan->input_md = memory::desc({b, layers[0].weight.size(1), h, w}, Dt::f32, Tag::nchw);
+    memory::desc cur = plan->input_md;
+    dnnl::stream stream(Engine());
+    for (size_t i = 0; i < layers.size(); ++i) {
+      const OneDnnVggLayer& L = layers[i];
+      const int64_t ci = L.weight.size(1), co = L.weight.size(0);
+      LayerPlan p;
+      p.out_channels = co;
+      p.height = h;
+      p.width = w;
+      dnnl::convolution_forward::primitive_desc pd;
+      std::tie(pd, p.winograd) = ChooseConv(b, ci, co, h, w, options.winograd);
+      p.impl = pd.impl_info_str();
+      p.conv = dnnl::convolution_forward(pd);
+      p.src_md = pd.src_desc();
+      p.dst_md = pd.dst_desc();
+      p.reorder_src = p.src_md != cur;
+      if (p.reorder_src) p.src_reorder = dnnl::reorder(dnnl::reorder::primitive_desc(Engine(), cur, Engine(), p.src_md));
+      plan->scratch_bytes = std::max(plan->scratch_bytes, pd.scratchpad_desc().get_size());
+      // Weights: OIHW float32 -> the conv's layout (blocked, or Winograd-transformed).
+      p.weights_md = pd.weights_desc();
+      p.weights = Buffer(p.weights_md);
+      const at::Tensor wsrc = L.weight.contiguous();
+      memory user(memory::desc({co, ci, 3, 3}, Dt::f32, Tag::oihw), Engine(), wsrc.data_ptr());
+      memory dst = Mem(p.weights_md, p.weights);
+      dnnl::reorder(user, dst).execute(stream, user, dst);
+      if (L.feature) {
+        p.feature_md = memory::desc({b, co, h, w}, options.feature_dtype == at::kBFloat16 ? Dt::bf16 : Dt::f32, Tag::nhwc);
+        p.feature_reorder = dnnl::reorder(dnnl::reorder::primitive_desc(Engine(), p.dst_md, Engine(), p.feature_md));
+      }
+      cur = p.dst_md;
+      if (L.pool_after && i + 1 < layers.size()) {
+        const int64_t ph = h / 2, pw = w / 2;
+        if (ph < 1 || pw < 1)
+          throw std::invalid_argument("OneDnnVgg: input too small for its max-pools (" + std::to_string(h) + "x" +
+                                      std::to_string(w) + " before pool after layer " + std::to_string(i) + ")");
+        const dnnl::pooling_forward::desc d(dnnl::prop_kind::forward_inference, dnnl::algorithm::pooling_max, cur,
+                                            memory::desc({b, co, ph, pw}, Dt::f32, Tag::any), {2, 2}, {2, 2},
+                                            {0, 0}, {0, 0});
+        const dnnl::pooling_forward::primitive_desc ppd(d, Engine());
+        p.pool = true;
+        p.pooling = dnnl::pooling_forward(ppd);
+        p.pool_dst_md = ppd.dst_desc();
+        cur = p.pool_dst_md;
+        h = ph;
+        w = pw;
+      }
+      plan->layers.push_back(std::move(p));
+    }
+    stream.wait();
+    return plan;
+  }
+};
+
+OneDnnVgg::OneDnnVgg(std::vector<OneDnnVggLayer> layers, const OneDnnVggOptions& options) {
+  if (layers.empty()) throw std::invalid_argument("OneDnnVgg: no layers");
+  if (options.feature_dtype != at::kFloat && options.feature_dtype != at::kBFloat16)
+    throw std::invalid_argument(std::string("OneDnnVgg: feature dtype must be float32 or bfloat16, got ") +
+                                c10::toString(options.feature_dtype));
+  int64_t in = layers[0].weight.defined() ? layers[0].weight.size(1) : 0;
+  for (size_t i = 0; i < layers.size(); ++i) {
+    OneDnnVggLayer& L = layers[i];
+    const std::string where = "OneDnnVgg: layer " + std::to_string(i);
+    if (!L.weight.defined() || L.weight.dim() != 4 || L.weight.size(2) != 3 || L.weight.size(3) != 3)
+      throw std::invalid_argument(where + ": weight must be (O, I, 3, 3)");
+    if (L.weight.size(1) != in)
+      throw std::invalid_argument(where + ": expects " + std::to_string(L.weight.size(1)) + " input channels, the layer before gives " +
+                                  std::to_string(in));
+    if (!L.bias.defined() || L.bias.dim() != 1 || L.bias.size(0) != L.weight.size(0))
+      throw std::invalid_argument(where + ": bias must be (" + std::to_string(L.weight.size(0)) + ",)");
+    if (!L.weight.device().is_cpu() || !L.bias.device().is_cpu())
+      throw std::invalid_argument(where + ": weights must be on the CPU");
+    L.weight = L.weight.to(at::kFloat).contiguous();
+    L.bias = L.bias.to(at::kFloat).contiguous();
+    in = L.weight.size(0);
+  }
+  auto impl = std::make_shared<Impl>();
+  impl->layers = std::move(layers);
+  impl->options = options;
+  impl_ = std::move(impl);
+}
+
+std::vector<at::Tensor> OneDnnVgg::Run(const at::Tensor& images) const {
+  if (!impl_) throw std::logic_error("OneDnnVgg: empty chain");
+  const int64_t ci = impl_->layers[0].weight.size(1);
+  if (images.dim() != 4 || images.size(1) != ci || images.size(2) < 1 || images.size(3) < 1)
+    throw std::invalid_argument("OneDnnVgg: images must be (B, " + std::to_string(ci) + ", H, W), got " +
+                                c10::str(images.sizes()));
+  if (!images.device().is_cpu() || images.scalar_type() != at::kFloat)
+    throw std::invalid_argument("OneDnnVgg: images must be float32 on the CPU, got " +
+                                std::string(c10::toString(images.scalar_type())) + " on " + images.device().str());
+  const at::Tensor x = images.contiguous();
+  auto plan = impl_->Get(x.size(0), x.size(2), x.size(3));
+  dnnl::stream stream(Engine());
+  const int64_t scratch_bytes = int64_t(std::max<size_t>(plan->scratch_bytes, 1));
+  std::unique_lock<std::mutex> arena_lock(Arena().mutex, std::try_to_lock);
+  at::Tensor scratch;
+  if (arena_lock.owns_lock()) {
+    if (!Arena().buffer.defined() || Arena().buffer.numel() < scratch_bytes)
+      Arena().buffer = at::Tensor(), Arena().buffer = at::empty({scratch_bytes}, at::kByte);
+    scratch = Arena().buffer;
+  } else {
+    scratch = at::empty({scratch_bytes}, at::kByte);
+  }
+  const memory scratch_mem(memory::desc({int64_t(plan->scratch_bytes)}, Dt::u8, Tag::x), Engine(), scratch.data_ptr());
+  at::Tensor cur_buf = x;
+  memory cur = Mem(plan->input_md, x);
+  std::vector<at::Tensor> features;
+  const int64_t b = x.size(0);
+  for (const LayerPlan& p : plan->layers) {
+    if (p.reorder_src) {
+      at::Tensor buf = Buffer(p.src_md);
+      memory m = Mem(p.src_md, buf);
+      p.src_reorder.execute(stream, {{DNNL_ARG_FROM, cur}, {DNNL_ARG_TO, m}});
+      cur_buf = buf;
+      cur = m;
+    }
+    const OneDnnVggLayer& L = impl_->layers[&p - plan->layers.data()];
+    at::Tensor out = Buffer(p.dst_md);
+    memory dst = Mem(p.dst_md, out);
+    p.conv.execute(stream, {{DNNL_ARG_SRC, cur},
+                            {DNNL_ARG_WEIGHTS, Mem(p.weights_md, p.weights)},
+                            {DNNL_ARG_BIAS, memory(memory::desc({p.out_channels}, Dt::f32, Tag::x), Engine(), L.bias.data_ptr())},
+                            {DNNL_ARG_DST, dst},
+                            {DNNL_ARG_SCRATCHPAD, scratch_mem}});
+    cur_buf = out;
+    cur = dst;
+    if (L.feature) {
+      at::Tensor f = at::empty({b, p.out_channels, p.height, p.width},
+                               at::TensorOptions().dtype(impl_->options.feature_dtype).memory_format(at::MemoryFormat::ChannelsLast));
+      p.feature_reorder.execute(stream, {{DNNL_ARG_FROM, cur}, {DNNL_ARG_TO, Mem(p.feature_md, f)}});
+      features.push_back(std::move(f));
+    }
+    if (p.pool) {
+      at::Tensor pooled = Buffer(p.pool_dst_md);
+      memory m = Mem(p.pool_dst_md, pooled);
+      p.pooling.execute(stream, {{DNNL_ARG_SRC, cur}, {DNNL_ARG_DST, m}});
+      cur_buf = pooled;
+      cur = m;
+    }
+    stream.wait();  // buffers replaced in the next iteration are released only after use
+  }
+  return features;
+}
+
+std::string OneDnnVgg::Plan(int64_t batch, int64_t height, int64_t width) const {
+  if (!impl_) throw std::logic_error("OneDnnVgg: empty chain");
+  // Primitive descriptors only (no weights are reordered, nothing is cached).
+  struct Entry {
+    bool winograd;
+    std::string impl;
+  };
+  std::vector<Entry> entries;
+  size_t scratch = 0;
+  int64_t h = height, w = width;
+  for (const OneDnnVggLayer& L : impl_->layers) {
+    auto [pd, winograd] = ChooseConv(batch, L.weight.size(1), L.weight.size(0), h, w, impl_->options.winograd);
+    entries.push_back({winograd, pd.impl_info_str()});
+    scratch = std::max(scratch, pd.scratchpad_desc().get_size());
+    if (L.pool_after) h = std::max<int64_t>(h / 2, 1), w = std::max<int64_t>(w / 2, 1);
+  }
+  // Runs of consecutive layers with the same algorithm and implementation: "conv 0-11 winograd (...)".
+  std::ostringstream s;
+  for (size_t i = 0; i < entries.size();) {
+    size_t j = i;
+    while (j + 1 < entries.size() && entries[j + 1].winograd == entries[i].winograd && entries[j + 1].impl == entries[i].impl) ++j;
+    if (i) s << ", ";
+    s << "conv " << i;
+    if (j > i) s << "-" << j;
+    s << " " << (entries[i].winograd ? "winograd" : "direct") << " (" << entries[i].impl << ")";
+    i = j + 1;
+  }
+  s << "; scratch " << scratch / (1 << 20) << " MiB";
+  return s.str();
+}
+
+#endif  // DEDODE_HAVE_ONEDNN
+
+}  // namespace dedode::kernels
