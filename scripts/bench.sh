@@ -35,7 +35,8 @@ done
 if [ "$DEVICE" = cpu ]; then
   # fp32 with the oneDNN Winograd encoder (the default under bf16 on AVX-512 CPUs) and bf16
   # with the ATen bf16 encoder, to separate the two effects.
-  bench "784_10k_fp32_winograd" --precision fp32 --encoder-conv winograd --match-sizes "" || true
+  bench "784_10k_fp32_winograd" --precision fp32 --encoder-conv winograd --match-sizes "" ||
+    echo "bench: no Winograd encoder on this machine or build (the error is above); continuing"
   bench "784_10k_bf16_direct" --precision bf16 --encoder-conv direct --match-sizes ""
 fi
 if [ -n "${OFFICIAL_DEDODE:-}" ]; then

@@ -36,7 +36,12 @@ FeatureCache::FeatureCache(std::string dir, std::string model_key, const feature
   k << model_key << "|" << o.size.width << "x" << o.size.height << (o.size.keep_aspect ? "a" : "") << "|"
     << o.keypoints.num_keypoints << "|" << o.keypoints.increase_coverage << o.keypoints.use_nms
     << o.keypoints.nms_size << o.keypoints.remove_borders << o.keypoints.border << "|" << o.precision
-    << (o.reference_engine ? "|ref" : "");
+    << (o.reference_engine ? "|ref" : "")
+    // The encoder algorithm as it resolves here (auto means Winograd under bf16 on AVX-512
+    // CPUs): features of the two engines differ slightly and must not be mixed.
+    << "|enc=" << models::EncoderConvName(models::ResolveEncoderConv(models::ParsePrecision(o.precision),
+                                                                      models::ParseEncoderConv(o.encoder_conv),
+                                                                      feature::ParseDevice(o.device)));
   key_ = k.str();
   if (!dir_.empty()) std::filesystem::create_directories(dir_);
 }

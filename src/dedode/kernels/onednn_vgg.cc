@@ -9,6 +9,7 @@
 #include <sstream>
 #include <stdexcept>
 #include <tuple>
+#include <unordered_map>
 #include <utility>
 
 #if DEDODE_HAVE_ONEDNN
@@ -142,28 +143,91 @@ bool OneDnnHasWinograd() {
 struct OneDnnVgg::Impl {
   std::vector<OneDnnVggLayer> layers;
   OneDnnVggOptions options;
-  mutable std::mutex mutex;
-  mutable std::map<std::tuple<int64_t, int64_t, int64_t>, std::shared_ptr<const ShapePlan>> plans;
+  mutable std::mutex mutex;  // guards plans, last_use, weights and tick
+  struct Cached {
+    std::shared_ptr<const ShapePlan> plan;
+    uint64_t last_use = 0;
+  };
+  mutable std::map<std::tuple<int64_t, int64_t, int64_t>, Cached> plans;
+  // Reordered weights per layer, shared by the plans whose weight layout is the same (the
+  // Winograd-transformed weights are 4x the fp32 size: ~170 MB for the VGG19 encoder).
+  mutable std::vector<std::vector<std::pair<memory::desc, at::Tensor>>> weights;
+  mutable uint64_t tick = 0;
+  static constexpr size_t kMaxPlans = 4;  // input shapes kept (least recently used dropped)
+
+  // Spatial size at each layer for an H x W input; refuses inputs its max-pools cannot take.
+  std::vector<std::pair<int64_t, int64_t>> LayerSizes(int64_t h, int64_t w) const {
+    std::vector<std::pair<int64_t, int64_t>> sizes;
+    for (size_t i = 0; i < layers.size(); ++i) {
+      sizes.emplace_back(h, w);
+      if (layers[i].pool_after && i + 1 < layers.size()) {
+        if (h < 2 || w < 2)
+          throw std::invalid_argument("OneDnnVgg: input too small for its max-pools (" + std::to_string(h) + "x" +
+                                      std::to_string(w) + " before the pool after layer " + std::to_string(i) + ")");
+        h /= 2;  // floor, as at::max_pool2d
+        w /= 2;
+      }
+    }
+    return sizes;
+  }
 
   std::shared_ptr<const ShapePlan> Get(int64_t b, int64_t h, int64_t w) const {
     std::lock_guard<std::mutex> lock(mutex);
-    auto key = std::make_tuple(b, h, w);
+    const auto key = std::make_tuple(b, h, w);
     auto it = plans.find(key);
-    if (it != plans.end()) return it->second;
-    if (plans.size() >= 4) plans.clear();  // bounded: a plan holds a copy of the weights
-    auto plan = Build(b, h, w);
-    plans.emplace(key, plan);
+    if (it != plans.end()) {
+      it->second.last_use = ++tick;
+      return it->second.plan;
+    }
+    std::shared_ptr<const ShapePlan> plan;
+    try {
+      plan = Build(b, h, w);
+    } catch (const dnnl::error& e) {
+      throw std::runtime_error("OneDnnVgg: oneDNN could not set up the encoder for a " + std::to_string(b) + "x" +
+                               std::to_string(layers[0].weight.size(1)) + "x" + std::to_string(h) + "x" +
+                               std::to_string(w) + " input: " + e.what());
+    }
+    if (plans.size() >= kMaxPlans) {  // runs in flight keep their plan alive through their shared_ptr
+      auto oldest = plans.begin();
+      for (auto j = plans.begin(); j != plans.end(); ++j)
+        if (j->second.last_use < oldest->second.last_use) oldest = j;
+      plans.erase(oldest);
+    }
+    plans[key] = {plan, ++tick};
     return plan;
   }
 
-  std::shared_ptr<const ShapePlan> Build(int64_t b, int64_t h, int64_t w) const {
+  // The weights of layer i in layout md: reused when an earlier plan has that layout.
+  at::Tensor Weights(size_t i, const memory::desc& md, dnnl::stream& stream) const {
+    for (const auto& [m, t] : weights[i])
+      if (m == md) return t;
+    const OneDnnVggLayer& L = layers[i];
+    at::Tensor t = Buffer(md);
+    memory user(memory::desc({L.weight.size(0), L.weight.size(1), 3, 3}, Dt::f32, Tag::oihw), Engine(),
+                L.weight.data_ptr());
+    memory dst = Mem(md, t);
+    dnnl::reorder(user, dst).execute(stream, user, dst);
+    stream.wait();
+    if (weights[i].size() >= kMaxPlans) weights[i].erase(weights[i].begin());
+    weights[i].emplace_back(md, t);
+    return t;
+  }
+
+  std::shared_ptr<const ShapePlan> Build(int64_t b, int64_t h0, int64_t w0) const {
+    const auto sizes = LayerSizes(h0, w0);
     auto plan = std::make_shared<ShapePlan>();
-    plan->input_md = memory::desc({b, layers[0].weight.size(1), h, w}, Dt::f32, Tag::nchw);
+    plan->input_md = memory::desc({b, layers[0].weight.size(1), h0, w0}, Dt::f32, Tag::nchw);
     memory::desc cur = plan->input_md;
     dnnl::stream stream(Engine());
+    // Reorders and pooling use the caller's scratchpad too: with oneDNN's OpenMP runtime a
+    // library-managed scratchpad ties a primitive to the thread that created it.
+    dnnl::primitive_attr attr;
+    attr.set_scratchpad_mode(dnnl::scratchpad_mode::user);
+    auto need = [&](const memory::desc& scratch) { plan->scratch_bytes = std::max(plan->scratch_bytes, scratch.get_size()); };
     for (size_t i = 0; i < layers.size(); ++i) {
       const OneDnnVggLayer& L = layers[i];
       const int64_t ci = L.weight.size(1), co = L.weight.size(0);
+      const auto [h, w] = sizes[i];
       LayerPlan p;
       p.out_channels = co;
       p.height = h;
@@ -174,40 +238,35 @@ struct OneDnnVgg::Impl {
       p.conv = dnnl::convolution_forward(pd);
       p.src_md = pd.src_desc();
       p.dst_md = pd.dst_desc();
+      need(pd.scratchpad_desc());
       p.reorder_src = p.src_md != cur;
-      if (p.reorder_src) p.src_reorder = dnnl::reorder(dnnl::reorder::primitive_desc(Engine(), cur, Engine(), p.src_md));
-      plan->scratch_bytes = std::max(plan->scratch_bytes, pd.scratchpad_desc().get_size());
-      // Weights: OIHW float32 -> the conv's layout (blocked, or Winograd-transformed).
+      if (p.reorder_src) {
+        const dnnl::reorder::primitive_desc rpd(Engine(), cur, Engine(), p.src_md, attr);
+        need(rpd.scratchpad_desc());
+        p.src_reorder = dnnl::reorder(rpd);
+      }
       p.weights_md = pd.weights_desc();
-      p.weights = Buffer(p.weights_md);
-      const at::Tensor wsrc = L.weight.contiguous();
-      memory user(memory::desc({co, ci, 3, 3}, Dt::f32, Tag::oihw), Engine(), wsrc.data_ptr());
-      memory dst = Mem(p.weights_md, p.weights);
-      dnnl::reorder(user, dst).execute(stream, user, dst);
+      p.weights = Weights(i, p.weights_md, stream);
       if (L.feature) {
         p.feature_md = memory::desc({b, co, h, w}, options.feature_dtype == at::kBFloat16 ? Dt::bf16 : Dt::f32, Tag::nhwc);
-        p.feature_reorder = dnnl::reorder(dnnl::reorder::primitive_desc(Engine(), p.dst_md, Engine(), p.feature_md));
+        const dnnl::reorder::primitive_desc rpd(Engine(), p.dst_md, Engine(), p.feature_md, attr);
+        need(rpd.scratchpad_desc());
+        p.feature_reorder = dnnl::reorder(rpd);
       }
       cur = p.dst_md;
       if (L.pool_after && i + 1 < layers.size()) {
-        const int64_t ph = h / 2, pw = w / 2;
-        if (ph < 1 || pw < 1)
-          throw std::invalid_argument("OneDnnVgg: input too small for its max-pools (" + std::to_string(h) + "x" +
-                                      std::to_string(w) + " before pool after layer " + std::to_string(i) + ")");
         const dnnl::pooling_forward::desc d(dnnl::prop_kind::forward_inference, dnnl::algorithm::pooling_max, cur,
-                                            memory::desc({b, co, ph, pw}, Dt::f32, Tag::any), {2, 2}, {2, 2},
+                                            memory::desc({b, co, h / 2, w / 2}, Dt::f32, Tag::any), {2, 2}, {2, 2},
                                             {0, 0}, {0, 0});
-        const dnnl::pooling_forward::primitive_desc ppd(d, Engine());
+        const dnnl::pooling_forward::primitive_desc ppd(d, attr, Engine());
+        need(ppd.scratchpad_desc());
         p.pool = true;
         p.pooling = dnnl::pooling_forward(ppd);
         p.pool_dst_md = ppd.dst_desc();
         cur = p.pool_dst_md;
-        h = ph;
-        w = pw;
       }
       plan->layers.push_back(std::move(p));
     }
-    stream.wait();
     return plan;
   }
 };
@@ -237,68 +296,81 @@ OneDnnVgg::OneDnnVgg(std::vector<OneDnnVggLayer> layers, const OneDnnVggOptions&
   auto impl = std::make_shared<Impl>();
   impl->layers = std::move(layers);
   impl->options = options;
+  impl->weights.resize(impl->layers.size());
   impl_ = std::move(impl);
 }
 
 std::vector<at::Tensor> OneDnnVgg::Run(const at::Tensor& images) const {
   if (!impl_) throw std::logic_error("OneDnnVgg: empty chain");
   const int64_t ci = impl_->layers[0].weight.size(1);
-  if (images.dim() != 4 || images.size(1) != ci || images.size(2) < 1 || images.size(3) < 1)
-    throw std::invalid_argument("OneDnnVgg: images must be (B, " + std::to_string(ci) + ", H, W), got " +
+  if (images.dim() != 4 || images.size(0) < 1 || images.size(1) != ci || images.size(2) < 1 || images.size(3) < 1)
+    throw std::invalid_argument("OneDnnVgg: images must be (B >= 1, " + std::to_string(ci) + ", H, W), got " +
                                 c10::str(images.sizes()));
   if (!images.device().is_cpu() || images.scalar_type() != at::kFloat)
     throw std::invalid_argument("OneDnnVgg: images must be float32 on the CPU, got " +
                                 std::string(c10::toString(images.scalar_type())) + " on " + images.device().str());
+  impl_->LayerSizes(images.size(2), images.size(3));  // refuses inputs too small before building anything
   const at::Tensor x = images.contiguous();
   auto plan = impl_->Get(x.size(0), x.size(2), x.size(3));
-  dnnl::stream stream(Engine());
   const int64_t scratch_bytes = int64_t(std::max<size_t>(plan->scratch_bytes, 1));
   std::unique_lock<std::mutex> arena_lock(Arena().mutex, std::try_to_lock);
   at::Tensor scratch;
   if (arena_lock.owns_lock()) {
-    if (!Arena().buffer.defined() || Arena().buffer.numel() < scratch_bytes)
-      Arena().buffer = at::Tensor(), Arena().buffer = at::empty({scratch_bytes}, at::kByte);
+    if (!Arena().buffer.defined() || Arena().buffer.numel() < scratch_bytes) {
+      Arena().buffer = at::Tensor();  // free the smaller one first
+      Arena().buffer = at::empty({scratch_bytes}, at::kByte);
+    }
     scratch = Arena().buffer;
   } else {
     scratch = at::empty({scratch_bytes}, at::kByte);
   }
-  const memory scratch_mem(memory::desc({int64_t(plan->scratch_bytes)}, Dt::u8, Tag::x), Engine(), scratch.data_ptr());
-  at::Tensor cur_buf = x;
-  memory cur = Mem(plan->input_md, x);
+  const memory scratch_mem(memory::desc({scratch_bytes}, Dt::u8, Tag::x), Engine(), scratch.data_ptr());
   std::vector<at::Tensor> features;
   const int64_t b = x.size(0);
-  for (const LayerPlan& p : plan->layers) {
-    if (p.reorder_src) {
-      at::Tensor buf = Buffer(p.src_md);
-      memory m = Mem(p.src_md, buf);
-      p.src_reorder.execute(stream, {{DNNL_ARG_FROM, cur}, {DNNL_ARG_TO, m}});
-      cur_buf = buf;
-      cur = m;
+  try {
+    dnnl::stream stream(Engine());
+    // Each step waits for its primitive before the buffer it read is released.
+    auto run = [&](const dnnl::primitive& prim, std::unordered_map<int, memory> args) {
+      args.emplace(DNNL_ARG_SCRATCHPAD, scratch_mem);
+      prim.execute(stream, args);
+      stream.wait();
+    };
+    at::Tensor cur_buf = x;
+    memory cur = Mem(plan->input_md, x);
+    for (size_t i = 0; i < plan->layers.size(); ++i) {
+      const LayerPlan& p = plan->layers[i];
+      if (p.reorder_src) {
+        at::Tensor buf = Buffer(p.src_md);
+        memory m = Mem(p.src_md, buf);
+        run(p.src_reorder, {{DNNL_ARG_FROM, cur}, {DNNL_ARG_TO, m}});
+        cur_buf = buf;
+        cur = m;
+      }
+      at::Tensor out = Buffer(p.dst_md);
+      memory dst = Mem(p.dst_md, out);
+      const at::Tensor& bias = impl_->layers[i].bias;
+      run(p.conv, {{DNNL_ARG_SRC, cur},
+                   {DNNL_ARG_WEIGHTS, Mem(p.weights_md, p.weights)},
+                   {DNNL_ARG_BIAS, memory(memory::desc({p.out_channels}, Dt::f32, Tag::x), Engine(), bias.data_ptr())},
+                   {DNNL_ARG_DST, dst}});
+      cur_buf = out;
+      cur = dst;
+      if (impl_->layers[i].feature) {
+        at::Tensor f = at::empty({b, p.out_channels, p.height, p.width},
+                                 at::TensorOptions().dtype(impl_->options.feature_dtype).memory_format(at::MemoryFormat::ChannelsLast));
+        run(p.feature_reorder, {{DNNL_ARG_FROM, cur}, {DNNL_ARG_TO, Mem(p.feature_md, f)}});
+        features.push_back(std::move(f));
+      }
+      if (p.pool) {
+        at::Tensor pooled = Buffer(p.pool_dst_md);
+        memory m = Mem(p.pool_dst_md, pooled);
+        run(p.pooling, {{DNNL_ARG_SRC, cur}, {DNNL_ARG_DST, m}});
+        cur_buf = pooled;
+        cur = m;
+      }
     }
-    const OneDnnVggLayer& L = impl_->layers[&p - plan->layers.data()];
-    at::Tensor out = Buffer(p.dst_md);
-    memory dst = Mem(p.dst_md, out);
-    p.conv.execute(stream, {{DNNL_ARG_SRC, cur},
-                            {DNNL_ARG_WEIGHTS, Mem(p.weights_md, p.weights)},
-                            {DNNL_ARG_BIAS, memory(memory::desc({p.out_channels}, Dt::f32, Tag::x), Engine(), L.bias.data_ptr())},
-                            {DNNL_ARG_DST, dst},
-                            {DNNL_ARG_SCRATCHPAD, scratch_mem}});
-    cur_buf = out;
-    cur = dst;
-    if (L.feature) {
-      at::Tensor f = at::empty({b, p.out_channels, p.height, p.width},
-                               at::TensorOptions().dtype(impl_->options.feature_dtype).memory_format(at::MemoryFormat::ChannelsLast));
-      p.feature_reorder.execute(stream, {{DNNL_ARG_FROM, cur}, {DNNL_ARG_TO, Mem(p.feature_md, f)}});
-      features.push_back(std::move(f));
-    }
-    if (p.pool) {
-      at::Tensor pooled = Buffer(p.pool_dst_md);
-      memory m = Mem(p.pool_dst_md, pooled);
-      p.pooling.execute(stream, {{DNNL_ARG_SRC, cur}, {DNNL_ARG_DST, m}});
-      cur_buf = pooled;
-      cur = m;
-    }
-    stream.wait();  // buffers replaced in the next iteration are released only after use
+  } catch (const dnnl::error& e) {
+    throw std::runtime_error(std::string("OneDnnVgg: oneDNN failed while running the encoder: ") + e.what());
   }
   return features;
 }
@@ -306,18 +378,23 @@ std::vector<at::Tensor> OneDnnVgg::Run(const at::Tensor& images) const {
 std::string OneDnnVgg::Plan(int64_t batch, int64_t height, int64_t width) const {
   if (!impl_) throw std::logic_error("OneDnnVgg: empty chain");
   // Primitive descriptors only (no weights are reordered, nothing is cached).
+  const auto sizes = impl_->LayerSizes(height, width);
   struct Entry {
     bool winograd;
     std::string impl;
   };
   std::vector<Entry> entries;
   size_t scratch = 0;
-  int64_t h = height, w = width;
-  for (const OneDnnVggLayer& L : impl_->layers) {
-    auto [pd, winograd] = ChooseConv(batch, L.weight.size(1), L.weight.size(0), h, w, impl_->options.winograd);
-    entries.push_back({winograd, pd.impl_info_str()});
-    scratch = std::max(scratch, pd.scratchpad_desc().get_size());
-    if (L.pool_after) h = std::max<int64_t>(h / 2, 1), w = std::max<int64_t>(w / 2, 1);
+  try {
+    for (size_t i = 0; i < impl_->layers.size(); ++i) {
+      const OneDnnVggLayer& L = impl_->layers[i];
+      auto [pd, winograd] = ChooseConv(batch, L.weight.size(1), L.weight.size(0), sizes[i].first, sizes[i].second,
+                                       impl_->options.winograd);
+      entries.push_back({winograd, pd.impl_info_str()});
+      scratch = std::max(scratch, pd.scratchpad_desc().get_size());
+    }
+  } catch (const dnnl::error& e) {
+    throw std::runtime_error(std::string("OneDnnVgg::Plan: ") + e.what());
   }
   // Runs of consecutive layers with the same algorithm and implementation: "conv 0-11 winograd (...)".
   std::ostringstream s;
@@ -330,7 +407,7 @@ std::string OneDnnVgg::Plan(int64_t batch, int64_t height, int64_t width) const 
     s << " " << (entries[i].winograd ? "winograd" : "direct") << " (" << entries[i].impl << ")";
     i = j + 1;
   }
-  s << "; scratch " << scratch / (1 << 20) << " MiB";
+  s << "; conv scratch " << scratch / (1 << 20) << " MiB";
   return s.str();
 }
 

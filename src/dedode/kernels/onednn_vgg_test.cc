@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <iostream>
+#include <thread>
 
 #include "dedode/util/test_util.h"
 
@@ -69,8 +70,47 @@ TEST(OneDnnVgg, MatchesAtenChainDirectAndWinograd) {
       const std::string plan = chain.Plan(2, h, w);
       std::cout << "[onednn] " << h << "x" << w << ": " << plan << "\n";
       // oneDNN's AVX-512 Winograd takes any channel count (even 3): all four layers use it.
-      EXPECT_EQ(plan.rfind(winograd ? "conv 0-3 winograd (" : "conv 0-3 direct (", 0), 0u) << plan;
+      EXPECT_EQ(plan.find(winograd ? " direct" : " winograd"), std::string::npos) << plan;
+      EXPECT_EQ(plan.rfind("conv 0", 0), 0u) << plan;
     }
+  }
+}
+
+TEST(OneDnnVgg, CachedPlansEvictionAndConcurrentRunsGiveTheSameFeatures) {
+  if (!OneDnnAvailable()) GTEST_SKIP() << "built without oneDNN";
+  c10::InferenceMode guard;
+  const auto layers = SmallChain();
+  const OneDnnVgg chain(layers, {});
+  const at::Tensor x = at::randn({1, 3, 20, 28});
+  const auto ref = AtenChain(layers, x);
+  auto check = [&](const std::vector<at::Tensor>& got) {
+    ASSERT_EQ(got.size(), ref.size());
+    for (size_t i = 0; i < got.size(); ++i)
+      EXPECT_LE(test::MaxAbsDiff(got[i], ref[i]), 2e-5 * std::max(1.0, ref[i].abs().max().item<double>()));
+  };
+  check(chain.Run(x));
+  check(chain.Run(x));  // cached plan
+  for (int64_t s = 8; s < 8 + 6; ++s) chain.Run(at::randn({1, 3, s, s + 3}));  // more shapes than plans kept
+  check(chain.Run(x));  // rebuilt after eviction
+  ReleaseOneDnnScratch();
+  check(chain.Run(x));  // scratchpad allocated again
+  // Two threads on one chain: one of them takes its own scratchpad.
+  std::vector<at::Tensor> a, b;
+  std::thread t1([&] {
+    c10::InferenceMode g;
+    for (int r = 0; r < 5; ++r) a = chain.Run(x);
+  });
+  std::thread t2([&] {
+    c10::InferenceMode g;
+    for (int r = 0; r < 5; ++r) b = chain.Run(at::cat({x, x}));
+  });
+  t1.join();
+  t2.join();
+  check(a);
+  ASSERT_EQ(b.size(), ref.size());
+  for (size_t i = 0; i < b.size(); ++i) {
+    EXPECT_LE(test::MaxAbsDiff(b[i][0], ref[i][0]), 2e-5 * std::max(1.0, ref[i].abs().max().item<double>()));
+    EXPECT_LE(test::MaxAbsDiff(b[i][1], ref[i][0]), 2e-5 * std::max(1.0, ref[i].abs().max().item<double>()));
   }
 }
 
@@ -103,6 +143,8 @@ TEST(OneDnnVgg, RefusesBadChainsAndInputs) {
   EXPECT_THROW(chain.Run(at::randn({1, 3, 16, 16}).to(at::kDouble)), std::invalid_argument);  // dtype
   EXPECT_THROW(chain.Run(at::randn({3, 16, 16})), std::invalid_argument);                     // rank
   EXPECT_THROW(chain.Run(at::randn({1, 3, 3, 3})), std::invalid_argument);                    // too small for 2 pools
+  EXPECT_THROW(chain.Plan(1, 3, 3), std::invalid_argument);
+  EXPECT_THROW(chain.Run(at::randn({0, 3, 16, 16})), std::invalid_argument);                  // empty batch
   auto broken = layers;
   broken[2].weight = at::randn({32, 31, 3, 3});
   EXPECT_THROW(OneDnnVgg(broken, {}), std::invalid_argument);  // 31 inputs after a 32-channel layer

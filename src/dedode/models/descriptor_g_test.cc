@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include "dedode/feature/extractor.h"
+#include "dedode/kernels/onednn_vgg.h"
 #include "dedode/models/descriptor.h"
 #include "dedode/models/fused_net.h"
 #include "dedode/models/state_dict.h"
@@ -35,6 +36,12 @@ TEST(DescriptorG, TinyViTEndToEndShapesAndFusedAgreement) {
   EXPECT_EQ(grid.sizes(), (std::vector<int64_t>{1, 256, 224, 280}));
   const at::Tensor fused = FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU).Forward(x);
   EXPECT_LT(test::MaxAbsDiff(fused, grid), 1e-3 * (1 + grid.abs().max().item<double>()));
+  // The Winograd VGG encoder with the DINOv2 level appended after it (the default encoder
+  // under bf16 on AVX-512 CPUs).
+  if (kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd()) {
+    const at::Tensor wino = FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU, EncoderConv::kWinograd).Forward(x);
+    EXPECT_LT(test::MaxAbsDiff(wino, grid), 1e-3 * (1 + grid.abs().max().item<double>()));
+  }
   // Not a multiple of 14: a clear error, not a crop.
   try {
     g->forward(at::randn({1, 3, 224, 288}));

@@ -45,6 +45,25 @@ EncoderConv ParseEncoderConv(const std::string& n) {
   throw std::invalid_argument("encoder convolution must be auto, direct or winograd, got '" + n + "'");
 }
 
+EncoderConv ResolveEncoderConv(Precision p, EncoderConv e, const c10::Device& dev) {
+  if (e != EncoderConv::kAuto) return e;
+  // Reduced precision on the CPU: the VGG's early layers amplify bf16 rounding (one layer in
+  // bf16 costs up to 4% of the top keypoints, docs/BENCHMARKS.md), and fp32 Winograd runs
+  // the 3x3 convolutions about as fast as bf16 direct ones.
+  const bool winograd =
+      p != Precision::kFloat32 && dev.is_cpu() && kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd();
+  return winograd ? EncoderConv::kWinograd : EncoderConv::kDirect;
+}
+
+const char* EncoderConvName(EncoderConv e) {
+  switch (e) {
+    case EncoderConv::kAuto: return "auto";
+    case EncoderConv::kDirect: return "direct";
+    case EncoderConv::kWinograd: return "winograd";
+  }
+  return "?";
+}
+
 const char* PrecisionName(Precision p) {
   switch (p) {
     case Precision::kFloat32: return "fp32";
@@ -69,12 +88,7 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
     if (!kernels::OneDnnHasWinograd())
       throw std::invalid_argument("the Winograd encoder: oneDNN has no Winograd kernel for this CPU (needs AVX-512)");
   }
-  // Reduced precision on the CPU: the VGG's early layers amplify bf16 rounding (one layer in
-  // bf16 costs up to 3% of the top-10k keypoints, docs/BENCHMARKS.md), and fp32 Winograd
-  // runs its 3x3 convolutions as fast as bf16 direct ones, so it is the default there.
-  const bool winograd = encoder == EncoderConv::kWinograd ||
-                        (encoder == EncoderConv::kAuto && p != Precision::kFloat32 && dev.is_cpu() &&
-                         kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd());
+  const bool winograd = ResolveEncoderConv(p, encoder, dev) == EncoderConv::kWinograd;
   c10::InferenceMode guard;
   FusedNet f;
   f.mode_ = mode;
@@ -133,7 +147,7 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
     std::vector<kernels::OneDnnVggLayer> chain;
     for (size_t i = 0; i < f.vgg_.size(); ++i) {
       Conv& c = f.vgg_[i];
-      c.weight = c.weight.contiguous();  // OIHW, shared with the chain (one fp32 copy)
+      c.weight = c.weight.contiguous();  // OIHW, shared with the chain (its plans hold the reordered copies)
       const bool pooled = std::find(f.pool_after_.begin(), f.pool_after_.end(), int(i)) != f.pool_after_.end();
       chain.push_back({c.weight, c.bias, pooled, pooled});
     }
@@ -237,7 +251,9 @@ at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, 
   const at::ScalarType dt = PrecisionDtype(precision_);
   auto t0 = Clock::now();
   const at::ScalarType input_dt = first_conv_fp32_ || winograd_.defined() ? at::kFloat : dt;
-  std::vector<at::Tensor> feats = Encode(images.to(device_, input_dt).contiguous(at::MemoryFormat::ChannelsLast));
+  // The oneDNN chain reads NCHW (it reorders into its own layout); ATen convs take NHWC.
+  std::vector<at::Tensor> feats = Encode(winograd_.defined() ? images.to(device_, input_dt).contiguous()
+                                                             : images.to(device_, input_dt).contiguous(at::MemoryFormat::ChannelsLast));
   if (dino_) {
     // Frozen DINOv2 patch tokens (stride 14) as the coarsest feature map, in the ViT's
     // own storage dtype, handed to the decoder in its dtype.
@@ -321,7 +337,7 @@ std::string FusedNet::EngineSummary(int64_t height, int64_t width) const {
   if (winograd_.defined())
     s += "fp32 oneDNN (" + winograd_.Plan(1, height, width) + ")";
   else
-    s += dt + " ATen direct" + (first_conv_fp32_ ? " (conv 0 fp32)" : "");
+    s += dt + (device_.is_cuda() ? " cuDNN (ATen)" : " ATen/oneDNN direct") + (first_conv_fp32_ ? " (conv 0 fp32)" : "");
   s += "; decoder " + std::string(decoder_dtype_ == at::kFloat ? "fp32" : decoder_dtype_ == at::kHalf ? "fp16" : "bf16");
   return s;
 }

@@ -34,6 +34,10 @@ enum class EncoderConv {
   kWinograd,  // CPU: fp32 Winograd F(4x4,3x3) through oneDNN (kernels/onednn_vgg.h), features handed over in the decoder's dtype
 };
 EncoderConv ParseEncoderConv(const std::string& name);  // "auto" | "direct" | "winograd"
+// What kAuto becomes for this precision and device (kDirect or kWinograd; others unchanged):
+// the one rule FusedNet builds by, also part of the eval feature-cache key.
+EncoderConv ResolveEncoderConv(Precision precision, EncoderConv encoder, const c10::Device& device);
+const char* EncoderConvName(EncoderConv e);  // "auto" | "direct" | "winograd"
 
 struct StageTimes {
   double encoder_ms = 0;   // VGG19-BN
@@ -61,7 +65,7 @@ class FusedNet {
   at::Tensor Describe(const at::Tensor& images, const at::Tensor& keypoints, StageTimes* times = nullptr) const;
   bool defined() const { return !levels_.empty(); }
   Precision precision() const { return precision_; }
-  // What runs where, e.g. "encoder fp32 oneDNN (conv 0 direct, conv 1 winograd ...); decoder bf16".
+  // What runs where at an input size, e.g. "encoder fp32 oneDNN (conv 0-11 winograd (...)); decoder bf16".
   std::string EngineSummary(int64_t height, int64_t width) const;
   // Multiply-accumulate count x 2 of all convolutions for an H x W input.
   double ConvFlops(int64_t height, int64_t width) const;
