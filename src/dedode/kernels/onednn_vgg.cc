@@ -337,37 +337,31 @@ std::vector<at::Tensor> OneDnnVgg::Run(const at::Tensor& images) const {
     };
     at::Tensor cur_buf = x;
     memory cur = Mem(plan->input_md, x);
+    // Runs a primitive reading `cur` into a new buffer of layout md, which becomes `cur`.
+    auto advance = [&](const dnnl::primitive& prim, const memory::desc& md, int in_arg, int out_arg,
+                       std::unordered_map<int, memory> args = {}) {
+      at::Tensor buf = Buffer(md);
+      memory m = Mem(md, buf);
+      args.emplace(in_arg, cur);
+      args.emplace(out_arg, m);
+      run(prim, std::move(args));
+      cur_buf = buf;
+      cur = m;
+    };
     for (size_t i = 0; i < plan->layers.size(); ++i) {
       const LayerPlan& p = plan->layers[i];
-      if (p.reorder_src) {
-        at::Tensor buf = Buffer(p.src_md);
-        memory m = Mem(p.src_md, buf);
-        run(p.src_reorder, {{DNNL_ARG_FROM, cur}, {DNNL_ARG_TO, m}});
-        cur_buf = buf;
-        cur = m;
-      }
-      at::Tensor out = Buffer(p.dst_md);
-      memory dst = Mem(p.dst_md, out);
+      if (p.reorder_src) advance(p.src_reorder, p.src_md, DNNL_ARG_FROM, DNNL_ARG_TO);
       const at::Tensor& bias = impl_->layers[i].bias;
-      run(p.conv, {{DNNL_ARG_SRC, cur},
-                   {DNNL_ARG_WEIGHTS, Mem(p.weights_md, p.weights)},
-                   {DNNL_ARG_BIAS, memory(memory::desc({p.out_channels}, Dt::f32, Tag::x), Engine(), bias.data_ptr())},
-                   {DNNL_ARG_DST, dst}});
-      cur_buf = out;
-      cur = dst;
+      advance(p.conv, p.dst_md, DNNL_ARG_SRC, DNNL_ARG_DST,
+              {{DNNL_ARG_WEIGHTS, Mem(p.weights_md, p.weights)},
+               {DNNL_ARG_BIAS, memory(memory::desc({p.out_channels}, Dt::f32, Tag::x), Engine(), bias.data_ptr())}});
       if (impl_->layers[i].feature) {
         at::Tensor f = at::empty({b, p.out_channels, p.height, p.width},
                                  at::TensorOptions().dtype(impl_->options.feature_dtype).memory_format(at::MemoryFormat::ChannelsLast));
         run(p.feature_reorder, {{DNNL_ARG_FROM, cur}, {DNNL_ARG_TO, Mem(p.feature_md, f)}});
         features.push_back(std::move(f));
       }
-      if (p.pool) {
-        at::Tensor pooled = Buffer(p.pool_dst_md);
-        memory m = Mem(p.pool_dst_md, pooled);
-        run(p.pooling, {{DNNL_ARG_SRC, cur}, {DNNL_ARG_DST, m}});
-        cur_buf = pooled;
-        cur = m;
-      }
+      if (p.pool) advance(p.pooling, p.pool_dst_md, DNNL_ARG_SRC, DNNL_ARG_DST);
     }
   } catch (const dnnl::error& e) {
     throw std::runtime_error(std::string("OneDnnVgg: oneDNN failed while running the encoder: ") + e.what());

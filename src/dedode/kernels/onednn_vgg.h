@@ -5,8 +5,8 @@
 // maps handed to the decoder are written out as channels-last ATen tensors.
 //
 // Why: on our AVX-512 CPUs fp32 Winograd runs the 3x3 layers at 580-1060 direct-equivalent
-// GFLOP/s, as fast as bf16 direct convolution (~730), with ~3e-7 relative error instead of
-// bf16's ~1e-3 (docs/BENCHMARKS.md "bf16 accuracy"). The random-weight VGG amplifies
+// GFLOP/s, about as fast as bf16 direct convolution (710-770), with ~3e-7 relative error
+// instead of bf16's ~1e-3 (docs/BENCHMARKS.md, "Inference speed" and "bf16 accuracy"). The random-weight VGG amplifies
 // rounding in its early layers, so `--precision bf16` runs the encoder this way and keeps
 // bf16 for the decoder (models/fused_net.h, EncoderConv).
 //
@@ -39,7 +39,7 @@ struct OneDnnVggLayer {
 };
 
 struct OneDnnVggOptions {
-  bool winograd = true;                        // Winograd where oneDNN supports the layer (I, O multiples of 16); else direct
+  bool winograd = true;                        // Winograd where oneDNN implements the layer (all VGG layers on AVX-512); else direct
   at::ScalarType feature_dtype = at::kFloat;   // dtype of the returned feature maps (kFloat or kBFloat16)
 };
 
