@@ -174,14 +174,15 @@ int RunBench(BenchFlags& f) {
   j["precision"] = opts.precision;
   j["threads"] = at::get_num_threads();
   j["encoder_conv"] = opts.encoder_conv;
-  j["engine"]["detector"] = fdet.EngineSummary(H, W);
-  j["engine"]["descriptor"] = fdesc.EngineSummary(H, W);
+  const std::string det_engine = fdet.EngineSummary(H, W), desc_engine = fdesc.EngineSummary(H, W);
+  j["engine"]["detector"] = det_engine;
+  j["engine"]["descriptor"] = desc_engine;
   j["detector_gflop"] = det_flops / 1e9;
   j["descriptor_gflop"] = desc_flops / 1e9;
   std::cout << "dedode bench: " << W << "x" << H << ", " << opts.keypoints.num_keypoints << " keypoints, "
             << opts.device << ", " << opts.precision << ", " << at::get_num_threads() << " threads, median of "
             << f.runs << " runs\n"
-            << "detector: " << fdet.EngineSummary(H, W) << "\ndescriptor: " << fdesc.EngineSummary(H, W) << "\n";
+            << "detector: " << det_engine << "\ndescriptor: " << desc_engine << "\n";
   std::cout << "| stage | median ms | GFLOP/s |\n|---|---|---|\n";
   for (const auto& [name, v] : t) {
     const double m = Median(v);

@@ -160,7 +160,7 @@ struct OneDnnVgg::Impl {
     std::vector<std::pair<int64_t, int64_t>> sizes;
     for (size_t i = 0; i < layers.size(); ++i) {
       sizes.emplace_back(h, w);
-      if (layers[i].pool_after && i + 1 < layers.size()) {
+      if (layers[i].feature && i + 1 < layers.size()) {
         if (h < 2 || w < 2)
           throw std::invalid_argument("OneDnnVgg: input too small for its max-pools (" + std::to_string(h) + "x" +
                                       std::to_string(w) + " before the pool after layer " + std::to_string(i) + ")");
@@ -254,7 +254,7 @@ struct OneDnnVgg::Impl {
         p.feature_reorder = dnnl::reorder(rpd);
       }
       cur = p.dst_md;
-      if (L.pool_after && i + 1 < layers.size()) {
+      if (L.feature && i + 1 < layers.size()) {
         const dnnl::pooling_forward::desc d(dnnl::prop_kind::forward_inference, dnnl::algorithm::pooling_max, cur,
                                             memory::desc({b, co, h / 2, w / 2}, Dt::f32, Tag::any), {2, 2}, {2, 2},
                                             {0, 0}, {0, 0});

@@ -34,8 +34,8 @@ void ReleaseOneDnnScratch();
 struct OneDnnVggLayer {
   at::Tensor weight;        // (O, I, 3, 3) float32, BN folded in
   at::Tensor bias;          // (O,) float32
-  bool feature = false;     // this layer's ReLU output is one of the returned feature maps
-  bool pool_after = false;  // a 2x2 / stride 2 max-pool follows (floor, as at::max_pool2d)
+  bool feature = false;  // its ReLU output is a returned feature map, and a 2x2 / stride 2 max-pool (floor,
+                         // as at::max_pool2d) follows unless it is the last layer (the VGG19 encoder's layout)
 };
 
 struct OneDnnVggOptions {

@@ -24,7 +24,6 @@ std::vector<OneDnnVggLayer> SmallChain() {
     L.weight = at::randn({ch[i + 1], ch[i], 3, 3}) / std::sqrt(9.0 * ch[i]) * 1.5;
     L.bias = at::randn({ch[i + 1]}) * 0.2;
     L.feature = feature[i];
-    L.pool_after = feature[i];
     layers.push_back(L);
   }
   return layers;
@@ -36,7 +35,7 @@ std::vector<at::Tensor> AtenChain(const std::vector<OneDnnVggLayer>& layers, at:
   for (size_t i = 0; i < layers.size(); ++i) {
     x = at::conv2d(x, layers[i].weight, layers[i].bias, 1, 1).relu();
     if (layers[i].feature) out.push_back(x);
-    if (layers[i].pool_after && i + 1 < layers.size()) x = at::max_pool2d(x, {2, 2}, {2, 2});
+    if (layers[i].feature && i + 1 < layers.size()) x = at::max_pool2d(x, {2, 2}, {2, 2});
   }
   return out;
 }

@@ -149,7 +149,7 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
       Conv& c = f.vgg_[i];
       c.weight = c.weight.contiguous();  // OIHW, shared with the chain (its plans hold the reordered copies)
       const bool pooled = std::find(f.pool_after_.begin(), f.pool_after_.end(), int(i)) != f.pool_after_.end();
-      chain.push_back({c.weight, c.bias, pooled, pooled});
+      chain.push_back({c.weight, c.bias, pooled});
     }
     kernels::OneDnnVggOptions o;
     o.winograd = true;
@@ -252,8 +252,9 @@ at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, 
   auto t0 = Clock::now();
   const at::ScalarType input_dt = first_conv_fp32_ || winograd_.defined() ? at::kFloat : dt;
   // The oneDNN chain reads NCHW (it reorders into its own layout); ATen convs take NHWC.
-  std::vector<at::Tensor> feats = Encode(winograd_.defined() ? images.to(device_, input_dt).contiguous()
-                                                             : images.to(device_, input_dt).contiguous(at::MemoryFormat::ChannelsLast));
+  const at::Tensor input = images.to(device_, input_dt);
+  std::vector<at::Tensor> feats =
+      Encode(winograd_.defined() ? input.contiguous() : input.contiguous(at::MemoryFormat::ChannelsLast));
   if (dino_) {
     // Frozen DINOv2 patch tokens (stride 14) as the coarsest feature map, in the ViT's
     // own storage dtype, handed to the decoder in its dtype.
@@ -338,7 +339,7 @@ std::string FusedNet::EngineSummary(int64_t height, int64_t width) const {
     s += "fp32 oneDNN (" + winograd_.Plan(1, height, width) + ")";
   else
     s += dt + (device_.is_cuda() ? " cuDNN (ATen)" : " ATen/oneDNN direct") + (first_conv_fp32_ ? " (conv 0 fp32)" : "");
-  s += "; decoder " + std::string(decoder_dtype_ == at::kFloat ? "fp32" : decoder_dtype_ == at::kHalf ? "fp16" : "bf16");
+  s += "; decoder " + std::string(decoder_dtype_ == at::kFloat ? "fp32" : PrecisionName(precision_));
   return s;
 }
 
