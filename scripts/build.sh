@@ -3,6 +3,7 @@
 # Extra arguments go to cmake, e.g. -DCMAKE_PREFIX_PATH=/opt/libtorch for a CUDA libtorch.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/ccache_env.sh
 BUILD_DIR=${BUILD_DIR:-build}
 JOBS=${JOBS:-$(nproc)}
 GEN=()

@@ -6,6 +6,7 @@
 # Corpora persist in build-fuzz/corpus/<target>; crash inputs go to build-fuzz/artifacts/<target>.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/ccache_env.sh
 SECONDS_PER_TARGET=${1:-30}
 shift || true
 TARGETS=("$@")

@@ -6,6 +6,7 @@
 # own static initialisation (scripts/lsan.supp); everything allocated by our code counts.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/ccache_env.sh
 bash scripts/install_deps.sh
 B=${ASAN_BUILD_DIR:-build-asan}
 FLAGS="-fsanitize=address,undefined -fno-sanitize-recover=undefined -fno-omit-frame-pointer"

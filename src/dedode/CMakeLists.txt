@@ -41,6 +41,8 @@ set(DEDODE_SOURCES
   train/keypoint_loss.cc
   train/augment.cc
   train/distributed.cc
+  train/descriptor_loss.cc
+  train/homography_dataset.cc
   train/trainer.cc
   train/colmap_model.cc
   train/prior_detections.cc
@@ -164,6 +166,8 @@ if(DEDODE_BUILD_TESTS)
     train/colmap_model_test.cc
     synth/sparse_model_test.cc
     train/trainer_test.cc
+    train/descriptor_loss_test.cc
+    train/homography_dataset_test.cc
     io/hostile_inputs_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
@@ -173,6 +177,7 @@ if(DEDODE_BUILD_TESTS)
 "#pragma once
 #define DEDODE_SHARED_DIR \"${DEDODE_SHARED_DIR}\"
 #define DEDODE_CLI_PATH \"$<TARGET_FILE:dedode_cli>\"
+#define DEDODE_SOURCE_DIR \"${CMAKE_SOURCE_DIR}\"
 ")
   target_include_directories(dedode_tests PRIVATE ${CMAKE_BINARY_DIR}/generated)
   if(DEDODE_USE_PCH)

@@ -12,6 +12,7 @@
 #include "dedode/models/descriptor.h"
 #include "dedode/models/state_dict.h"
 #include "dedode/train/prior_detections.h"
+#include "dedode/train/trainer.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode {
@@ -20,7 +21,7 @@ namespace {
 std::string Cli() { return test::CliPath(); }
 
 TEST(Cli, HelpForEverySubcommand) {
-  for (const char* sub : {"", "info", "detect", "match", "prep-detections", "train detector"}) {
+  for (const char* sub : {"", "info", "detect", "match", "prep-detections", "train detector", "train descriptor"}) {
     std::string out;
     const int rc = test::RunCommand(Cli() + " " + sub + " -h", &out);
     EXPECT_EQ(rc, 0) << sub << ": " << out;
@@ -241,6 +242,40 @@ TEST(Cli, SynthPrepDetectionsAndTrain) {
   EXPECT_NE(out.find("trained steps 0 .. 3 of 3"), std::string::npos) << out;
   EXPECT_TRUE(std::filesystem::exists(dir + "/run/dedode_detector_tiny.pth"));
   EXPECT_TRUE(std::filesystem::exists(dir + "/run/metrics.jsonl"));
+  // The descriptor trainer on top of that detector, on homography pairs from photos.
+  std::ofstream(dir + "/desc.json") << R"({"preset": "tiny", "batch_size": 1, "num_pairs": 2, "eval_pairs": 1,
+      "progress": false, "descriptor": {"detector": ")" << dir << R"(/run/dedode_detector_tiny.pth", "num_keypoints": 256},
+      "homography": {"photos_dir": ")" << test::Shared("datasets/photos/train/skimage") << R"(", "width": 64, "height": 64,
+      "cache_side": 128}})";
+  ASSERT_EQ(test::RunCommand(Cli() + " train descriptor --config " + dir + "/desc.json --output " + dir + "/drun", &out), 0)
+      << out;
+  EXPECT_NE(out.find("held-out mutual-NN precision at step 2"), std::string::npos) << out;
+  EXPECT_NE(out.find("steps without a ground-truth pair (skipped): "), std::string::npos) << out;
+  EXPECT_TRUE(std::filesystem::exists(dir + "/drun/dedode_descriptor_tiny.pth"));
+  // The exported descriptor runs in `detect` (architecture read from the file).
+  ASSERT_EQ(test::RunCommand(Cli() + " detect " + test::Reference("im_A.jpg") + " --detector " + dir +
+                                 "/run/dedode_detector_tiny.pth --descriptor " + dir +
+                                 "/drun/dedode_descriptor_tiny.pth --size 128x128 -n 100 -o " + dir + "/k.npy" +
+                                 " --descriptions-out " + dir + "/d.npy",
+                             &out),
+            0)
+      << out;
+  EXPECT_EQ(io::ReadNpy(dir + "/d.npy").sizes(), at::IntArrayRef({100, 32}));
+}
+
+// `train descriptor -h` lists every config key with its default (the B recipe).
+TEST(Cli, TrainDescriptorHelpListsEveryOptionWithItsDefault) {
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli() + " train descriptor -h", &out), 0) << out;
+  for (const char* want : {"\"encoder_lr\": 1e-05", "\"decoder_lr\": 0.0002", "\"batch_size\": 8", "\"inv_temp\": 20.0",
+                           "\"normalize\": true", "\"num_keypoints\": 5000", "\"photos_dir\"", "\"homography_fraction\"",
+                           "\"require_valid_warp\": true", "--detector", "--photos", "--print-config"})
+    EXPECT_NE(out.find(want), std::string::npos) << want << "\n" << out;
+  // --print-config writes a config that reads back to the same options.
+  const std::string dir = test::TempDir();
+  ASSERT_EQ(test::RunCommand(Cli() + " train descriptor --print-config > " + dir + "/all.json", &out), 0) << out;
+  const train::TrainerOptions o = train::ReadTrainerConfig(dir + "/all.json", train::TrainerOptions::Descriptor());
+  EXPECT_EQ(train::TrainerConfigJson(o), train::TrainerConfigJson(train::TrainerOptions::Descriptor()));
 }
 
 }  // namespace

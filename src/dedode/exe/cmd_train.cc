@@ -10,64 +10,89 @@ namespace {
 // Flags override the config file; -1 / empty = keep the file's value.
 struct TrainFlags {
   std::string config;
-  std::string output_dir, device, precision, data_root;
+  std::string output_dir, device, precision, data_root, photos_dir, detector;
   int threads = -1;
   int64_t steps = -1;
   bool no_resume = false;
+  bool print_config = false;
   train::DistributedOptions dist;
   bool dist_given = false;
 };
 
-int RunTrain(const TrainFlags& f) {
-  train::TrainerOptions o = f.config.empty() ? train::TrainerOptions() : train::ReadTrainerConfig(f.config);
+int RunTrain(const TrainFlags& f, const train::TrainerOptions& defaults) {
+  train::TrainerOptions o = f.config.empty() ? defaults : train::ReadTrainerConfig(f.config, defaults);
   if (!f.output_dir.empty()) o.output_dir = f.output_dir;
   if (!f.device.empty()) o.device = f.device;
   if (!f.precision.empty()) o.precision = f.precision;
   if (!f.data_root.empty()) o.data.data_root = f.data_root;
+  if (!f.photos_dir.empty()) o.homography.photos_dir = f.photos_dir;
+  if (!f.detector.empty()) o.descriptor.detector = f.detector;
   if (f.threads >= 0) o.threads = f.threads;
   if (f.steps >= 0) o.stop_after_steps = f.steps;
   if (f.no_resume) o.resume = false;
   if (f.dist_given) o.dist = f.dist;
-  if (o.data.data_root.empty()) throw std::invalid_argument("no training data: set data.data_root in the config or --data-root");
-  const train::TrainResult r = train::TrainDetector(o);
+  if (f.print_config) {
+    std::cout << train::TrainerConfigJson(o) << "\n";
+    return 0;
+  }
+  const train::TrainResult r = train::Train(o);
   if (o.dist.rank == 0) {
     std::cout << "trained steps " << r.first_step << " .. " << r.last_step << " of " << o.TotalSteps();
     if (!r.losses.empty()) std::cout << ", last loss " << r.losses.back();
     std::cout << "\n";
-    for (const auto& [step, v] : r.evaluations) std::cout << "held-out percent inliers at step " << step << ": " << v << "\n";
+    const char* metric = o.task == "detector" ? "held-out percent inliers" : "held-out mutual-NN precision";
+    for (const auto& [step, v] : r.evaluations) std::cout << metric << " at step " << step << ": " << v << "\n";
+    for (const auto& [step, v] : r.eval_nll) std::cout << "held-out NLL at step " << step << ": " << v << "\n";
+    if (o.task == "descriptor") std::cout << "steps without a ground-truth pair (skipped): " << r.empty_steps << "\n";
     if (!r.exported.empty()) std::cout << "exported " << r.exported << "\n";
   }
   return 0;
 }
 
+CLI::App* AddTrainSubcommand(CLI::App* parent, const char* name, const char* what, const train::TrainerOptions& d,
+                             Action* run) {
+  auto f = std::make_shared<TrainFlags>();
+  auto* sub = parent->add_subcommand(name, what);
+  sub->add_option("--config", f->config,
+                  "JSON config over the defaults below: keys = TrainerOptions fields with nested objects "
+                  "(see docs/TRAINING.md); unknown keys are errors");
+  sub->add_option("--data-root", f->data_root, "Overrides data.data_root (MegaDepth layout, e.g. `dedode synth` output)");
+  sub->add_option("--photos", f->photos_dir, "Overrides homography.photos_dir (homography pairs from a photo folder)");
+  if (d.task == "descriptor")
+    sub->add_option("--detector", f->detector, "Overrides descriptor.detector (the frozen detector .pth)");
+  sub->add_option("--output", f->output_dir, "Overrides output_dir (default " + d.output_dir + ")");
+  sub->add_option("--device", f->device, "Overrides device: cpu or cuda (default " + d.device + ")");
+  sub->add_option("--precision", f->precision, "Overrides precision: fp32, or fp16 / bf16 autocast on CUDA (default " + d.precision + ")");
+  sub->add_option("--threads", f->threads, "Overrides threads (0 = all cores)");
+  sub->add_option("--steps", f->steps, "Stop this run after N steps (the schedule still spans num_pairs)");
+  sub->add_flag("--no-resume", f->no_resume, "Start fresh even if a checkpoint exists");
+  sub->add_flag("--print-config", f->print_config, "Print the resolved configuration (every key) as JSON and exit");
+  sub->add_option("--rank", f->dist.rank, "Data-parallel rank (with --world-size)")->capture_default_str();
+  sub->add_option("--world-size", f->dist.world_size, "Number of data-parallel processes")->capture_default_str();
+  sub->add_option("--master-addr", f->dist.master_addr, "Address of rank 0 (rendezvous)")->capture_default_str();
+  sub->add_option("--master-port", f->dist.master_port, "TCP port of the rendezvous")->capture_default_str();
+  sub->add_option("--backend", f->dist.backend, "auto, gloo or nccl")->capture_default_str();
+  sub->footer("Config keys and their defaults (--config FILE overrides any of them):\n" + train::TrainerConfigJson(d));
+  sub->callback([run, f, sub, d] {
+    f->dist_given = sub->count("--rank") || sub->count("--world-size") || sub->count("--master-addr") ||
+                    sub->count("--master-port") || sub->count("--backend");
+    *run = [f, d] { return RunTrain(*f, d); };
+  });
+  return sub;
+}
+
 }  // namespace
 
 void RegisterTrain(CLI::App& app, Action* run) {
-  auto f = std::make_shared<TrainFlags>();
-  auto* sub = app.add_subcommand("train", "Train a model (DeDoDe v2 detector recipe)");
-  auto* det = sub->add_subcommand("detector", "Train the keypoint detector (KeyPointLoss, MegaDepth-layout data)");
+  auto* sub = app.add_subcommand("train", "Train a model (DeDoDe v2 detector recipe, DeDoDe v1 descriptor recipe)");
   sub->require_subcommand(1);
-  const train::TrainerOptions d;
-  det->add_option("--config", f->config,
-                  "JSON config: keys = TrainerOptions fields (preset, num_pairs, batch_size, encoder_lr, ...) with "
-                  "nested \"loss\", \"data\", \"eval_data\", \"dist\" (see docs/TRAINING.md)");
-  det->add_option("--data-root", f->data_root, "Overrides data.data_root (MegaDepth layout)");
-  det->add_option("--output", f->output_dir, "Overrides output_dir (default " + d.output_dir + ")");
-  det->add_option("--device", f->device, "Overrides device: cpu or cuda (default " + d.device + ")");
-  det->add_option("--precision", f->precision, "Overrides precision: fp32, or fp16 / bf16 autocast on CUDA (default " + d.precision + ")");
-  det->add_option("--threads", f->threads, "Overrides threads (0 = all cores)");
-  det->add_option("--steps", f->steps, "Stop this run after N steps (the schedule still spans num_pairs)");
-  det->add_flag("--no-resume", f->no_resume, "Start fresh even if a checkpoint exists");
-  det->add_option("--rank", f->dist.rank, "Data-parallel rank (with --world-size)")->capture_default_str();
-  det->add_option("--world-size", f->dist.world_size, "Number of data-parallel processes")->capture_default_str();
-  det->add_option("--master-addr", f->dist.master_addr, "Address of rank 0 (rendezvous)")->capture_default_str();
-  det->add_option("--master-port", f->dist.master_port, "TCP port of the rendezvous")->capture_default_str();
-  det->add_option("--backend", f->dist.backend, "auto, gloo or nccl")->capture_default_str();
-  det->callback([run, f, det] {
-    f->dist_given = det->count("--rank") || det->count("--world-size") || det->count("--master-addr") ||
-                    det->count("--master-port") || det->count("--backend");
-    *run = [f] { return RunTrain(*f); };
-  });
+  AddTrainSubcommand(sub, "detector",
+                     "Train the keypoint detector (KeyPointLoss; MegaDepth-layout scenes and/or homography pairs)",
+                     train::TrainerOptions::Detector(), run);
+  AddTrainSubcommand(sub, "descriptor",
+                     "Train a descriptor against a frozen detector (DescriptorLoss; MegaDepth-layout scenes and/or "
+                     "homography pairs)",
+                     train::TrainerOptions::Descriptor(), run);
 }
 
 }  // namespace dedode::exe

@@ -2,7 +2,9 @@
 #include <c10/core/InferenceMode.h>
 #include <gtest/gtest.h>
 
+#include "dedode/feature/describe.h"
 #include "dedode/feature/extractor.h"
+#include "dedode/io/npy.h"
 #include "dedode/kernels/onednn_vgg.h"
 #include "dedode/models/descriptor.h"
 #include "dedode/models/fused_net.h"
@@ -99,6 +101,44 @@ TEST(DescriptorG, ExtractorEndToEnd) {
   const feature::ImageFeatures f = ex.ExtractFromPath(test::Reference("im_A.jpg"));
   EXPECT_EQ(f.descriptions.sizes(), (std::vector<int64_t>{500, 256}));
   EXPECT_TRUE(at::isfinite(f.descriptions).all().item<bool>());
+}
+
+// Official G wiring at a non-square size (scripts/make_g_fixture.py: official
+// VGG_DINOv2 + DeDoDeDescriptor forward with small widths and the tiny ViT, 224x168, so the
+// DINOv2 map 16x12 is upsampled to the stride-8 size 28x21 by a non-integer 7/4 ratio).
+at::Tensor GFx(const std::string& name) { return io::ReadNpy(test::TestData("models/testdata/descriptor_g/" + name)); }
+
+TEST(DescriptorG, MatchesOfficialAtNonSquareSize) {
+  c10::InferenceMode guard;
+  DescriptorLoadOptions lo;
+  lo.dinov2_path = test::Reference("dinov2_tiny_random.pth");
+  lo.dinov2_heads = 4;
+  DeDoDeDescriptor g = LoadDescriptor(test::TestData("models/testdata/descriptor_g/descriptor_G_tiny.pth"), lo);
+  ASSERT_TRUE(g->is_g());
+  EXPECT_EQ(g->config().encoder_widths, (std::array<int, 4>{8, 16, 32, 64}));
+  EXPECT_EQ(g->dim(), 16);
+  const at::Tensor x = GFx("input.npy"), kpts = GFx("keypoints.npy");
+  const at::Tensor want_grid = GFx("description_grid.npy"), want = GFx("descriptions.npy");
+  ASSERT_EQ(x.sizes(), at::IntArrayRef({1, 3, 168, 224}));
+  // The DINOv2 level feeds the decoder unchanged (official VGG_DINOv2.forward).
+  const std::vector<at::Tensor> feats = g->Encode(x);
+  const double e_dino = test::MaxAbsDiff(feats.back(), GFx("dinov2_features.npy"));
+  // Reference engine (module graph): grid and grid_sample at the keypoints.
+  const at::Tensor grid = g->forward(x);
+  const double e_grid = test::MaxAbsDiff(grid, want_grid);
+  const double e_ref = test::MaxAbsDiff(feature::SampleDescriptions(grid, kpts), want);
+  // Fused engine: descriptions at the keypoints without the full grid, and its grid.
+  const FusedNet fused = FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU);
+  const double e_fused = test::MaxAbsDiff(fused.Describe(x, kpts), want);
+  const double e_fused_grid = test::MaxAbsDiff(fused.Forward(x), want_grid);
+  std::cout << "[parity] descriptor G (tiny widths, 224x168): DINOv2 map " << e_dino << ", grid " << e_grid
+            << ", descriptions reference " << e_ref << ", fused " << e_fused << " (fused grid " << e_fused_grid
+            << "; descriptions up to " << want.abs().max().item<double>() << ")\n";
+  EXPECT_LE(e_dino, 1e-5);
+  EXPECT_LE(e_grid, 1e-4);
+  EXPECT_LE(e_ref, 1e-4);
+  EXPECT_LE(e_fused, 1e-4);
+  EXPECT_LE(e_fused_grid, 1e-4);
 }
 
 }  // namespace

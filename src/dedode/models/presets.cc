@@ -34,14 +34,37 @@ DecoderConfig DetectorBConfig() {
           1};
 }
 
-DecoderConfig DetectorTinyConfig() {
-  DecoderConfig c{"detector_tiny",
-                  {Level("8", 64, 64, 32 + 1, 2), Level("4", 32 + 32, 32, 16 + 1, 2), Level("2", 16 + 16, 16, 8 + 1, 2),
-                   Level("1", 8 + 8, 16, 1 + 1, 2)},
-                  1};
-  c.encoder_widths = {8, 16, 32, 64};
+namespace {
+
+DecoderConfig CompactConfig(const char* name, const std::array<int, 4>& w, int blocks, int prototypes) {
+  for (int v : w)
+    if (v < 1) throw std::invalid_argument("compact preset: encoder widths must be >= 1");
+  if (blocks < 0) throw std::invalid_argument("compact preset: hidden_blocks must be >= 0");
+  if (prototypes < 1) throw std::invalid_argument("compact preset: the output dimension must be >= 1");
+  DecoderConfig c{name,
+                  {Level("8", w[3], w[3], w[2] + prototypes, blocks), Level("4", 2 * w[2], w[2], w[1] + prototypes, blocks),
+                   Level("2", 2 * w[1], w[1], w[0] + prototypes, blocks),
+                   Level("1", 2 * w[0], std::max(w[0], 16), 1 + prototypes, blocks)},
+                  prototypes};
+  c.encoder_widths = w;
   return c;
 }
+
+}  // namespace
+
+DecoderConfig CompactDetectorConfig(const std::array<int, 4>& widths, int hidden_blocks) {
+  return CompactConfig("detector_compact", widths, hidden_blocks, 1);
+}
+
+DecoderConfig CompactDescriptorConfig(const std::array<int, 4>& widths, int hidden_blocks, int dim) {
+  if (dim < 2) throw std::invalid_argument("compact descriptor: dim must be >= 2, got " + std::to_string(dim));
+  return CompactConfig("descriptor_compact", widths, hidden_blocks, dim);
+}
+
+DecoderConfig DetectorTinyConfig() { return CompactConfig("detector_tiny", {8, 16, 32, 64}, 2, 1); }
+DecoderConfig DetectorSConfig() { return CompactConfig("detector_S", {16, 32, 64, 128}, 3, 1); }
+DecoderConfig DescriptorTinyConfig() { return CompactConfig("descriptor_tiny", {8, 16, 32, 64}, 2, 32); }
+DecoderConfig DescriptorSConfig() { return CompactConfig("descriptor_S", {16, 32, 64, 128}, 3, 128); }
 
 DecoderConfig DescriptorBConfig() {
   return {"descriptor_B",
@@ -91,12 +114,15 @@ DecoderConfig DecoderConfigFromStateDict(const io::StateDict& sd) {
   // VGG stage widths from the first conv of each stage (layers 0, 7, 14, 27), if present.
   const int first_conv[4] = {0, 7, 14, 27};
   for (int s = 0; s < 4; ++s) {
+    // B and detectors: "encoder.layers.*"; G: "encoder.vgg.layers.*" (official VGG_DINOv2).
     const at::Tensor* t = sd.Find("encoder.layers." + std::to_string(first_conv[s]) + ".weight");
+    if (!t) t = sd.Find("encoder.vgg.layers." + std::to_string(first_conv[s]) + ".weight");
     if (t && t->dim() == 4) cfg.encoder_widths[size_t(s)] = int(t->size(0));
   }
   const auto feat_channels = [&](const std::string& scale) {
     const auto& w = cfg.encoder_widths;
-    return scale == "14" ? 1024 : scale == "8" ? w[3] : scale == "4" ? w[2] : scale == "2" ? w[1] : w[0];
+    // The coarsest level has no context: its input is the DINOv2 map itself.
+    return scale == "14" ? cfg.levels[0].refiner.in_dim : scale == "8" ? w[3] : scale == "4" ? w[2] : scale == "2" ? w[1] : w[0];
   };
   const int context = cfg.levels[1].refiner.in_dim - feat_channels(cfg.levels[1].scale);
   cfg.num_prototypes = cfg.levels[0].refiner.out_dim - context;

@@ -20,9 +20,19 @@ struct DecoderConfig {
 
 DecoderConfig DetectorLConfig();    // dedode_detector_L (v1 and v2 share it)
 DecoderConfig DetectorBConfig();    // dedode_detector_B
-// A very small detector (VGG widths 8/16/32/64, 2 blocks per level) with the official
-// key layout, for CPU training tests; not an official model.
+// Compact networks (ours, not official) with the official key layout and VGG19-BN layer
+// structure but stage widths w = {w0, w1, w2, w3} (strides 1, 2, 4, 8): decoder level "8"
+// runs w3 -> hidden w3 -> w2 context + P, "4" 2 w2 -> w2 -> w1 + P, "2" 2 w1 -> w1 -> w0 + P,
+// "1" 2 w0 -> max(w0, 16) -> 1 + P, each with `hidden_blocks` depthwise blocks
+// (P = 1 for a detector, the description dimension for a descriptor).
+DecoderConfig CompactDetectorConfig(const std::array<int, 4>& widths, int hidden_blocks);
+DecoderConfig CompactDescriptorConfig(const std::array<int, 4>& widths, int hidden_blocks, int dim);
+// Compact presets: "tiny" (widths 8/16/32/64, 2 blocks; descriptor 32-d) for tests, and
+// "S" (16/32/64/128, 3 blocks; descriptor 128-d), which trains at 256x256 on a 2-core CPU.
 DecoderConfig DetectorTinyConfig();
+DecoderConfig DetectorSConfig();
+DecoderConfig DescriptorTinyConfig();
+DecoderConfig DescriptorSConfig();
 DecoderConfig DescriptorBConfig();  // dedode_descriptor_B
 DecoderConfig DescriptorGConfig();  // dedode_descriptor_G (levels 14, 8, 4, 2, 1)
 

@@ -29,4 +29,28 @@ struct GtWarp {
 GtWarp ComputeGtWarp(const at::Tensor& depth1, const at::Tensor& depth2, const at::Tensor& T_1to2,
                      const at::Tensor& K1, const at::Tensor& K2, const GtWarpOptions& options = {});
 
+// Warped keypoints and their validity.
+struct KeypointWarp {
+  at::Tensor warped;  // (B, L, 2) normalised (x, y) in view 2 (defined also where invalid)
+  at::Tensor valid;   // (B, L) bool
+};
+
+// Official warp_kpts for keypoints (B, L, 2) normalised: bilinear depth of view 1 at the
+// points, unproject with K1, move by T_1to2, project with K2 (+1e-4 in the denominator),
+// valid = depth != 0, inside view 2 (0 < u < w2 - 1, 0 < v < h2 - 1 in pixels) and view 2's
+// bilinear depth consistent (relative error < threshold). Computed in the promoted dtype of
+// the inputs (the official descriptor loss runs it in float32; ComputeGtWarp in float64).
+KeypointWarp WarpKeypointsByDepth(const at::Tensor& kpts, const at::Tensor& depth1, const at::Tensor& depth2,
+                                  const at::Tensor& T_1to2, const at::Tensor& K1, const at::Tensor& K2,
+                                  double relative_depth_error_threshold = 0.05);
+
+// Official homog_transform: y = H x in homogeneous normalised coordinates, divided by
+// (w + 1e-12). H: (B, 3, 3) normalised-coordinate homography. valid = |x|, |y| < 1 (inside
+// view 2's image extent) and w > 0 (in front).
+KeypointWarp WarpKeypointsByHomography(const at::Tensor& kpts, const at::Tensor& H);
+
+// The dense warp of a homography on the height x width pixel-centre grid (float64, same
+// layout as ComputeGtWarp), for homography training pairs.
+GtWarp ComputeHomographyWarp(const at::Tensor& H, int64_t height, int64_t width);
+
 }  // namespace dedode::train

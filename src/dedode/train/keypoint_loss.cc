@@ -107,8 +107,9 @@ KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch
     throw std::invalid_argument("KeyPointLoss: expected logits of shape (2B, 1, H, W), got " +
                                 (logits.defined() ? models::ShapeString(logits.sizes()) : std::string("undefined")));
   const int64_t P = logits.size(0) / 2, H = logits.size(2), W = logits.size(3), HW = H * W, B = 2 * P;
-  if (!batch.depth_A.defined() || batch.depth_A.size(0) != P)
-    throw std::invalid_argument("KeyPointLoss: the batch has " + std::to_string(batch.depth_A.defined() ? batch.depth_A.size(0) : 0) +
+  const at::Tensor& per_pair = batch.has_homography() ? batch.H_A_to_B : batch.depth_A;
+  if (!per_pair.defined() || per_pair.size(0) != P)
+    throw std::invalid_argument("KeyPointLoss: the batch has " + std::to_string(per_pair.defined() ? per_pair.size(0) : 0) +
                                 " pairs but the logits " + std::to_string(P));
   if (!batch.detections_A.defined() || batch.detections_A.dim() != 3 || batch.detections_A.size(0) != P ||
       batch.detections_A.size(-1) != 2 || !batch.detections_B.defined() ||
@@ -116,13 +117,22 @@ KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch
     throw std::invalid_argument("KeyPointLoss: detections_A and detections_B must both be (B, N, 2)");
   const at::TensorOptions fopt = logits.options().dtype(at::kFloat);
 
-  GtWarpOptions wo;
-  wo.height = H;
-  wo.width = W;
-  wo.relative_depth_error_threshold = o.relative_depth_error_threshold;
-  const GtWarp ab = ComputeGtWarp(batch.depth_A, batch.depth_B, batch.T_1to2, batch.K1, batch.K2, wo);
-  const GtWarp ba = ComputeGtWarp(batch.depth_B, batch.depth_A, at::inverse(batch.T_1to2.to(at::kDouble)).to(batch.T_1to2.scalar_type()),
-                                  batch.K2, batch.K1, wo);
+  GtWarp ab, ba;
+  if (batch.has_homography()) {
+    // Homography pairs: every pixel of A has a ground-truth position in B; it is valid
+    // where it lands inside B (train/gt_warp.h).
+    const at::Tensor Hd = batch.H_A_to_B.to(at::kDouble);
+    ab = ComputeHomographyWarp(Hd, H, W);
+    ba = ComputeHomographyWarp(at::inverse(Hd), H, W);
+  } else {
+    GtWarpOptions wo;
+    wo.height = H;
+    wo.width = W;
+    wo.relative_depth_error_threshold = o.relative_depth_error_threshold;
+    ab = ComputeGtWarp(batch.depth_A, batch.depth_B, batch.T_1to2, batch.K1, batch.K2, wo);
+    ba = ComputeGtWarp(batch.depth_B, batch.depth_A, at::inverse(batch.T_1to2.to(at::kDouble)).to(batch.T_1to2.scalar_type()),
+                       batch.K2, batch.K1, wo);
+  }
   const at::Tensor lg = logits.to(at::kFloat);
   const at::Tensor lg_A = lg.narrow(0, 0, P), lg_B = lg.narrow(0, P, P);
   const at::Tensor grid = at::cat({ab.warp, ba.warp}).narrow(-1, 2, 2).to(at::kFloat);  // (B, H, W, 2)
@@ -165,9 +175,15 @@ KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch
   const at::Tensor g = GaussianRow(o.smoothing_size, 1.0, 0.5, fopt);
   const at::Tensor smooth_kp = Blur(kp.view({B, 1, H, W}), g, r, 0, 0, r);
   const at::Tensor log_p_hat = (smooth_kp + 1e-8).log().view({B, HW}).log_softmax(-1);
-  at::Tensor depth = at::cat({batch.depth_A.unsqueeze(1), batch.depth_B.unsqueeze(1)}).to(fopt);
-  depth = at::upsample_bilinear2d(depth, {H, W}, false);
-  const at::Tensor has_depth = (depth > 0).to(at::kFloat);
+  // Homography pairs have ground truth everywhere: "has depth" is 1 at every pixel.
+  at::Tensor has_depth;
+  if (batch.has_homography()) {
+    has_depth = at::ones({B, 1, H, W}, fopt);
+  } else {
+    at::Tensor depth = at::cat({batch.depth_A.unsqueeze(1), batch.depth_B.unsqueeze(1)}).to(fopt);
+    depth = at::upsample_bilinear2d(depth, {H, W}, false);
+    has_depth = (depth > 0).to(at::kFloat);
+  }
   const at::Tensor smooth_depth = Blur(has_depth, g, 0, r, r, 0).view({B, HW});
   const at::Tensor depth_mass = smooth_depth.sum(-1, true);
   // Images without any depth would make the official term NaN; they are left out.

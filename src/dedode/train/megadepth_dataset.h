@@ -49,17 +49,17 @@ struct MegaDepthDatasetOptions {
   void Check() const;
 };
 
-class MegaDepthDataset {
+class MegaDepthDataset : public PairSource {
  public:
   explicit MegaDepthDataset(const MegaDepthDatasetOptions& options);
-  int64_t size() const { return int64_t(items_.size()); }
+  int64_t size() const override { return int64_t(items_.size()); }
   const std::vector<std::string>& scene_names() const { return scene_names_; }
   // Sampling weight of each item (n_scene^-alpha).
   const std::vector<double>& weights() const { return weights_; }
   // `n` distinct items drawn by weight without replacement (n > size() draws all).
-  std::vector<int64_t> SampleItems(int64_t n, uint64_t seed) const;
+  std::vector<int64_t> SampleItems(int64_t n, uint64_t seed) const override;
   // One pair as a batch of one; shake and augmentation are drawn from `seed`.
-  PairBatch Get(int64_t item, uint64_t seed) const;
+  PairBatch Get(int64_t item, uint64_t seed) const override;
 
  private:
   struct Scene {

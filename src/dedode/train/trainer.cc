@@ -13,12 +13,15 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <iostream>
 #include <memory>
 #include <stdexcept>
 
+#include "dedode/feature/describe.h"
 #include "dedode/feature/keypoints.h"
 #include "dedode/io/checkpoint.h"
+#include "dedode/models/descriptor.h"
 #include "dedode/models/detector.h"
 #include "dedode/models/presets.h"
 #include "dedode/models/state_dict.h"
@@ -51,16 +54,9 @@ uint64_t Mix(uint64_t a, uint64_t b) {  // splitmix64 of a combination
   return z ^ (z >> 31);
 }
 
-models::DecoderConfig PresetConfig(const std::string& p) {
-  if (p == "L") return models::DetectorLConfig();
-  if (p == "B") return models::DetectorBConfig();
-  if (p == "tiny") return models::DetectorTinyConfig();
-  throw std::invalid_argument("trainer: preset must be L, B or tiny, got '" + p + "'");
-}
-
 // torchvision vgg19_bn "features.<i>.*" (i < 40) into the detector's "encoder.layers.<i>.*",
 // strictly: every encoder tensor must come from the file with the same shape.
-void LoadVggEncoder(models::DeDoDeDetectorImpl& model, const std::string& path) {
+void LoadVggEncoder(torch::nn::Module& model, const std::string& path) {
   const io::StateDict vgg = io::LoadStateDict(path);
   io::StateDict merged = models::ModuleStateDict(model);
   merged.source = path;
@@ -84,11 +80,15 @@ struct Checkpoint {
   int64_t next_step = 0;
   double loss_scale = 65536;
   int64_t good_steps = 0;
+  int64_t empty_steps = 0;
 };
 
 json OptionsFingerprint(const TrainerOptions& o) {
-  return {{"preset", o.preset}, {"num_pairs", o.num_pairs}, {"batch_size", o.batch_size}, {"seed", o.seed},
-          {"sample_chunk_steps", o.sample_chunk_steps}};
+  json j = {{"preset", o.preset}, {"num_pairs", o.num_pairs}, {"batch_size", o.batch_size}, {"seed", o.seed},
+            {"sample_chunk_steps", o.sample_chunk_steps}};
+  if (o.task != "detector") j["task"] = o.task;
+  if (o.HomographyFraction() > 0) j["homography_fraction"] = o.HomographyFraction();
+  return j;
 }
 
 void WriteJsonLine(const fs::path& path, const json& j) {
@@ -100,8 +100,64 @@ double Finite(double v) { return std::isfinite(v) ? v : -1.0; }
 
 }  // namespace
 
+TrainerOptions TrainerOptions::Detector() { return TrainerOptions(); }
+
+TrainerOptions TrainerOptions::Descriptor() {
+  TrainerOptions o;
+  o.task = "descriptor";
+  o.preset = "B";
+  o.num_pairs = 800000;  // official: 100,000 steps of 8 pairs
+  o.batch_size = 8;
+  o.encoder_lr = 1e-5;
+  o.decoder_lr = 2e-4;
+  o.eval_every = 1000;  // official: the NLL benchmark after every 1000-step chunk
+  o.eval_keypoints = 5000;
+  o.output_dir = "dedode_train_descriptor";
+  o.data.augment.rotate = o.data.augment.flip = false;  // official use_horizontal_flip_aug = False, no rotations
+  o.data.prior_detections = false;                      // the descriptor loss does not use them
+  o.homography.augment.rotate = o.homography.augment.flip = false;
+  o.homography.prior_detections = false;
+  return o;
+}
+
+double TrainerOptions::HomographyFraction() const {
+  if (homography_fraction >= 0) return homography_fraction;
+  const bool mega = !data.data_root.empty(), homog = !homography.photos_dir.empty();
+  return homog ? (mega ? 0.5 : 1.0) : 0.0;
+}
+
+models::DecoderConfig TrainerOptions::ModelConfig() const {
+  const bool det = task == "detector";
+  const bool compact = preset == "S" || preset == "tiny";
+  if (!compact && (!arch.encoder_widths.empty() || arch.hidden_blocks >= 0 || arch.dim >= 0))
+    throw std::invalid_argument("trainer: arch overrides need a compact preset (S or tiny), not '" + preset + "'");
+  if (det && arch.dim >= 0) throw std::invalid_argument("trainer: arch.dim is for descriptors only");
+  if (preset == "L" && det) return models::DetectorLConfig();
+  if (preset == "B") return det ? models::DetectorBConfig() : models::DescriptorBConfig();
+  if (!compact)
+    throw std::invalid_argument("trainer: preset must be " + std::string(det ? "L, B, S or tiny" : "B, S or tiny") +
+                                " for the " + task + ", got '" + preset + "'");
+  models::DecoderConfig base = det ? (preset == "S" ? models::DetectorSConfig() : models::DetectorTinyConfig())
+                                   : (preset == "S" ? models::DescriptorSConfig() : models::DescriptorTinyConfig());
+  if (arch.encoder_widths.empty() && arch.hidden_blocks < 0 && arch.dim < 0) return base;
+  std::array<int, 4> w = base.encoder_widths;
+  if (!arch.encoder_widths.empty()) {
+    if (arch.encoder_widths.size() != 4)
+      throw std::invalid_argument("trainer: arch.encoder_widths needs 4 values (strides 1, 2, 4, 8), got " +
+                                  std::to_string(arch.encoder_widths.size()));
+    std::copy(arch.encoder_widths.begin(), arch.encoder_widths.end(), w.begin());
+  }
+  const int blocks = arch.hidden_blocks >= 0 ? arch.hidden_blocks : base.levels.front().refiner.hidden_blocks;
+  models::DecoderConfig c = det ? models::CompactDetectorConfig(w, blocks)
+                                : models::CompactDescriptorConfig(w, blocks, arch.dim >= 0 ? arch.dim : base.num_prototypes);
+  c.name = base.name + "_custom";
+  return c;
+}
+
 void TrainerOptions::Check() const {
-  PresetConfig(preset);
+  if (task != "detector" && task != "descriptor")
+    throw std::invalid_argument("trainer: task must be detector or descriptor, got '" + task + "'");
+  ModelConfig();
   if (num_pairs < 1 || batch_size < 1) throw std::invalid_argument("trainer: num_pairs and batch_size must be >= 1");
   if (!(encoder_lr >= 0) || !(decoder_lr >= 0) || !(weight_decay >= 0))
     throw std::invalid_argument("trainer: learning rates and weight decay must be >= 0");
@@ -119,11 +175,229 @@ void TrainerOptions::Check() const {
   if (batch_size % dist.world_size != 0)
     throw std::invalid_argument("trainer: batch_size " + std::to_string(batch_size) + " is not divisible by world_size " +
                                 std::to_string(dist.world_size));
-  loss.Check();
-  data.Check();
+  const bool mega = !data.data_root.empty(), homog = !homography.photos_dir.empty();
+  if (!mega && !homog)
+    throw std::invalid_argument("trainer: no training data: set data.data_root (MegaDepth layout) and/or "
+                                "homography.photos_dir (a folder of photos)");
+  const double f = HomographyFraction();
+  if (!(f >= 0 && f <= 1)) throw std::invalid_argument("trainer: homography_fraction must be in [0, 1] (or -1 = auto)");
+  if (f > 0 && !homog) throw std::invalid_argument("trainer: homography_fraction > 0 needs homography.photos_dir");
+  if (f < 1 && !mega) throw std::invalid_argument("trainer: homography_fraction < 1 needs data.data_root");
+  if (mega) data.Check();
+  if (homog) homography.Check();
+  if (task == "detector") {
+    loss.Check();
+  } else {
+    if (descriptor.detector.empty())
+      throw std::invalid_argument("trainer: the descriptor task needs descriptor.detector (a detector .pth)");
+    if (descriptor.num_keypoints < 1) throw std::invalid_argument("trainer: descriptor.num_keypoints must be >= 1");
+    if (!(descriptor.eval_pixels > 0)) throw std::invalid_argument("trainer: descriptor.eval_pixels must be > 0");
+    descriptor.loss.Check();
+  }
 }
 
-TrainResult TrainDetector(const TrainerOptions& o) {
+namespace {
+
+// What differs between the tasks: the trained module, its forward + loss on a batch, its
+// held-out evaluation. The loop, optimiser, schedule, checkpoints and logs are shared.
+struct StepResult {
+  at::Tensor objective;   // what backward() runs on (already scaled for the world size)
+  at::Tensor pair_count;  // descriptor: GT pairs on this rank (all-reduced to skip empty steps); undefined otherwise
+  json metrics;           // per-rank values to sum over ranks: name -> number
+};
+
+class Task {
+ public:
+  virtual ~Task() = default;
+  virtual torch::nn::Module& module() = 0;
+  virtual std::vector<at::Tensor> encoder_params() = 0;
+  virtual std::vector<at::Tensor> decoder_params() = 0;
+  virtual at::Tensor Forward(const at::Tensor& images) = 0;
+  virtual StepResult Loss(const at::Tensor& out, const PairBatch& batch, bool log_now, int world) = 0;
+  // Adds the ranks' summed metrics into a log line (means, derived values).
+  virtual void Summarise(const std::map<std::string, double>& sums, int world, json* line, double* loss) = 0;
+  // Evaluation of one held-out pair (eval mode, no grad): name -> (sum, count).
+  virtual void EvalPair(const PairBatch& b, std::map<std::string, std::pair<double, double>>* acc) = 0;
+  virtual std::string ProgressText(const json& line) = 0;
+};
+
+models::DecoderConfig ConfigOf(const TrainerOptions& o) { return o.ModelConfig(); }
+
+class DetectorTask : public Task {
+ public:
+  DetectorTask(const TrainerOptions& o) : o_(o), model_(ConfigOf(o)) {}
+  torch::nn::Module& module() override { return *model_; }
+  std::vector<at::Tensor> encoder_params() override { return model_->encoder->parameters(); }
+  std::vector<at::Tensor> decoder_params() override { return model_->decoder->parameters(); }
+  at::Tensor Forward(const at::Tensor& images) override { return model_->forward(images); }
+  StepResult Loss(const at::Tensor& logits, const PairBatch& batch, bool log_now, int world) override {
+    KeyPointLossOptions lo = o_.loss;
+    lo.compute_inliers = log_now;
+    const KeyPointLossResult r = KeyPointLoss(logits.to(at::kFloat), batch, lo);
+    StepResult s;
+    s.objective = r.nll_term * double(world) + o_.loss.matchability_weight * r.matchability_term;
+    const bool inl = std::isfinite(r.percent_inliers);
+    s.metrics = {{"nll", r.joint_nll}, {"matchability", r.matchability}, {"inliers", inl ? r.percent_inliers : 0.0},
+                 {"inlier_ranks", inl ? 1.0 : 0.0}};
+    return s;
+  }
+  void Summarise(const std::map<std::string, double>& v, int world, json* line, double* loss) override {
+    // Whole-batch values: NLL sums over ranks, the coverage term and the metric average.
+    const double nll = v.at("nll"), match = v.at("matchability") / world;
+    const double inl = v.at("inlier_ranks") > 0 ? v.at("inliers") / v.at("inlier_ranks") : std::nan("");
+    *loss = nll + o_.loss.matchability_weight * match;
+    (*line)["nll"] = nll;
+    (*line)["matchability"] = match;
+    (*line)["percent_inliers"] = Finite(inl);
+  }
+  void EvalPair(const PairBatch& b, std::map<std::string, std::pair<double, double>>* acc) override {
+    const at::Tensor logits = model_->forward(at::cat({b.im_A, b.im_B}));
+    feature::KeypointOptions ko;
+    ko.num_keypoints = std::min<int64_t>(o_.eval_keypoints, logits.size(2) * logits.size(3));
+    const feature::Keypoints kp = feature::SampleKeypoints(feature::ScoreMap(logits.to(at::kFloat)), ko);
+    GtWarp g;
+    if (b.has_homography()) {
+      g = ComputeHomographyWarp(b.H_A_to_B.to(at::kDouble), logits.size(2), logits.size(3));
+    } else {
+      GtWarpOptions wo;
+      wo.height = logits.size(2);
+      wo.width = logits.size(3);
+      g = ComputeGtWarp(b.depth_A, b.depth_B, b.T_1to2, b.K1, b.K2, wo);
+    }
+    const double share = KeypointInlierShare(kp.normalized.narrow(0, 0, 1), kp.normalized.narrow(0, 1, 1), g.warp,
+                                             g.valid, o_.loss.inlier_threshold);
+    if (std::isfinite(share)) {
+      (*acc)["eval_percent_inliers"].first += share;
+      (*acc)["eval_percent_inliers"].second += 1;
+    }
+  }
+  std::string ProgressText(const json& l) override {
+    char t[160];
+    std::snprintf(t, sizeof t, "loss %.4f  inliers %.3f", l.at("loss").get<double>(), l.at("percent_inliers").get<double>());
+    return t;
+  }
+  models::DeDoDeDetector& model() { return model_; }
+
+ private:
+  const TrainerOptions& o_;
+  models::DeDoDeDetector model_;
+};
+
+class DescriptorTask : public Task {
+ public:
+  DescriptorTask(const TrainerOptions& o, const at::Device& device)
+      : o_(o), model_(ConfigOf(o)), detector_(models::LoadDetector(util::ResolveWeights(o.descriptor.detector))) {
+    if (model_->is_g()) throw std::invalid_argument("trainer: descriptor G training is not supported (use B, S or tiny)");
+    detector_->to(device);
+    detector_->eval();
+    for (auto& p : detector_->parameters()) p.set_requires_grad(false);
+  }
+  torch::nn::Module& module() override { return *model_; }
+  std::vector<at::Tensor> encoder_params() override { return model_->vgg->parameters(); }
+  std::vector<at::Tensor> decoder_params() override { return model_->decoder->parameters(); }
+  at::Tensor Forward(const at::Tensor& images) override {
+    Detect(images);
+    return model_->forward(images);
+  }
+  StepResult Loss(const at::Tensor& grid, const PairBatch& batch, bool, int) override {
+    const DescriptorLossResult r = DescriptorLoss(grid.to(at::kFloat), kA_, kB_, batch, o_.descriptor.loss);
+    StepResult s;
+    s.objective = r.loss;
+    s.pair_count = at::tensor({double(r.num_pairs)}, at::kDouble);
+    s.metrics = {{"nll_sum", r.num_pairs > 0 ? r.nll : 0.0}, {"nll_ranks", r.num_pairs > 0 ? 1.0 : 0.0},
+                 {"gt_pairs", double(r.num_pairs)}};
+    return s;
+  }
+  void Summarise(const std::map<std::string, double>& v, int, json* line, double* loss) override {
+    *loss = v.at("nll_ranks") > 0 ? v.at("nll_sum") / v.at("nll_ranks") : std::nan("");
+    (*line)["nll"] = Finite(*loss);
+    (*line)["gt_pairs"] = v.at("gt_pairs");
+  }
+  void EvalPair(const PairBatch& b, std::map<std::string, std::pair<double, double>>* acc) override {
+    const at::Tensor images = at::cat({b.im_A, b.im_B});
+    Detect(images);
+    const at::Tensor grid = model_->forward(images).to(at::kFloat);
+    const int64_t P = b.im_A.size(0);
+    const at::Tensor dA = feature::SampleDescriptions(grid.narrow(0, 0, P), kA_);
+    const at::Tensor dB = feature::SampleDescriptions(grid.narrow(0, P, P), kB_);
+    const DescriptionQuality q = MeasureDescriptions(dA, dB, kA_, kB_, b, o_.descriptor.eval_pixels, images.size(3),
+                                                     images.size(2), o_.descriptor.loss);
+    if (std::isfinite(q.nll)) {
+      (*acc)["eval_nll"].first += q.nll;
+      (*acc)["eval_nll"].second += 1;
+    }
+    (*acc)["eval_mnn_precision"].first += double(q.correct);
+    (*acc)["eval_mnn_precision"].second += double(q.mutual_nn);
+    (*acc)["eval_gt_pairs"].first += double(q.gt_pairs);
+    (*acc)["eval_gt_pairs"].second += 1;
+  }
+  std::string ProgressText(const json& l) override {
+    char t[160];
+    std::snprintf(t, sizeof t, "nll %.4f  gt pairs %.0f", l.at("nll").get<double>(), l.at("gt_pairs").get<double>());
+    return t;
+  }
+  models::DeDoDeDescriptor& model() { return model_; }
+
+ private:
+  // The frozen detector's top-k keypoints of [A..., B...] (official detector.detect:
+  // eval mode, softmax over all pixels, top-k with the coverage reweighting, no NMS).
+  void Detect(const at::Tensor& images) {
+    at::NoGradGuard no_grad;
+    const at::Tensor logits = detector_->forward(images).to(at::kFloat);
+    feature::KeypointOptions ko;
+    ko.num_keypoints = std::min<int64_t>(o_.descriptor.num_keypoints, logits.size(2) * logits.size(3));
+    const at::Tensor k = feature::SampleKeypoints(feature::ScoreMap(logits), ko).normalized;
+    const int64_t P = images.size(0) / 2;
+    kA_ = k.narrow(0, 0, P);
+    kB_ = k.narrow(0, P, P);
+  }
+  const TrainerOptions& o_;
+  models::DeDoDeDescriptor model_;
+  models::DeDoDeDetector detector_;
+  at::Tensor kA_, kB_;
+};
+
+// One source's sampling chunks (cached): the items of step s are
+// chunk(s / chunk_steps)[(s % chunk_steps) * batch ...].
+class ChunkedItems {
+ public:
+  ChunkedItems(const PairSource* src, const TrainerOptions& o, uint64_t salt) : src_(src), o_(o), salt_(salt) {}
+  std::vector<int64_t> ForStep(int64_t step) {
+    const int64_t c = step / o_.sample_chunk_steps;
+    if (c != chunk_id_) {
+      chunk_id_ = c;
+      items_.clear();
+      const int64_t need = o_.sample_chunk_steps * o_.batch_size;
+      for (uint64_t round = 0; int64_t(items_.size()) < need; ++round) {
+        const auto draw = src_->SampleItems(need - int64_t(items_.size()), Mix(Mix(o_.seed ^ salt_, uint64_t(c)), round));
+        items_.insert(items_.end(), draw.begin(), draw.end());
+      }
+    }
+    const int64_t off = (step % o_.sample_chunk_steps) * o_.batch_size;
+    return std::vector<int64_t>(items_.begin() + off, items_.begin() + off + o_.batch_size);
+  }
+
+ private:
+  const PairSource* src_;
+  const TrainerOptions& o_;
+  uint64_t salt_;
+  int64_t chunk_id_ = -1;
+  std::vector<int64_t> items_;
+};
+
+void SaveModule(torch::nn::Module& m, const fs::path& path) {
+  torch::serialize::OutputArchive a;
+  m.save(a);
+  a.save_to(path.string());
+}
+
+void LoadModule(torch::nn::Module& m, const fs::path& path, const at::Device& device) {
+  torch::serialize::InputArchive a;
+  a.load_from(path.string(), device);
+  m.load(a);
+}
+
+TrainResult RunTraining(const TrainerOptions& o) {
   o.Check();
   if (o.threads > 0) at::set_num_threads(o.threads);
   const at::Device device(o.device == "cuda" ? at::kCUDA : at::kCPU);
@@ -132,40 +406,62 @@ TrainResult TrainDetector(const TrainerOptions& o) {
   const bool lead = pg.rank() == 0;
   const int world = pg.world_size();
   const int per_rank = o.batch_size / world;
+  const bool descriptor_task = o.task == "descriptor";
 
-  // Data.
-  const MegaDepthDataset train_set(o.data);
-  MegaDepthDatasetOptions eo = o.eval_data;
-  if (eo.data_root.empty()) {
-    eo = o.data;
-    eo.split = "test";
-    eo.augment.rotate = eo.augment.flip = false;
-    eo.min_overlaps = {o.data.min_overlaps.front()};
+  // Data: MegaDepth-layout scenes and/or homography pairs; the held-out set is the
+  // MegaDepth one unless the run trains on homography pairs only.
+  const double hfrac = o.HomographyFraction();
+  std::unique_ptr<MegaDepthDataset> mega;
+  std::unique_ptr<HomographyDataset> homog;
+  if (hfrac < 1) mega = std::make_unique<MegaDepthDataset>(o.data);
+  if (hfrac > 0) homog = std::make_unique<HomographyDataset>(o.homography);
+  std::unique_ptr<PairSource> eval_set;
+  if (o.eval_pairs > 0 && lead) {
+    if (mega) {
+      MegaDepthDatasetOptions eo = o.eval_data;
+      if (eo.data_root.empty()) {
+        eo = o.data;
+        eo.split = "test";
+        eo.augment.rotate = eo.augment.flip = false;
+        eo.min_overlaps = {o.data.min_overlaps.front()};
+      }
+      eval_set = std::make_unique<MegaDepthDataset>(eo);
+    } else {
+      HomographyDatasetOptions eo = o.eval_homography;
+      if (eo.photos_dir.empty()) {
+        eo = o.homography;
+        eo.split = "test";
+        eo.augment.rotate = eo.augment.flip = false;
+      }
+      eval_set = std::make_unique<HomographyDataset>(eo);
+    }
   }
-  std::unique_ptr<MegaDepthDataset> eval_set;
-  if (o.eval_pairs > 0 && lead) eval_set = std::make_unique<MegaDepthDataset>(eo);
 
   // Model: same seed on every rank, then rank 0's weights broadcast.
   torch::manual_seed(o.seed);
-  models::DeDoDeDetector model(PresetConfig(o.preset));
-  if (!o.vgg19_bn_weights.empty()) LoadVggEncoder(*model, util::ResolveWeights(o.vgg19_bn_weights));
+  std::unique_ptr<Task> task;
+  if (descriptor_task) task = std::make_unique<DescriptorTask>(o, device);
+  else task = std::make_unique<DetectorTask>(o);
+  torch::nn::Module& model = task->module();
+  if (!o.vgg19_bn_weights.empty()) LoadVggEncoder(model, util::ResolveWeights(o.vgg19_bn_weights));
   if (!o.init_weights.empty())
-    models::LoadStateDictStrict(*model, io::LoadStateDict(util::ResolveWeights(o.init_weights)), "a DeDoDe detector");
-  model->to(device);
+    models::LoadStateDictStrict(model, io::LoadStateDict(util::ResolveWeights(o.init_weights)),
+                                descriptor_task ? "a DeDoDe descriptor" : "a DeDoDe detector");
+  model.to(device);
   {
     std::vector<at::Tensor> all;
-    for (auto& p : model->parameters()) all.push_back(p.data());
-    for (auto& b : model->buffers()) all.push_back(b);
+    for (auto& p : model.parameters()) all.push_back(p.data());
+    for (auto& b : model.buffers()) all.push_back(b);
     pg.Broadcast(all);
   }
   std::vector<torch::optim::OptimizerParamGroup> groups;
-  groups.emplace_back(model->encoder->parameters(),
+  groups.emplace_back(task->encoder_params(),
                       std::make_unique<torch::optim::AdamWOptions>(torch::optim::AdamWOptions(o.encoder_lr).weight_decay(o.weight_decay)));
-  groups.emplace_back(model->decoder->parameters(),
+  groups.emplace_back(task->decoder_params(),
                       std::make_unique<torch::optim::AdamWOptions>(torch::optim::AdamWOptions(o.decoder_lr).weight_decay(o.weight_decay)));
   torch::optim::AdamW optim(std::move(groups), torch::optim::AdamWOptions(o.decoder_lr).weight_decay(o.weight_decay));
   const double base_lr[2] = {o.encoder_lr, o.decoder_lr};
-  std::vector<at::Tensor> params = model->parameters();
+  std::vector<at::Tensor> params = model.parameters();
 
   // Resume.
   const fs::path out(o.output_dir), ckpt_root = out / "checkpoints";
@@ -183,16 +479,18 @@ TrainResult TrainDetector(const TrainerOptions& o) {
       throw std::runtime_error((ck.dir / "state.json").string() + ": the checkpoint was made with options " +
                                st.at("options").dump() + ", this run has " + OptionsFingerprint(o).dump() +
                                " (use another output_dir or resume = false)");
-    torch::load(model, (ck.dir / "model.pt").string(), device);
+    LoadModule(model, ck.dir / "model.pt", device);
     torch::load(optim, (ck.dir / "optimizer.pt").string(), device);
     ck.next_step = st.at("next_step").get<int64_t>();
     ck.loss_scale = st.value("loss_scale", 65536.0);
     ck.good_steps = st.value("good_steps", int64_t(0));
+    ck.empty_steps = st.value("empty_steps", int64_t(0));
     if (lead) std::cerr << "resuming from " << ck.dir.string() << " at step " << ck.next_step << "\n";
   }
   const int64_t total = o.TotalSteps();
   TrainResult res;
   res.first_step = ck.next_step;
+  res.empty_steps = ck.empty_steps;
   const fs::path metrics = out / "metrics.jsonl";
 
   auto save_checkpoint = [&](int64_t next_step) {
@@ -202,10 +500,10 @@ TrainResult TrainDetector(const TrainerOptions& o) {
     const fs::path dir = ckpt_root / name, tmp = ckpt_root / (std::string(name) + ".tmp");
     fs::remove_all(tmp);
     fs::create_directories(tmp);
-    torch::save(model, (tmp / "model.pt").string());
+    SaveModule(model, tmp / "model.pt");
     torch::save(optim, (tmp / "optimizer.pt").string());
     json st = {{"next_step", next_step}, {"options", OptionsFingerprint(o)}, {"loss_scale", ck.loss_scale},
-               {"good_steps", ck.good_steps}};
+               {"good_steps", ck.good_steps}, {"empty_steps", res.empty_steps}};
     std::ofstream(tmp / "state.json") << st.dump(2) << "\n";
     fs::remove_all(dir);
     fs::rename(tmp, dir);
@@ -213,34 +511,30 @@ TrainResult TrainDetector(const TrainerOptions& o) {
     fs::rename(ckpt_root / "latest.tmp", latest);
   };
 
+  const std::string primary = descriptor_task ? "eval_mnn_precision" : "eval_percent_inliers";
   auto evaluate = [&](int64_t step) {
     if (!eval_set) return;
     at::NoGradGuard no_grad;
-    model->eval();
+    model.eval();
     const std::vector<int64_t> items = eval_set->SampleItems(o.eval_pairs, Mix(o.seed, 0xE7A1));
-    double sum = 0;
-    int64_t n = 0;
-    for (size_t k = 0; k < items.size(); ++k) {
-      const PairBatch b = eval_set->Get(items[k], Mix(o.seed ^ 0xE7A1, k)).To(device);
-      const at::Tensor logits = model->forward(at::cat({b.im_A, b.im_B}));
-      feature::KeypointOptions ko;
-      ko.num_keypoints = std::min<int64_t>(o.eval_keypoints, logits.size(2) * logits.size(3));
-      const feature::Keypoints kp = feature::SampleKeypoints(feature::ScoreMap(logits.to(at::kFloat)), ko);
-      GtWarpOptions wo;
-      wo.height = logits.size(2);
-      wo.width = logits.size(3);
-      const GtWarp g = ComputeGtWarp(b.depth_A, b.depth_B, b.T_1to2, b.K1, b.K2, wo);
-      const double share = KeypointInlierShare(kp.normalized.narrow(0, 0, 1), kp.normalized.narrow(0, 1, 1), g.warp,
-                                               g.valid, o.loss.inlier_threshold);
-      if (std::isfinite(share)) {
-        sum += share;
-        ++n;
-      }
+    std::map<std::string, std::pair<double, double>> acc;
+    for (size_t k = 0; k < items.size(); ++k)
+      task->EvalPair(eval_set->Get(items[k], Mix(o.seed ^ 0xE7A1, k)).To(device), &acc);
+    json line = {{"step", step}, {"eval_pairs", int64_t(items.size())}};
+    std::string text;
+    for (const auto& [name, sc] : acc) {
+      const double v = sc.second > 0 ? sc.first / sc.second : std::nan("");
+      line[name] = Finite(v);
+      text += "  " + name.substr(5) + " " + std::to_string(v);
+      if (name == primary) res.evaluations.push_back({step, v});
+      if (name == "eval_nll") res.eval_nll.push_back({step, v});
     }
-    const double v = n ? sum / double(n) : std::nan("");
-    res.evaluations.push_back({step, v});
-    WriteJsonLine(metrics, {{"step", step}, {"eval_percent_inliers", Finite(v)}, {"eval_pairs", n}});
-    if (o.progress) std::cerr << "\n[eval] step " << step << ": held-out percent inliers " << v << " over " << n << " pairs\n";
+    if (!acc.count(primary)) {
+      res.evaluations.push_back({step, std::nan("")});
+      line[primary] = nullptr;
+    }
+    WriteJsonLine(metrics, line);
+    if (o.progress) std::cerr << "\n[eval] step " << step << ":" << text << " over " << items.size() << " pairs\n";
   };
 
   if (ck.next_step == 0 && lead) {
@@ -248,24 +542,7 @@ TrainResult TrainDetector(const TrainerOptions& o) {
     evaluate(0);
   }
 
-  // Pairs of a sampling chunk (cached).
-  int64_t chunk_id = -1;
-  std::vector<int64_t> chunk_items;
-  auto items_for_step = [&](int64_t step) {
-    const int64_t c = step / o.sample_chunk_steps;
-    if (c != chunk_id) {
-      chunk_id = c;
-      chunk_items.clear();
-      const int64_t need = o.sample_chunk_steps * o.batch_size;
-      for (uint64_t round = 0; int64_t(chunk_items.size()) < need; ++round) {
-        const auto draw = train_set.SampleItems(need - int64_t(chunk_items.size()), Mix(Mix(o.seed, uint64_t(c)), round));
-        chunk_items.insert(chunk_items.end(), draw.begin(), draw.end());
-      }
-    }
-    const int64_t off = (step % o.sample_chunk_steps) * o.batch_size;
-    return std::vector<int64_t>(chunk_items.begin() + off, chunk_items.begin() + off + o.batch_size);
-  };
-
+  ChunkedItems mega_items(mega.get(), o, 0), homog_items(homog.get(), o, 0x40E06);
   const bool autocast = device.is_cuda() && o.precision != "fp32";
   const bool scale_loss = device.is_cuda() && o.precision == "fp16";
   const auto t_run = util::Clock::now();
@@ -277,30 +554,39 @@ TrainResult TrainDetector(const TrainerOptions& o) {
     const double factor = 0.5 * (1 + std::cos(M_PI * double(step) / double(total)));  // CosineAnnealingLR(T_max = total)
     for (size_t g = 0; g < 2; ++g)
       static_cast<torch::optim::AdamWOptions&>(optim.param_groups()[g].options()).lr(base_lr[g] * factor);
-    const std::vector<int64_t> items = items_for_step(step);
+    // The step's source: a draw from (seed, step) against homography_fraction.
+    bool use_homog = hfrac >= 1;
+    if (hfrac > 0 && hfrac < 1)
+      use_homog = double(Mix(Mix(o.seed, uint64_t(step)), 0x50C) >> 11) * 0x1.0p-53 < hfrac;
+    const PairSource& src = use_homog ? static_cast<const PairSource&>(*homog) : *mega;
+    const std::vector<int64_t> items = use_homog ? homog_items.ForStep(step) : mega_items.ForStep(step);
     std::vector<PairBatch> parts;
     for (int s = pg.rank() * per_rank; s < (pg.rank() + 1) * per_rank; ++s)
-      parts.push_back(train_set.Get(items[size_t(s)], Mix(Mix(o.seed, uint64_t(step)), uint64_t(s) + 1)));
+      parts.push_back(src.Get(items[size_t(s)], Mix(Mix(o.seed, uint64_t(step)), uint64_t(s) + 1)));
     const PairBatch batch = PairBatch::Cat(parts).To(device);
-    model->train();
+    model.train();
     if (!o.batchnorm_train)
-      for (auto& m : model->modules(false))
+      for (auto& m : model.modules(false))
         if (dynamic_cast<torch::nn::BatchNorm2dImpl*>(m.get())) m->eval();
     const bool log_now = (step + 1) % o.log_every == 0 || step + 1 == total;
-    KeyPointLossOptions lo = o.loss;
-    lo.compute_inliers = log_now;
     optim.zero_grad();
-    at::Tensor logits;
+    at::Tensor out_t;
     {
       if (autocast) SetCudaAutocast(true, o.precision == "fp16" ? at::kHalf : at::kBFloat16);
-      logits = model->forward(at::cat({batch.im_A, batch.im_B}));
+      out_t = task->Forward(at::cat({batch.im_A, batch.im_B}));
       if (autocast) {
         SetCudaAutocast(false, at::kFloat);
         at::autocast::clear_cache();
       }
     }
-    const KeyPointLossResult r = KeyPointLoss(logits.to(at::kFloat), batch, lo);
-    at::Tensor objective = r.nll_term * double(world) + o.loss.matchability_weight * r.matchability_term;
+    StepResult r = task->Loss(out_t, batch, log_now, world);
+    // Descriptor: a step without any ground-truth pair on any rank is skipped (counted).
+    bool empty = false;
+    if (r.pair_count.defined()) {
+      pg.AllReduceSum({r.pair_count});
+      empty = r.pair_count.item<double>() == 0;
+    }
+    at::Tensor objective = r.objective;
     if (scale_loss) objective = objective * ck.loss_scale;
     objective.backward();
     std::vector<at::Tensor> grads;
@@ -315,36 +601,50 @@ TrainResult TrainDetector(const TrainerOptions& o) {
       finite = bad.item<int64_t>() == 0;
     }
     const double grad_norm = torch::nn::utils::clip_grad_norm_(params, o.grad_clip);
-    if (finite) {
+    if (empty) {
+      ++res.empty_steps;
+    } else if (finite) {
       optim.step();
       if (scale_loss && ++ck.good_steps % 2000 == 0) ck.loss_scale *= 2;
     } else {
       ck.loss_scale /= 2;  // skip the step, as torch.cuda.amp.GradScaler
       ck.good_steps = 0;
     }
-    // Whole-batch values: NLL sums over ranks, the coverage term and the metric average.
-    at::Tensor vals = at::tensor({r.joint_nll, r.matchability, std::isfinite(r.percent_inliers) ? r.percent_inliers : 0.0,
-                                  std::isfinite(r.percent_inliers) ? 1.0 : 0.0},
-                                 at::kDouble);
+    std::vector<std::string> names;
+    std::vector<double> values;
+    for (auto it = r.metrics.begin(); it != r.metrics.end(); ++it) {
+      names.push_back(it.key());
+      values.push_back(it.value().get<double>());
+    }
+    at::Tensor vals = at::tensor(values, at::kDouble);
     pg.AllReduceSum({vals});
-    const double nll = vals[0].item<double>(), match = vals[1].item<double>() / world;
-    const double inl = vals[3].item<double>() > 0 ? vals[2].item<double>() / vals[3].item<double>() : std::nan("");
-    const double loss = nll + o.loss.matchability_weight * match;
+    std::map<std::string, double> sums;
+    for (size_t k = 0; k < names.size(); ++k) sums[names[k]] = vals[int64_t(k)].item<double>();
+    json line = {{"step", step + 1}};
+    double loss = 0;
+    task->Summarise(sums, world, &line, &loss);
     res.losses.push_back(loss);
     pairs_since_log += o.batch_size;
-    if (!std::isfinite(loss)) throw std::runtime_error("trainer: loss became " + std::to_string(loss) + " at step " + std::to_string(step));
+    if (!empty && !std::isfinite(loss))
+      throw std::runtime_error("trainer: loss became " + std::to_string(loss) + " at step " + std::to_string(step));
     if (log_now && lead) {
       const double dt = util::MsSince(t_log) / 1000;
       const double pps = dt > 0 ? double(pairs_since_log) / dt : 0;
-      WriteJsonLine(metrics, {{"step", step + 1}, {"loss", loss}, {"nll", nll}, {"matchability", match},
-                              {"percent_inliers", Finite(inl)}, {"lr_encoder", base_lr[0] * factor},
-                              {"lr_decoder", base_lr[1] * factor}, {"grad_norm", grad_norm}, {"pairs_per_s", pps},
-                              {"elapsed_s", util::MsSince(t_run) / 1000}, {"world_size", world}});
+      line["loss"] = Finite(loss);
+      line["lr_encoder"] = base_lr[0] * factor;
+      line["lr_decoder"] = base_lr[1] * factor;
+      line["grad_norm"] = grad_norm;
+      line["pairs_per_s"] = pps;
+      line["elapsed_s"] = util::MsSince(t_run) / 1000;
+      line["world_size"] = world;
+      line["source"] = use_homog ? "homography" : "megadepth";
+      if (descriptor_task) line["empty_steps"] = res.empty_steps;
+      WriteJsonLine(metrics, line);
       if (o.progress) {
-        char extra[160];
-        std::snprintf(extra, sizeof extra, "loss %.4f  inliers %.3f  %.2f pairs/s", loss, inl, pps);
+        char extra[64];
+        std::snprintf(extra, sizeof extra, "  %.2f pairs/s", pps);
         std::cerr << "\r" << util::ProgressLine(step + 1 - ck.next_step, total - ck.next_step, util::MsSince(t_run) / 1000,
-                                                "step " + std::to_string(step + 1) + "  " + extra)
+                                                "step " + std::to_string(step + 1) + "  " + task->ProgressText(line) + extra)
                   << std::flush;
       }
       t_log = util::Clock::now();
@@ -358,9 +658,9 @@ TrainResult TrainDetector(const TrainerOptions& o) {
   if (step == total) {
     evaluate(step);
     if (lead) {
-      model->to(at::kCPU);
-      res.exported = (out / ("dedode_detector_" + o.preset + ".pth")).string();
-      io::SaveStateDict(models::ModuleStateDict(*model), res.exported);
+      model.to(at::kCPU);
+      res.exported = (out / ("dedode_" + o.task + "_" + o.preset + ".pth")).string();
+      io::SaveStateDict(models::ModuleStateDict(model), res.exported);
       if (o.progress) std::cerr << "\nexported " << res.exported << "\n";
     }
   }
@@ -368,50 +668,205 @@ TrainResult TrainDetector(const TrainerOptions& o) {
   return res;
 }
 
+}  // namespace
+
+TrainResult Train(const TrainerOptions& o) { return RunTraining(o); }
+
+TrainResult TrainDetector(const TrainerOptions& o) {
+  if (o.task != "detector") throw std::invalid_argument("TrainDetector: options.task is '" + o.task + "'");
+  return RunTraining(o);
+}
+
+TrainResult TrainDescriptor(const TrainerOptions& o) {
+  if (o.task != "descriptor") throw std::invalid_argument("TrainDescriptor: options.task is '" + o.task + "'");
+  return RunTraining(o);
+}
+
 namespace {
 
-template <typename T>
-void Take(const json& j, const char* key, T* v, std::vector<std::string>* seen) {
-  if (j.contains(key)) {
-    *v = j.at(key).get<T>();
-    seen->push_back(key);
+// One list of config keys for reading and writing: Visit(v, o) calls v.Field(key, &member)
+// for every option and v.Object(key, f) for nested objects.
+template <typename V>
+void VisitData(V& v, MegaDepthDatasetOptions& d) {
+  v.Field("data_root", &d.data_root);
+  v.Field("split", &d.split);
+  v.Field("scenes", &d.scenes);
+  v.Field("test_scenes", &d.test_scenes);
+  v.Field("ignore_loftr_scenes", &d.ignore_loftr_scenes);
+  v.Field("ignore_imc21_scenes", &d.ignore_imc21_scenes);
+  v.Field("min_overlaps", &d.min_overlaps);
+  v.Field("max_overlap", &d.max_overlap);
+  v.Field("max_pairs_per_scene", &d.max_pairs_per_scene);
+  v.Field("scene_weight_alpha", &d.scene_weight_alpha);
+  v.Field("width", &d.width);
+  v.Field("height", &d.height);
+  v.Field("shake", &d.shake);
+  v.Field("max_detections", &d.max_detections);
+  v.Field("prior_detections", &d.prior_detections);
+  v.Field("detections_dir", &d.detections_dir);
+  v.Field("rotate", &d.augment.rotate);
+  v.Field("flip", &d.augment.flip);
+  v.Field("seed", &d.seed);
+}
+
+template <typename V>
+void VisitHomography(V& v, HomographyDatasetOptions& d) {
+  v.Field("photos_dir", &d.photos_dir);
+  v.Field("split", &d.split);
+  v.Field("test_every", &d.test_every);
+  v.Field("width", &d.width);
+  v.Field("height", &d.height);
+  v.Field("cache_side", &d.cache_side);
+  v.Field("crop_min", &d.crop_min);
+  v.Field("crop_max", &d.crop_max);
+  v.Field("max_rotation_deg", &d.max_rotation_deg);
+  v.Field("min_scale", &d.min_scale);
+  v.Field("max_scale", &d.max_scale);
+  v.Field("max_translation", &d.max_translation);
+  v.Field("max_corner_shift", &d.max_corner_shift);
+  v.Field("brightness", &d.brightness);
+  v.Field("contrast", &d.contrast);
+  v.Field("gamma", &d.gamma);
+  v.Field("blur_probability", &d.blur_probability);
+  v.Field("max_blur_sigma", &d.max_blur_sigma);
+  v.Field("noise_std", &d.noise_std);
+  v.Field("prior_detections", &d.prior_detections);
+  v.Field("max_detections", &d.max_detections);
+  v.Field("repeat_px", &d.repeat_px);
+  v.Field("rotate", &d.augment.rotate);
+  v.Field("flip", &d.augment.flip);
+}
+
+template <typename V>
+void Visit(V& v, TrainerOptions& o) {
+  v.Field("task", &o.task);
+  v.Field("preset", &o.preset);
+  v.Object("arch", [&](V& a) {
+    a.Field("encoder_widths", &o.arch.encoder_widths);
+    a.Field("hidden_blocks", &o.arch.hidden_blocks);
+    a.Field("dim", &o.arch.dim);
+  });
+  v.Field("init_weights", &o.init_weights);
+  v.Field("vgg19_bn_weights", &o.vgg19_bn_weights);
+  v.Field("num_pairs", &o.num_pairs);
+  v.Field("batch_size", &o.batch_size);
+  v.Field("encoder_lr", &o.encoder_lr);
+  v.Field("decoder_lr", &o.decoder_lr);
+  v.Field("weight_decay", &o.weight_decay);
+  v.Field("grad_clip", &o.grad_clip);
+  v.Field("batchnorm_train", &o.batchnorm_train);
+  v.Field("device", &o.device);
+  v.Field("precision", &o.precision);
+  v.Field("threads", &o.threads);
+  v.Field("sample_chunk_steps", &o.sample_chunk_steps);
+  v.Field("log_every", &o.log_every);
+  v.Field("eval_every", &o.eval_every);
+  v.Field("eval_pairs", &o.eval_pairs);
+  v.Field("eval_keypoints", &o.eval_keypoints);
+  v.Field("checkpoint_every", &o.checkpoint_every);
+  v.Field("stop_after_steps", &o.stop_after_steps);
+  v.Field("resume", &o.resume);
+  v.Field("progress", &o.progress);
+  v.Field("output_dir", &o.output_dir);
+  v.Field("seed", &o.seed);
+  v.Field("homography_fraction", &o.homography_fraction);
+  if (o.task == "detector") {
+    v.Object("loss", [&](V& l) {
+      l.Field("smoothing_size", &o.loss.smoothing_size);
+      l.Field("num_matches", &o.loss.num_matches);
+      l.Field("nms_size", &o.loss.nms_size);
+      l.Field("topk_per_pair", &o.loss.topk_per_pair);
+      l.Field("matchability_weight", &o.loss.matchability_weight);
+      l.Field("detection_weight", &o.loss.detection_weight);
+      l.Field("relative_depth_error_threshold", &o.loss.relative_depth_error_threshold);
+      l.Field("inlier_samples", &o.loss.inlier_samples);
+      l.Field("inlier_threshold", &o.loss.inlier_threshold);
+    });
+  } else {
+    v.Object("descriptor", [&](V& d) {
+      d.Field("detector", &o.descriptor.detector);
+      d.Field("num_keypoints", &o.descriptor.num_keypoints);
+      d.Field("eval_pixels", &o.descriptor.eval_pixels);
+      d.Object("loss", [&](V& l) {
+        l.Field("normalize", &o.descriptor.loss.normalize);
+        l.Field("inv_temp", &o.descriptor.loss.inv_temp);
+        l.Field("max_distance", &o.descriptor.loss.max_distance);
+        l.Field("require_valid_warp", &o.descriptor.loss.require_valid_warp);
+        l.Field("relative_depth_error_threshold", &o.descriptor.loss.relative_depth_error_threshold);
+      });
+    });
   }
+  v.Object("data", [&](V& d) { VisitData(d, o.data); });
+  v.Object("eval_data", [&](V& d) { VisitData(d, o.eval_data); });
+  v.Object("homography", [&](V& d) { VisitHomography(d, o.homography); });
+  v.Object("eval_homography", [&](V& d) { VisitHomography(d, o.eval_homography); });
+  v.Object("dist", [&](V& d) {
+    d.Field("rank", &o.dist.rank);
+    d.Field("world_size", &o.dist.world_size);
+    d.Field("master_addr", &o.dist.master_addr);
+    d.Field("master_port", &o.dist.master_port);
+    d.Field("backend", &o.dist.backend);
+    d.Field("timeout_s", &o.dist.timeout_s);
+  });
 }
 
-void CheckKeys(const json& j, const std::vector<std::string>& seen, const std::string& where) {
-  for (auto it = j.begin(); it != j.end(); ++it)
-    if (std::find(seen.begin(), seen.end(), it.key()) == seen.end())
-      throw std::invalid_argument(where + ": unknown option '" + it.key() + "'");
-}
+// Reads the keys present in a JSON object; any other key is an error naming its path.
+class JsonReader {
+ public:
+  JsonReader(const json& j, std::string where) : j_(j), where_(std::move(where)) {}
+  template <typename T>
+  void Field(const char* key, T* v) {
+    if (!j_.contains(key)) return;
+    seen_.push_back(key);
+    try {
+      *v = j_.at(key).get<T>();
+    } catch (const json::exception& e) {
+      throw std::invalid_argument(where_ + ": bad value for '" + key + "': " + e.what());
+    }
+  }
+  template <typename F>
+  void Object(const char* key, F&& f) {
+    if (!j_.contains(key)) return;
+    seen_.push_back(key);
+    if (!j_.at(key).is_object()) throw std::invalid_argument(where_ + ": '" + key + "' must be a JSON object");
+    JsonReader sub(j_.at(key), where_ + ": " + key);
+    f(sub);
+    sub.Finish();
+  }
+  void Finish() const {
+    for (auto it = j_.begin(); it != j_.end(); ++it)
+      if (std::find(seen_.begin(), seen_.end(), it.key()) == seen_.end())
+        throw std::invalid_argument(where_ + ": unknown option '" + it.key() + "'");
+  }
 
-MegaDepthDatasetOptions ReadData(const json& j, MegaDepthDatasetOptions d, const std::string& where) {
-  std::vector<std::string> s;
-  Take(j, "data_root", &d.data_root, &s);
-  Take(j, "split", &d.split, &s);
-  Take(j, "scenes", &d.scenes, &s);
-  Take(j, "test_scenes", &d.test_scenes, &s);
-  Take(j, "ignore_loftr_scenes", &d.ignore_loftr_scenes, &s);
-  Take(j, "ignore_imc21_scenes", &d.ignore_imc21_scenes, &s);
-  Take(j, "min_overlaps", &d.min_overlaps, &s);
-  Take(j, "max_overlap", &d.max_overlap, &s);
-  Take(j, "max_pairs_per_scene", &d.max_pairs_per_scene, &s);
-  Take(j, "scene_weight_alpha", &d.scene_weight_alpha, &s);
-  Take(j, "width", &d.width, &s);
-  Take(j, "height", &d.height, &s);
-  Take(j, "shake", &d.shake, &s);
-  Take(j, "max_detections", &d.max_detections, &s);
-  Take(j, "prior_detections", &d.prior_detections, &s);
-  Take(j, "detections_dir", &d.detections_dir, &s);
-  Take(j, "rotate", &d.augment.rotate, &s);
-  Take(j, "flip", &d.augment.flip, &s);
-  Take(j, "seed", &d.seed, &s);
-  CheckKeys(j, s, where);
-  return d;
-}
+ private:
+  const json& j_;
+  std::string where_;
+  std::vector<std::string> seen_;
+};
+
+class JsonWriter {
+ public:
+  explicit JsonWriter(json* j) : j_(j) {}
+  template <typename T>
+  void Field(const char* key, T* v) {
+    (*j_)[key] = *v;
+  }
+  template <typename F>
+  void Object(const char* key, F&& f) {
+    json sub = json::object();
+    JsonWriter w(&sub);
+    f(w);
+    (*j_)[key] = sub;
+  }
+
+ private:
+  json* j_;
+};
 
 }  // namespace
 
-TrainerOptions ReadTrainerConfig(const std::string& path) {
+TrainerOptions ReadTrainerConfig(const std::string& path, const TrainerOptions& defaults) {
   std::ifstream f(path);
   if (!f) throw std::runtime_error(path + ": cannot open the training config");
   json j;
@@ -421,73 +876,22 @@ TrainerOptions ReadTrainerConfig(const std::string& path) {
     throw std::runtime_error(path + ": not valid JSON: " + e.what());
   }
   if (!j.is_object()) throw std::runtime_error(path + ": the config must be a JSON object");
-  TrainerOptions o;
-  std::vector<std::string> s;
-  try {
-    Take(j, "preset", &o.preset, &s);
-    Take(j, "init_weights", &o.init_weights, &s);
-    Take(j, "vgg19_bn_weights", &o.vgg19_bn_weights, &s);
-    Take(j, "num_pairs", &o.num_pairs, &s);
-    Take(j, "batch_size", &o.batch_size, &s);
-    Take(j, "encoder_lr", &o.encoder_lr, &s);
-    Take(j, "decoder_lr", &o.decoder_lr, &s);
-    Take(j, "weight_decay", &o.weight_decay, &s);
-    Take(j, "grad_clip", &o.grad_clip, &s);
-    Take(j, "batchnorm_train", &o.batchnorm_train, &s);
-    Take(j, "device", &o.device, &s);
-    Take(j, "precision", &o.precision, &s);
-    Take(j, "threads", &o.threads, &s);
-    Take(j, "sample_chunk_steps", &o.sample_chunk_steps, &s);
-    Take(j, "log_every", &o.log_every, &s);
-    Take(j, "eval_every", &o.eval_every, &s);
-    Take(j, "eval_pairs", &o.eval_pairs, &s);
-    Take(j, "eval_keypoints", &o.eval_keypoints, &s);
-    Take(j, "checkpoint_every", &o.checkpoint_every, &s);
-    Take(j, "stop_after_steps", &o.stop_after_steps, &s);
-    Take(j, "resume", &o.resume, &s);
-    Take(j, "progress", &o.progress, &s);
-    Take(j, "output_dir", &o.output_dir, &s);
-    Take(j, "seed", &o.seed, &s);
-    if (j.contains("loss")) {
-      const json& l = j.at("loss");
-      std::vector<std::string> ls;
-      Take(l, "smoothing_size", &o.loss.smoothing_size, &ls);
-      Take(l, "num_matches", &o.loss.num_matches, &ls);
-      Take(l, "nms_size", &o.loss.nms_size, &ls);
-      Take(l, "topk_per_pair", &o.loss.topk_per_pair, &ls);
-      Take(l, "matchability_weight", &o.loss.matchability_weight, &ls);
-      Take(l, "detection_weight", &o.loss.detection_weight, &ls);
-      Take(l, "relative_depth_error_threshold", &o.loss.relative_depth_error_threshold, &ls);
-      Take(l, "inlier_samples", &o.loss.inlier_samples, &ls);
-      Take(l, "inlier_threshold", &o.loss.inlier_threshold, &ls);
-      CheckKeys(l, ls, path + ": loss");
-      s.push_back("loss");
-    }
-    if (j.contains("data")) {
-      o.data = ReadData(j.at("data"), o.data, path + ": data");
-      s.push_back("data");
-    }
-    if (j.contains("eval_data")) {
-      o.eval_data = ReadData(j.at("eval_data"), o.eval_data, path + ": eval_data");
-      s.push_back("eval_data");
-    }
-    if (j.contains("dist")) {
-      const json& d = j.at("dist");
-      std::vector<std::string> ds;
-      Take(d, "rank", &o.dist.rank, &ds);
-      Take(d, "world_size", &o.dist.world_size, &ds);
-      Take(d, "master_addr", &o.dist.master_addr, &ds);
-      Take(d, "master_port", &o.dist.master_port, &ds);
-      Take(d, "backend", &o.dist.backend, &ds);
-      Take(d, "timeout_s", &o.dist.timeout_s, &ds);
-      CheckKeys(d, ds, path + ": dist");
-      s.push_back("dist");
-    }
-  } catch (const json::exception& e) {
-    throw std::runtime_error(path + ": bad value: " + e.what());
-  }
-  CheckKeys(j, s, path);
+  if (j.contains("task") && j.at("task") != defaults.task)
+    throw std::invalid_argument(path + ": \"task\" is " + j.at("task").dump() + " but this command trains the " +
+                                defaults.task);
+  TrainerOptions o = defaults;
+  JsonReader r(j, path);
+  Visit(r, o);
+  r.Finish();
   return o;
+}
+
+std::string TrainerConfigJson(const TrainerOptions& options) {
+  TrainerOptions o = options;
+  json j = json::object();
+  JsonWriter w(&j);
+  Visit(w, o);
+  return j.dump(2);
 }
 
 }  // namespace dedode::train

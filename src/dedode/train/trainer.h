@@ -1,7 +1,14 @@
-// DeDoDe v2 detector training (official DeDoDe/train.py + experiments/dedode_detector.py,
-// with the v2 recipe of ../shared/papers/dedode_v2.tex): AdamW with an encoder and a
-// decoder learning rate, cosine annealing over the whole run, gradient-norm clipping,
-// KeyPointLoss with the v2 switches, MegaDepth pairs with shake + rotations + flip.
+// DeDoDe training (official DeDoDe/train.py): one trainer, two tasks.
+//   detector:   experiments/dedode_detector.py with the v2 recipe of
+//               ../shared/papers/dedode_v2.tex: KeyPointLoss with the v2 switches,
+//               MegaDepth pairs with shake + quarter turns + flip (TrainerOptions::Detector()).
+//   descriptor: experiments/dedode_descriptor-B.py (DeDoDe v1): a frozen detector's top-k
+//               keypoints, DescriptorLoss (train/descriptor_loss.h), AdamW encoder 1e-5 /
+//               decoder 2e-4, batch 8 (TrainerOptions::Descriptor()).
+// Both: AdamW with an encoder and a decoder learning rate, cosine annealing over the whole
+// run, gradient-norm clipping (0.01), and two sources of pairs: MegaDepth-layout scenes
+// (`data`) and homography pairs from photos (`homography`), mixed per step by
+// `homography_fraction`.
 //
 // Reproducibility: the pairs of step s come from a weighted draw seeded by (seed, s /
 // sample_chunk_steps) and each pair's shake/augmentation from (seed, s, slot), so a run
@@ -20,15 +27,34 @@
 #include <utility>
 #include <vector>
 
+#include "dedode/models/presets.h"
+#include "dedode/train/descriptor_loss.h"
 #include "dedode/train/distributed.h"
+#include "dedode/train/homography_dataset.h"
 #include "dedode/train/keypoint_loss.h"
 #include "dedode/train/megadepth_dataset.h"
 
 namespace dedode::train {
 
+// Overrides of a compact preset's architecture (models/presets.h CompactDetectorConfig).
+struct ArchitectureOptions {
+  std::vector<int> encoder_widths;  // VGG stage widths w0..w3 (4 values; empty = the preset's); S and tiny only
+  int hidden_blocks = -1;           // depthwise blocks per decoder level (-1 = the preset's); S and tiny only
+  int dim = -1;                     // descriptor: description dimension (-1 = the preset's); S and tiny only
+};
+
+struct DescriptorTrainingOptions {
+  std::string detector;             // frozen detector .pth (path, weights-dir name, or one trained here); required
+  int64_t num_keypoints = 5000;     // detector top-k per image fed to the loss (official 5000)
+  DescriptorLossOptions loss;       // objective (B recipe: normalise, inv_temp 20)
+  double eval_pixels = 3;           // held-out mutual-NN precision: correct within this many px (training size)
+};
+
 struct TrainerOptions {
-  std::string preset = "L";           // detector architecture: L, B, or tiny (tests only)
-  std::string init_weights;           // DeDoDe detector .pth to start from ("" = fresh); path or weights-dir name
+  std::string task = "detector";      // detector (KeyPointLoss) or descriptor (DescriptorLoss)
+  std::string preset = "L";           // detector: L, B, S, tiny; descriptor: B, S, tiny (S/tiny: compact, ours)
+  ArchitectureOptions arch;           // compact presets' widths / depth / dimension
+  std::string init_weights;           // .pth of the same task to start from ("" = fresh); path or weights-dir name
   std::string vgg19_bn_weights;       // torchvision vgg19_bn .pth (e.g. vgg19_bn-c79401a0.pth) for the encoder
   int64_t num_pairs = 10000;          // training pairs in total (v2: 10,000)
   int batch_size = 7;                 // pairs per step over all ranks (v2: 7)
@@ -52,29 +78,50 @@ struct TrainerOptions {
   std::string output_dir = "dedode_train";  // checkpoints, metrics.jsonl, exported .pth
   uint64_t seed = 0;                  // model init, pair draws, augmentation
   KeyPointLossOptions loss;           // the objective (v2 switches by default)
-  MegaDepthDatasetOptions data;       // training pairs (split "train")
+  MegaDepthDatasetOptions data;       // MegaDepth-layout training pairs (split "train"); empty data_root = none
   MegaDepthDatasetOptions eval_data;  // held-out pairs; empty data_root = `data` with split "test", no augmentation
+  HomographyDatasetOptions homography;       // homography pairs from photos; empty photos_dir = none
+  HomographyDatasetOptions eval_homography;  // held-out ones; empty photos_dir = `homography` with split "test"
+  double homography_fraction = -1;    // share of steps from homography pairs; -1 = 1 with photos only, 0 with
+                                      // MegaDepth only, 0.5 with both
+  DescriptorTrainingOptions descriptor;  // task descriptor: the frozen detector and the loss
   DistributedOptions dist;            // rank / world size / rendezvous
 
+  // The official recipes: DeDoDe v2 detector (the defaults above) and DeDoDe v1 descriptor B.
+  static TrainerOptions Detector();
+  static TrainerOptions Descriptor();
   void Check() const;
   int64_t TotalSteps() const { return (num_pairs + batch_size - 1) / batch_size; }
+  // homography_fraction with -1 resolved.
+  double HomographyFraction() const;
+  // The architecture this run trains (preset + arch overrides).
+  models::DecoderConfig ModelConfig() const;
 };
 
 struct TrainResult {
   int64_t first_step = 0;                               // step this run started at (resume)
   int64_t last_step = 0;                                // step after the last one run
   std::vector<double> losses;                           // whole-batch loss of every step run
-  std::vector<std::pair<int64_t, double>> evaluations;  // (step, held-out percent inliers)
+  std::vector<std::pair<int64_t, double>> evaluations;  // (step, held-out metric): detector percent inliers,
+                                                        // descriptor mutual-NN precision
+  std::vector<std::pair<int64_t, double>> eval_nll;     // descriptor: (step, held-out NLL)
+  int64_t empty_steps = 0;                              // descriptor: steps skipped without a ground-truth pair
   std::string exported;                                 // final .pth (when the schedule completed)
 };
 
-// Runs (or resumes) training. Writes <output_dir>/metrics.jsonl (one JSON object per line:
-// step metrics, evaluations), checkpoints under <output_dir>/checkpoints/ and, at the end,
-// <output_dir>/dedode_detector_<preset>.pth with the official state_dict keys.
+// Runs (or resumes) training of options.task. Writes <output_dir>/metrics.jsonl (one JSON
+// object per line: step metrics, evaluations), checkpoints under <output_dir>/checkpoints/
+// and, at the end, <output_dir>/dedode_<task>_<preset>.pth with the official state_dict keys.
+TrainResult Train(const TrainerOptions& options);
+// Train() for a detector / descriptor task (throws when options.task differs).
 TrainResult TrainDetector(const TrainerOptions& options);
+TrainResult TrainDescriptor(const TrainerOptions& options);
 
-// Reads a trainer configuration (JSON object whose keys are the option names above, with
-// "loss", "data", "eval_data", "dist" as nested objects); unknown keys are errors.
-TrainerOptions ReadTrainerConfig(const std::string& path);
+// Reads a trainer configuration over `defaults` (JSON object whose keys are the option names
+// above, with "arch", "loss", "data", "eval_data", "homography", "eval_homography",
+// "descriptor" (with its own "loss"), "dist" as nested objects); unknown keys are errors.
+TrainerOptions ReadTrainerConfig(const std::string& path, const TrainerOptions& defaults = TrainerOptions::Detector());
+// Every option of `options` as such a JSON config (the keys ReadTrainerConfig accepts).
+std::string TrainerConfigJson(const TrainerOptions& options);
 
 }  // namespace dedode::train

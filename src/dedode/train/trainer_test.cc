@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include "dedode/io/checkpoint.h"
+#include "dedode/models/descriptor.h"
 #include "dedode/models/detector.h"
 #include "dedode/models/state_dict.h"
 #include "dedode/synth/scene_generator.h"
@@ -216,6 +217,171 @@ TEST(Trainer, TwoProcessGlooEqualsCombinedBatch) {
   std::cout << "[ddp] 2 x Gloo vs combined batch: max abs weight difference " << worst << " (training moved weights by up to " << moved << ")\n";
   EXPECT_GT(moved, 1e-3);
   EXPECT_LE(worst, 1e-5);
+}
+
+// ---------------------------------------------------------------------------------------
+// Descriptor training (DeDoDe v1 recipe) on homography pairs.
+
+// A frozen tiny detector with random weights (deterministic, roughly covariant keypoints).
+const std::string& TinyDetectorFile() {
+  static const std::string path = [] {
+    torch::manual_seed(5);
+    models::DeDoDeDetector det(models::DetectorTinyConfig());
+    const std::string p = test::TempDir() + "/detector_tiny.pth";
+    io::SaveStateDict(models::ModuleStateDict(*det), p);
+    return p;
+  }();
+  return path;
+}
+
+TrainerOptions TinyDescriptorOptions(const std::string& out, int size) {
+  TrainerOptions o = TrainerOptions::Descriptor();
+  o.preset = "tiny";
+  o.output_dir = out;
+  o.batch_size = 2;
+  o.encoder_lr = 1e-3;
+  o.decoder_lr = 1e-3;
+  o.progress = false;
+  o.log_every = 1;
+  o.eval_every = 0;
+  o.eval_pairs = 0;
+  o.checkpoint_every = 0;
+  o.descriptor.detector = TinyDetectorFile();
+  o.descriptor.num_keypoints = 2048;
+  o.homography.photos_dir = test::Shared("datasets/photos/train/skimage");
+  o.homography.width = o.homography.height = size;
+  o.homography.cache_side = 2 * size;
+  o.homography.test_every = 4;
+  return o;
+}
+
+#if defined(__SANITIZE_ADDRESS__)
+constexpr int kDescSteps = 30;
+#else
+constexpr int kDescSteps = 150;
+#endif
+TEST(Trainer, TinyDescriptorLearnsOnHomographyPairs) {
+  util::InstallCachingAllocator();
+  TrainerOptions o = TinyDescriptorOptions(test::TempDir(), 128);
+  o.num_pairs = 2 * kDescSteps;
+  o.eval_pairs = 12;
+  o.eval_every = kDescSteps / 3;
+  const TrainResult r = TrainDescriptor(o);
+  ASSERT_EQ(int64_t(r.losses.size()), o.TotalSteps());
+  ASSERT_GE(r.evaluations.size(), 2u);
+  const double p0 = r.evaluations.front().second, p1 = r.evaluations.back().second;
+  const double n0 = r.eval_nll.front().second, n1 = r.eval_nll.back().second;
+  std::cout << "[train] tiny descriptor " << r.losses.size() << " steps: held-out mutual-NN precision at 3 px";
+  for (const auto& [step, v] : r.evaluations) std::cout << " " << step << ":" << v;
+  std::cout << "; held-out NLL " << n0 << " -> " << n1 << "; empty steps " << r.empty_steps << "\n";
+  // The random-weight tiny detector's keypoints repeat poorly, which bounds the precision
+  // any descriptor can reach here; measured 0.009 -> 0.052 (NLL 15.2 -> 12.1) in 150 steps.
+  EXPECT_GT(p1, kDescSteps >= 150 ? 4 * p0 : 1.5 * p0);
+  EXPECT_GT(p1, p0 + (kDescSteps >= 150 ? 0.03 : 0.005));
+  EXPECT_LT(n1, n0 - (kDescSteps >= 150 ? 2.0 : 0.3));
+  // The export loads as a descriptor (architecture from the file) and Python reads it.
+  ASSERT_FALSE(r.exported.empty());
+  const models::DeDoDeDescriptor d = models::LoadDescriptor(r.exported);
+  EXPECT_EQ(d->dim(), 32);
+  if (test::RunCommand("/usr/bin/python3 -c 'import torch' 2>/dev/null") != 0) GTEST_SKIP() << "no python3-torch";
+  std::string out;
+  ASSERT_EQ(test::RunCommand("/usr/bin/python3 -c \"import torch; sd = torch.load('" + r.exported +
+                                 "'); print(tuple(sd['decoder.layers.1.out_conv.weight'].shape))\"",
+                             &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("(33, 16, 1, 1)"), std::string::npos) << out;
+}
+
+TEST(Trainer, DescriptorResumeReproducesTheUninterruptedRun) {
+  TrainerOptions a = TinyDescriptorOptions(test::TempDir(), 64);
+  a.num_pairs = 2 * 4;
+  const TrainResult full = TrainDescriptor(a);
+  TrainerOptions b = a;
+  b.output_dir = test::TempDir();
+  b.stop_after_steps = 2;
+  const TrainResult part1 = TrainDescriptor(b);
+  b.stop_after_steps = -1;
+  const TrainResult part2 = TrainDescriptor(b);
+  ASSERT_EQ(part1.losses.size() + part2.losses.size(), full.losses.size());
+  for (size_t k = 0; k < full.losses.size(); ++k) {
+    const double resumed = k < 2 ? part1.losses[k] : part2.losses[k - 2];
+    EXPECT_EQ(resumed, full.losses[k]) << "step " << k;
+  }
+  const io::StateDict wa = io::LoadStateDict(full.exported), wb = io::LoadStateDict(part2.exported);
+  ASSERT_EQ(wa.size(), wb.size());
+  for (size_t k = 0; k < wa.size(); ++k) EXPECT_TRUE(at::equal(wa.entries[k].second, wb.entries[k].second)) << wa.entries[k].first;
+}
+
+// Mixing MegaDepth-layout scenes and homography pairs is one switch; both trainers take it.
+TEST(Trainer, MixesSceneAndHomographyPairs) {
+  TrainerOptions o = TinyOptions(test::TempDir(), 64);
+  o.num_pairs = 2 * 6;
+  o.homography.photos_dir = test::Shared("datasets/photos/train/skimage");
+  o.homography.width = o.homography.height = 64;
+  o.homography.cache_side = 128;
+  o.homography.max_detections = 300;  // equal to the scenes' so batches keep one shape
+  o.homography_fraction = 0.5;
+  const TrainResult r = TrainDetector(o);
+  EXPECT_EQ(r.losses.size(), 6u);
+  std::ifstream m(o.output_dir + "/metrics.jsonl");
+  std::set<std::string> sources;
+  for (std::string line; std::getline(m, line);) {
+    const auto j = nlohmann::json::parse(line);
+    if (j.contains("source")) sources.insert(j["source"].get<std::string>());
+  }
+  EXPECT_EQ(sources, (std::set<std::string>{"homography", "megadepth"}));
+}
+
+// Each bad config gives one clear error.
+TEST(Trainer, BadDescriptorConfigsGiveClearErrors) {
+  const std::string dir = test::TempDir();
+  auto expect_error = [&](const nlohmann::json& cfg, const std::string& needle) {
+    std::ofstream(dir + "/c.json") << cfg.dump();
+    try {
+      TrainerOptions o = ReadTrainerConfig(dir + "/c.json", TrainerOptions::Descriptor());
+      o.output_dir = dir + "/run";
+      o.progress = false;
+      TrainDescriptor(o);
+      ADD_FAILURE() << "no error for " << cfg.dump();
+    } catch (const std::exception& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    }
+  };
+  const std::string photos = test::Shared("datasets/photos/train/skimage");
+  const nlohmann::json ok = {{"preset", "tiny"},
+                             {"num_pairs", 2},
+                             {"batch_size", 2},
+                             {"eval_pairs", 0},
+                             {"descriptor", {{"detector", TinyDetectorFile()}}},
+                             {"homography", {{"photos_dir", photos}, {"width", 64}, {"height", 64}, {"cache_side", 128}}}};
+  nlohmann::json c = ok;
+  c["descriptor"]["num_keypoint"] = 10;
+  expect_error(c, "unknown option 'num_keypoint'");
+  c = ok;
+  c["descriptor"]["detector"] = dir + "/no_such_detector.pth";
+  expect_error(c, "no_such_detector.pth");
+  c = ok;
+  c["homography"]["photos_dir"] = test::TempDir();
+  expect_error(c, "no photos");
+  c = ok;
+  c["task"] = "detector";
+  expect_error(c, "this command trains the descriptor");
+  c = ok;
+  c["descriptor"]["detector"] = "";
+  expect_error(c, "descriptor.detector");
+  // A descriptor file as the detector.
+  TrainerOptions t = TinyDescriptorOptions(test::TempDir(), 64);
+  t.num_pairs = 2;
+  const TrainResult trained = TrainDescriptor(t);
+  c = ok;
+  c["descriptor"]["detector"] = trained.exported;
+  expect_error(c, "descriptor");
+  // Descriptor dimension mismatch between the architecture and init_weights (32-d file).
+  c = ok;
+  c["arch"] = {{"dim", 16}};
+  c["init_weights"] = trained.exported;
+  expect_error(c, "decoder.layers");
 }
 
 }  // namespace

@@ -24,6 +24,12 @@ std::string Shared(const std::string& relative) {
   return root + "/" + relative;
 }
 
+std::string TestData(const std::string& relative) {
+  const std::string p = std::string(DEDODE_SOURCE_DIR) + "/src/dedode/" + relative;
+  if (!std::filesystem::exists(p)) throw std::runtime_error("test data missing: " + p);
+  return p;
+}
+
 std::string Reference(const std::string& name) {
   const std::string p = Shared("fixtures/reference/" + name);
   if (!std::filesystem::exists(p))

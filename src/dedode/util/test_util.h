@@ -13,6 +13,9 @@ namespace dedode::test {
 std::string Reference(const std::string& name);
 // <shared>/<relative>
 std::string Shared(const std::string& relative);
+// The repository's own test data: <source>/src/dedode/<relative> (e.g.
+// "train/testdata/descriptor_loss/depth_grid.npy"); fails (throws) if missing.
+std::string TestData(const std::string& relative);
 // A fresh empty directory under the system temp dir, unique per call.
 std::string TempDir();
 // Path of the dedode CLI binary built with the tests.

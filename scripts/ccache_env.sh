@@ -1,0 +1,10 @@
+# Sourced by the build scripts: makes ccache work with the precompiled libtorch headers
+# (without these settings every compile that uses the PCH is "uncacheable") and lets a
+# clean clone in another folder reuse the cache (paths below the checkout are hashed
+# relative to it). Settings the caller already exported win.
+_dedode_root=$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)
+export CCACHE_SLOPPINESS=${CCACHE_SLOPPINESS:-pch_defines,time_macros,include_file_mtime,include_file_ctime}
+export CCACHE_BASEDIR=${CCACHE_BASEDIR:-$_dedode_root}
+export CCACHE_NOHASHDIR=${CCACHE_NOHASHDIR:-1}
+export CCACHE_MAXSIZE=${CCACHE_MAXSIZE:-8G}
+unset _dedode_root
