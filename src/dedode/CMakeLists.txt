@@ -124,6 +124,23 @@ if(DEDODE_WITH_NCCL)
 endif()
 if(DEDODE_USE_PCH)
   target_precompile_headers(dedode PRIVATE <torch/nn/module.h> <ATen/ATen.h>)
+  # ccache hashes a precompiled header's bytes, which differ between build folders, so a
+  # clean clone elsewhere would never hit. With sloppiness pch_external_checksum
+  # (scripts/ccache_env.sh) it hashes this .sum file instead: the compiler, the flags and
+  # the libtorch headers the PCH is made of (their version and top-level files).
+  set(_pch_id "${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION} ${CMAKE_BUILD_TYPE} ${CMAKE_CXX_FLAGS} "
+              "${CMAKE_CXX_FLAGS_${CMAKE_BUILD_TYPE}} ${Torch_VERSION} ${TORCH_CXX_FLAGS}")
+  foreach(_h torch/csrc/api/include/torch/version.h torch/csrc/api/include/torch/nn/module.h ATen/ATen.h ATen/Functions.h)
+    foreach(_dir ${TORCH_INCLUDE_DIRS})
+      if(EXISTS "${_dir}/${_h}")
+        file(SHA256 "${_dir}/${_h}" _sha)
+        string(APPEND _pch_id " ${_h}=${_sha}")
+        break()
+      endif()
+    endforeach()
+  endforeach()
+  string(SHA256 _pch_sum "${_pch_id}")
+  file(WRITE "${CMAKE_CURRENT_BINARY_DIR}/CMakeFiles/dedode.dir/cmake_pch.hxx.gch.sum" "${_pch_sum}\n")
 endif()
 
 add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc exe/cmd_eval.cc exe/cmd_synth.cc exe/cmd_bench.cc exe/cmd_prep_detections.cc exe/cmd_train.cc

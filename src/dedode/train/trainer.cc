@@ -198,6 +198,13 @@ void TrainerOptions::Check() const {
 
 namespace {
 
+// Held-out metrics: name -> (sum, count); the reported value is sum / count.
+using EvalSums = std::map<std::string, std::pair<double, double>>;
+void Accumulate(EvalSums* acc, const std::string& name, double sum, double count) {
+  (*acc)[name].first += sum;
+  (*acc)[name].second += count;
+}
+
 // What differs between the tasks: the trained module, its forward + loss on a batch, its
 // held-out evaluation. The loop, optimiser, schedule, checkpoints and logs are shared.
 struct StepResult {
@@ -217,11 +224,12 @@ class Task {
   // Adds the ranks' summed metrics into a log line (means, derived values).
   virtual void Summarise(const std::map<std::string, double>& sums, int world, json* line, double* loss) = 0;
   // Evaluation of one held-out pair (eval mode, no grad): name -> (sum, count).
-  virtual void EvalPair(const PairBatch& b, std::map<std::string, std::pair<double, double>>* acc) = 0;
+  virtual void EvalPair(const PairBatch& b, EvalSums* acc) = 0;
   virtual std::string ProgressText(const json& line) = 0;
 };
 
 models::DecoderConfig ConfigOf(const TrainerOptions& o) { return o.ModelConfig(); }
+
 
 class DetectorTask : public Task {
  public:
@@ -250,7 +258,7 @@ class DetectorTask : public Task {
     (*line)["matchability"] = match;
     (*line)["percent_inliers"] = Finite(inl);
   }
-  void EvalPair(const PairBatch& b, std::map<std::string, std::pair<double, double>>* acc) override {
+  void EvalPair(const PairBatch& b, EvalSums* acc) override {
     const at::Tensor logits = model_->forward(at::cat({b.im_A, b.im_B}));
     feature::KeypointOptions ko;
     ko.num_keypoints = std::min<int64_t>(o_.eval_keypoints, logits.size(2) * logits.size(3));
@@ -266,17 +274,13 @@ class DetectorTask : public Task {
     }
     const double share = KeypointInlierShare(kp.normalized.narrow(0, 0, 1), kp.normalized.narrow(0, 1, 1), g.warp,
                                              g.valid, o_.loss.inlier_threshold);
-    if (std::isfinite(share)) {
-      (*acc)["eval_percent_inliers"].first += share;
-      (*acc)["eval_percent_inliers"].second += 1;
-    }
+    if (std::isfinite(share)) Accumulate(acc, "eval_percent_inliers", share, 1);
   }
   std::string ProgressText(const json& l) override {
     char t[160];
     std::snprintf(t, sizeof t, "loss %.4f  inliers %.3f", l.at("loss").get<double>(), l.at("percent_inliers").get<double>());
     return t;
   }
-  models::DeDoDeDetector& model() { return model_; }
 
  private:
   const TrainerOptions& o_;
@@ -313,7 +317,7 @@ class DescriptorTask : public Task {
     (*line)["nll"] = Finite(*loss);
     (*line)["gt_pairs"] = v.at("gt_pairs");
   }
-  void EvalPair(const PairBatch& b, std::map<std::string, std::pair<double, double>>* acc) override {
+  void EvalPair(const PairBatch& b, EvalSums* acc) override {
     const at::Tensor images = at::cat({b.im_A, b.im_B});
     Detect(images);
     const at::Tensor grid = model_->forward(images).to(at::kFloat);
@@ -322,21 +326,15 @@ class DescriptorTask : public Task {
     const at::Tensor dB = feature::SampleDescriptions(grid.narrow(0, P, P), kB_);
     const DescriptionQuality q = MeasureDescriptions(dA, dB, kA_, kB_, b, o_.descriptor.eval_pixels, images.size(3),
                                                      images.size(2), o_.descriptor.loss);
-    if (std::isfinite(q.nll)) {
-      (*acc)["eval_nll"].first += q.nll;
-      (*acc)["eval_nll"].second += 1;
-    }
-    (*acc)["eval_mnn_precision"].first += double(q.correct);
-    (*acc)["eval_mnn_precision"].second += double(q.mutual_nn);
-    (*acc)["eval_gt_pairs"].first += double(q.gt_pairs);
-    (*acc)["eval_gt_pairs"].second += 1;
+    if (std::isfinite(q.nll)) Accumulate(acc, "eval_nll", q.nll, 1);
+    Accumulate(acc, "eval_mnn_precision", double(q.correct), double(q.mutual_nn));
+    Accumulate(acc, "eval_gt_pairs", double(q.gt_pairs), 1);
   }
   std::string ProgressText(const json& l) override {
     char t[160];
     std::snprintf(t, sizeof t, "nll %.4f  gt pairs %.0f", l.at("nll").get<double>(), l.at("gt_pairs").get<double>());
     return t;
   }
-  models::DeDoDeDescriptor& model() { return model_; }
 
  private:
   // The frozen detector's top-k keypoints of [A..., B...] (official detector.detect:
@@ -517,7 +515,7 @@ TrainResult RunTraining(const TrainerOptions& o) {
     at::NoGradGuard no_grad;
     model.eval();
     const std::vector<int64_t> items = eval_set->SampleItems(o.eval_pairs, Mix(o.seed, 0xE7A1));
-    std::map<std::string, std::pair<double, double>> acc;
+    EvalSums acc;
     for (size_t k = 0; k < items.size(); ++k)
       task->EvalPair(eval_set->Get(items[k], Mix(o.seed ^ 0xE7A1, k)).To(device), &acc);
     json line = {{"step", step}, {"eval_pairs", int64_t(items.size())}};
