@@ -128,8 +128,9 @@ if(DEDODE_USE_PCH)
   # clean clone elsewhere would never hit. With sloppiness pch_external_checksum
   # (scripts/ccache_env.sh) it hashes this .sum file instead: the compiler, the flags and
   # the libtorch headers the PCH is made of (their version and top-level files).
+  string(TOUPPER "${CMAKE_BUILD_TYPE}" _bt)
   set(_pch_id "${CMAKE_CXX_COMPILER_ID} ${CMAKE_CXX_COMPILER_VERSION} ${CMAKE_BUILD_TYPE} ${CMAKE_CXX_FLAGS} "
-              "${CMAKE_CXX_FLAGS_${CMAKE_BUILD_TYPE}} ${Torch_VERSION} ${TORCH_CXX_FLAGS}")
+              "${CMAKE_CXX_FLAGS_${_bt}} ${Torch_VERSION} ${TORCH_CXX_FLAGS}")
   foreach(_h torch/csrc/api/include/torch/version.h torch/csrc/api/include/torch/nn/module.h ATen/ATen.h ATen/Functions.h)
     foreach(_dir ${TORCH_INCLUDE_DIRS})
       if(EXISTS "${_dir}/${_h}")
