@@ -255,12 +255,13 @@ TrainerOptions TinyDescriptorOptions(const std::string& out, int size) {
   return o;
 }
 
-#if defined(__SANITIZE_ADDRESS__)
-constexpr int kDescSteps = 30;
-#else
 constexpr int kDescSteps = 150;
-#endif
 TEST(Trainer, TinyDescriptorLearnsOnHomographyPairs) {
+#if defined(__SANITIZE_ADDRESS__)
+  // A learning curve, not a memory check: the descriptor training loop runs under the
+  // sanitizers in DescriptorResumeReproducesTheUninterruptedRun and the config tests.
+  GTEST_SKIP() << "learning test skipped under ASan (too slow; the loop is covered by the resume test)";
+#endif
   util::InstallCachingAllocator();
   TrainerOptions o = TinyDescriptorOptions(test::TempDir(), 128);
   o.num_pairs = 2 * kDescSteps;
@@ -276,9 +277,9 @@ TEST(Trainer, TinyDescriptorLearnsOnHomographyPairs) {
   std::cout << "; held-out NLL " << n0 << " -> " << n1 << "; empty steps " << r.empty_steps << "\n";
   // The random-weight tiny detector's keypoints repeat poorly, which bounds the precision
   // any descriptor can reach here; measured 0.009 -> 0.052 (NLL 15.2 -> 12.1) in 150 steps.
-  EXPECT_GT(p1, kDescSteps >= 150 ? 4 * p0 : 1.5 * p0);
-  EXPECT_GT(p1, p0 + (kDescSteps >= 150 ? 0.03 : 0.005));
-  EXPECT_LT(n1, n0 - (kDescSteps >= 150 ? 2.0 : 0.3));
+  EXPECT_GT(p1, 4 * p0);
+  EXPECT_GT(p1, p0 + 0.03);
+  EXPECT_LT(n1, n0 - 2.0);
   // The export loads as a descriptor (architecture from the file) and Python reads it.
   ASSERT_FALSE(r.exported.empty());
   const models::DeDoDeDescriptor d = models::LoadDescriptor(r.exported);
