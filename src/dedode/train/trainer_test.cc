@@ -101,13 +101,13 @@ TEST(MegaDepthDataset, SamplesPairsWithConsistentGeometry) {
 }
 
 // Training reduces the loss and raises the held-out inlier metric (tiny preset, CPU).
-// The sanitizer build (scripts/sanitize.sh) allocates ~10x slower, so it runs 60 steps.
-#if defined(__SANITIZE_ADDRESS__)
-constexpr int kLearnSteps = 60, kWindow = 10;
-#else
 constexpr int kLearnSteps = 200, kWindow = 20;
-#endif
 TEST(Trainer, TinyDetectorLearnsOnSyntheticScenes) {
+#if defined(__SANITIZE_ADDRESS__)
+  // A learning curve, not a memory check (283 s of the sanitizer suite at 60 steps): the
+  // training loop runs under the sanitizers in the resume, Gloo and CLI training tests.
+  GTEST_SKIP() << "learning test skipped under ASan (the loop is covered by the resume test)";
+#endif
   util::InstallCachingAllocator();  // as the CLI does (page faults otherwise dominate)
   TrainerOptions o = TinyOptions(test::TempDir(), 128);
   o.num_pairs = 2 * kLearnSteps;
@@ -124,7 +124,7 @@ TEST(Trainer, TinyDetectorLearnsOnSyntheticScenes) {
   const double e0 = r.evaluations.front().second, e1 = r.evaluations.back().second;
   std::cout << "[train] tiny detector " << n << " steps: loss " << first << " -> " << last << ", held-out percent inliers "
             << e0 << " -> " << e1 << "\n";
-  EXPECT_LT(last, first - (kLearnSteps >= 200 ? 0.5 : 0.1));
+  EXPECT_LT(last, first - 0.5);
   EXPECT_GT(e1, e0 + 0.1);  // measured 0.012 -> 0.27 with the CLI (docs/TRAINING.md)
   EXPECT_GT(e1, 3 * e0);
   ASSERT_FALSE(r.exported.empty());
