@@ -86,7 +86,13 @@ struct Checkpoint {
 json OptionsFingerprint(const TrainerOptions& o) {
   json j = {{"preset", o.preset}, {"num_pairs", o.num_pairs}, {"batch_size", o.batch_size}, {"seed", o.seed},
             {"sample_chunk_steps", o.sample_chunk_steps}};
-  if (o.task != "detector") j["task"] = o.task;
+  if (o.task != "detector") {
+    j["task"] = o.task;
+    j["detector"] = o.descriptor.detector;
+    j["num_keypoints"] = o.descriptor.num_keypoints;
+  }
+  if (!o.arch.encoder_widths.empty() || o.arch.hidden_blocks >= 0 || o.arch.dim >= 0)
+    j["arch"] = {{"encoder_widths", o.arch.encoder_widths}, {"hidden_blocks", o.arch.hidden_blocks}, {"dim", o.arch.dim}};
   if (o.HomographyFraction() > 0) j["homography_fraction"] = o.HomographyFraction();
   return j;
 }
@@ -180,7 +186,9 @@ void TrainerOptions::Check() const {
     throw std::invalid_argument("trainer: no training data: set data.data_root (MegaDepth layout) and/or "
                                 "homography.photos_dir (a folder of photos)");
   const double f = HomographyFraction();
-  if (!(f >= 0 && f <= 1)) throw std::invalid_argument("trainer: homography_fraction must be in [0, 1] (or -1 = auto)");
+  if (!(homography_fraction == -1 || (homography_fraction >= 0 && homography_fraction <= 1)))
+    throw std::invalid_argument("trainer: homography_fraction must be in [0, 1] or -1 (auto), got " +
+                                std::to_string(homography_fraction));
   if (f > 0 && !homog) throw std::invalid_argument("trainer: homography_fraction > 0 needs homography.photos_dir");
   if (f < 1 && !mega) throw std::invalid_argument("trainer: homography_fraction < 1 needs data.data_root");
   if (mega) data.Check();
@@ -210,6 +218,7 @@ void Accumulate(EvalSums* acc, const std::string& name, double sum, double count
 struct StepResult {
   at::Tensor objective;   // what backward() runs on (already scaled for the world size)
   at::Tensor pair_count;  // descriptor: GT pairs on this rank (all-reduced to skip empty steps); undefined otherwise
+  double local_pairs = 0; // descriptor: this rank's GT pairs (before the all-reduce)
   json metrics;           // per-rank values to sum over ranks: name -> number
 };
 
@@ -300,7 +309,7 @@ class DescriptorTask : public Task {
   std::vector<at::Tensor> encoder_params() override { return model_->vgg->parameters(); }
   std::vector<at::Tensor> decoder_params() override { return model_->decoder->parameters(); }
   at::Tensor Forward(const at::Tensor& images) override {
-    Detect(images);
+    Detect(images, o_.descriptor.num_keypoints);
     return model_->forward(images);
   }
   StepResult Loss(const at::Tensor& grid, const PairBatch& batch, bool, int) override {
@@ -308,18 +317,17 @@ class DescriptorTask : public Task {
     StepResult s;
     s.objective = r.loss;
     s.pair_count = at::tensor({double(r.num_pairs)}, at::kDouble);
-    s.metrics = {{"nll_sum", r.num_pairs > 0 ? r.nll : 0.0}, {"nll_ranks", r.num_pairs > 0 ? 1.0 : 0.0},
-                 {"gt_pairs", double(r.num_pairs)}};
+    s.metrics = {{"nll_sum", r.num_pairs > 0 ? r.nll * double(r.num_pairs) : 0.0}, {"gt_pairs", double(r.num_pairs)}};
     return s;
   }
   void Summarise(const std::map<std::string, double>& v, int, json* line, double* loss) override {
-    *loss = v.at("nll_ranks") > 0 ? v.at("nll_sum") / v.at("nll_ranks") : std::nan("");
+    *loss = v.at("gt_pairs") > 0 ? v.at("nll_sum") / v.at("gt_pairs") : std::nan("");  // mean over all pairs
     (*line)["nll"] = Finite(*loss);
     (*line)["gt_pairs"] = v.at("gt_pairs");
   }
   void EvalPair(const PairBatch& b, EvalSums* acc) override {
     const at::Tensor images = at::cat({b.im_A, b.im_B});
-    Detect(images);
+    Detect(images, o_.eval_keypoints);
     const at::Tensor grid = model_->forward(images).to(at::kFloat);
     const int64_t P = b.im_A.size(0);
     const at::Tensor dA = feature::SampleDescriptions(grid.narrow(0, 0, P), kA_);
@@ -339,11 +347,11 @@ class DescriptorTask : public Task {
  private:
   // The frozen detector's top-k keypoints of [A..., B...] (official detector.detect:
   // eval mode, softmax over all pixels, top-k with the coverage reweighting, no NMS).
-  void Detect(const at::Tensor& images) {
+  void Detect(const at::Tensor& images, int64_t count) {
     at::NoGradGuard no_grad;
     const at::Tensor logits = detector_->forward(images).to(at::kFloat);
     feature::KeypointOptions ko;
-    ko.num_keypoints = std::min<int64_t>(o_.descriptor.num_keypoints, logits.size(2) * logits.size(3));
+    ko.num_keypoints = std::min<int64_t>(count, logits.size(2) * logits.size(3));
     const at::Tensor k = feature::SampleKeypoints(feature::ScoreMap(logits), ko).normalized;
     const int64_t P = images.size(0) / 2;
     kA_ = k.narrow(0, 0, P);
@@ -431,6 +439,7 @@ TrainResult RunTraining(const TrainerOptions& o) {
         eo.split = "test";
         eo.augment.rotate = eo.augment.flip = false;
       }
+      eo.prior_detections = false;  // the evaluation does not use them
       eval_set = std::make_unique<HomographyDataset>(eo);
     }
   }
@@ -518,7 +527,9 @@ TrainResult RunTraining(const TrainerOptions& o) {
     EvalSums acc;
     for (size_t k = 0; k < items.size(); ++k)
       task->EvalPair(eval_set->Get(items[k], Mix(o.seed ^ 0xE7A1, k)).To(device), &acc);
-    json line = {{"step", step}, {"eval_pairs", int64_t(items.size())}};
+    // eval_pairs: pairs with a finite primary metric (as before for the detector).
+    json line = {{"step", step}, {"eval_pairs", acc.count(primary) && !descriptor_task ? int64_t(acc[primary].second)
+                                                                                     : int64_t(items.size())}};
     std::string text;
     for (const auto& [name, sc] : acc) {
       const double v = sc.second > 0 ? sc.first / sc.second : std::nan("");
@@ -529,7 +540,8 @@ TrainResult RunTraining(const TrainerOptions& o) {
     }
     if (!acc.count(primary)) {
       res.evaluations.push_back({step, std::nan("")});
-      line[primary] = nullptr;
+      line[primary] = Finite(std::nan(""));
+      if (!descriptor_task) line["eval_pairs"] = 0;
     }
     WriteJsonLine(metrics, line);
     if (o.progress) std::cerr << "\n[eval] step " << step << ":" << text << " over " << items.size() << " pairs\n";
@@ -581,10 +593,15 @@ TrainResult RunTraining(const TrainerOptions& o) {
     // Descriptor: a step without any ground-truth pair on any rank is skipped (counted).
     bool empty = false;
     if (r.pair_count.defined()) {
+      r.local_pairs = r.pair_count.item<double>();
       pg.AllReduceSum({r.pair_count});
       empty = r.pair_count.item<double>() == 0;
     }
     at::Tensor objective = r.objective;
+    // Descriptor: the official loss is one mean over all pairs of the batch; each rank's
+    // mean is weighted by its share of the pairs so the averaged gradient equals it.
+    if (r.pair_count.defined() && world > 1 && !empty)
+      objective = objective * (double(world) * r.local_pairs / r.pair_count.item<double>());
     if (scale_loss) objective = objective * ck.loss_scale;
     objective.backward();
     std::vector<at::Tensor> grads;

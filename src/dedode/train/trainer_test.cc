@@ -248,6 +248,7 @@ TrainerOptions TinyDescriptorOptions(const std::string& out, int size) {
   o.checkpoint_every = 0;
   o.descriptor.detector = TinyDetectorFile();
   o.descriptor.num_keypoints = 2048;
+  o.eval_keypoints = 2048;
   o.homography.photos_dir = test::Shared("datasets/photos/train/skimage");
   o.homography.width = o.homography.height = size;
   o.homography.cache_side = 2 * size;
