@@ -9,7 +9,6 @@
 
 #include "dedode/feature/keypoints.h"
 #include "dedode/models/state_dict.h"
-#include "dedode/train/gt_warp.h"
 
 namespace dedode::train {
 namespace {
@@ -101,6 +100,22 @@ double KeypointInlierShare(const at::Tensor& kA, const at::Tensor& kB, const at:
   return (sel < threshold).to(at::kDouble).mean().item<double>();
 }
 
+GtWarp BatchGtWarp(const PairBatch& batch, int64_t H, int64_t W, double threshold, bool b_to_a) {
+  if (batch.has_homography()) {
+    // Homography pairs: every pixel of A has a ground-truth position in B; it is valid
+    // where it lands inside B (train/gt_warp.h).
+    const at::Tensor Hd = batch.H_A_to_B.to(at::kDouble);
+    return ComputeHomographyWarp(b_to_a ? at::inverse(Hd) : Hd, H, W);
+  }
+  GtWarpOptions wo;
+  wo.height = H;
+  wo.width = W;
+  wo.relative_depth_error_threshold = threshold;
+  if (!b_to_a) return ComputeGtWarp(batch.depth_A, batch.depth_B, batch.T_1to2, batch.K1, batch.K2, wo);
+  return ComputeGtWarp(batch.depth_B, batch.depth_A,
+                       at::inverse(batch.T_1to2.to(at::kDouble)).to(batch.T_1to2.scalar_type()), batch.K2, batch.K1, wo);
+}
+
 KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch, const KeyPointLossOptions& o) {
   o.Check();
   if (!logits.defined() || logits.dim() != 4 || logits.size(1) != 1 || logits.size(0) % 2 != 0)
@@ -117,22 +132,8 @@ KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch
     throw std::invalid_argument("KeyPointLoss: detections_A and detections_B must both be (B, N, 2)");
   const at::TensorOptions fopt = logits.options().dtype(at::kFloat);
 
-  GtWarp ab, ba;
-  if (batch.has_homography()) {
-    // Homography pairs: every pixel of A has a ground-truth position in B; it is valid
-    // where it lands inside B (train/gt_warp.h).
-    const at::Tensor Hd = batch.H_A_to_B.to(at::kDouble);
-    ab = ComputeHomographyWarp(Hd, H, W);
-    ba = ComputeHomographyWarp(at::inverse(Hd), H, W);
-  } else {
-    GtWarpOptions wo;
-    wo.height = H;
-    wo.width = W;
-    wo.relative_depth_error_threshold = o.relative_depth_error_threshold;
-    ab = ComputeGtWarp(batch.depth_A, batch.depth_B, batch.T_1to2, batch.K1, batch.K2, wo);
-    ba = ComputeGtWarp(batch.depth_B, batch.depth_A, at::inverse(batch.T_1to2.to(at::kDouble)).to(batch.T_1to2.scalar_type()),
-                       batch.K2, batch.K1, wo);
-  }
+  const GtWarp ab = BatchGtWarp(batch, H, W, o.relative_depth_error_threshold);
+  const GtWarp ba = BatchGtWarp(batch, H, W, o.relative_depth_error_threshold, /*b_to_a=*/true);
   const at::Tensor lg = logits.to(at::kFloat);
   const at::Tensor lg_A = lg.narrow(0, 0, P), lg_B = lg.narrow(0, P, P);
   const at::Tensor grid = at::cat({ab.warp, ba.warp}).narrow(-1, 2, 2).to(at::kFloat);  // (B, H, W, 2)

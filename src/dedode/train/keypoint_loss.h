@@ -19,6 +19,7 @@
 #include <cmath>
 #include <cstdint>
 
+#include "dedode/train/gt_warp.h"
 #include "dedode/train/pair_batch.h"
 
 namespace dedode::train {
@@ -49,6 +50,12 @@ struct KeyPointLossResult {
   double percent_inliers = NAN;  // (NaN when not computed) share of A's top points whose GT warp lands within
                                // inlier_threshold of one of B's (official tracked metric)
 };
+
+// The dense ground-truth warp of a batch on the H x W grid (train/gt_warp.h): from the
+// homography when the batch has one, else from depth + pose with the given depth
+// consistency. b_to_a: the B -> A direction (inverse homography / inverse pose).
+GtWarp BatchGtWarp(const PairBatch& batch, int64_t height, int64_t width, double relative_depth_error_threshold,
+                   bool b_to_a = false);
 
 // logits: (2B, 1, H, W) keypoint logits for [A_0..A_{B-1}, B_0..B_{B-1}] (the detector
 // run on cat(im_A, im_B)). Depth, K and detections of `batch` must be at H x W or be

@@ -237,12 +237,10 @@ class Task {
   virtual std::string ProgressText(const json& line) = 0;
 };
 
-models::DecoderConfig ConfigOf(const TrainerOptions& o) { return o.ModelConfig(); }
-
 
 class DetectorTask : public Task {
  public:
-  DetectorTask(const TrainerOptions& o) : o_(o), model_(ConfigOf(o)) {}
+  DetectorTask(const TrainerOptions& o) : o_(o), model_(o.ModelConfig()) {}
   torch::nn::Module& module() override { return *model_; }
   std::vector<at::Tensor> encoder_params() override { return model_->encoder->parameters(); }
   std::vector<at::Tensor> decoder_params() override { return model_->decoder->parameters(); }
@@ -272,15 +270,8 @@ class DetectorTask : public Task {
     feature::KeypointOptions ko;
     ko.num_keypoints = std::min<int64_t>(o_.eval_keypoints, logits.size(2) * logits.size(3));
     const feature::Keypoints kp = feature::SampleKeypoints(feature::ScoreMap(logits.to(at::kFloat)), ko);
-    GtWarp g;
-    if (b.has_homography()) {
-      g = ComputeHomographyWarp(b.H_A_to_B.to(at::kDouble), logits.size(2), logits.size(3));
-    } else {
-      GtWarpOptions wo;
-      wo.height = logits.size(2);
-      wo.width = logits.size(3);
-      g = ComputeGtWarp(b.depth_A, b.depth_B, b.T_1to2, b.K1, b.K2, wo);
-    }
+    // The evaluation keeps the default depth consistency (0.05), whatever the loss uses.
+    const GtWarp g = BatchGtWarp(b, logits.size(2), logits.size(3), GtWarpOptions().relative_depth_error_threshold);
     const double share = KeypointInlierShare(kp.normalized.narrow(0, 0, 1), kp.normalized.narrow(0, 1, 1), g.warp,
                                              g.valid, o_.loss.inlier_threshold);
     if (std::isfinite(share)) Accumulate(acc, "eval_percent_inliers", share, 1);
@@ -299,7 +290,7 @@ class DetectorTask : public Task {
 class DescriptorTask : public Task {
  public:
   DescriptorTask(const TrainerOptions& o, const at::Device& device)
-      : o_(o), model_(ConfigOf(o)), detector_(models::LoadDetector(util::ResolveWeights(o.descriptor.detector))) {
+      : o_(o), model_(o.ModelConfig()), detector_(models::LoadDetector(util::ResolveWeights(o.descriptor.detector))) {
     if (model_->is_g()) throw std::invalid_argument("trainer: descriptor G training is not supported (use B, S or tiny)");
     detector_->to(device);
     detector_->eval();
