@@ -117,6 +117,15 @@ file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/build_config.h CONTENT
 "#pragma once
 #define DEDODE_HAVE_ONEDNN ${_dedode_onednn_value}
 ")
+# Where the bundled compact models are found (util/weights.h BundledModelDirs): the source
+# tree for a build-tree binary, share/dedode/models under the install prefix. A header of
+# its own, included by util/weights.cc only, so the absolute paths reach one file.
+include(GNUInstallDirs)
+file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/model_dirs.h CONTENT
+"#pragma once
+#define DEDODE_SOURCE_MODELS_DIR \"${PROJECT_SOURCE_DIR}/models\"
+#define DEDODE_INSTALL_MODELS_DIR \"${CMAKE_INSTALL_FULL_DATADIR}/dedode/models\"
+")
 target_include_directories(dedode PRIVATE ${CMAKE_BINARY_DIR}/generated)
 message(STATUS "dedode: oneDNN Winograd encoder ${_dedode_onednn}")
 if(DEDODE_WITH_NCCL)
@@ -147,6 +156,11 @@ endif()
 add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc exe/cmd_eval.cc exe/cmd_synth.cc exe/cmd_bench.cc exe/cmd_prep_detections.cc exe/cmd_train.cc
   exe/common.cc)
 set_target_properties(dedode_cli PROPERTIES OUTPUT_NAME dedode)
+# `cmake --install`: the CLI (finding libtorch where it was linked) and the bundled models.
+set_target_properties(dedode_cli PROPERTIES INSTALL_RPATH_USE_LINK_PATH ON)
+install(TARGETS dedode_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES ${PROJECT_SOURCE_DIR}/models/dedode_detector_S.pth ${PROJECT_SOURCE_DIR}/models/dedode_descriptor_S.pth
+        DESTINATION ${CMAKE_INSTALL_DATADIR}/dedode/models)
 target_link_libraries(dedode_cli PRIVATE dedode)
 if(DEDODE_USE_PCH)
   target_precompile_headers(dedode_cli REUSE_FROM dedode)
@@ -166,6 +180,8 @@ if(DEDODE_BUILD_TESTS)
     feature/keypoints_test.cc
     feature/matcher_test.cc
     exe/cli_test.cc
+    exe/default_model_test.cc
+    util/weights_test.cc
     io/numpy_pickle_test.cc
     geometry/pose_test.cc
     eval/pose_pairs_test.cc

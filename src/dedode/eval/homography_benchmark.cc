@@ -65,8 +65,9 @@ class SiftMethod : public HomographyMethod {
 
 class DeDoDeMethod : public HomographyMethod {
  public:
-  DeDoDeMethod(std::shared_ptr<feature::Extractor> ex, const feature::MatcherOptions& m) : ex_(std::move(ex)), m_(m) {}
-  std::string name() const override { return "DeDoDe"; }
+  DeDoDeMethod(std::shared_ptr<feature::Extractor> ex, const feature::MatcherOptions& m, std::string label)
+      : ex_(std::move(ex)), m_(m), label_(std::move(label)) {}
+  std::string name() const override { return label_; }
   MatchedPoints Match(const cv::Mat& rgb0, const cv::Mat& rgb1) override {
     const auto& size = ex_->options().size;
     const feature::ImageFeatures f0 = ex_->Extract(io::PrepareImage(rgb0, size));
@@ -88,6 +89,7 @@ class DeDoDeMethod : public HomographyMethod {
  private:
   std::shared_ptr<feature::Extractor> ex_;
   feature::MatcherOptions m_;
+  std::string label_;
 };
 
 bool Inside(const cv::Point2d& p, int w, int h) { return p.x >= 0 && p.y >= 0 && p.x < w && p.y < h; }
@@ -120,9 +122,9 @@ double OneWayRepeatability(const std::vector<cv::Point2d>& a, const std::vector<
 std::unique_ptr<HomographyMethod> MakeSiftMethod(const SiftOptions& o) { return std::make_unique<SiftMethod>(o); }
 
 std::unique_ptr<HomographyMethod> MakeDeDoDeMethod(std::shared_ptr<feature::Extractor> ex,
-                                                   const feature::MatcherOptions& m) {
+                                                   const feature::MatcherOptions& m, const std::string& label) {
   if (!ex) throw std::invalid_argument("MakeDeDoDeMethod: no extractor");
-  return std::make_unique<DeDoDeMethod>(std::move(ex), m);
+  return std::make_unique<DeDoDeMethod>(std::move(ex), m, label);
 }
 
 HomographyMethodResult RunHomographyBenchmark(const std::vector<HomographyPair>& pairs, HomographyMethod& method,

@@ -45,9 +45,10 @@ struct SiftOptions {
   bool mutual = true;        // also require mutual nearest neighbours
 };
 std::unique_ptr<HomographyMethod> MakeSiftMethod(const SiftOptions& options = {});
-// DeDoDe detector + descriptor + dual-softmax matcher.
+// DeDoDe detector + descriptor + dual-softmax matcher; `label` names it in the results.
 std::unique_ptr<HomographyMethod> MakeDeDoDeMethod(std::shared_ptr<feature::Extractor> extractor,
-                                                   const feature::MatcherOptions& matcher);
+                                                   const feature::MatcherOptions& matcher,
+                                                   const std::string& label = "DeDoDe");
 
 struct HomographyBenchmarkOptions {
   std::vector<double> thresholds = {1, 3, 5};  // pixel thresholds for MMA and H accuracy

@@ -30,7 +30,8 @@ TEST(Cli, HelpForEverySubcommand) {
   std::string out;
   test::RunCommand(Cli() + " match -h", &out);
   // Defaults are shown.
-  EXPECT_NE(out.find("dedode_detector_L_v2.pth"), std::string::npos) << out;
+  EXPECT_NE(out.find("auto (L if its file is found, else S)"), std::string::npos) << out;
+  EXPECT_NE(out.find("TEXT=auto"), std::string::npos) << out;
   EXPECT_NE(out.find("784x784"), std::string::npos) << out;
   EXPECT_NE(out.find("10000"), std::string::npos) << out;
   EXPECT_NE(out.find("--threads"), std::string::npos) << out;

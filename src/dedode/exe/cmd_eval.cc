@@ -24,10 +24,17 @@ geometry::RobustEstimator ParseEstimator(const std::string& s) {
 std::shared_ptr<feature::Extractor> MakeExtractor(CommonFlags& c, std::string* model_key) {
   const feature::ExtractorOptions opts = Finalize(c);
   if (c.descriptor.empty()) throw std::invalid_argument("--descriptor is required");
-  const std::string det = util::ResolveWeights(ModelFile(c.detector)), desc = util::ResolveWeights(ModelFile(c.descriptor));
+  const std::string det = util::ResolveWeights(ModelFile(c.detector, true)),
+                    desc = util::ResolveWeights(ModelFile(c.descriptor, false));
   if (model_key)  // the DINOv2 file and its storage dtype matter for descriptor G
     *model_key = eval::FileIdentity(det) + "|" + eval::FileIdentity(desc) + "|" + c.dinov2 + "|" + c.dinov2_dtype;
   return std::make_shared<feature::Extractor>(LoadDetectorFromFlags(c), LoadDescriptorFromFlags(c), opts);
+}
+
+// "dedode_detector_S + dedode_descriptor_S": the models that ran (after "auto" resolved).
+std::string ModelLabel(const CommonFlags& c) {
+  return std::filesystem::path(ModelFile(c.detector, true)).stem().string() + " + " +
+         std::filesystem::path(ModelFile(c.descriptor, false)).stem().string();
 }
 
 struct MegaDepthFlags {
@@ -63,8 +70,7 @@ int RunMegaDepth(MegaDepthFlags& f) {
   auto ex = MakeExtractor(f.common, &key);
   eval::FeatureCache cache(f.cache_dir, key, ex->options());
   const eval::PoseBenchmarkResult r = eval::RunPoseBenchmark(pairs, *ex, cache, f.bench);
-  const std::string method = std::filesystem::path(f.common.detector).stem().string() + " + " +
-                             std::filesystem::path(f.common.descriptor).stem().string();
+  const std::string method = ModelLabel(f.common);
   std::cout << eval::FormatPoseTable(r, method);
   std::cout << "features: " << r.images_computed << " images computed, " << r.images_cached << " from cache ("
             << (f.cache_dir.empty() ? "disabled" : f.cache_dir) << ")\n";
@@ -130,7 +136,10 @@ int RunHomography(HomographyFlags& f) {
   while (std::getline(ms, m, ',')) {
     std::unique_ptr<eval::HomographyMethod> method;
     if (m == "sift") method = eval::MakeSiftMethod(f.sift);
-    else if (m == "dedode") method = eval::MakeDeDoDeMethod(MakeExtractor(f.common, nullptr), f.matcher);
+    else if (m == "dedode") {
+      auto ex = MakeExtractor(f.common, nullptr);  // resolves --detector / --descriptor auto
+      method = eval::MakeDeDoDeMethod(ex, f.matcher, "DeDoDe " + ModelLabel(f.common));
+    }
     else throw std::invalid_argument("--methods takes a comma list of dedode, sift; got '" + m + "'");
     std::cerr << "running " << method->name() << " on " << pairs.size() << " pairs\n";
     results.push_back(eval::RunHomographyBenchmark(pairs, *method, f.bench));

@@ -9,6 +9,7 @@
 
 #include "dedode/exe/common.h"
 #include "dedode/exe/commands.h"
+#include "dedode/geometry/pose.h"
 #include "dedode/io/npy.h"
 #include "dedode/util/stopwatch.h"
 #include "dedode/util/viz.h"
@@ -23,11 +24,14 @@ struct MatchFlags {
   std::string image_a, image_b;  // positional
   std::string output;            // -o: .json, .npy or .txt
   std::string viz;               // --viz: .png / .jpg
+  geometry::FundamentalOptions fundamental;  // --fundamental-px: the geometric check (0 = off)
 };
 
 int RunMatch(MatchFlags& f) {
-  const feature::ExtractorOptions opts = Finalize(f.common);
+  if (!(f.fundamental.pixel_threshold >= 0))
+    throw std::invalid_argument("--fundamental-px must be >= 0 (0 = no geometric check)");
   f.matcher.Check();
+  const feature::ExtractorOptions opts = Finalize(f.common);
   const std::string ext = Extension(f.output);
   if (!f.output.empty() && ext != ".json" && ext != ".npy" && ext != ".txt")
     throw std::invalid_argument("-o must end in .json, .npy or .txt, got '" + f.output + "'");
@@ -55,6 +59,28 @@ int RunMatch(MatchFlags& f) {
             << std::fixed << std::setprecision(1) << "time [ms]: load " << load_ms << ", detect "
             << fa.detect_ms + fb.detect_ms << ", describe " << fa.describe_ms + fb.describe_ms
             << ", match " << match_ms << "\n";
+  // The uncalibrated two-view check: matches consistent with one fundamental matrix.
+  at::Tensor va = pa, vb = pb;
+  geometry::FundamentalResult fr;
+  const bool check = f.fundamental.pixel_threshold > 0;
+  if (check) {
+    std::vector<cv::Point2d> qa, qb;
+    auto a = pa.accessor<float, 2>(), b = pb.accessor<float, 2>();
+    for (int64_t k = 0; k < idx.size(0); ++k) {
+      qa.emplace_back(a[k][0], a[k][1]);
+      qb.emplace_back(b[k][0], b[k][1]);
+    }
+    fr = geometry::EstimateFundamental(qa, qb, f.fundamental);
+    std::vector<int64_t> keep;
+    for (size_t k = 0; k < fr.inliers.size(); ++k)
+      if (fr.inliers[k]) keep.push_back(int64_t(k));
+    const at::Tensor ki = at::tensor(keep, at::kLong);
+    va = pa.index_select(0, ki);
+    vb = pb.index_select(0, ki);
+    std::cout << std::defaultfloat << "fundamental-matrix RANSAC (" << f.fundamental.pixel_threshold
+              << " px): " << fr.num_inliers << " inliers of " << idx.size(0) << " matches"
+              << (fr.success ? "" : " (no estimate: fewer than 15 matches or a degenerate set)") << "\n";
+  }
   if (!f.output.empty()) {
     if (ext == ".npy") {
       io::WriteNpy(at::cat({pa, pb, prob.unsqueeze(1)}, 1), f.output);
@@ -72,10 +98,17 @@ int RunMatch(MatchFlags& f) {
       nlohmann::json j;
       j["image_a"] = f.image_a;
       j["image_b"] = f.image_b;
+      j["detector"] = f.common.detector;  // the models that ran ("auto" resolved)
+      j["descriptor"] = f.common.descriptor;
       j["size_a"] = {fa.width, fa.height};
       j["size_b"] = {fb.width, fb.height};
       j["num_keypoints"] = {fa.keypoints.size(0), fb.keypoints.size(0)};
       j["num_matches"] = idx.size(0);
+      if (check) {
+        j["fundamental_px"] = f.fundamental.pixel_threshold;
+        j["num_inliers_fundamental"] = fr.num_inliers;
+        j["inliers_fundamental"] = fr.inliers;
+      }
       j["convention"] = "pixel coordinates (x, y) of the original images; pixel i spans [i, i+1), centre i+0.5";
       nlohmann::json rows = nlohmann::json::array(), ids = nlohmann::json::array(), ps = nlohmann::json::array();
       auto a = pa.accessor<float, 2>(), b = pb.accessor<float, 2>();
@@ -92,7 +125,7 @@ int RunMatch(MatchFlags& f) {
       WriteText(f.output, j.dump() + "\n");
     }
   }
-  if (!f.viz.empty()) util::WriteImage(f.viz, util::DrawMatches(ia.rgb, pa, ib.rgb, pb));
+  if (!f.viz.empty()) util::WriteImage(f.viz, util::DrawMatches(ia.rgb, va, ib.rgb, vb));
   return 0;
 }
 
@@ -106,8 +139,14 @@ void RegisterMatch(CLI::App& app, Action* run) {
   AddCommonFlags(*sub, f->common, /*descriptor_default=*/true);
   AddMatcherFlags(*sub, f->matcher);
   sub->add_option("-o,--output", f->output,
-                  "Matches: .json, .npy (float32 K x 5: x_a, y_a, x_b, y_b, p) or .txt");
-  sub->add_option("--viz", f->viz, "Draw the matches side by side into this image (.png/.jpg)");
+                  "Matches: .json (with the RANSAC inlier flags), .npy (float32 K x 5: x_a, y_a, x_b, y_b, p) "
+                  "or .txt; all matches");
+  sub->add_option("--fundamental-px", f->fundamental.pixel_threshold,
+                  "Fundamental-matrix RANSAC threshold in pixels: counts (and --viz draws) the matches consistent "
+                  "with one two-view geometry; 0 = off")
+      ->capture_default_str();
+  sub->add_option("--viz", f->viz,
+                  "Draw the matches side by side into this image (.png/.jpg); with the RANSAC check on, its inliers");
   sub->callback([run, f] { *run = [f] { return RunMatch(*f); }; });
 }
 

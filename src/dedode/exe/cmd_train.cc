@@ -2,6 +2,7 @@
 #include <memory>
 
 #include "dedode/exe/commands.h"
+#include "dedode/exe/common.h"
 #include "dedode/train/trainer.h"
 
 namespace dedode::exe {
@@ -26,7 +27,10 @@ int RunTrain(const TrainFlags& f, const train::TrainerOptions& defaults) {
   if (!f.precision.empty()) o.precision = f.precision;
   if (!f.data_root.empty()) o.data.data_root = f.data_root;
   if (!f.photos_dir.empty()) o.homography.photos_dir = f.photos_dir;
-  if (!f.detector.empty()) o.descriptor.detector = f.detector;
+  if (!f.detector.empty()) {
+    if (f.detector == "auto") throw std::invalid_argument("--detector auto: name the frozen detector (a file, L, L-v1 or S)");
+    o.descriptor.detector = ModelFile(f.detector, true);  // aliases L / L-v1 / S
+  }
   if (f.threads >= 0) o.threads = f.threads;
   if (f.steps >= 0) o.stop_after_steps = f.steps;
   if (f.no_resume) o.resume = false;
@@ -59,7 +63,7 @@ CLI::App* AddTrainSubcommand(CLI::App* parent, const char* name, const char* wha
   sub->add_option("--data-root", f->data_root, "Overrides data.data_root (MegaDepth layout, e.g. `dedode synth` output)");
   sub->add_option("--photos", f->photos_dir, "Overrides homography.photos_dir (homography pairs from a photo folder)");
   if (d.task == "descriptor")
-    sub->add_option("--detector", f->detector, "Overrides descriptor.detector (the frozen detector .pth)");
+    sub->add_option("--detector", f->detector, "Overrides descriptor.detector: the frozen detector (a .pth, or L / L-v1 / S)");
   sub->add_option("--output", f->output_dir, "Overrides output_dir (default " + d.output_dir + ")");
   sub->add_option("--device", f->device, "Overrides device: cpu or cuda (default " + d.device + ")");
   sub->add_option("--precision", f->precision, "Overrides precision: fp32, or fp16 / bf16 autocast on CUDA (default " + d.precision + ")");

@@ -3,7 +3,9 @@
 #include <ATen/Parallel.h>
 
 #include <algorithm>
+#include <filesystem>
 #include <fstream>
+#include <iostream>
 #include <stdexcept>
 #include <thread>
 
@@ -14,13 +16,15 @@ namespace dedode::exe {
 
 void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_option("--detector", f.detector,
-                 "Detector weights: a path, a file name looked up in $DEDODE_WEIGHTS_DIR and ~/.cache/dedode, "
-                 "or L (v2) / L-v1")
+                 "Detector weights: a path, a file name looked up in $DEDODE_WEIGHTS_DIR, ~/.cache/dedode and "
+                 "the bundled models, L (official v2) / L-v1, S (bundled compact model), or auto (L if its "
+                 "file is found, else S)")
       ->capture_default_str();
   if (!descriptor_default) f.descriptor.clear();
   app.add_option("--descriptor", f.descriptor,
-                 descriptor_default ? "Descriptor weights (path, file name, or B / G)"
-                                    : "Descriptor weights (optional: also describe the keypoints)")
+                 descriptor_default
+                     ? "Descriptor weights: path, file name, B / G (official), S (bundled), or auto (B if found, else S)"
+                     : "Descriptor weights (optional: also describe the keypoints; path, file name, B / G / S / auto)")
       ->capture_default_str();
   app.add_option("-n,--num-keypoints", f.extractor.keypoints.num_keypoints, "Keypoints per image (top-k)")
       ->capture_default_str();
@@ -56,20 +60,62 @@ void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& o) {
   app.add_flag("!--no-normalize", o.normalize, "Do not L2-normalise descriptions before matching");
 }
 
-std::string ModelFile(const std::string& n) {
-  if (n == "L" || n == "L-v2") return "dedode_detector_L_v2.pth";
-  if (n == "L-v1") return "dedode_detector_L.pth";
-  if (n == "B") return "dedode_descriptor_B.pth";
-  if (n == "G") return "dedode_descriptor_G.pth";
+// The bundled S by its folders only; an error naming them when it is absent.
+std::string BundledModel(bool detector) {
+  const std::string name = detector ? util::kBundledDetector : util::kBundledDescriptor;
+  const std::string path = util::FindBundledModel(name);
+  if (path.empty()) {
+    std::string msg = "the bundled model " + name + " was not found; searched:";
+    for (const auto& d : util::BundledModelDirs()) msg += "\n  " + d + "/" + name;
+    throw std::runtime_error(msg + "\n(set $DEDODE_MODELS_DIR to the repository's models/ folder)");
+  }
+  return path;
+}
+
+std::string ModelFile(const std::string& n, bool detector) {
+  if (n == "S") return BundledModel(detector);
+  if (detector) {
+    if (n == "L" || n == "L-v2") return "dedode_detector_L_v2.pth";
+    if (n == "L-v1") return "dedode_detector_L.pth";
+    if (n == "B" || n == "G") throw std::invalid_argument("--detector " + n + ": " + n + " is a descriptor (use --descriptor)");
+  } else {
+    if (n == "B") return "dedode_descriptor_B.pth";
+    if (n == "G") return "dedode_descriptor_G.pth";
+    if (n == "L" || n == "L-v2" || n == "L-v1")
+      throw std::invalid_argument("--descriptor " + n + ": " + n + " is a detector (use --detector)");
+  }
   return n;
 }
 
+std::string ResolveAutoModel(const std::string& flag, bool detector, std::string* missing) {
+  missing->clear();
+  if (flag != "auto") return flag;
+  const std::string official = detector ? "dedode_detector_L_v2.pth" : "dedode_descriptor_B.pth";
+  if (!util::FindWeights(official).empty()) return official;
+  *missing = official;
+  return BundledModel(detector);
+}
+
+void ResolveModelFlags(CommonFlags& f) {
+  std::string det_missing, desc_missing;
+  f.detector = ResolveAutoModel(f.detector, true, &det_missing);
+  if (!f.descriptor.empty()) f.descriptor = ResolveAutoModel(f.descriptor, false, &desc_missing);
+  if (det_missing.empty() && desc_missing.empty()) return;
+  const bool both = !det_missing.empty() && !desc_missing.empty();
+  const std::string missing = both ? det_missing + ", " + desc_missing : det_missing + desc_missing;
+  const std::string dir = std::filesystem::path(det_missing.empty() ? f.descriptor : f.detector).parent_path().string();
+  std::cerr << "dedode: official weights not found (" << missing << "); running the bundled compact model S as "
+            << (both ? "detector and descriptor" : det_missing.empty() ? "descriptor" : "detector") << " (" << dir
+            << ", docs/MODEL.md). Official weights: https://github.com/Parskatt/DeDoDe/releases into "
+            << "$DEDODE_WEIGHTS_DIR or ~/.cache/dedode\n";
+}
+
 models::DeDoDeDetector LoadDetectorFromFlags(const CommonFlags& f) {
-  return models::LoadDetector(util::ResolveWeights(ModelFile(f.detector)));
+  return models::LoadDetector(util::ResolveWeights(ModelFile(f.detector, true)));
 }
 
 models::DeDoDeDescriptor LoadDescriptorFromFlags(const CommonFlags& f) {
-  const std::string path = util::ResolveWeights(ModelFile(f.descriptor));
+  const std::string path = util::ResolveWeights(ModelFile(f.descriptor, false));
   const io::StateDict sd = io::LoadStateDict(path);
   models::DescriptorLoadOptions o;
   o.dinov2_dtype = f.dinov2_dtype;
@@ -99,6 +145,7 @@ feature::ExtractorOptions Finalize(CommonFlags& f) {
   at::set_num_threads(n);
   ParseSize(f.size, &f.extractor.size.width, &f.extractor.size.height);
   f.extractor.keypoints.Check();
+  ResolveModelFlags(f);
   return f.extractor;
 }
 

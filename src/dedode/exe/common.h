@@ -13,8 +13,8 @@ namespace dedode::exe {
 
 // Flags common to detect and match, bound to library options.
 struct CommonFlags {
-  std::string detector = "dedode_detector_L_v2.pth";   // --detector
-  std::string descriptor = "dedode_descriptor_B.pth";  // --descriptor
+  std::string detector = "auto";                       // --detector (auto: official L v2, else bundled S)
+  std::string descriptor = "auto";                     // --descriptor (auto: official B, else bundled S)
   std::string size = "784x784";                        // --size WxH
   int threads = 0;                                     // --threads (0 = all cores)
   std::string dinov2 = "dinov2_vitl14_pretrain.pth";   // --dinov2 (descriptor G only)
@@ -26,13 +26,24 @@ struct CommonFlags {
 void AddCommonFlags(CLI::App& app, CommonFlags& flags, bool descriptor_default);
 void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& options);
 
-// Model files from the flags: aliases L / L-v1 / B / G map to the official file names,
+// Model files from the flags: aliases L / L-v2 / L-v1 / B / G map to the official file
+// names, S to the bundled compact model's path (docs/MODEL.md; util::FindBundledModel),
 // then util::ResolveWeights finds them. Descriptor G also loads --dinov2.
 models::DeDoDeDetector LoadDetectorFromFlags(const CommonFlags& flags);
 models::DeDoDeDescriptor LoadDescriptorFromFlags(const CommonFlags& flags);
-std::string ModelFile(const std::string& name_or_alias);
+std::string ModelFile(const std::string& name_or_alias, bool detector);
 
-// Applies --threads and --size, validates, returns the extractor options.
+// Resolves "auto": the official file (L v2 / B) when util::FindWeights finds it, else the
+// bundled S (its path). Other values are returned unchanged. *missing gets the official
+// file name when the bundled model stands in for it ("" otherwise).
+std::string ResolveAutoModel(const std::string& flag, bool detector, std::string* missing);
+
+// Replaces "auto" in --detector / --descriptor by the file that will run and prints one
+// line to stderr when a bundled model stands in for missing official weights.
+void ResolveModelFlags(CommonFlags& flags);
+
+// Applies --threads and --size, resolves "auto" models (ResolveModelFlags), validates,
+// returns the extractor options.
 feature::ExtractorOptions Finalize(CommonFlags& flags);
 
 // "784x784" -> (784, 784); throws std::invalid_argument with the offending text.

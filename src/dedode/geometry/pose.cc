@@ -140,6 +140,31 @@ HomographyResult EstimateHomography(const std::vector<cv::Point2d>& pts0, const 
   return r;
 }
 
+FundamentalResult EstimateFundamental(const std::vector<cv::Point2d>& pts0, const std::vector<cv::Point2d>& pts1,
+                                      const FundamentalOptions& o) {
+  CheckMatches(pts0, pts1, "EstimateFundamental");
+  if (!(o.pixel_threshold > 0) || !(o.confidence > 0 && o.confidence < 1) || o.max_iterations < 1)
+    throw std::invalid_argument("EstimateFundamental: need pixel_threshold > 0, confidence in (0, 1), "
+                                "max_iterations >= 1");
+  FundamentalResult r;
+  r.inliers.assign(pts0.size(), 0);
+  // OpenCV runs RANSAC only from 15 points on (below, LMedS without a pixel threshold).
+  if (pts0.size() < 15) return r;
+  cv::Mat mask;
+  cv::Mat F;
+  try {
+    F = cv::findFundamentalMat(pts0, pts1, Method(o.estimator), o.pixel_threshold, o.confidence, o.max_iterations,
+                               mask);
+  } catch (const cv::Exception&) {
+    return r;
+  }
+  if (F.rows != 3 || F.cols != 3) return r;  // 7-point fallbacks may stack several solutions
+  r.success = true;
+  r.F = cv::Matx33d(F);
+  for (size_t i = 0; i < pts0.size(); ++i) r.num_inliers += (r.inliers[i] = mask.at<uint8_t>(int(i)) ? 1 : 0);
+  return r;
+}
+
 cv::Point2d ApplyHomography(const cv::Matx33d& H, const cv::Point2d& p) {
   const cv::Vec3d q = H * cv::Vec3d(p.x, p.y, 1.0);
   return {q[0] / q[2], q[1] / q[2]};

@@ -74,6 +74,26 @@ struct HomographyResult {
 HomographyResult EstimateHomography(const std::vector<cv::Point2d>& pts0, const std::vector<cv::Point2d>& pts1,
                                     const HomographyOptions& options = {});
 
+struct FundamentalOptions {
+  double pixel_threshold = 1.0;  // max distance of a point to its epipolar line, pixels
+  double confidence = 0.999;     // RANSAC confidence
+  RobustEstimator estimator = RobustEstimator::kRansac;  // robust estimator
+  int max_iterations = 10000;    // iteration cap
+};
+
+struct FundamentalResult {
+  bool success = false;          // false: < 15 matches or estimation failed
+  cv::Matx33d F = cv::Matx33d::zeros();  // x1^T F x0 = 0 for pixels x0 in image 0, x1 in image 1
+  std::vector<uint8_t> inliers;  // per match: 1 = within pixel_threshold of its epipolar lines
+  int num_inliers = 0;           // count of inliers
+};
+
+// Fundamental matrix from pixel matches (OpenCV findFundamentalMat: 7-point minimal
+// samples in RANSAC, or MAGSAC++): the uncalibrated two-view check of `dedode match`.
+// Needs >= 15 matches (OpenCV's RANSAC minimum); fewer give success = false.
+FundamentalResult EstimateFundamental(const std::vector<cv::Point2d>& pts0, const std::vector<cv::Point2d>& pts1,
+                                      const FundamentalOptions& options = {});
+
 // Mean distance of the four image corners of a width x height image mapped by H_est and
 // by H_gt (the HPatches "corner error").
 double HomographyCornerError(const cv::Matx33d& H_est, const cv::Matx33d& H_gt, int width, int height);

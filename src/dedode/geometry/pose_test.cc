@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/calib3d.hpp>
 
+#include <cmath>
 #include <random>
 
 #include "dedode/io/npy.h"
@@ -111,6 +112,43 @@ TEST(Pose, HomographyEstimateAndCornerError) {
   EXPECT_LT(HomographyCornerError(r.H, H, 500, 500), 1e-3);
   EXPECT_GE(r.num_inliers, 150);
   EXPECT_NEAR(HomographyCornerError(cv::Matx33d::eye(), cv::Matx33d(1, 0, 3, 0, 1, 4, 0, 0, 1), 10, 10), 5.0, 1e-12);
+}
+
+TEST(Pose, FundamentalSeparatesInliersFromOutliers) {
+  const Scene s = MakeScene(400, 0.25, 0.3, 11);
+  // The true F = K1^-T [t]x R K0^-1: every noise-free correspondence satisfies it.
+  const cv::Matx33d tx(0, -s.t[2], s.t[1], s.t[2], 0, -s.t[0], -s.t[1], s.t[0], 0);
+  const cv::Matx33d F_true = s.K1.inv().t() * tx * s.R * s.K0.inv();
+  auto line_dist = [](const cv::Matx33d& F, const cv::Point2d& a, const cv::Point2d& b) {
+    const cv::Vec3d l = F * cv::Vec3d(a.x, a.y, 1);
+    return std::abs(l.dot(cv::Vec3d(b.x, b.y, 1))) / std::hypot(l[0], l[1]);
+  };
+  const FundamentalResult r = EstimateFundamental(s.p0, s.p1);
+  ASSERT_TRUE(r.success);
+  int true_inliers = 0, false_inliers = 0;
+  for (size_t i = 0; i < s.p0.size(); ++i) {
+    true_inliers += line_dist(F_true, s.p0[i], s.p1[i]) < 1.0;
+    // Plain RANSAC keeps its best minimal-sample model (no refinement), so some true
+    // inliers fall just outside its 1 px band, but no gross outlier comes in.
+    if (r.inliers[i]) {
+      false_inliers += line_dist(F_true, s.p0[i], s.p1[i]) > 3.0;
+      EXPECT_LT(line_dist(r.F, s.p0[i], s.p1[i]), 1.0 + 1e-3);  // OpenCV works in float32
+    }
+  }
+  EXPECT_GT(true_inliers, 250);
+  EXPECT_GE(r.num_inliers, 0.8 * true_inliers);
+  EXPECT_LE(r.num_inliers, true_inliers + 12);  // a few outliers fall near an epipolar line by chance
+  EXPECT_LE(false_inliers, 3);
+  // Fewer than 15 matches (where OpenCV would switch to LMedS without a threshold): a
+  // failure; mismatched inputs and bad options: errors.
+  const Scene few = MakeScene(14, 0, 0, 2);
+  EXPECT_FALSE(EstimateFundamental(few.p0, few.p1).success);
+  const Scene enough = MakeScene(15, 0, 0, 2);
+  EXPECT_TRUE(EstimateFundamental(enough.p0, enough.p1).success);
+  EXPECT_THROW(EstimateFundamental(s.p0, few.p1), std::invalid_argument);
+  FundamentalOptions bad;
+  bad.pixel_threshold = 0;
+  EXPECT_THROW(EstimateFundamental(s.p0, s.p1, bad), std::invalid_argument);
 }
 
 }  // namespace

@@ -1,8 +1,11 @@
 #include "dedode/util/weights.h"
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <stdexcept>
+
+#include "dedode/model_dirs.h"
 
 namespace dedode::util {
 
@@ -24,6 +27,70 @@ const std::vector<OfficialWeights>& OfficialWeightsList() {
   return kList;
 }
 
+std::vector<std::string> BundledModelDirs() {
+  namespace fs = std::filesystem;
+  std::vector<std::string> dirs;
+  if (const char* d = std::getenv("DEDODE_MODELS_DIR"); d && *d) dirs.emplace_back(d);
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  if (!ec && exe.has_parent_path()) dirs.push_back((exe.parent_path().parent_path() / "share" / "dedode" / "models").string());
+#ifdef DEDODE_SOURCE_MODELS_DIR
+  dirs.emplace_back(DEDODE_SOURCE_MODELS_DIR);
+#endif
+#ifdef DEDODE_INSTALL_MODELS_DIR
+  dirs.emplace_back(DEDODE_INSTALL_MODELS_DIR);
+#endif
+  return dirs;
+}
+
+namespace {
+
+// The candidates for a bare file name, in search order.
+std::vector<std::string> Candidates(const std::string& name) {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> dirs;
+  if (const char* d = std::getenv("DEDODE_WEIGHTS_DIR"); d && *d) dirs.emplace_back(d);
+  if (const char* h = std::getenv("HOME"); h && *h) dirs.emplace_back(fs::path(h) / ".cache" / "dedode");
+  for (const auto& d : BundledModelDirs()) dirs.emplace_back(d);
+  std::vector<std::string> out;
+  for (const auto& d : dirs) {
+    const std::string c = (d / name).string();
+    if (std::find(out.begin(), out.end(), c) == out.end()) out.push_back(c);
+  }
+  return out;
+}
+
+}  // namespace
+
+namespace {
+
+// The first regular file among `candidates`; throws for one that exists but is not a
+// regular file (a directory, a broken link target), "" if none exists.
+std::string FirstFile(const std::vector<std::string>& candidates) {
+  namespace fs = std::filesystem;
+  std::error_code ec;
+  for (const auto& c : candidates) {
+    if (fs::is_regular_file(c, ec)) return c;
+    if (fs::exists(fs::symlink_status(c, ec)) && !fs::exists(c, ec))
+      throw std::runtime_error(c + ": a symbolic link to a missing file");
+    if (fs::exists(c, ec)) throw std::runtime_error(c + ": exists but is not a regular file");
+  }
+  return "";
+}
+
+}  // namespace
+
+std::string FindWeights(const std::string& name) {
+  if (std::filesystem::path(name).has_parent_path()) return FirstFile({name});
+  return FirstFile(Candidates(name));
+}
+
+std::string FindBundledModel(const std::string& name) {
+  std::vector<std::string> c;
+  for (const auto& d : BundledModelDirs()) c.push_back((std::filesystem::path(d) / name).string());
+  return FirstFile(c);
+}
+
 std::string ResolveWeights(const std::string& name_or_path) {
   namespace fs = std::filesystem;
   if (name_or_path.empty()) throw std::runtime_error("no weights file given");
@@ -34,13 +101,9 @@ std::string ResolveWeights(const std::string& name_or_path) {
   std::vector<std::string> searched{name_or_path};
   const fs::path p(name_or_path);
   if (!p.has_parent_path()) {
-    std::vector<fs::path> dirs;
-    if (const char* d = std::getenv("DEDODE_WEIGHTS_DIR"); d && *d) dirs.emplace_back(d);
-    if (const char* h = std::getenv("HOME"); h && *h) dirs.emplace_back(fs::path(h) / ".cache" / "dedode");
-    for (const auto& d : dirs) {
-      const fs::path c = d / p;
-      if (fs::is_regular_file(c, ec)) return c.string();
-      searched.push_back(c.string());
+    for (const auto& c : Candidates(name_or_path)) {
+      if (fs::is_regular_file(c, ec)) return c;
+      searched.push_back(c);
     }
   }
   std::string msg = "weights file '" + name_or_path + "' not found; searched:";

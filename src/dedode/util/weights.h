@@ -16,9 +16,28 @@ struct OfficialWeights {
 
 const std::vector<OfficialWeights>& OfficialWeightsList();
 
+// The compact models trained by this project and shipped with it (docs/MODEL.md).
+inline constexpr const char* kBundledDetector = "dedode_detector_S.pth";
+inline constexpr const char* kBundledDescriptor = "dedode_descriptor_S.pth";
+
+// Folders that hold the bundled models, in search order: $DEDODE_MODELS_DIR,
+// <executable dir>/../share/dedode/models (an installed binary, also when relocated), the
+// source tree's models/ (a build-tree binary), and the configured install prefix's
+// share/dedode/models.
+std::vector<std::string> BundledModelDirs();
+
 // Resolves `name_or_path`. An existing path is returned as is; a bare file name is looked
-// up in $DEDODE_WEIGHTS_DIR then ~/.cache/dedode. Throws std::runtime_error listing the
-// places searched and, for official names, the URL to download from.
+// up in $DEDODE_WEIGHTS_DIR, ~/.cache/dedode, then BundledModelDirs(). Throws
+// std::runtime_error listing the places searched and, for official names, the URL to
+// download from.
 std::string ResolveWeights(const std::string& name_or_path);
+
+// Like ResolveWeights, but returns "" when nothing is found (still throws for a candidate
+// that exists but is not a regular file).
+std::string FindWeights(const std::string& name);
+
+// A bundled model file by name, searched in BundledModelDirs() only (a user's file of the
+// same name in $DEDODE_WEIGHTS_DIR cannot stand in for it); "" if absent.
+std::string FindBundledModel(const std::string& name);
 
 }  // namespace dedode::util
