@@ -118,6 +118,12 @@ TEST(DefaultModel, AliasesAndErrors) {
 }
 
 TEST(DefaultModel, HomographyEvalOnHeldOutPhotosHasRealSignal) {
+#if defined(__SANITIZE_ADDRESS__)
+  // A quality floor, not a memory check (144 s under the sanitizers): extraction and
+  // matching with this model run under ASan in the match test above, the homography
+  // benchmark's plumbing in cli_test (SIFT) and homography_benchmark_test.
+  GTEST_SKIP() << "quality test skipped under ASan";
+#endif
   // The eval plumbing with a working model: generated homography pairs from the held-out
   // photos (never trained on), both methods.
   const std::string dir = test::TempDir();
