@@ -362,7 +362,8 @@ double FusedNet::ConvFlops(int64_t H, int64_t W) const {
   }
   if (dino_) sizes.emplace_back(H / 14, W / 14);  // the DINOv2 level (ViT FLOPs not counted)
   for (size_t i = 0; i < levels_.size(); ++i) {
-    const auto [lh, lw] = sizes[sizes.size() - 1 - i];
+    // Plain variables, not a structured binding: C++17 lambdas cannot capture bindings (clang).
+    const int64_t lh = sizes[sizes.size() - 1 - i].first, lw = sizes[sizes.size() - 1 - i].second;
     auto cf = [&](const Conv& c) { return 2.0 * lh * lw * c.weight.size(0) * c.weight.size(1) * c.kernel * c.kernel; };
     const Level& L = levels_[i];
     flops += cf(L.block1_feat) + cf(L.block1_b) + cf(L.out_proto) + cf(L.out_context);
