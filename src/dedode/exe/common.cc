@@ -90,7 +90,7 @@ std::string ModelFile(const std::string& n, bool detector) {
 std::string ResolveAutoModel(const std::string& flag, bool detector, std::string* missing) {
   missing->clear();
   if (flag != "auto") return flag;
-  const std::string official = detector ? "dedode_detector_L_v2.pth" : "dedode_descriptor_B.pth";
+  const std::string official = ModelFile(detector ? "L" : "B", detector);
   if (!util::FindWeights(official).empty()) return official;
   *missing = official;
   return BundledModel(detector);

@@ -14,6 +14,14 @@ constexpr double kRadToDeg = 180.0 / M_PI;
 
 int Method(RobustEstimator e) { return e == RobustEstimator::kRansac ? cv::RANSAC : cv::USAC_MAGSAC; }
 
+// OpenCV's 8-bit inlier mask (one entry per match) as 0/1 flags in *inliers (already
+// sized); returns the number of inliers.
+int ReadInlierMask(const cv::Mat& mask, std::vector<uint8_t>* inliers) {
+  int n = 0;
+  for (size_t i = 0; i < inliers->size(); ++i) n += ((*inliers)[i] = mask.at<uint8_t>(int(i)) ? 1 : 0);
+  return n;
+}
+
 void CheckMatches(const std::vector<cv::Point2d>& a, const std::vector<cv::Point2d>& b, const char* where) {
   if (a.size() != b.size())
     throw std::invalid_argument(std::string(where) + ": " + std::to_string(a.size()) + " points in image 0 but " +
@@ -73,7 +81,7 @@ RelativePoseResult EstimateRelativePose(const std::vector<cv::Point2d>& pts0, co
       r.t = cv::Vec3d(t);
       r.num_inliers = n;
       // The inlier mask reported is RANSAC's (findEssentialMat), for every candidate.
-      for (size_t i = 0; i < pts0.size(); ++i) r.inliers[i] = mask.at<uint8_t>(int(i)) ? 1 : 0;
+      ReadInlierMask(mask, &r.inliers);
     }
   }
   return r;
@@ -136,7 +144,7 @@ HomographyResult EstimateHomography(const std::vector<cv::Point2d>& pts0, const 
   if (H.empty()) return r;
   r.success = true;
   r.H = cv::Matx33d(H);
-  for (size_t i = 0; i < pts0.size(); ++i) r.num_inliers += (r.inliers[i] = mask.at<uint8_t>(int(i)) ? 1 : 0);
+  r.num_inliers = ReadInlierMask(mask, &r.inliers);
   return r;
 }
 
@@ -161,7 +169,7 @@ FundamentalResult EstimateFundamental(const std::vector<cv::Point2d>& pts0, cons
   if (F.rows != 3 || F.cols != 3) return r;  // 7-point fallbacks may stack several solutions
   r.success = true;
   r.F = cv::Matx33d(F);
-  for (size_t i = 0; i < pts0.size(); ++i) r.num_inliers += (r.inliers[i] = mask.at<uint8_t>(int(i)) ? 1 : 0);
+  r.num_inliers = ReadInlierMask(mask, &r.inliers);
   return r;
 }
 

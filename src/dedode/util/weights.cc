@@ -45,24 +45,24 @@ std::vector<std::string> BundledModelDirs() {
 
 namespace {
 
-// The candidates for a bare file name, in search order.
-std::vector<std::string> Candidates(const std::string& name) {
-  namespace fs = std::filesystem;
-  std::vector<fs::path> dirs;
-  if (const char* d = std::getenv("DEDODE_WEIGHTS_DIR"); d && *d) dirs.emplace_back(d);
-  if (const char* h = std::getenv("HOME"); h && *h) dirs.emplace_back(fs::path(h) / ".cache" / "dedode");
-  for (const auto& d : BundledModelDirs()) dirs.emplace_back(d);
+// <dir>/<name> for each dir, without repeats, in order.
+std::vector<std::string> InDirs(const std::vector<std::string>& dirs, const std::string& name) {
   std::vector<std::string> out;
   for (const auto& d : dirs) {
-    const std::string c = (d / name).string();
+    const std::string c = (std::filesystem::path(d) / name).string();
     if (std::find(out.begin(), out.end(), c) == out.end()) out.push_back(c);
   }
   return out;
 }
 
-}  // namespace
-
-namespace {
+// The candidates for a bare file name, in search order.
+std::vector<std::string> Candidates(const std::string& name) {
+  std::vector<std::string> dirs;
+  if (const char* d = std::getenv("DEDODE_WEIGHTS_DIR"); d && *d) dirs.emplace_back(d);
+  if (const char* h = std::getenv("HOME"); h && *h) dirs.push_back((std::filesystem::path(h) / ".cache" / "dedode").string());
+  for (const auto& d : BundledModelDirs()) dirs.push_back(d);
+  return InDirs(dirs, name);
+}
 
 // The first regular file among `candidates`; throws for one that exists but is not a
 // regular file (a directory, a broken link target), "" if none exists.
@@ -85,11 +85,7 @@ std::string FindWeights(const std::string& name) {
   return FirstFile(Candidates(name));
 }
 
-std::string FindBundledModel(const std::string& name) {
-  std::vector<std::string> c;
-  for (const auto& d : BundledModelDirs()) c.push_back((std::filesystem::path(d) / name).string());
-  return FirstFile(c);
-}
+std::string FindBundledModel(const std::string& name) { return FirstFile(InDirs(BundledModelDirs(), name)); }
 
 std::string ResolveWeights(const std::string& name_or_path) {
   namespace fs = std::filesystem;
