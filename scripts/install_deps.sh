@@ -5,7 +5,7 @@ set -euo pipefail
 PKGS=(
   build-essential cmake ninja-build ccache pkg-config
   libtorch-dev libopenblas0 libgloo-dev libdnnl-dev
-  libopencv-dev libhdf5-dev libsqlite3-dev zlib1g-dev
+  libopencv-dev libhdf5-dev libsqlite3-dev zlib1g-dev libcurl4-openssl-dev
   libcli11-dev nlohmann-json3-dev libspdlog-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3-numpy python3-torch

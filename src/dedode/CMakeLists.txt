@@ -1,65 +1,76 @@
-set(DEDODE_SOURCES
-  io/zip_archive.cc
-  io/pickle.cc
-  io/checkpoint.cc
-  io/npy.cc
-  io/image.cc
-  io/image_header.cc
-  io/numpy_pickle.cc
-  io/pickle_writer.cc
-  io/depth_h5.cc
-  models/state_dict.cc
-  models/presets.cc
-  models/vgg.cc
-  models/conv_refiner.cc
-  models/detector.cc
-  models/descriptor.cc
-  models/fused_net.cc
-  models/dinov2.cc
-  kernels/depthwise.cc
-  kernels/matmul.cc
-  kernels/bilinear_taps.cc
-  kernels/dual_softmax.cc
-  kernels/onednn_vgg.cc
-  feature/keypoints.cc
-  feature/describe.cc
-  feature/matcher.cc
-  feature/extractor.cc
-  util/weights.cc
+# Libraries by layer (docs/API.md): an inference user links dedode::core only, which needs
+# neither HDF5 nor Gloo nor SQLite; evaluation, training and the scene generator sit on top.
+set(DEDODE_CORE_SOURCES
+  io/zip_archive.cc io/pickle.cc io/checkpoint.cc io/npy.cc io/image.cc io/image_header.cc io/image_list.cc
+  io/numpy_pickle.cc io/pickle_writer.cc io/colmap_model.cc io/prior_detections.cc
+  models/state_dict.cc models/presets.cc models/precision.cc models/vgg.cc models/conv_refiner.cc
+  models/detector.cc models/descriptor.cc models/fused_net.cc models/dinov2.cc models/load_preset.cc
+  kernels/depthwise.cc kernels/matmul.cc kernels/bilinear_taps.cc kernels/dual_softmax.cc kernels/onednn_vgg.cc
+  feature/keypoints.cc feature/describe.cc feature/matcher.cc feature/extractor.cc
   geometry/pose.cc
-  eval/pose_pairs.cc
-  eval/feature_cache.cc
-  eval/pose_benchmark.cc
-  eval/homography_benchmark.cc
-  synth/scene_generator.cc
-  util/viz.cc
-  util/allocator.cc
-  util/progress.cc
-  train/megadepth_dataset.cc
-  train/pair_batch.cc
-  train/gt_warp.cc
-  train/keypoint_loss.cc
-  train/augment.cc
-  train/distributed.cc
-  train/descriptor_loss.cc
-  train/homography_dataset.cc
-  train/trainer.cc
-  train/colmap_model.cc
-  train/prior_detections.cc
-  synth/sparse_model.cc
+  util/weights.cc util/download.cc util/sha256.cc util/device.cc util/viz.cc util/allocator.cc util/progress.cc
 )
-add_library(dedode ${DEDODE_SOURCES})
-target_include_directories(dedode PUBLIC ${CMAKE_SOURCE_DIR}/src)
-target_include_directories(dedode PRIVATE ${HDF5_INCLUDE_DIRS})
-target_link_libraries(dedode PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} nlohmann_json::nlohmann_json ZLIB::ZLIB ${HDF5_C_LIBRARIES})
+set(DEDODE_EVAL_SOURCES
+  eval/pose_pairs.cc eval/feature_cache.cc eval/pose_benchmark.cc
+  eval/homography_benchmark.cc eval/homography_methods.cc eval/homography_pairs.cc
+)
+set(DEDODE_TRAIN_SOURCES
+  train/megadepth_dataset.cc train/pair_batch.cc train/gt_warp.cc train/keypoint_loss.cc train/augment.cc
+  train/distributed.cc train/descriptor_loss.cc train/homography_dataset.cc train/trainer.cc
+)
+set(DEDODE_SYNTH_SOURCES synth/scene_generator.cc synth/sparse_model.cc)
+
+option(DEDODE_SHARED_LIBS "Build the dedode libraries as shared libraries" ON)
+if(DEDODE_SHARED_LIBS)
+  set(_dedode_lib_type SHARED)
+else()
+  set(_dedode_lib_type STATIC)
+endif()
+include(GNUInstallDirs)
+
+add_library(dedode_core ${_dedode_lib_type} ${DEDODE_CORE_SOURCES})
+target_include_directories(dedode_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/src>
+                                              $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
+target_link_libraries(dedode_core PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS}
+                      PRIVATE nlohmann_json::nlohmann_json ZLIB::ZLIB ${CMAKE_DL_LIBS})
+# HDF5 files (MegaDepth depth maps): training and the scene generator only.
+add_library(dedode_hdf5 ${_dedode_lib_type} io/depth_h5.cc)
+target_include_directories(dedode_hdf5 PRIVATE ${HDF5_INCLUDE_DIRS})
+target_link_libraries(dedode_hdf5 PUBLIC dedode_core PRIVATE ${HDF5_C_LIBRARIES})
+add_library(dedode_eval ${_dedode_lib_type} ${DEDODE_EVAL_SOURCES})
+target_link_libraries(dedode_eval PUBLIC dedode_core PRIVATE nlohmann_json::nlohmann_json)
+add_library(dedode_train ${_dedode_lib_type} ${DEDODE_TRAIN_SOURCES})
+target_link_libraries(dedode_train PUBLIC dedode_core PRIVATE dedode_hdf5 nlohmann_json::nlohmann_json)
+add_library(dedode_synth ${_dedode_lib_type} ${DEDODE_SYNTH_SOURCES})
+target_link_libraries(dedode_synth PUBLIC dedode_eval PRIVATE dedode_hdf5 nlohmann_json::nlohmann_json)
+set(DEDODE_LIBRARIES dedode_core dedode_hdf5 dedode_eval dedode_train dedode_synth)
+foreach(_lib ${DEDODE_LIBRARIES})
+  string(REPLACE "dedode_" "" _short ${_lib})
+  add_library(dedode::${_short} ALIAS ${_lib})
+  # No per-library export macro (-D<lib>_EXPORTS): every target then compiles with the same
+  # definitions and -fPIC, so they all share dedode_core's precompiled header.
+  set_target_properties(${_lib} PROPERTIES EXPORT_NAME ${_short} VERSION ${PROJECT_VERSION}
+                                           SOVERSION ${PROJECT_VERSION_MAJOR}.${PROJECT_VERSION_MINOR}
+                                           DEFINE_SYMBOL "" POSITION_INDEPENDENT_CODE ON)
+endforeach()
+
+# Downloads of official weights (--download, util/download.h) through libcurl, when found.
+find_package(CURL QUIET)
+if(CURL_FOUND)
+  target_link_libraries(dedode_core PRIVATE CURL::libcurl)
+  set(_dedode_curl 1)
+else()
+  message(WARNING "libcurl not found (apt-get install libcurl4-openssl-dev): --download is disabled")
+  set(_dedode_curl 0)
+endif()
 # c10d's Gloo process group lives in libtorch; its headers need Debian's libgloo-dev (or a
 # libtorch that ships include/gloo). Without them multi-process training is refused.
 find_path(GLOO_INCLUDE_DIR gloo/context.h HINTS ${TORCH_INSTALL_PREFIX}/include)
 find_library(GLOO_LIBRARY gloo)
 if(GLOO_INCLUDE_DIR)
-  target_include_directories(dedode PRIVATE ${GLOO_INCLUDE_DIR})
+  target_include_directories(dedode_train PRIVATE ${GLOO_INCLUDE_DIR})
   if(GLOO_LIBRARY)
-    target_link_libraries(dedode PUBLIC ${GLOO_LIBRARY})
+    target_link_libraries(dedode_train PRIVATE ${GLOO_LIBRARY})
   endif()
   set_source_files_properties(train/distributed.cc PROPERTIES COMPILE_DEFINITIONS "USE_C10D_GLOO;DEDODE_HAVE_GLOO"
                               SKIP_PRECOMPILE_HEADERS ON)
@@ -104,8 +115,8 @@ if(_dedode_onednn_mode STREQUAL "ON" OR (_dedode_onednn_mode STREQUAL "AUTO" AND
   endif()
 endif()
 if(_dedode_onednn)
-  target_include_directories(dedode PRIVATE ${DNNL_INCLUDE_DIR})
-  target_link_libraries(dedode PUBLIC ${DNNL_LIBRARY})
+  target_include_directories(dedode_core PRIVATE ${DNNL_INCLUDE_DIR})
+  target_link_libraries(dedode_core PRIVATE ${DNNL_LIBRARY})
 endif()
 # A generated header, not a -D flag, so the shared precompiled header stays valid.
 if(_dedode_onednn)
@@ -116,23 +127,29 @@ endif()
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/build_config.h CONTENT
 "#pragma once
 #define DEDODE_HAVE_ONEDNN ${_dedode_onednn_value}
+#define DEDODE_HAVE_CURL ${_dedode_curl}
 ")
 # Where the bundled compact models are found (util/weights.h BundledModelDirs): the source
 # tree for a build-tree binary, share/dedode/models under the install prefix. A header of
 # its own, included by util/weights.cc only, so the absolute paths reach one file.
-include(GNUInstallDirs)
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/model_dirs.h CONTENT
 "#pragma once
 #define DEDODE_SOURCE_MODELS_DIR \"${PROJECT_SOURCE_DIR}/models\"
 #define DEDODE_INSTALL_MODELS_DIR \"${CMAKE_INSTALL_FULL_DATADIR}/dedode/models\"
 ")
-target_include_directories(dedode PRIVATE ${CMAKE_BINARY_DIR}/generated)
-message(STATUS "dedode: oneDNN Winograd encoder ${_dedode_onednn}")
+foreach(_lib ${DEDODE_LIBRARIES})
+  target_include_directories(${_lib} PRIVATE $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/generated>)
+endforeach()
+message(STATUS "dedode: oneDNN Winograd encoder ${_dedode_onednn}, downloads (libcurl) ${CURL_FOUND}, "
+               "${_dedode_lib_type} libraries")
 if(DEDODE_WITH_NCCL)
-  target_compile_definitions(dedode PRIVATE DEDODE_WITH_NCCL USE_C10D_NCCL)
+  target_compile_definitions(dedode_train PRIVATE DEDODE_WITH_NCCL USE_C10D_NCCL)
 endif()
 if(DEDODE_USE_PCH)
-  target_precompile_headers(dedode PRIVATE <torch/nn/module.h> <ATen/ATen.h>)
+  target_precompile_headers(dedode_core PRIVATE <torch/nn/module.h> <ATen/ATen.h>)
+  foreach(_lib dedode_hdf5 dedode_eval dedode_train dedode_synth)
+    target_precompile_headers(${_lib} REUSE_FROM dedode_core)
+  endforeach()
   # ccache hashes a precompiled header's bytes, which differ between build folders, so a
   # clean clone elsewhere would never hit. With sloppiness pch_external_checksum
   # (scripts/ccache_env.sh) it hashes this .sum file instead: the compiler, the flags and
@@ -150,21 +167,44 @@ if(DEDODE_USE_PCH)
     endforeach()
   endforeach()
   string(SHA256 _pch_sum "${_pch_id}")
-  file(WRITE "${CMAKE_CURRENT_BINARY_DIR}/CMakeFiles/dedode.dir/cmake_pch.hxx.gch.sum" "${_pch_sum}\n")
+  file(WRITE "${CMAKE_CURRENT_BINARY_DIR}/CMakeFiles/dedode_core.dir/cmake_pch.hxx.gch.sum" "${_pch_sum}\n")
 endif()
 
 add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc exe/cmd_eval.cc exe/cmd_synth.cc exe/cmd_bench.cc exe/cmd_prep_detections.cc exe/cmd_train.cc
   exe/common.cc)
 set_target_properties(dedode_cli PROPERTIES OUTPUT_NAME dedode)
-# `cmake --install`: the CLI (finding libtorch where it was linked) and the bundled models.
-set_target_properties(dedode_cli PROPERTIES INSTALL_RPATH_USE_LINK_PATH ON)
+target_link_libraries(dedode_cli PRIVATE dedode_core dedode_eval dedode_train dedode_synth nlohmann_json::nlohmann_json)
+if(DEDODE_USE_PCH)
+  target_precompile_headers(dedode_cli REUSE_FROM dedode_core)
+  target_compile_options(dedode_cli PRIVATE -fPIC)  # as the PCH (Debian's gcc defaults to -fPIE otherwise)
+endif()
+
+# `cmake --install`: the CLI, the libraries with their headers and a CMake package
+# (find_package(dedode) -> dedode::core, dedode::eval, dedode::train, dedode::synth), and the
+# bundled models. Installed binaries find the libraries through $ORIGIN/../lib and libtorch
+# where it was linked.
+file(RELATIVE_PATH _dedode_rel_lib "${CMAKE_INSTALL_FULL_BINDIR}" "${CMAKE_INSTALL_FULL_LIBDIR}")
+set_target_properties(dedode_cli ${DEDODE_LIBRARIES} PROPERTIES INSTALL_RPATH_USE_LINK_PATH ON)
+set_target_properties(dedode_cli PROPERTIES INSTALL_RPATH "$ORIGIN/${_dedode_rel_lib}")
+set_target_properties(${DEDODE_LIBRARIES} PROPERTIES INSTALL_RPATH "$ORIGIN")
 install(TARGETS dedode_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS ${DEDODE_LIBRARIES} EXPORT dedodeTargets
+        LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR} ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+        INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/dedode
+        FILES_MATCHING PATTERN "*.h" PATTERN "*_test.h" EXCLUDE PATTERN "testdata" EXCLUDE
+        PATTERN "exe" EXCLUDE PATTERN "fuzz" EXCLUDE PATTERN "test_util.h" EXCLUDE)
+install(FILES ${CMAKE_BINARY_DIR}/generated/dedode/build_config.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/dedode)
 install(FILES ${PROJECT_SOURCE_DIR}/models/dedode_detector_S.pth ${PROJECT_SOURCE_DIR}/models/dedode_descriptor_S.pth
         DESTINATION ${CMAKE_INSTALL_DATADIR}/dedode/models)
-target_link_libraries(dedode_cli PRIVATE dedode)
-if(DEDODE_USE_PCH)
-  target_precompile_headers(dedode_cli REUSE_FROM dedode)
-endif()
+set(_dedode_cmake_dir ${CMAKE_INSTALL_LIBDIR}/cmake/dedode)
+install(EXPORT dedodeTargets NAMESPACE dedode:: DESTINATION ${_dedode_cmake_dir})
+include(CMakePackageConfigHelpers)
+configure_package_config_file(${PROJECT_SOURCE_DIR}/cmake/dedodeConfig.cmake.in
+                              ${CMAKE_BINARY_DIR}/dedodeConfig.cmake INSTALL_DESTINATION ${_dedode_cmake_dir})
+write_basic_package_version_file(${CMAKE_BINARY_DIR}/dedodeConfigVersion.cmake COMPATIBILITY SameMinorVersion)
+install(FILES ${CMAKE_BINARY_DIR}/dedodeConfig.cmake ${CMAKE_BINARY_DIR}/dedodeConfigVersion.cmake
+        DESTINATION ${_dedode_cmake_dir})
 
 if(DEDODE_BUILD_TESTS)
   enable_testing()
@@ -182,6 +222,10 @@ if(DEDODE_BUILD_TESTS)
     exe/cli_test.cc
     exe/default_model_test.cc
     util/weights_test.cc
+    util/download_test.cc
+    util/device_test.cc
+    models/load_preset_test.cc
+    feature/extractor_test.cc
     io/numpy_pickle_test.cc
     geometry/pose_test.cc
     eval/pose_pairs_test.cc
@@ -197,7 +241,8 @@ if(DEDODE_BUILD_TESTS)
     models/descriptor_g_test.cc
     train/keypoint_loss_test.cc
     train/augment_test.cc
-    train/colmap_model_test.cc
+    io/colmap_model_test.cc
+    io/prior_detections_test.cc
     synth/sparse_model_test.cc
     train/trainer_test.cc
     train/descriptor_loss_test.cc
@@ -205,7 +250,8 @@ if(DEDODE_BUILD_TESTS)
     io/hostile_inputs_test.cc
   )
   add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
-  target_link_libraries(dedode_tests PRIVATE dedode GTest::gtest GTest::gtest_main)
+  target_link_libraries(dedode_tests PRIVATE dedode_core dedode_hdf5 dedode_eval dedode_train dedode_synth
+                        nlohmann_json::nlohmann_json GTest::gtest GTest::gtest_main)
   # Paths go through a generated header, not -D flags, so the shared PCH stays valid.
   file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/test_paths.h CONTENT
 "#pragma once
@@ -215,7 +261,8 @@ if(DEDODE_BUILD_TESTS)
 ")
   target_include_directories(dedode_tests PRIVATE ${CMAKE_BINARY_DIR}/generated)
   if(DEDODE_USE_PCH)
-    target_precompile_headers(dedode_tests REUSE_FROM dedode)
+    target_precompile_headers(dedode_tests REUSE_FROM dedode_core)
+    target_compile_options(dedode_tests PRIVATE -fPIC)
   endif()
   add_dependencies(dedode_tests dedode_cli)
   include(GoogleTest)
@@ -229,7 +276,7 @@ if(DEDODE_BUILD_FUZZERS)
   add_library(dedode_readers STATIC
     io/zip_archive.cc io/pickle.cc io/checkpoint.cc io/npy.cc io/image.cc io/image_header.cc
     io/numpy_pickle.cc io/pickle_writer.cc eval/pose_pairs.cc geometry/pose.cc
-    train/colmap_model.cc train/prior_detections.cc)
+    io/colmap_model.cc io/prior_detections.cc)
   target_include_directories(dedode_readers PUBLIC ${CMAKE_SOURCE_DIR}/src)
   target_link_libraries(dedode_readers PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} nlohmann_json::nlohmann_json ZLIB::ZLIB)
   target_compile_options(dedode_readers PRIVATE -fsanitize=fuzzer-no-link)

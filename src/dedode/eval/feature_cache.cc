@@ -34,14 +34,13 @@ FeatureCache::FeatureCache(std::string dir, std::string model_key, const feature
     : dir_(std::move(dir)) {
   std::ostringstream k;
   k << model_key << "|" << o.size.width << "x" << o.size.height << (o.size.keep_aspect ? "a" : "") << "|"
-    << o.keypoints.num_keypoints << "|" << o.keypoints.increase_coverage << o.keypoints.use_nms
-    << o.keypoints.nms_size << o.keypoints.remove_borders << o.keypoints.border << "|" << o.precision
+    << o.keypoints.num_keypoints << "|" << o.keypoints.increase_coverage << o.keypoints.use_nms << o.keypoints.nms_size
+    << o.keypoints.remove_borders << o.keypoints.border << "|" << models::PrecisionName(o.precision)
     << (o.reference_engine ? "|ref" : "")
     // The encoder algorithm as it resolves here (auto means Winograd under bf16 on AVX-512
     // CPUs): features of the two engines differ slightly and must not be mixed.
-    << "|enc=" << models::EncoderConvName(models::ResolveEncoderConv(models::ParsePrecision(o.precision),
-                                                                      models::ParseEncoderConv(o.encoder_conv),
-                                                                      feature::ParseDevice(o.device)));
+    << "|enc="
+    << models::EncoderConvName(models::ResolveEncoderConv(o.precision, o.encoder_conv, o.device));
   key_ = k.str();
   if (!dir_.empty()) std::filesystem::create_directories(dir_);
 }
@@ -59,7 +58,6 @@ std::optional<feature::ImageFeatures> FeatureCache::Load(const std::string& imag
     feature::ImageFeatures f;
     f.keypoints = io::ParseNpy(z.Read("keypoints.npy"), p);
     f.scores = io::ParseNpy(z.Read("scores.npy"), p);
-    f.normalized = io::ParseNpy(z.Read("normalized.npy"), p);
     if (z.Find("descriptions.npy")) f.descriptions = io::ParseNpy(z.Read("descriptions.npy"), p);
     const at::Tensor size = io::ParseNpy(z.Read("size.npy"), p);
     f.width = int(size[0].item<int64_t>());
@@ -78,7 +76,6 @@ void FeatureCache::Store(const std::string& image_path, const feature::ImageFeat
     io::ZipWriter w(tmp);
     w.Add("keypoints.npy", io::EncodeNpy(f.keypoints));
     w.Add("scores.npy", io::EncodeNpy(f.scores));
-    w.Add("normalized.npy", io::EncodeNpy(f.normalized));
     if (f.descriptions.defined()) w.Add("descriptions.npy", io::EncodeNpy(f.descriptions));
     w.Add("size.npy", io::EncodeNpy(at::tensor({int64_t(f.width), int64_t(f.height)})));
     w.Finish();

@@ -6,6 +6,7 @@
 #include <iostream>
 
 #include "dedode/io/image.h"
+#include "dedode/io/image_list.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::eval {
@@ -28,7 +29,7 @@ TEST(HomographyBenchmark, SiftBaselineOnGraf) {
 }
 
 TEST(HomographyBenchmark, SyntheticPairsAreConsistentAndDeterministic) {
-  const auto photos = ListImages(test::Shared("datasets/photos/heldout/kodak"));
+  const auto photos = io::ListImages(test::Shared("datasets/photos/heldout/kodak"));
   ASSERT_GE(photos.size(), 3u);
   const auto a = SyntheticHomographyPairs(photos, 3, 42);
   const auto b = SyntheticHomographyPairs(photos, 3, 42);

@@ -14,17 +14,25 @@
 #include <sstream>
 
 namespace dedode::eval {
+
+void PoseBenchmarkOptions::Check() const {
+  matcher.Check();
+  pose.Check();
+  if (max_pairs < 0) throw std::invalid_argument("PoseBenchmarkOptions: max_pairs must be >= 0");
+  if (thresholds.empty()) throw std::invalid_argument("PoseBenchmarkOptions: no AUC thresholds");
+  for (double t : thresholds)
+    if (!(t > 0)) throw std::invalid_argument("PoseBenchmarkOptions: AUC thresholds must be > 0 degrees");
+}
 namespace {
 
 using util::Clock;
 double Seconds(Clock::time_point t0) { return util::MsSince(t0) / 1000; }
 
-
 }  // namespace
-
 
 PoseBenchmarkResult RunPoseBenchmark(const std::vector<PosePair>& all_pairs, feature::Extractor& extractor,
                                      const FeatureCache& cache, const PoseBenchmarkOptions& o) {
+  o.Check();
   o.matcher.Check();
   std::vector<PosePair> pairs = all_pairs;
   if (o.max_pairs > 0 && int64_t(pairs.size()) > o.max_pairs) pairs.resize(size_t(o.max_pairs));
@@ -89,7 +97,8 @@ PoseBenchmarkResult RunPoseBenchmark(const std::vector<PosePair>& all_pairs, fea
       char extra[96];
       std::snprintf(extra, sizeof extra, "AUC@%g %.1f  matches %lld", o.thresholds[0], 100 * auc[0],
                     static_cast<long long>(pr.num_matches));
-      std::cerr << "\r" << util::ProgressLine(int64_t(p + 1), int64_t(pairs.size()), Seconds(t_start), extra) << std::flush;
+      std::cerr << "\r" << util::ProgressLine(int64_t(p + 1), int64_t(pairs.size()), Seconds(t_start), extra)
+                << std::flush;
     }
   }
   if (o.progress && !pairs.empty()) std::cerr << "\n";
@@ -142,9 +151,13 @@ std::string PoseResultJson(const PoseBenchmarkResult& r, const std::string& meth
   j["images_cached"] = r.images_cached;
   nlohmann::json rows = nlohmann::json::array();
   for (const auto& p : r.pairs)
-    rows.push_back({{"image0", p.image0}, {"image1", p.image1}, {"matches", p.num_matches},
-                    {"success", p.success}, {"rotation_deg", p.rotation_deg},
-                    {"translation_deg", p.translation_deg}, {"error_deg", p.error_deg}});
+    rows.push_back({{"image0", p.image0},
+                    {"image1", p.image1},
+                    {"matches", p.num_matches},
+                    {"success", p.success},
+                    {"rotation_deg", p.rotation_deg},
+                    {"translation_deg", p.translation_deg},
+                    {"error_deg", p.error_deg}});
   j["pairs"] = std::move(rows);
   return j.dump(1);
 }

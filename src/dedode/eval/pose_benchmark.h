@@ -18,13 +18,14 @@
 namespace dedode::eval {
 
 struct PoseBenchmarkOptions {
-  std::string data_root;                 // image paths are relative to this
-  feature::MatcherOptions matcher;       // official: normalize, inv_temp 20, threshold 0.01
-  geometry::RelativePoseOptions pose;    // official: 0.5 px, confidence 0.99999, RANSAC
-  uint64_t seed = 0;                     // seed of the match shuffling (official: unseeded)
-  int64_t max_pairs = 0;                 // evaluate only the first N pairs (0 = all)
-  bool progress = true;                  // progress bar with ETA on stderr
+  std::string data_root;                         // image paths are relative to this
+  feature::MatcherOptions matcher;               // official: normalize, inv_temp 20, threshold 0.01
+  geometry::RelativePoseOptions pose;            // official: 0.5 px, confidence 0.99999, RANSAC
+  uint64_t seed = 0;                             // seed of the match shuffling (official: unseeded)
+  int64_t max_pairs = 0;                         // evaluate only the first N pairs (0 = all)
+  bool progress = true;                          // progress bar with ETA on stderr
   std::vector<double> thresholds = {5, 10, 20};  // AUC thresholds in degrees
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 struct PairResult {
@@ -35,11 +36,11 @@ struct PairResult {
 };
 
 struct PoseBenchmarkResult {
-  std::vector<double> auc;               // one per threshold, in [0, 1]
+  std::vector<double> auc;  // one per threshold, in [0, 1]
   std::vector<double> thresholds;
   int64_t num_pairs = 0, num_failed = 0;
   double mean_matches = 0;
-  double mean_extract_ms = 0;            // per image actually computed (not cached)
+  double mean_extract_ms = 0;                  // per image actually computed (not cached)
   double mean_match_ms = 0, mean_pose_ms = 0;  // per pair
   int64_t images_computed = 0, images_cached = 0;
   std::vector<PairResult> pairs;
@@ -52,6 +53,5 @@ PoseBenchmarkResult RunPoseBenchmark(const std::vector<PosePair>& pairs, feature
 std::string FormatPoseTable(const PoseBenchmarkResult& r, const std::string& method);
 // JSON document of the result (summary + per-pair rows).
 std::string PoseResultJson(const PoseBenchmarkResult& r, const std::string& method);
-
 
 }  // namespace dedode::eval

@@ -45,8 +45,8 @@ std::vector<PosePair> ReadLoftrSceneInfo(const std::string& path) {
     pp.K0 = io::ToMatx33(*Ks[i], what + " K0");
     pp.K1 = io::ToMatx33(*Ks[j], what + " K1");
     const cv::Matx44d T0 = io::ToMatx44(*poses[i], what + " T0"), T1 = io::ToMatx44(*poses[j], what + " T1");
-    geometry::RelativePose(T0.get_minor<3, 3>(0, 0), cv::Vec3d(T0(0, 3), T0(1, 3), T0(2, 3)),
-                           T1.get_minor<3, 3>(0, 0), cv::Vec3d(T1(0, 3), T1(1, 3), T1(2, 3)), &pp.R, &pp.t);
+    geometry::RelativePose(T0.get_minor<3, 3>(0, 0), cv::Vec3d(T0(0, 3), T0(1, 3), T0(2, 3)), T1.get_minor<3, 3>(0, 0),
+                           cv::Vec3d(T1(0, 3), T1(1, 3), T1(2, 3)), &pp.R, &pp.t);
     if (info.items.size() > 1) pp.overlap = io::ToDoubles(*info.items[1], what)[0];
     out.push_back(pp);
   }
@@ -55,8 +55,8 @@ std::vector<PosePair> ReadLoftrSceneInfo(const std::string& path) {
 
 std::vector<std::string> MegaDepth1500SceneFiles(const std::string& dir) {
   std::vector<std::string> out;
-  for (const char* s : {"0015_0.1_0.3.npz", "0015_0.3_0.5.npz", "0022_0.1_0.3.npz", "0022_0.3_0.5.npz",
-                        "0022_0.5_0.7.npz"})
+  for (const char* s :
+       {"0015_0.1_0.3.npz", "0015_0.3_0.5.npz", "0022_0.1_0.3.npz", "0022_0.3_0.5.npz", "0022_0.5_0.7.npz"})
     out.push_back(dir + "/" + s);
   return out;
 }

@@ -11,8 +11,9 @@
 #include "dedode/io/npy.h"
 #include "dedode/models/descriptor.h"
 #include "dedode/models/state_dict.h"
-#include "dedode/train/prior_detections.h"
+#include "dedode/io/prior_detections.h"
 #include "dedode/train/trainer.h"
+#include "dedode/test_paths.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode {
@@ -106,8 +107,8 @@ TEST(Cli, MatchEndToEndWritesPicture) {
   std::string out;
   const std::string cmd = Cli() + " match " + test::Reference("im_A.jpg") + " " + test::Reference("im_B.jpg") +
                           " --detector " + test::Reference("detector_L_random.pth") + " --descriptor " +
-                          test::Reference("descriptor_B_random.pth") +
-                          " --size 320x256 -n 1024 --threshold 0 -o " + dir + "/m.json --viz " + dir + "/m.png";
+                          test::Reference("descriptor_B_random.pth") + " --size 320x256 -n 1024 --threshold 0 -o " +
+                          dir + "/m.json --viz " + dir + "/m.png";
   ASSERT_EQ(test::RunCommand(cmd, &out), 0) << out;
   EXPECT_NE(out.find("matches: "), std::string::npos) << out;
   EXPECT_NE(out.find("time [ms]"), std::string::npos) << out;
@@ -136,11 +137,10 @@ TEST(Cli, SynthThenMegaDepthRunnerWritesTableAndResumes) {
             0)
       << out;
   EXPECT_NE(out.find("pairs"), std::string::npos) << out;
-  const std::string eval = Cli() + " eval megadepth1500 --data-root " + dir + "/md --pairs " + dir +
-                           "/md/pairs_calibrated.txt --detector " + test::Reference("detector_L_random.pth") +
-                           " --descriptor " + test::Reference("descriptor_B_random.pth") +
-                           " --size 160x120 -n 400 --threshold 0 --max-pairs 3 --cache-dir " + dir + "/cache -o " +
-                           dir + "/r.json";
+  const std::string eval =
+      Cli() + " eval megadepth1500 --data-root " + dir + "/md --pairs " + dir + "/md/pairs_calibrated.txt --detector " +
+      test::Reference("detector_L_random.pth") + " --descriptor " + test::Reference("descriptor_B_random.pth") +
+      " --size 160x120 -n 400 --threshold 0 --max-pairs 3 --cache-dir " + dir + "/cache -o " + dir + "/r.json";
   ASSERT_EQ(test::RunCommand(eval, &out), 0) << out;
   EXPECT_NE(out.find("| method | AUC@5 | AUC@10 | AUC@20 | pairs |"), std::string::npos) << out;
   EXPECT_NE(out.find("ETA"), std::string::npos) << out;  // progress bar (stderr)
@@ -217,12 +217,13 @@ TEST(Cli, SynthPrepDetectionsAndTrain) {
   const std::string model = dir + "/Undistorted_SfM/" + scene + "/sparse-txt";
   const std::string want = dir + "/prep_scene_info/detections/detections_" + scene + ".npy";
   ASSERT_TRUE(std::filesystem::exists(model + "/points3D.txt"));
-  ASSERT_EQ(test::RunCommand(Cli() + " prep-detections --model " + model + " --scene-info " + dir + "/prep_scene_info/" +
-                                 scene + ".npy --output " + dir + "/det.npy --output-3d " + dir + "/det3d.npy",
-                             &out),
-            0)
+  ASSERT_EQ(
+      test::RunCommand(Cli() + " prep-detections --model " + model + " --scene-info " + dir + "/prep_scene_info/" +
+                           scene + ".npy --output " + dir + "/det.npy --output-3d " + dir + "/det3d.npy",
+                       &out),
+      0)
       << out;
-  const auto a = train::LoadDetectionsNpy(want), b = train::LoadDetectionsNpy(dir + "/det.npy");
+  const auto a = io::LoadDetectionsNpy(want), b = io::LoadDetectionsNpy(dir + "/det.npy");
   ASSERT_EQ(a.size(), 4u);
   ASSERT_EQ(a.size(), b.size());
   size_t total = 0;
@@ -238,17 +239,22 @@ TEST(Cli, SynthPrepDetectionsAndTrain) {
   EXPECT_NE(out.find("unknown option 'batch_sise'"), std::string::npos) << out;
   std::ofstream(dir + "/ok.json") << R"({"preset": "tiny", "batch_size": 1, "num_pairs": 3, "eval_pairs": 2,
       "eval_keypoints": 128, "progress": false, "loss": {"num_matches": 64, "inlier_samples": 256},
-      "data": {"data_root": ")" << dir << R"(", "test_scenes": ["synth0004"], "width": 64, "height": 64, "shake": 4}})";
-  ASSERT_EQ(test::RunCommand(Cli() + " train detector --config " + dir + "/ok.json --output " + dir + "/run", &out), 0) << out;
+      "data": {"data_root": ")" << dir
+                                  << R"(", "test_scenes": ["synth0004"], "width": 64, "height": 64, "shake": 4}})";
+  ASSERT_EQ(test::RunCommand(Cli() + " train detector --config " + dir + "/ok.json --output " + dir + "/run", &out), 0)
+      << out;
   EXPECT_NE(out.find("trained steps 0 .. 3 of 3"), std::string::npos) << out;
   EXPECT_TRUE(std::filesystem::exists(dir + "/run/dedode_detector_tiny.pth"));
   EXPECT_TRUE(std::filesystem::exists(dir + "/run/metrics.jsonl"));
   // The descriptor trainer on top of that detector, on homography pairs from photos.
   std::ofstream(dir + "/desc.json") << R"({"preset": "tiny", "batch_size": 1, "num_pairs": 2, "eval_pairs": 1,
-      "progress": false, "descriptor": {"detector": ")" << dir << R"(/run/dedode_detector_tiny.pth", "num_keypoints": 256},
-      "homography": {"photos_dir": ")" << test::Shared("datasets/photos/train/skimage") << R"(", "width": 64, "height": 64,
+      "progress": false, "descriptor": {"detector": ")"
+                                    << dir << R"(/run/dedode_detector_tiny.pth", "num_keypoints": 256},
+      "homography": {"photos_dir": ")"
+                                    << test::Shared("datasets/photos/train/skimage") << R"(", "width": 64, "height": 64,
       "cache_side": 128}})";
-  ASSERT_EQ(test::RunCommand(Cli() + " train descriptor --config " + dir + "/desc.json --output " + dir + "/drun", &out), 0)
+  ASSERT_EQ(
+      test::RunCommand(Cli() + " train descriptor --config " + dir + "/desc.json --output " + dir + "/drun", &out), 0)
       << out;
   EXPECT_NE(out.find("held-out mutual-NN precision at step 2"), std::string::npos) << out;
   EXPECT_NE(out.find("steps without a ground-truth pair (skipped): "), std::string::npos) << out;
@@ -268,15 +274,60 @@ TEST(Cli, SynthPrepDetectionsAndTrain) {
 TEST(Cli, TrainDescriptorHelpListsEveryOptionWithItsDefault) {
   std::string out;
   ASSERT_EQ(test::RunCommand(Cli() + " train descriptor -h", &out), 0) << out;
-  for (const char* want : {"\"encoder_lr\": 1e-05", "\"decoder_lr\": 0.0002", "\"batch_size\": 8", "\"inv_temp\": 20.0",
-                           "\"normalize\": true", "\"num_keypoints\": 5000", "\"photos_dir\"", "\"homography_fraction\"",
-                           "\"require_valid_warp\": true", "--detector", "--photos", "--print-config"})
+  for (const char* want :
+       {"\"encoder_lr\": 1e-05", "\"decoder_lr\": 0.0002", "\"batch_size\": 8", "\"inv_temp\": 20.0",
+        "\"normalize\": true", "\"num_keypoints\": 5000", "\"photos_dir\"", "\"homography_fraction\"",
+        "\"require_valid_warp\": true", "--detector", "--photos", "--print-config"})
     EXPECT_NE(out.find(want), std::string::npos) << want << "\n" << out;
   // --print-config writes a config that reads back to the same options.
   const std::string dir = test::TempDir();
   ASSERT_EQ(test::RunCommand(Cli() + " train descriptor --print-config > " + dir + "/all.json", &out), 0) << out;
   const train::TrainerOptions o = train::ReadTrainerConfig(dir + "/all.json", train::TrainerOptions::Descriptor());
   EXPECT_EQ(train::TrainerConfigJson(o), train::TrainerConfigJson(train::TrainerOptions::Descriptor()));
+}
+
+// README's library section is the example project's source, byte for byte (scripts/example.sh
+// builds that against the installed package in CI).
+TEST(Readme, LibrarySectionIsTheCompiledExample) {
+  const std::string root = std::string(DEDODE_SOURCE_DIR) + "/";
+  const std::string readme = test::ReadBytes(root + "README.md");
+  const std::string begin = "<!-- example: examples/match_two_images/main.cc -->\n```cpp\n";
+  const size_t a = readme.find(begin);
+  ASSERT_NE(a, std::string::npos) << "README has no example block";
+  const size_t b = readme.find("```\n<!-- end example -->", a);
+  ASSERT_NE(b, std::string::npos);
+  EXPECT_EQ(readme.substr(a + begin.size(), b - a - begin.size()),
+            test::ReadBytes(root + "examples/match_two_images/main.cc"));
+}
+
+// Typed flags: one parser for --device / --precision, errors name the accepted values.
+TEST(Cli, DeviceAndPrecisionFlagsAreParsedOnce) {
+  std::string out;
+  EXPECT_NE(test::RunCommand(Cli() + " detect " + test::Reference("im_A.jpg") + " --device gpu", &out), 0);
+  EXPECT_NE(out.find("cpu or cuda[:N]"), std::string::npos) << out;
+  EXPECT_NE(test::RunCommand(Cli() + " detect " + test::Reference("im_A.jpg") + " --precision fp8", &out), 0);
+  EXPECT_NE(out.find("fp32, bf16 or fp16"), std::string::npos) << out;
+}
+
+// Every public options struct can validate itself (COLMAP style), so entry points call
+// Check() instead of repeating the rules.
+TEST(Conventions, EveryOptionsStructHasCheck) {
+  namespace fs = std::filesystem;
+  int structs = 0;
+  for (const auto& e : fs::recursive_directory_iterator(std::string(DEDODE_SOURCE_DIR) + "/src/dedode")) {
+    if (e.path().extension() != ".h" || e.path().filename() == "test_util.h") continue;
+    const std::string text = test::ReadBytes(e.path().string());
+    for (size_t p = text.find("\nstruct "); p != std::string::npos; p = text.find("\nstruct ", p + 1)) {
+      const size_t name_end = text.find_first_of(" {", p + 8);
+      const std::string name = text.substr(p + 8, name_end - p - 8);
+      if (name.size() < 7 || name.compare(name.size() - 7, 7, "Options") != 0) continue;
+      const size_t end = text.find("\n};", p);
+      ++structs;
+      EXPECT_NE(text.substr(p, end - p).find("void Check() const;"), std::string::npos)
+          << name << " in " << e.path().string() << " has no Check()";
+    }
+  }
+  EXPECT_GE(structs, 30);
 }
 
 }  // namespace

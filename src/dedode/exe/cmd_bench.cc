@@ -16,6 +16,7 @@
 #include "dedode/exe/commands.h"
 #include "dedode/feature/describe.h"
 #include "dedode/util/allocator.h"
+#include "dedode/util/device.h"
 #include "dedode/util/stopwatch.h"
 #include "dedode/util/weights.h"
 
@@ -42,9 +43,9 @@ double Median(std::vector<double> v) {
 int RunBench(BenchFlags& f) {
   const feature::ExtractorOptions opts = Finalize(f.common);
   if (f.runs < 1) throw std::invalid_argument("--runs must be >= 1");
-  const c10::Device dev = feature::ParseDevice(opts.device);
-  const models::Precision prec = models::ParsePrecision(opts.precision);
-  const models::EncoderConv enc = models::ParseEncoderConv(opts.encoder_conv);
+  const c10::Device dev = opts.device;
+  const models::Precision prec = opts.precision;
+  const models::EncoderConv enc = opts.encoder_conv;
   std::map<std::string, std::vector<double>> t;
   auto t0 = Clock::now();
   auto det = LoadDetectorFromFlags(f.common);
@@ -66,7 +67,7 @@ int RunBench(BenchFlags& f) {
   auto sync = [&] {
     if (dev.is_cuda()) at::zeros({1}, at::TensorOptions().device(dev)).cpu();  // waits for the stream
   };
-  at::Tensor last_keypoints;  // of the last timed run, for the accuracy comparison
+  at::Tensor last_keypoints;           // of the last timed run, for the accuracy comparison
   for (int r = 0; r <= f.runs; ++r) {  // run 0 is a warm-up
     models::StageTimes s;
     sync();
@@ -170,17 +171,18 @@ int RunBench(BenchFlags& f) {
   j["image"] = f.image;
   j["size"] = {W, H};
   j["num_keypoints"] = opts.keypoints.num_keypoints;
-  j["device"] = opts.device;
-  j["precision"] = opts.precision;
+  j["device"] = util::DeviceName(opts.device);
+  j["precision"] = models::PrecisionName(opts.precision);
   j["threads"] = at::get_num_threads();
-  j["encoder_conv"] = opts.encoder_conv;
+  j["encoder_conv"] = models::EncoderConvName(opts.encoder_conv);
   const std::string det_engine = fdet.EngineSummary(H, W), desc_engine = fdesc.EngineSummary(H, W);
   j["engine"]["detector"] = det_engine;
   j["engine"]["descriptor"] = desc_engine;
   j["detector_gflop"] = det_flops / 1e9;
   j["descriptor_gflop"] = desc_flops / 1e9;
   std::cout << "dedode bench: " << W << "x" << H << ", " << opts.keypoints.num_keypoints << " keypoints, "
-            << opts.device << ", " << opts.precision << ", " << at::get_num_threads() << " threads, median of "
+            << util::DeviceName(opts.device) << ", " << models::PrecisionName(opts.precision) << ", "
+            << at::get_num_threads() << " threads, median of "
             << f.runs << " runs\n"
             << "detector: " << det_engine << "\ndescriptor: " << desc_engine << "\n";
   std::cout << "| stage | median ms | GFLOP/s |\n|---|---|---|\n";
@@ -201,7 +203,8 @@ int RunBench(BenchFlags& f) {
   std::cout << "convolutions: detector " << std::setprecision(1) << det_flops / 1e9 << " GFLOP, descriptor "
             << desc_flops / 1e9 << " GFLOP\n";
   std::cout << "conv peak probe (256 -> 256 3x3, 196x196 NHWC): " << probe_gflops << " GFLOP/s; detector at "
-            << std::setprecision(0) << 100.0 * det_gflops / probe_gflops << "% of it\n" << std::setprecision(1);
+            << std::setprecision(0) << 100.0 * det_gflops / probe_gflops << "% of it\n"
+            << std::setprecision(1);
   j["conv_probe_gflops"] = probe_gflops;
   j["detector_share_of_probe"] = det_gflops / probe_gflops;
   std::cout << "RSS: " << rss_loaded << " MiB after loading, peak " << rss_pipeline << " MiB over detect + describe\n";

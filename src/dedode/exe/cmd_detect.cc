@@ -14,9 +14,9 @@ namespace {
 
 struct DetectFlags {
   CommonFlags common;
-  std::string image;               // positional
-  std::string output;              // -o: .json or .npy
-  std::string descriptions_out;    // --descriptions-out: .npy
+  std::string image;             // positional
+  std::string output;            // -o: .json or .npy
+  std::string descriptions_out;  // --descriptions-out: .npy
 };
 
 // JSON document with keypoints (original pixels), scores and sizes.
@@ -51,14 +51,14 @@ int RunDetect(DetectFlags& f) {
     throw std::invalid_argument("-o must end in .json or .npy, got '" + f.output + "'");
   auto detector = LoadDetectorFromFlags(f.common);
   std::optional<models::DeDoDeDescriptor> descriptor;
-  if (!f.common.descriptor.empty())
-    descriptor = LoadDescriptorFromFlags(f.common);
+  if (!f.common.descriptor.empty()) descriptor = LoadDescriptorFromFlags(f.common);
   feature::Extractor ex(detector, descriptor, opts);
-  const feature::ImageFeatures feats = ex.ExtractFromPath(f.image);
+  feature::ExtractionProfile prof;
+  const feature::ImageFeatures feats = ex.ExtractFromPath(f.image, &prof);
   std::cout << "engine: " << ex.EngineSummary() << "\n";
-  std::cout << f.image << ": " << feats.keypoints.size(0) << " keypoints (" << feats.width << "x"
-            << feats.height << "), detect " << feats.detect_ms << " ms";
-  if (descriptor) std::cout << ", describe " << feats.describe_ms << " ms";
+  std::cout << f.image << ": " << feats.keypoints.size(0) << " keypoints (" << feats.width << "x" << feats.height
+            << "), detect " << prof.detect_ms << " ms";
+  if (descriptor) std::cout << ", describe " << prof.describe_ms << " ms";
   std::cout << "\n";
   if (ext == ".json") {
     WriteText(f.output, FeaturesJson(f.image, feats, opts).dump() + "\n");

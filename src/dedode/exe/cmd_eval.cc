@@ -7,6 +7,7 @@
 #include <sstream>
 
 #include "dedode/eval/homography_benchmark.h"
+#include "dedode/io/image_list.h"
 #include "dedode/eval/pose_benchmark.h"
 #include "dedode/exe/common.h"
 #include "dedode/exe/commands.h"
@@ -24,8 +25,7 @@ geometry::RobustEstimator ParseEstimator(const std::string& s) {
 std::shared_ptr<feature::Extractor> MakeExtractor(CommonFlags& c, std::string* model_key) {
   const feature::ExtractorOptions opts = Finalize(c);
   if (c.descriptor.empty()) throw std::invalid_argument("--descriptor is required");
-  const std::string det = util::ResolveWeights(ModelFile(c.detector, true)),
-                    desc = util::ResolveWeights(ModelFile(c.descriptor, false));
+  const std::string &det = c.detector, &desc = c.descriptor;  // resolved paths (Finalize)
   if (model_key)  // the DINOv2 file and its storage dtype matter for descriptor G
     *model_key = eval::FileIdentity(det) + "|" + eval::FileIdentity(desc) + "|" + c.dinov2 + "|" + c.dinov2_dtype;
   return std::make_shared<feature::Extractor>(LoadDetectorFromFlags(c), LoadDescriptorFromFlags(c), opts);
@@ -33,15 +33,15 @@ std::shared_ptr<feature::Extractor> MakeExtractor(CommonFlags& c, std::string* m
 
 // "dedode_detector_S + dedode_descriptor_S": the models that ran (after "auto" resolved).
 std::string ModelLabel(const CommonFlags& c) {
-  return std::filesystem::path(ModelFile(c.detector, true)).stem().string() + " + " +
-         std::filesystem::path(ModelFile(c.descriptor, false)).stem().string();
+  return std::filesystem::path(c.detector).stem().string() + " + " +
+         std::filesystem::path(c.descriptor).stem().string();
 }
 
 struct MegaDepthFlags {
   CommonFlags common;
   eval::PoseBenchmarkOptions bench;
-  std::string scene_info;   // directory of the LoFTR scene-info files (default: data root)
-  std::string pairs;        // pairs_calibrated.txt instead of scene infos
+  std::string scene_info;  // directory of the LoFTR scene-info files (default: data root)
+  std::string pairs;       // pairs_calibrated.txt instead of scene infos
   std::string cache_dir = "dedode_eval_cache";
   std::string estimator = "ransac";
   std::string output;
@@ -55,12 +55,12 @@ int RunMegaDepth(MegaDepthFlags& f) {
     pairs = eval::ReadPairsCalibrated(f.pairs);
   } else {
     const std::string dir = f.scene_info.empty() ? f.bench.data_root : f.scene_info;
-    const std::vector<std::string> files = std::filesystem::is_regular_file(dir)
-                                               ? std::vector<std::string>{dir}
-                                               : eval::MegaDepth1500SceneFiles(dir);
+    const std::vector<std::string> files =
+        std::filesystem::is_regular_file(dir) ? std::vector<std::string>{dir} : eval::MegaDepth1500SceneFiles(dir);
     for (const auto& file : files) {
       if (!std::filesystem::exists(file))
-        throw std::runtime_error(file + " not found: --scene-info must hold LoFTR's five MegaDepth-1500 "
+        throw std::runtime_error(file +
+                                 " not found: --scene-info must hold LoFTR's five MegaDepth-1500 "
                                  "scene files (0015_0.1_0.3.npz ... 0022_0.5_0.7.npz), or pass --pairs");
       const auto p = eval::ReadLoftrSceneInfo(file);
       pairs.insert(pairs.end(), p.begin(), p.end());
@@ -126,21 +126,23 @@ int RunHomography(HomographyFlags& f) {
     }
   }
   if (!f.synthetic_from.empty()) {
-    auto synth = eval::SyntheticHomographyPairs(eval::ListImages(f.synthetic_from), f.num_pairs, f.seed);
+    auto synth = eval::SyntheticHomographyPairs(io::ListImages(f.synthetic_from), f.num_pairs, f.seed);
     pairs.insert(pairs.end(), synth.begin(), synth.end());
   }
-  if (pairs.empty()) throw std::invalid_argument("no pairs: give --image0/--image1/--homography, --pairs-list or --synthetic-from");
+  if (pairs.empty())
+    throw std::invalid_argument("no pairs: give --image0/--image1/--homography, --pairs-list or --synthetic-from");
   std::vector<eval::HomographyMethodResult> results;
   std::stringstream ms(f.methods);
   std::string m;
   while (std::getline(ms, m, ',')) {
     std::unique_ptr<eval::HomographyMethod> method;
-    if (m == "sift") method = eval::MakeSiftMethod(f.sift);
+    if (m == "sift")
+      method = eval::MakeSiftMethod(f.sift);
     else if (m == "dedode") {
       auto ex = MakeExtractor(f.common, nullptr);  // resolves --detector / --descriptor auto
       method = eval::MakeDeDoDeMethod(ex, f.matcher, "DeDoDe " + ModelLabel(f.common));
-    }
-    else throw std::invalid_argument("--methods takes a comma list of dedode, sift; got '" + m + "'");
+    } else
+      throw std::invalid_argument("--methods takes a comma list of dedode, sift; got '" + m + "'");
     std::cerr << "running " << method->name() << " on " << pairs.size() << " pairs\n";
     results.push_back(eval::RunHomographyBenchmark(pairs, *method, f.bench));
   }
@@ -158,12 +160,16 @@ void RegisterEval(CLI::App& app, Action* run) {
   auto mf = std::make_shared<MegaDepthFlags>();
   mf->common.extractor.keypoints.num_keypoints = 30000;  // official protocol
   auto* md = ev->add_subcommand("megadepth1500", "MegaDepth-1500 relative pose AUC@5/10/20 (official DeDoDe protocol)");
-  md->add_option("--data-root", mf->bench.data_root, "MegaDepth root (image paths in the scene infos are relative to it)");
-  md->add_option("--scene-info", mf->scene_info, "Folder of LoFTR's 5 MegaDepth-1500 scene-info .npz files (default: --data-root), or one scene-info file");
+  md->add_option("--data-root", mf->bench.data_root,
+                 "MegaDepth root (image paths in the scene infos are relative to it)");
+  md->add_option(
+      "--scene-info", mf->scene_info,
+      "Folder of LoFTR's 5 MegaDepth-1500 scene-info .npz files (default: --data-root), or one scene-info file");
   md->add_option("--pairs", mf->pairs, "pairs_calibrated.txt (glue-factory format) instead of scene infos");
   md->add_option("--cache-dir", mf->cache_dir, "Per-image feature cache, so an interrupted run resumes ('' = off)")
       ->capture_default_str();
-  md->add_option("--max-pairs", mf->bench.max_pairs, "Evaluate only the first N pairs (0 = all)")->capture_default_str();
+  md->add_option("--max-pairs", mf->bench.max_pairs, "Evaluate only the first N pairs (0 = all)")
+      ->capture_default_str();
   md->add_option("--seed", mf->bench.seed, "Seed of the match shuffling")->capture_default_str();
   md->add_option("--ransac-threshold", mf->bench.pose.pixel_threshold, "Essential-matrix inlier threshold in pixels")
       ->capture_default_str();

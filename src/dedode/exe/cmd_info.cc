@@ -21,8 +21,8 @@ void RegisterInfo(CLI::App& app, Action* run) {
       std::cout << *file << ": " << sd.size() << " tensors, " << sd.NumParameters()
                 << " floating-point values, kind: " << models::GuessCheckpointKind(sd) << "\n";
       for (const auto& [k, t] : sd.entries)
-        std::cout << "  " << std::left << std::setw(56) << k << " " << std::setw(9)
-                  << at::toString(t.scalar_type()) << " " << models::ShapeString(t.sizes()) << "\n";
+        std::cout << "  " << std::left << std::setw(56) << k << " " << std::setw(9) << at::toString(t.scalar_type())
+                  << " " << models::ShapeString(t.sizes()) << "\n";
       return 0;
     };
   });

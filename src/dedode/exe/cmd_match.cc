@@ -21,9 +21,9 @@ namespace {
 struct MatchFlags {
   CommonFlags common;
   feature::MatcherOptions matcher;
-  std::string image_a, image_b;  // positional
-  std::string output;            // -o: .json, .npy or .txt
-  std::string viz;               // --viz: .png / .jpg
+  std::string image_a, image_b;              // positional
+  std::string output;                        // -o: .json, .npy or .txt
+  std::string viz;                           // --viz: .png / .jpg
   geometry::FundamentalOptions fundamental;  // --fundamental-px: the geometric check (0 = off)
 };
 
@@ -43,12 +43,13 @@ int RunMatch(MatchFlags& f) {
   feature::Extractor ex(detector, descriptor, opts);
   const io::PreparedImage ia = io::PrepareImage(f.image_a, opts.size);
   const io::PreparedImage ib = io::PrepareImage(f.image_b, opts.size);
-  const feature::ImageFeatures fa = ex.Extract(ia);
+  feature::ExtractionProfile pa_prof, pb_prof;
+  const feature::ImageFeatures fa = ex.Extract(ia, &pa_prof);
   std::cout << "engine: " << ex.EngineSummary() << "\n";
-  const feature::ImageFeatures fb = ex.Extract(ib);
+  const feature::ImageFeatures fb = ex.Extract(ib, &pb_prof);
   t0 = util::Clock::now();
-  const feature::Matches m = feature::DualSoftmaxMatch(fa.descriptions.to(ex.device()),
-                                                       fb.descriptions.to(ex.device()), f.matcher);
+  const feature::Matches m =
+      feature::DualSoftmaxMatch(fa.descriptions.to(ex.device()), fb.descriptions.to(ex.device()), f.matcher);
   const double match_ms = util::MsSince(t0);
   const at::Tensor idx = m.indices.to(at::kCPU);
   const at::Tensor prob = m.probabilities.to(at::kCPU);
@@ -57,8 +58,8 @@ int RunMatch(MatchFlags& f) {
   std::cout << "keypoints: " << fa.keypoints.size(0) << " (A), " << fb.keypoints.size(0) << " (B)\n"
             << "matches: " << idx.size(0) << "\n"
             << std::fixed << std::setprecision(1) << "time [ms]: load " << load_ms << ", detect "
-            << fa.detect_ms + fb.detect_ms << ", describe " << fa.describe_ms + fb.describe_ms
-            << ", match " << match_ms << "\n";
+            << pa_prof.detect_ms + pb_prof.detect_ms << ", describe " << pa_prof.describe_ms + pb_prof.describe_ms << ", match " << match_ms
+            << "\n";
   // The uncalibrated two-view check: matches consistent with one fundamental matrix.
   at::Tensor va = pa, vb = pb;
   geometry::FundamentalResult fr;
@@ -91,8 +92,8 @@ int RunMatch(MatchFlags& f) {
       auto p = prob.accessor<float, 1>();
       s << std::setprecision(3);
       for (int64_t k = 0; k < idx.size(0); ++k)
-        s << a[k][0] << " " << a[k][1] << " " << b[k][0] << " " << b[k][1] << " " << std::setprecision(5)
-          << p[k] << std::setprecision(3) << "\n";
+        s << a[k][0] << " " << a[k][1] << " " << b[k][0] << " " << b[k][1] << " " << std::setprecision(5) << p[k]
+          << std::setprecision(3) << "\n";
       WriteText(f.output, s.str());
     } else {
       nlohmann::json j;

@@ -3,8 +3,8 @@
 #include <memory>
 
 #include "dedode/exe/commands.h"
-#include "dedode/train/colmap_model.h"
-#include "dedode/train/prior_detections.h"
+#include "dedode/io/colmap_model.h"
+#include "dedode/io/prior_detections.h"
 
 namespace dedode::exe {
 namespace {
@@ -22,10 +22,10 @@ void CreateParent(const std::string& path) {
 }
 
 int RunPrepDetections(const PrepDetectionsFlags& f) {
-  const train::ColmapModel model = train::ReadColmapModel(f.model);
+  const io::ColmapModel model = io::ReadColmapModel(f.model);
   std::vector<std::string> names;
-  if (!f.scene_info.empty()) names = train::ReadSceneInfoImagePaths(f.scene_info);
-  const train::PriorDetections d = train::ComputePriorDetections(model, f.scene_info.empty() ? nullptr : &names);
+  if (!f.scene_info.empty()) names = io::ReadSceneInfoImagePaths(f.scene_info);
+  const io::PriorDetections d = io::ComputePriorDetections(model, f.scene_info.empty() ? nullptr : &names);
   size_t total = 0, empty = 0;
   for (const auto& rows : d.detections) {
     total += rows.size();
@@ -43,12 +43,12 @@ int RunPrepDetections(const PrepDetectionsFlags& f) {
     std::cerr << "warning: point3D ids up to " << d.max_point3D_id
               << " are not exact in float32 (above 2^24), as in the official files\n";
   CreateParent(f.output);
-  train::WriteDetectionsNpy(d, f.output);
+  io::WriteDetectionsNpy(d, f.output);
   std::cout << "wrote " << d.detections.size() << " images (" << empty << " empty), " << total << " detections to "
             << f.output << "\n";
   if (!f.output_3d.empty()) {
     CreateParent(f.output_3d);
-    train::WriteDetections3DNpy(d, f.output_3d);
+    io::WriteDetections3DNpy(d, f.output_3d);
     std::cout << "wrote float64 (" << d.points3D.size() << ", 3) point positions to " << f.output_3d << "\n";
   }
   return 0;
@@ -61,12 +61,12 @@ void RegisterPrepDetections(CLI::App& app, Action* run) {
   auto* sub = app.add_subcommand(
       "prep-detections",
       "Prior detections for detector training from a COLMAP model (as DeDoDe's data_prep/prep_keypoints.py)");
-  sub->add_option("--model", f->model, "COLMAP sparse model folder (cameras/images/points3D .bin or .txt)")
-      ->required();
+  sub->add_option("--model", f->model, "COLMAP sparse model folder (cameras/images/points3D .bin or .txt)")->required();
   sub->add_option("--scene-info", f->scene_info,
                   "prep_scene_info/<scene>.npy: order images by its image_paths (default: images.txt order)")
       ->capture_default_str();
-  sub->add_option("-o,--output", f->output, "detections_<scene>.npy: dict {image index: float32 (n, 3) x, y, point3D_id}")
+  sub->add_option("-o,--output", f->output,
+                  "detections_<scene>.npy: dict {image index: float32 (n, 3) x, y, point3D_id}")
       ->required();
   sub->add_option("--output-3d", f->output_3d, "detections3D_<scene>.npy: float64 (max point3D_id + 1, 3) xyz")
       ->capture_default_str();

@@ -30,8 +30,8 @@ int RunSynth(SynthFlags& f) {
     std::snprintf(name, sizeof name, "synth%04d", int(o.seed % 10000));
     o.scene_name = name;
     const synth::GeneratedScene g = synth::GenerateScene(f.out, o);
-    std::cout << o.scene_name << ": " << g.image_paths.size() << " images, " << g.pairs.size() << " pairs with overlap >= "
-              << o.min_overlap << "\n";
+    std::cout << o.scene_name << ": " << g.image_paths.size() << " images, " << g.pairs.size()
+              << " pairs with overlap >= " << o.min_overlap << "\n";
     all.insert(all.end(), g.pose_pairs.begin(), g.pose_pairs.end());
   }
   const std::string pairs = (std::filesystem::path(f.out) / "pairs_calibrated.txt").string();
@@ -44,7 +44,8 @@ int RunSynth(SynthFlags& f) {
 
 void RegisterSynth(CLI::App& app, Action* run) {
   auto f = std::make_shared<SynthFlags>();
-  auto* sub = app.add_subcommand("synth", "Generate synthetic piecewise-planar scenes in MegaDepth's layout (exact depth)");
+  auto* sub =
+      app.add_subcommand("synth", "Generate synthetic piecewise-planar scenes in MegaDepth's layout (exact depth)");
   sub->add_option("--out", f->out, "Output root (MegaDepth layout + scene infos + pairs_calibrated.txt)");
   sub->add_option("--textures", f->scene.textures_dir, "Folder of photos used as textures");
   sub->add_option("--num-scenes", f->num_scenes, "Scenes to generate (seeds seed, seed+1, ...)")->capture_default_str();

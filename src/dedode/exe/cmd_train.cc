@@ -4,6 +4,7 @@
 #include "dedode/exe/commands.h"
 #include "dedode/exe/common.h"
 #include "dedode/train/trainer.h"
+#include "dedode/util/device.h"
 
 namespace dedode::exe {
 namespace {
@@ -23,13 +24,14 @@ struct TrainFlags {
 int RunTrain(const TrainFlags& f, const train::TrainerOptions& defaults) {
   train::TrainerOptions o = f.config.empty() ? defaults : train::ReadTrainerConfig(f.config, defaults);
   if (!f.output_dir.empty()) o.output_dir = f.output_dir;
-  if (!f.device.empty()) o.device = f.device;
-  if (!f.precision.empty()) o.precision = f.precision;
+  if (!f.device.empty()) o.device = util::ParseDevice(f.device);
+  if (!f.precision.empty()) o.precision = models::ParsePrecision(f.precision);
   if (!f.data_root.empty()) o.data.data_root = f.data_root;
   if (!f.photos_dir.empty()) o.homography.photos_dir = f.photos_dir;
   if (!f.detector.empty()) {
-    if (f.detector == "auto") throw std::invalid_argument("--detector auto: name the frozen detector (a file, L, L-v1 or S)");
-    o.descriptor.detector = ModelFile(f.detector, true);  // aliases L / L-v1 / S
+    if (f.detector == "auto")
+      throw std::invalid_argument("--detector auto: name the frozen detector (a file, L, L-v1 or S)");
+    o.descriptor.detector = models::ModelFileForAlias(f.detector, models::NetworkKind::kDetector);  // L / L-v1 / S
   }
   if (f.threads >= 0) o.threads = f.threads;
   if (f.steps >= 0) o.stop_after_steps = f.steps;
@@ -60,13 +62,16 @@ CLI::App* AddTrainSubcommand(CLI::App* parent, const char* name, const char* wha
   sub->add_option("--config", f->config,
                   "JSON config over the defaults below: keys = TrainerOptions fields with nested objects "
                   "(see docs/TRAINING.md); unknown keys are errors");
-  sub->add_option("--data-root", f->data_root, "Overrides data.data_root (MegaDepth layout, e.g. `dedode synth` output)");
+  sub->add_option("--data-root", f->data_root,
+                  "Overrides data.data_root (MegaDepth layout, e.g. `dedode synth` output)");
   sub->add_option("--photos", f->photos_dir, "Overrides homography.photos_dir (homography pairs from a photo folder)");
   if (d.task == "descriptor")
-    sub->add_option("--detector", f->detector, "Overrides descriptor.detector: the frozen detector (a .pth, or L / L-v1 / S)");
+    sub->add_option("--detector", f->detector,
+                    "Overrides descriptor.detector: the frozen detector (a .pth, or L / L-v1 / S)");
   sub->add_option("--output", f->output_dir, "Overrides output_dir (default " + d.output_dir + ")");
-  sub->add_option("--device", f->device, "Overrides device: cpu or cuda (default " + d.device + ")");
-  sub->add_option("--precision", f->precision, "Overrides precision: fp32, or fp16 / bf16 autocast on CUDA (default " + d.precision + ")");
+  sub->add_option("--device", f->device, "Overrides device: cpu, cuda or cuda:N (default " + util::DeviceName(d.device) + ")");
+  sub->add_option("--precision", f->precision,
+                  "Overrides precision: fp32, or fp16 / bf16 autocast on CUDA (default " + std::string(models::PrecisionName(d.precision)) + ")");
   sub->add_option("--threads", f->threads, "Overrides threads (0 = all cores)");
   sub->add_option("--steps", f->steps, "Stop this run after N steps (the schedule still spans num_pairs)");
   sub->add_flag("--no-resume", f->no_resume, "Start fresh even if a checkpoint exists");

@@ -9,8 +9,7 @@
 #include <stdexcept>
 #include <thread>
 
-#include "dedode/models/presets.h"
-#include "dedode/util/weights.h"
+#include "dedode/util/device.h"
 
 namespace dedode::exe {
 
@@ -21,10 +20,11 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
                  "file is found, else S)")
       ->capture_default_str();
   if (!descriptor_default) f.descriptor.clear();
-  app.add_option("--descriptor", f.descriptor,
-                 descriptor_default
-                     ? "Descriptor weights: path, file name, B / G (official), S (bundled), or auto (B if found, else S)"
-                     : "Descriptor weights (optional: also describe the keypoints; path, file name, B / G / S / auto)")
+  app.add_option(
+         "--descriptor", f.descriptor,
+         descriptor_default
+             ? "Descriptor weights: path, file name, B / G (official), S (bundled), or auto (B if found, else S)"
+             : "Descriptor weights (optional: also describe the keypoints; path, file name, B / G / S / auto)")
       ->capture_default_str();
   app.add_option("-n,--num-keypoints", f.extractor.keypoints.num_keypoints, "Keypoints per image (top-k)")
       ->capture_default_str();
@@ -36,11 +36,11 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_flag("--nms", f.extractor.keypoints.use_nms, "Keep only 3x3 local maxima before top-k");
   app.add_flag("--remove-borders", f.extractor.keypoints.remove_borders, "Ignore the 4-pixel image border");
   app.add_option("--threads", f.threads, "CPU threads (0 = all cores)")->capture_default_str();
-  app.add_option("--device", f.extractor.device, "Device: cpu or cuda[:N]")->capture_default_str();
-  app.add_option("--precision", f.extractor.precision,
+  app.add_option("--device", f.device, "Device: cpu or cuda[:N]")->capture_default_str();
+  app.add_option("--precision", f.precision,
                  "Network precision: fp32, bf16 (CPU with oneDNN or CUDA), fp16 (CUDA)")
       ->capture_default_str();
-  app.add_option("--encoder-conv", f.extractor.encoder_conv,
+  app.add_option("--encoder-conv", f.encoder_conv,
                  "VGG 3x3 convolutions: auto (fp32: direct; bf16 on AVX-512 CPUs: fp32 Winograd), direct, "
                  "winograd (CPU, oneDNN fp32 Winograd F(4x4,3x3))")
       ->capture_default_str();
@@ -50,6 +50,9 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_option("--dinov2-heads", f.dinov2_heads,
                  "DINOv2 attention heads (0 = from embed_dim for the official S/B/L/g variants)")
       ->capture_default_str();
+  app.add_flag("--download", f.download,
+               "Download missing official weights (L, L-v1, B, G, DINOv2; also auto) over HTTPS into "
+               "$DEDODE_WEIGHTS_DIR or ~/.cache/dedode, size and SHA-256 checked (no network use without it)");
   app.add_flag("--reference-engine", f.extractor.reference_engine,
                "Run the plain module graph (unfused, fp32) instead of the fused inference engine");
 }
@@ -60,70 +63,32 @@ void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& o) {
   app.add_flag("!--no-normalize", o.normalize, "Do not L2-normalise descriptions before matching");
 }
 
-// The bundled S by its folders only; an error naming them when it is absent.
-std::string BundledModel(bool detector) {
-  const std::string name = detector ? util::kBundledDetector : util::kBundledDescriptor;
-  const std::string path = util::FindBundledModel(name);
-  if (path.empty()) {
-    std::string msg = "the bundled model " + name + " was not found; searched:";
-    for (const auto& d : util::BundledModelDirs()) msg += "\n  " + d + "/" + name;
-    throw std::runtime_error(msg + "\n(set $DEDODE_MODELS_DIR to the repository's models/ folder)");
-  }
-  return path;
-}
-
-std::string ModelFile(const std::string& n, bool detector) {
-  if (n == "S") return BundledModel(detector);
-  if (detector) {
-    if (n == "L" || n == "L-v2") return "dedode_detector_L_v2.pth";
-    if (n == "L-v1") return "dedode_detector_L.pth";
-    if (n == "B" || n == "G") throw std::invalid_argument("--detector " + n + ": " + n + " is a descriptor (use --descriptor)");
-  } else {
-    if (n == "B") return "dedode_descriptor_B.pth";
-    if (n == "G") return "dedode_descriptor_G.pth";
-    if (n == "L" || n == "L-v2" || n == "L-v1")
-      throw std::invalid_argument("--descriptor " + n + ": " + n + " is a detector (use --detector)");
-  }
-  return n;
-}
-
-std::string ResolveAutoModel(const std::string& flag, bool detector, std::string* missing) {
-  missing->clear();
-  if (flag != "auto") return flag;
-  const std::string official = ModelFile(detector ? "L" : "B", detector);
-  if (!util::FindWeights(official).empty()) return official;
-  *missing = official;
-  return BundledModel(detector);
-}
-
 void ResolveModelFlags(CommonFlags& f) {
-  std::string det_missing, desc_missing;
-  f.detector = ResolveAutoModel(f.detector, true, &det_missing);
-  if (!f.descriptor.empty()) f.descriptor = ResolveAutoModel(f.descriptor, false, &desc_missing);
-  if (det_missing.empty() && desc_missing.empty()) return;
-  const bool both = !det_missing.empty() && !desc_missing.empty();
-  const std::string missing = both ? det_missing + ", " + desc_missing : det_missing + desc_missing;
-  const std::string dir = std::filesystem::path(det_missing.empty() ? f.descriptor : f.detector).parent_path().string();
-  std::cerr << "dedode: official weights not found (" << missing << "); running the bundled compact model S as "
-            << (both ? "detector and descriptor" : det_missing.empty() ? "descriptor" : "detector") << " (" << dir
-            << ", docs/MODEL.md). Official weights: https://github.com/Parskatt/DeDoDe/releases into "
-            << "$DEDODE_WEIGHTS_DIR or ~/.cache/dedode\n";
+  const models::ResolvedModel det = models::ResolveModel(f.detector, models::NetworkKind::kDetector, f.download);
+  models::ResolvedModel desc;
+  if (!f.descriptor.empty()) desc = models::ResolveModel(f.descriptor, models::NetworkKind::kDescriptor, f.download);
+  f.detector = det.path;
+  if (!f.descriptor.empty()) f.descriptor = desc.path;
+  const std::string note = models::FallbackNote(det, desc);
+  if (!note.empty()) std::cerr << note << "\n";
+}
+
+models::PresetOptions PresetOptionsFromFlags(const CommonFlags& f) {
+  models::PresetOptions o;
+  o.dinov2 = f.dinov2;
+  o.dinov2_dtype = f.dinov2_dtype;
+  o.dinov2_heads = f.dinov2_heads;
+  o.download = f.download;
+  o.announce_fallback = false;  // ResolveModelFlags printed the one line
+  return o;
 }
 
 models::DeDoDeDetector LoadDetectorFromFlags(const CommonFlags& f) {
-  return models::LoadDetector(util::ResolveWeights(ModelFile(f.detector, true)));
+  return models::LoadDetectorPreset(f.detector, PresetOptionsFromFlags(f));
 }
 
 models::DeDoDeDescriptor LoadDescriptorFromFlags(const CommonFlags& f) {
-  const std::string path = util::ResolveWeights(ModelFile(f.descriptor, false));
-  const io::StateDict sd = io::LoadStateDict(path);
-  models::DescriptorLoadOptions o;
-  o.dinov2_dtype = f.dinov2_dtype;
-  o.dinov2_heads = f.dinov2_heads;
-  bool combined = false;
-  for (const auto& [k, t] : sd.entries) combined |= k.rfind("dinov2.", 0) == 0;
-  if (models::GuessCheckpointKind(sd) == "descriptor_G" && !combined) o.dinov2_path = util::ResolveWeights(f.dinov2);
-  return models::LoadDescriptor(sd, o);
+  return models::LoadDescriptorPreset(f.descriptor, PresetOptionsFromFlags(f));
 }
 
 void ParseSize(const std::string& text, int* w, int* h) {
@@ -133,7 +98,8 @@ void ParseSize(const std::string& text, int* w, int* h) {
       throw std::invalid_argument("--size must look like WxH (e.g. 784x784), got '" + text + "'");
     return std::stoi(s);
   };
-  if (x == std::string::npos) throw std::invalid_argument("--size must look like WxH (e.g. 784x784), got '" + text + "'");
+  if (x == std::string::npos)
+    throw std::invalid_argument("--size must look like WxH (e.g. 784x784), got '" + text + "'");
   *w = num(text.substr(0, x));
   *h = num(text.substr(x + 1));
   if (*w < 8 || *h < 8) throw std::invalid_argument("--size sides must be at least 8, got '" + text + "'");
@@ -144,7 +110,11 @@ feature::ExtractorOptions Finalize(CommonFlags& f) {
   const int n = f.threads > 0 ? f.threads : int(std::max(1u, std::thread::hardware_concurrency()));
   at::set_num_threads(n);
   ParseSize(f.size, &f.extractor.size.width, &f.extractor.size.height);
-  f.extractor.keypoints.Check();
+  f.extractor.device = util::ParseDevice(f.device);
+  f.extractor.precision = models::ParsePrecision(f.precision);
+  f.extractor.encoder_conv = models::ParseEncoderConv(f.encoder_conv);
+  f.extractor.Check();
+  PresetOptionsFromFlags(f).Check();
   ResolveModelFlags(f);
   return f.extractor;
 }

@@ -8,42 +8,41 @@
 
 #include "dedode/feature/extractor.h"
 #include "dedode/feature/matcher.h"
+#include "dedode/models/load_preset.h"
 
 namespace dedode::exe {
 
 // Flags common to detect and match, bound to library options.
 struct CommonFlags {
-  std::string detector = "auto";                       // --detector (auto: official L v2, else bundled S)
-  std::string descriptor = "auto";                     // --descriptor (auto: official B, else bundled S)
-  std::string size = "784x784";                        // --size WxH
-  int threads = 0;                                     // --threads (0 = all cores)
-  std::string dinov2 = "dinov2_vitl14_pretrain.pth";   // --dinov2 (descriptor G only)
-  std::string dinov2_dtype = "fp32";                   // --dinov2-dtype
-  int dinov2_heads = 0;                                // --dinov2-heads (0 = official variant)
-  feature::ExtractorOptions extractor;                 // keypoints, device, aspect
+  std::string detector = "auto";                      // --detector (auto: official L v2, else bundled S)
+  std::string descriptor = "auto";                    // --descriptor (auto: official B, else bundled S)
+  std::string size = "784x784";                       // --size WxH
+  int threads = 0;                                    // --threads (0 = all cores)
+  std::string dinov2 = "dinov2_vitl14_pretrain.pth";  // --dinov2 (descriptor G only)
+  std::string dinov2_dtype = "fp32";                  // --dinov2-dtype
+  int dinov2_heads = 0;                               // --dinov2-heads (0 = official variant)
+  std::string device = "cpu";                         // --device, parsed into extractor.device
+  std::string precision = "fp32";                     // --precision, parsed into extractor.precision
+  std::string encoder_conv = "auto";                  // --encoder-conv, parsed into extractor.encoder_conv
+  bool download = false;                              // --download missing official weights
+  feature::ExtractorOptions extractor;                // keypoints, aspect (device etc. set by Finalize)
 };
 
 void AddCommonFlags(CLI::App& app, CommonFlags& flags, bool descriptor_default);
 void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& options);
 
-// Model files from the flags: aliases L / L-v2 / L-v1 / B / G map to the official file
-// names, S to the bundled compact model's path (docs/MODEL.md; util::FindBundledModel),
-// then util::ResolveWeights finds them. Descriptor G also loads --dinov2.
+// The networks named by the flags (models/load_preset.h: paths, file names, aliases, S,
+// auto; descriptor G pairs --dinov2).
 models::DeDoDeDetector LoadDetectorFromFlags(const CommonFlags& flags);
 models::DeDoDeDescriptor LoadDescriptorFromFlags(const CommonFlags& flags);
-std::string ModelFile(const std::string& name_or_alias, bool detector);
+models::PresetOptions PresetOptionsFromFlags(const CommonFlags& flags);
 
-// Resolves "auto": the official file (L v2 / B) when util::FindWeights finds it, else the
-// bundled S (its path). Other values are returned unchanged. *missing gets the official
-// file name when the bundled model stands in for it ("" otherwise).
-std::string ResolveAutoModel(const std::string& flag, bool detector, std::string* missing);
-
-// Replaces "auto" in --detector / --descriptor by the file that will run and prints one
-// line to stderr when a bundled model stands in for missing official weights.
+// Replaces "auto" and aliases in --detector / --descriptor by the file that will run and
+// prints one line to stderr when a bundled model stands in for missing official weights.
 void ResolveModelFlags(CommonFlags& flags);
 
-// Applies --threads and --size, resolves "auto" models (ResolveModelFlags), validates,
-// returns the extractor options.
+// Applies --threads, --size, --device, --precision and --encoder-conv, resolves the models
+// (ResolveModelFlags), validates (ExtractorOptions::Check), returns the extractor options.
 feature::ExtractorOptions Finalize(CommonFlags& flags);
 
 // "784x784" -> (784, 784); throws std::invalid_argument with the offending text.

@@ -13,14 +13,14 @@ int main(int argc, char** argv) {
   app.option_defaults()->always_capture_default()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
   dedode::exe::Action run;
   // Subcommand table (name: purpose), as `dedode -h` lists it.
-  dedode::exe::RegisterInfo(app, &run);    // info: keys and shapes of a checkpoint
-  dedode::exe::RegisterDetect(app, &run);  // detect: keypoints (+ descriptions) of an image
-  dedode::exe::RegisterMatch(app, &run);   // match: matches between two images
-  dedode::exe::RegisterEval(app, &run);    // eval: megadepth1500 / homography benchmarks
-  dedode::exe::RegisterSynth(app, &run);   // synth: synthetic scenes with exact depth
-  dedode::exe::RegisterBench(app, &run);   // bench: per-stage speed, GFLOP/s, peak RSS
+  dedode::exe::RegisterInfo(app, &run);            // info: keys and shapes of a checkpoint
+  dedode::exe::RegisterDetect(app, &run);          // detect: keypoints (+ descriptions) of an image
+  dedode::exe::RegisterMatch(app, &run);           // match: matches between two images
+  dedode::exe::RegisterEval(app, &run);            // eval: megadepth1500 / homography benchmarks
+  dedode::exe::RegisterSynth(app, &run);           // synth: synthetic scenes with exact depth
+  dedode::exe::RegisterBench(app, &run);           // bench: per-stage speed, GFLOP/s, peak RSS
   dedode::exe::RegisterPrepDetections(app, &run);  // prep-detections: prior detections from a COLMAP model
-  dedode::exe::RegisterTrain(app, &run);   // train detector: the DeDoDe v2 recipe
+  dedode::exe::RegisterTrain(app, &run);           // train detector: the DeDoDe v2 recipe
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -33,10 +33,10 @@ nlohmann::json ReadJson(const std::string& path) {
 const char kFallback[] = "running the bundled compact model S";
 
 // Floors (measured values in docs/MODEL.md).
-constexpr int kDemoInliers = 700;           // F-RANSAC inliers on graf 1 -> 3 (measured 1430)
-constexpr double kDemoInlierRatio = 0.3;    // their share of the matches (measured 0.49)
-constexpr double kHeldOutHAcc3 = 0.8;       // homography accuracy at 3 px, 6 held-out pairs (measured 1.0)
-constexpr double kHeldOutMma3 = 0.7;        // MMA at 3 px (measured 0.878)
+constexpr int kDemoInliers = 700;               // F-RANSAC inliers on graf 1 -> 3 (measured 1430)
+constexpr double kDemoInlierRatio = 0.3;        // their share of the matches (measured 0.49)
+constexpr double kHeldOutHAcc3 = 0.8;           // homography accuracy at 3 px, 6 held-out pairs (measured 1.0)
+constexpr double kHeldOutMma3 = 0.7;            // MMA at 3 px (measured 0.878)
 constexpr double kHeldOutRepeatability = 0.75;  // repeatability at 3 px (measured 0.896)
 
 TEST(DefaultModel, MatchFallsBackToTheBundledModelAndFindsTheGeometry) {
@@ -72,14 +72,15 @@ TEST(DefaultModel, OfficialWeightsTakePrecedence) {
   const std::string dir = test::TempDir();
   std::filesystem::create_symlink(test::Reference("detector_L_random.pth"), dir + "/dedode_detector_L_v2.pth");
   const std::string base = "env -u DEDODE_MODELS_DIR DEDODE_WEIGHTS_DIR=" + dir + " HOME=" + dir + " " +
-                           test::CliPath() + " detect " + test::Reference("im_A.jpg") + " --size 160x128 -n 50 --threads 2";
+                           test::CliPath() + " detect " + test::Reference("im_A.jpg") +
+                           " --size 160x128 -n 50 --threads 2";
   std::string out;
   ASSERT_EQ(test::RunCommand(base + " -o " + dir + "/auto.json", &out), 0) << out;
   EXPECT_EQ(Count(out, kFallback), 0u) << out;  // official detector, no descriptor asked for
-  ASSERT_EQ(test::RunCommand(base + " --detector " + test::Reference("detector_L_random.pth") + " -o " + dir +
-                                 "/explicit.json",
-                             &out),
-            0)
+  ASSERT_EQ(
+      test::RunCommand(
+          base + " --detector " + test::Reference("detector_L_random.pth") + " -o " + dir + "/explicit.json", &out),
+      0)
       << out;
   EXPECT_EQ(ReadJson(dir + "/auto.json")["keypoints"], ReadJson(dir + "/explicit.json")["keypoints"]);
   ASSERT_EQ(test::RunCommand(base + " --detector S -o " + dir + "/s.json", &out), 0) << out;
@@ -128,11 +129,11 @@ TEST(DefaultModel, HomographyEvalOnHeldOutPhotosHasRealSignal) {
   // photos (never trained on), both methods.
   const std::string dir = test::TempDir();
   std::string out;
-  ASSERT_EQ(test::RunCommand(NoOfficialWeights() + test::CliPath() + " eval homography --synthetic-from " +
-                                 test::Shared("datasets/photos/heldout") + " --num-pairs 6 --threads 2 -o " + dir +
-                                 "/h.json",
-                             &out),
-            0)
+  ASSERT_EQ(
+      test::RunCommand(NoOfficialWeights() + test::CliPath() + " eval homography --synthetic-from " +
+                           test::Shared("datasets/photos/heldout") + " --num-pairs 6 --threads 2 -o " + dir + "/h.json",
+                       &out),
+      0)
       << out;
   EXPECT_EQ(Count(out, kFallback), 1u) << out;
   const nlohmann::json j = ReadJson(dir + "/h.json");

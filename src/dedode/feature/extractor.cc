@@ -8,6 +8,9 @@
 #include <stdexcept>
 
 #include "dedode/feature/describe.h"
+#include "dedode/models/state_dict.h"
+#include "dedode/util/allocator.h"
+#include "dedode/util/device.h"
 #include "dedode/util/stopwatch.h"
 
 namespace dedode::feature {
@@ -17,32 +20,38 @@ using util::MsSince;
 
 }  // namespace
 
-c10::Device ParseDevice(const std::string& name) {
-  c10::Device d(c10::kCPU);
-  try {
-    d = c10::Device(name);
-  } catch (const std::exception&) {
-    throw std::invalid_argument("unknown device '" + name + "' (use cpu or cuda[:N])");
-  }
-  if (d.is_cuda() && !at::hasCUDA())
-    throw std::invalid_argument("device '" + name + "' requested but this libtorch has no CUDA support "
-                                "(or no GPU is visible); use --device cpu");
-  if (!d.is_cpu() && !d.is_cuda()) throw std::invalid_argument("unsupported device '" + name + "'");
-  return d;
+void ExtractorOptions::Check() const {
+  size.Check();
+  keypoints.Check();
+  util::CheckDeviceAvailable(device, "extractor");
+  if (precision == models::Precision::kFloat16 && !device.is_cuda())
+    throw std::invalid_argument("precision fp16 runs on CUDA only (use fp32 or bf16 on the CPU)");
+  if (reference_engine && precision != models::Precision::kFloat32)
+    throw std::invalid_argument("the reference engine runs fp32 only");
+  if (reference_engine && encoder_conv == models::EncoderConv::kWinograd)
+    throw std::invalid_argument(
+        "the reference engine runs the module graph (ATen convolutions); drop --encoder-conv winograd");
+}
+
+at::Tensor NormalizedKeypoints(const ImageFeatures& f) {
+  if (!f.keypoints.defined() || f.width <= 0 || f.height <= 0)
+    throw std::invalid_argument("NormalizedKeypoints: features without keypoints or image size");
+  return ToNormalizedCoords(f.keypoints, f.width, f.height);
 }
 
 Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDoDeDescriptor> descriptor,
                      const ExtractorOptions& options)
-    : detector_(std::move(detector)), descriptor_(std::move(descriptor)), options_(options),
-      device_(ParseDevice(options.device)) {
-  options_.keypoints.Check();
-  const models::Precision precision = models::ParsePrecision(options_.precision);
-  const models::EncoderConv encoder = models::ParseEncoderConv(options_.encoder_conv);
+    : detector_(std::move(detector)),
+      descriptor_(std::move(descriptor)),
+      options_(options),
+      device_(options.device) {
+  options_.Check();
+  if (!detector_) throw std::invalid_argument("Extractor: no detector");
+  if (descriptor_ && !*descriptor_) throw std::invalid_argument("Extractor: empty descriptor module");
+  if (options_.caching_allocator && device_.is_cpu()) util::EnsureCachingAllocator();
+  const models::Precision precision = options_.precision;
+  const models::EncoderConv encoder = options_.encoder_conv;
   if (options_.reference_engine) {
-    if (precision != models::Precision::kFloat32)
-      throw std::invalid_argument("the reference engine runs fp32 only");
-    if (encoder == models::EncoderConv::kWinograd)
-      throw std::invalid_argument("the reference engine runs the module graph (ATen convolutions); drop --encoder-conv winograd");
     detector_->to(device_);
     detector_->eval();
     if (descriptor_) {
@@ -63,8 +72,16 @@ std::string Extractor::EngineSummary() const {
   return s;
 }
 
-ImageFeatures Extractor::Extract(const io::PreparedImage& image) {
+ImageFeatures Extractor::Extract(const io::PreparedImage& image, ExtractionProfile* profile) {
   c10::InferenceMode guard;
+  if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.tensor.size(1) != 3)
+    throw std::invalid_argument("Extractor::Extract: expected a prepared (1, 3, H, W) image, got " +
+                                (image.tensor.defined() ? models::ShapeString(image.tensor.sizes()) : "none"));
+  if (image.orig_width <= 0 || image.orig_height <= 0)
+    throw std::invalid_argument("Extractor::Extract: the prepared image has no original size");
+  ExtractionProfile local;
+  ExtractionProfile& p = profile ? *profile : local;
+  p = ExtractionProfile();
   ImageFeatures f;
   f.width = image.orig_width;
   f.height = image.orig_height;
@@ -73,39 +90,38 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image) {
   if (options_.keypoints.num_keypoints > pixels)
     throw std::invalid_argument("num_keypoints = " + std::to_string(options_.keypoints.num_keypoints) +
                                 " exceeds the " + std::to_string(pixels) + " pixels of the " +
-                                std::to_string(x.size(3)) + "x" + std::to_string(x.size(2)) +
-                                " inference image");
+                                std::to_string(x.size(3)) + "x" + std::to_string(x.size(2)) + " inference image");
   auto t0 = util::Clock::now();
-  at::Tensor logits = options_.reference_engine ? detector_->forward(x) : fused_detector_.Forward(x, &f.detector_stages);
+  at::Tensor logits =
+      options_.reference_engine ? detector_->forward(x) : fused_detector_.Forward(x, &p.detector_stages);
   const auto ts = util::Clock::now();
   Keypoints k = SampleKeypoints(ScoreMap(logits), options_.keypoints);
-  f.sampling_ms = MsSince(ts);
-  if (!at::isfinite(k.confidence).all().item<bool>())
+  p.sampling_ms = MsSince(ts);
+  if (!at::isfinite(k.scores).all().item<bool>())
     throw std::runtime_error("detector produced non-finite scores (corrupt weights or input?)");
-  f.detect_ms = MsSince(t0);
-  f.normalized = k.normalized[0].to(at::kCPU);
-  f.scores = k.confidence[0].to(at::kCPU);
-  f.keypoints = ToPixelCoords(f.normalized, f.width, f.height);
+  p.detect_ms = MsSince(t0);
+  f.scores = k.scores[0].to(at::kCPU);
+  f.keypoints = ToPixelCoords(k.normalized[0].to(at::kCPU), f.width, f.height);
   if (descriptor_) {
     t0 = util::Clock::now();
     if (options_.reference_engine) {
       at::Tensor grid = (*descriptor_)->forward(x);
       const auto tg = util::Clock::now();
       f.descriptions = SampleDescriptions(grid, k.normalized)[0].to(at::kCPU);
-      f.describe_sample_ms = MsSince(tg);
+      p.describe_sample_ms = MsSince(tg);
     } else {
       // Sampled inside the engine (no full-resolution grid); timed as decoder time.
-      f.descriptions = fused_descriptor_.Describe(x, k.normalized, &f.descriptor_stages)[0].to(at::kCPU);
+      f.descriptions = fused_descriptor_.Describe(x, k.normalized, &p.descriptor_stages)[0].to(at::kCPU);
     }
     if (!at::isfinite(f.descriptions).all().item<bool>())
       throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
-    f.describe_ms = MsSince(t0);
+    p.describe_ms = MsSince(t0);
   }
   return f;
 }
 
-ImageFeatures Extractor::ExtractFromPath(const std::string& path) {
-  return Extract(io::PrepareImage(path, options_.size));
+ImageFeatures Extractor::ExtractFromPath(const std::string& path, ExtractionProfile* profile) {
+  return Extract(io::PrepareImage(path, options_.size), profile);
 }
 
 }  // namespace dedode::feature

@@ -15,29 +15,43 @@
 #include "dedode/models/descriptor.h"
 #include "dedode/models/detector.h"
 #include "dedode/models/fused_net.h"
+#include "dedode/models/precision.h"
 
 namespace dedode::feature {
 
 struct ExtractorOptions {
-  io::ImageSizeOptions size;     // inference size (default 784x784)
-  KeypointOptions keypoints;     // sampling options (default top-10k with coverage)
-  std::string device = "cpu";    // "cpu", "cuda", "cuda:1", ...
-  std::string precision = "fp32";  // fp32 | bf16 (CPU with oneDNN, CUDA) | fp16 (CUDA)
-  std::string encoder_conv = "auto";  // auto | direct | winograd: VGG 3x3 convolutions (models::EncoderConv)
-  bool reference_engine = false; // run the plain module graph instead of the fused engine
+  io::ImageSizeOptions size;                                      // inference size (default 784x784)
+  KeypointOptions keypoints;                                      // sampling (default top-10k with coverage)
+  c10::Device device = c10::Device(c10::kCPU);                    // cpu or cuda[:N] (util::ParseDevice reads text)
+  models::Precision precision = models::Precision::kFloat32;      // fp32 | bf16 (CPU with oneDNN, CUDA) | fp16 (CUDA)
+  models::EncoderConv encoder_conv = models::EncoderConv::kAuto;  // how the VGG 3x3 convolutions run
+  bool reference_engine = false;  // run the plain module graph (fp32) instead of the fused engine
+  bool caching_allocator = true;  // install util::InstallCachingAllocator's defaults on first use (CPU
+                                  // inference 3-12x faster per layer; off: libtorch's allocator; see util/allocator.h)
+
+  // Throws std::invalid_argument naming the bad option (sizes, keypoints, the device's
+  // availability, precision / engine combinations).
+  void Check() const;
 };
 
+// What one image gives: keypoints, their scores and descriptions, and the image size.
 struct ImageFeatures {
-  at::Tensor keypoints;        // (K, 2) float32 pixels of the original image (x, y)
-  at::Tensor normalized;       // (K, 2) float32 normalised coordinates in [-1, 1]
-  at::Tensor scores;           // (K,) detector confidence
-  at::Tensor descriptions;     // (K, D) float32, undefined without a descriptor
-  int width = 0, height = 0;   // original image size
-  double detect_ms = 0, describe_ms = 0;  // wall time of each network (incl. sampling)
+  at::Tensor keypoints;     // (K, 2) float32 (x, y) pixels of the original image, first pixel centre at (0.5, 0.5)
+  at::Tensor scores;        // (K,) float32 keypoint scores (Keypoints::scores), descending
+  at::Tensor descriptions;  // (K, D) float32, undefined without a descriptor
+  int width = 0, height = 0;  // original image size in pixels
+};
+
+// The keypoints in normalised coordinates: x_n = 2 x / width - 1 (pixel corners at -1 and 1).
+at::Tensor NormalizedKeypoints(const ImageFeatures& features);
+
+// Where the time of one Extract went (wall clock, ms).
+struct ExtractionProfile {
+  double detect_ms = 0, describe_ms = 0;  // each network incl. sampling
   models::StageTimes detector_stages, descriptor_stages;  // encoder / decoder split (fused engine)
-  double sampling_ms = 0;      // score map + top-k
-  double describe_sample_ms = 0;  // grid_sample of the descriptions (reference engine; the fused
-                                  // engine samples inside its decoder)
+  double sampling_ms = 0;                                 // score map + top-k
+  double describe_sample_ms = 0;  // grid_sample of the descriptions (reference engine; the fused engine samples
+                                  // inside its decoder)
 };
 
 class Extractor {
@@ -45,8 +59,9 @@ class Extractor {
   // `descriptor` may be empty (detection only).
   Extractor(models::DeDoDeDetector detector, std::optional<models::DeDoDeDescriptor> descriptor,
             const ExtractorOptions& options);
-  ImageFeatures Extract(const io::PreparedImage& image);
-  ImageFeatures ExtractFromPath(const std::string& path);
+  // `profile`, when given, receives the timings.
+  ImageFeatures Extract(const io::PreparedImage& image, ExtractionProfile* profile = nullptr);
+  ImageFeatures ExtractFromPath(const std::string& path, ExtractionProfile* profile = nullptr);
   const ExtractorOptions& options() const { return options_; }
   // Which engine, dtypes and convolution algorithms run (at the configured inference size),
   // e.g. "detector: encoder fp32 oneDNN (conv 0-11 winograd (...)); decoder bf16 | descriptor: ...".
@@ -60,8 +75,5 @@ class Extractor {
   ExtractorOptions options_;
   c10::Device device_;
 };
-
-// Parses "cpu" / "cuda[:N]"; a CUDA device without CUDA support is a clear error.
-c10::Device ParseDevice(const std::string& name);
 
 }  // namespace dedode::feature

@@ -31,25 +31,26 @@ at::Tensor PixelCentreGrid(int64_t B, int64_t H, int64_t W, const at::TensorOpti
 
 Keypoints SampleKeypoints(const at::Tensor& scoremap_in, const KeypointOptions& o) {
   o.Check();
-  if (scoremap_in.dim() != 3)
-    throw std::invalid_argument("SampleKeypoints: expected a (B, H, W) score map");
+  if (scoremap_in.dim() != 3) throw std::invalid_argument("SampleKeypoints: expected a (B, H, W) score map");
   const int64_t B = scoremap_in.size(0), H = scoremap_in.size(1), W = scoremap_in.size(2);
   if (o.num_keypoints > H * W)
-    throw std::invalid_argument("num_keypoints = " + std::to_string(o.num_keypoints) +
-                                " exceeds the " + std::to_string(H * W) + " pixels of the " +
-                                std::to_string(W) + "x" + std::to_string(H) + " score map");
+    throw std::invalid_argument("num_keypoints = " + std::to_string(o.num_keypoints) + " exceeds the " +
+                                std::to_string(H * W) + " pixels of the " + std::to_string(W) + "x" +
+                                std::to_string(H) + " score map");
   at::Tensor scoremap = scoremap_in.to(at::kFloat);
   if (o.increase_coverage) {
     // exp(-linspace(-2, 2, 51)^2), applied separably along x then y with zero padding 25.
     at::Tensor w = (-at::linspace(-2, 2, 51, scoremap.options()).pow(2)).exp();
     at::Tensor x = (scoremap.unsqueeze(1) + 1e-6) * 10000;
     x = at::conv2d(x, w.view({1, 1, 1, 51}), at::Tensor(), at::IntArrayRef{1, 1}, at::IntArrayRef{0, 25});
-    at::Tensor density = at::conv2d(x, w.view({1, 1, 51, 1}), at::Tensor(), at::IntArrayRef{1, 1}, at::IntArrayRef{25, 0}).squeeze(1);
+    at::Tensor density =
+        at::conv2d(x, w.view({1, 1, 51, 1}), at::Tensor(), at::IntArrayRef{1, 1}, at::IntArrayRef{25, 0}).squeeze(1);
     scoremap = scoremap * (density + 1e-8).pow(-0.5);
   }
   if (o.use_nms) {
-    at::Tensor m = at::max_pool2d(scoremap.unsqueeze(1), {o.nms_size, o.nms_size}, {1, 1},
-                                  {o.nms_size / 2, o.nms_size / 2}).squeeze(1);
+    at::Tensor m =
+        at::max_pool2d(scoremap.unsqueeze(1), {o.nms_size, o.nms_size}, {1, 1}, {o.nms_size / 2, o.nms_size / 2})
+            .squeeze(1);
     scoremap = scoremap * (scoremap == m);
   }
   if (o.remove_borders && o.border > 0) {
@@ -63,7 +64,7 @@ Keypoints SampleKeypoints(const at::Tensor& scoremap_in, const KeypointOptions& 
   at::Tensor grid = PixelCentreGrid(B, H, W, scoremap.options());
   Keypoints k;
   k.normalized = at::gather(grid, 1, inds.unsqueeze(-1).expand({B, o.num_keypoints, 2}));
-  k.confidence = values;
+  k.scores = values;
   return k;
 }
 

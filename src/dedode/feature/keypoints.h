@@ -25,7 +25,8 @@ struct KeypointOptions {
 
 struct Keypoints {
   at::Tensor normalized;  // (B, K, 2) float32, (x, y) in [-1, 1]
-  at::Tensor confidence;  // (B, K) score of each keypoint after coverage reweighting
+  at::Tensor scores;      // (B, K) score of each keypoint: the score map after coverage reweighting (the
+                          // official "confidence")
 };
 
 // Softmax of (B, 1, H, W) logits over all pixels: (B, H, W) probabilities.
@@ -35,8 +36,7 @@ at::Tensor ScoreMap(const at::Tensor& logits);
 Keypoints SampleKeypoints(const at::Tensor& scoremap, const KeypointOptions& options);
 
 // (B, H*W, 2) normalised pixel-centre grid in row-major pixel order (official get_grid).
-at::Tensor PixelCentreGrid(int64_t batch, int64_t height, int64_t width,
-                           const at::TensorOptions& options);
+at::Tensor PixelCentreGrid(int64_t batch, int64_t height, int64_t width, const at::TensorOptions& options);
 
 // Normalised -> pixel coordinates for an image of width x height (official to_pixel_coords).
 at::Tensor ToPixelCoords(const at::Tensor& normalized, double width, double height);

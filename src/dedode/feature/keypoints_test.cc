@@ -21,7 +21,7 @@ TEST(Keypoints, SamplingOnOfficialScoreMapIsExact) {
     const at::Tensor conf = io::ReadNpy(test::Reference(std::string("detector_L_confidence_") + names[b] + ".npy"))[0];
     const double same = (k.normalized[b] - ref).abs().amax(1).lt(1e-6).to(at::kDouble).mean().item<double>();
     EXPECT_GE(same, 0.995) << names[b] << ": " << same << " of keypoints identical (in order)";
-    const at::Tensor rel = (k.confidence[b] - conf).abs() / conf.abs();
+    const at::Tensor rel = (k.scores[b] - conf).abs() / conf.abs();
     EXPECT_LT(rel.max().item<double>(), 1e-4);
   }
 }

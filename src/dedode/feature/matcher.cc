@@ -41,8 +41,8 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
   o.Check();
   at::Tensor a = Prepare(desc_a, "descriptions A"), b = Prepare(desc_b, "descriptions B");
   if (a.size(1) != b.size(1))
-    throw std::invalid_argument("DualSoftmaxMatch: description dimensions differ: " +
-                                std::to_string(a.size(1)) + " (A) vs " + std::to_string(b.size(1)) + " (B)");
+    throw std::invalid_argument("DualSoftmaxMatch: description dimensions differ: " + std::to_string(a.size(1)) +
+                                " (A) vs " + std::to_string(b.size(1)) + " (B)");
   if (a.device() != b.device()) throw std::invalid_argument("DualSoftmaxMatch: A and B on different devices");
   const int64_t N = a.size(0), M = b.size(0);
   const auto lopt = a.options().dtype(at::kLong);

@@ -17,13 +17,13 @@
 namespace dedode::feature {
 
 struct MatcherOptions {
-  bool normalize = true;          // L2-normalise descriptions first (benchmark setting)
-  double inv_temperature = 20.0;  // multiplies the similarities (benchmark: 20)
-  double threshold = 0.01;        // minimum P of a match, in [0, 1) (benchmark: 0.01)
-  bool fused_kernels = true;       // CPU with AVX-512: single-read strip passes (false: tensor ops)
-  int64_t memory_budget_mb = 1024; // bound on the matcher's working memory: the N x M
-                                   // similarities are kept if they fit in half of it,
-                                   // else recomputed; strips use the other half
+  bool normalize = true;            // L2-normalise descriptions first (benchmark setting)
+  double inv_temperature = 20.0;    // multiplies the similarities (benchmark: 20)
+  double threshold = 0.01;          // minimum P of a match, in [0, 1) (benchmark: 0.01)
+  bool fused_kernels = true;        // CPU with AVX-512: single-read strip passes (false: tensor ops)
+  int64_t memory_budget_mb = 1024;  // bound on the matcher's working memory: the N x M
+                                    // similarities are kept if they fit in half of it,
+                                    // else recomputed; strips use the other half
 
   void Check() const;  // throws std::invalid_argument on bad values
 };
@@ -34,7 +34,6 @@ struct Matches {
 };
 
 // desc_a: (N, D), desc_b: (M, D) (a leading batch dim of 1 is accepted).
-Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b,
-                         const MatcherOptions& options = {});
+Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, const MatcherOptions& options = {});
 
 }  // namespace dedode::feature

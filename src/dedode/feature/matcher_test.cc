@@ -62,8 +62,8 @@ TEST(Matcher, FusedKernelsEqualTensorOpsOverManyStrips) {
   // 3000 x 2037 (a tail of 5 after the 16-wide vectors) with a 4 MB budget: many strips,
   // both passes recomputed; identical matches, probabilities to float rounding.
   at::manual_seed(5);
-  const at::Tensor a = at::randn({3000, 64}), b = at::cat({a.narrow(0, 0, 2000) + 0.2 * at::randn({2000, 64}),
-                                                           at::randn({37, 64})});
+  const at::Tensor a = at::randn({3000, 64}),
+                   b = at::cat({a.narrow(0, 0, 2000) + 0.2 * at::randn({2000, 64}), at::randn({37, 64})});
   MatcherOptions o;
   o.memory_budget_mb = 4;
   const Matches fused = DualSoftmaxMatch(a, b, o);

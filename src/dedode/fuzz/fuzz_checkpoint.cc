@@ -11,12 +11,10 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   try {
     const dedode::io::StateDict sd = dedode::io::LoadStateDict(path);
     (void)sd.NumParameters();
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   try {  // every entry of the archive, CRC-checked
     dedode::io::ZipArchive z(path);
     for (const auto& e : z.entries()) (void)z.Read(e.name);
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   return 0;
 }

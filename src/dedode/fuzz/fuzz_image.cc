@@ -10,14 +10,12 @@
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   try {
     (void)dedode::io::ReadImageHeader(std::string(reinterpret_cast<const char*>(data), size), "fuzz");
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   try {
     dedode::io::ImageReadOptions o;
     o.max_pixels = 4096LL * 4096;  // keep each execution small
     const cv::Mat rgb = dedode::io::ReadImageRgb(dedode::fuzz::WriteInput(data, size, "input.img"), o);
     (void)dedode::io::ResizeBicubicPil(rgb, 32, 24);
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   return 0;
 }

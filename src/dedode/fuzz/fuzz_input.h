@@ -16,8 +16,9 @@ namespace dedode::fuzz {
 inline std::string WriteInput(const uint8_t* data, size_t size, const std::string& name) {
   static const std::string dir = [] {
     const char* shm = "/dev/shm";
-    std::string d = (std::filesystem::is_directory(shm) ? std::string(shm) : std::filesystem::temp_directory_path().string()) +
-                    "/dedode_fuzz_" + std::to_string(getpid());
+    std::string d =
+        (std::filesystem::is_directory(shm) ? std::string(shm) : std::filesystem::temp_directory_path().string()) +
+        "/dedode_fuzz_" + std::to_string(getpid());
     std::filesystem::create_directories(d);
     return d;
   }();

@@ -12,13 +12,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const std::string bytes(reinterpret_cast<const char*>(data), size);
   try {
     (void)dedode::io::ParseNpy(bytes, "fuzz.npy").numel();
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   try {
     const std::string path = dedode::fuzz::WriteInput(data, size, "input.npy");
     dedode::io::PickleValuePtr v = dedode::io::LoadNumpyPickle(path);
     (void)v->Describe();
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   return 0;
 }

@@ -12,7 +12,6 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   try {
     dedode::io::PickleValuePtr v = dedode::io::Unpickle(bytes, dedode::io::NumpyHooks(), "fuzz.pkl");
     (void)v->Describe();
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   return 0;
 }

@@ -9,8 +9,8 @@
 
 #include "dedode/eval/pose_pairs.h"
 #include "dedode/fuzz/fuzz_input.h"
-#include "dedode/train/colmap_model.h"
-#include "dedode/train/prior_detections.h"
+#include "dedode/io/colmap_model.h"
+#include "dedode/io/prior_detections.h"
 
 namespace {
 
@@ -24,9 +24,9 @@ void Model(const uint8_t* d, size_t n, bool binary) {
   dedode::fuzz::WriteInput(p + a, b, "images" + ext);
   dedode::fuzz::WriteInput(p + a + b, n - 4 - a - b, "points3D" + ext);
   const std::string dir = std::filesystem::path(cams).parent_path().string();
-  const dedode::train::ColmapModel m =
-      binary ? dedode::train::ReadColmapModelBinary(dir) : dedode::train::ReadColmapModelText(dir);
-  (void)dedode::train::ComputePriorDetections(m).detections.size();
+  const dedode::io::ColmapModel m =
+      binary ? dedode::io::ReadColmapModelBinary(dir) : dedode::io::ReadColmapModelText(dir);
+  (void)dedode::io::ComputePriorDetections(m).detections.size();
 }
 
 }  // namespace
@@ -38,14 +38,25 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const size_t n = size - 1;
   try {
     switch (which) {
-      case 0: (void)dedode::eval::ReadPairsCalibrated(dedode::fuzz::WriteInput(d, n, "pairs.txt")).size(); break;
-      case 1: (void)dedode::eval::ReadLoftrSceneInfo(dedode::fuzz::WriteInput(d, n, "scene.npz")).size(); break;
-      case 2: (void)dedode::train::LoadDetectionsNpy(dedode::fuzz::WriteInput(d, n, "detections.npy")).size(); break;
-      case 3: (void)dedode::train::ReadSceneInfoImagePaths(dedode::fuzz::WriteInput(d, n, "info.npy")).size(); break;
-      case 4: Model(d, n, false); break;
-      case 5: Model(d, n, true); break;
+      case 0:
+        (void)dedode::eval::ReadPairsCalibrated(dedode::fuzz::WriteInput(d, n, "pairs.txt")).size();
+        break;
+      case 1:
+        (void)dedode::eval::ReadLoftrSceneInfo(dedode::fuzz::WriteInput(d, n, "scene.npz")).size();
+        break;
+      case 2:
+        (void)dedode::io::LoadDetectionsNpy(dedode::fuzz::WriteInput(d, n, "detections.npy")).size();
+        break;
+      case 3:
+        (void)dedode::io::ReadSceneInfoImagePaths(dedode::fuzz::WriteInput(d, n, "info.npy")).size();
+        break;
+      case 4:
+        Model(d, n, false);
+        break;
+      case 5:
+        Model(d, n, true);
+        break;
     }
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   return 0;
 }

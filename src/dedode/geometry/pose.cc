@@ -8,9 +8,21 @@
 #include <stdexcept>
 
 namespace dedode::geometry {
+
 namespace {
 
 constexpr double kRadToDeg = 180.0 / M_PI;
+
+// The rules shared by the three robust estimators' options.
+void CheckRobustOptions(const char* name, double pixel_threshold, double confidence, int max_iterations) {
+  if (!(pixel_threshold > 0) || !std::isfinite(pixel_threshold))
+    throw std::invalid_argument(std::string(name) + ": pixel_threshold must be a positive number, got " +
+                                std::to_string(pixel_threshold));
+  if (!(confidence > 0 && confidence < 1))
+    throw std::invalid_argument(std::string(name) + ": confidence must be in (0, 1), got " + std::to_string(confidence));
+  if (max_iterations < 1)
+    throw std::invalid_argument(std::string(name) + ": max_iterations must be >= 1, got " + std::to_string(max_iterations));
+}
 
 int Method(RobustEstimator e) { return e == RobustEstimator::kRansac ? cv::RANSAC : cv::USAC_MAGSAC; }
 
@@ -49,9 +61,19 @@ double MeanAbs2x2(const cv::Matx33d& K) {
 
 }  // namespace
 
+void RelativePoseOptions::Check() const {
+  CheckRobustOptions("RelativePoseOptions", pixel_threshold, confidence, max_iterations);
+}
+void HomographyOptions::Check() const {
+  CheckRobustOptions("HomographyOptions", pixel_threshold, confidence, max_iterations);
+}
+void FundamentalOptions::Check() const {
+  CheckRobustOptions("FundamentalOptions", pixel_threshold, confidence, max_iterations);
+}
+
 RelativePoseResult EstimateRelativePose(const std::vector<cv::Point2d>& pts0, const std::vector<cv::Point2d>& pts1,
-                                        const cv::Matx33d& K0, const cv::Matx33d& K1,
-                                        const RelativePoseOptions& o) {
+                                        const cv::Matx33d& K0, const cv::Matx33d& K1, const RelativePoseOptions& o) {
+  o.Check();
   CheckMatches(pts0, pts1, "EstimateRelativePose");
   if (!(o.pixel_threshold > 0) || !(o.confidence > 0 && o.confidence < 1))
     throw std::invalid_argument("EstimateRelativePose: threshold must be > 0 and confidence in (0, 1)");
@@ -130,6 +152,7 @@ void RelativePose(const cv::Matx33d& R0, const cv::Vec3d& t0, const cv::Matx33d&
 
 HomographyResult EstimateHomography(const std::vector<cv::Point2d>& pts0, const std::vector<cv::Point2d>& pts1,
                                     const HomographyOptions& o) {
+  o.Check();
   CheckMatches(pts0, pts1, "EstimateHomography");
   HomographyResult r;
   r.inliers.assign(pts0.size(), 0);
@@ -150,10 +173,12 @@ HomographyResult EstimateHomography(const std::vector<cv::Point2d>& pts0, const 
 
 FundamentalResult EstimateFundamental(const std::vector<cv::Point2d>& pts0, const std::vector<cv::Point2d>& pts1,
                                       const FundamentalOptions& o) {
+  o.Check();
   CheckMatches(pts0, pts1, "EstimateFundamental");
   if (!(o.pixel_threshold > 0) || !(o.confidence > 0 && o.confidence < 1) || o.max_iterations < 1)
-    throw std::invalid_argument("EstimateFundamental: need pixel_threshold > 0, confidence in (0, 1), "
-                                "max_iterations >= 1");
+    throw std::invalid_argument(
+        "EstimateFundamental: need pixel_threshold > 0, confidence in (0, 1), "
+        "max_iterations >= 1");
   FundamentalResult r;
   r.inliers.assign(pts0.size(), 0);
   // OpenCV runs RANSAC only from 15 points on (below, LMedS without a pixel threshold).

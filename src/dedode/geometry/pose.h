@@ -16,27 +16,28 @@ enum class RobustEstimator {
 };
 
 struct RelativePoseOptions {
-  double pixel_threshold = 0.5;  // inlier threshold in pixels (official: 0.5)
-  double confidence = 0.99999;   // RANSAC confidence (official: 0.99999)
+  double pixel_threshold = 0.5;                          // inlier threshold in pixels (official: 0.5)
+  double confidence = 0.99999;                           // RANSAC confidence (official: 0.99999)
   RobustEstimator estimator = RobustEstimator::kRansac;  // robust estimator
-  int max_iterations = 10000;    // USAC iteration cap (RANSAC uses OpenCV's default)
+  int max_iterations = 10000;                            // USAC iteration cap (RANSAC uses OpenCV's default)
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 struct RelativePoseResult {
-  bool success = false;      // false: < 5 matches or no essential matrix found
+  bool success = false;                // false: < 5 matches or no essential matrix found
   cv::Matx33d R = cv::Matx33d::eye();  // rotation camera 0 -> camera 1
-  cv::Vec3d t;               // unit translation direction, x1 = R x0 + t (up to scale)
-  std::vector<uint8_t> inliers;  // per match (RANSAC inlier mask)
-  int num_inliers = 0;       // cheirality inliers of the chosen E (recoverPose count)
+  cv::Vec3d t;                         // unit translation direction, x1 = R x0 + t (up to scale)
+  std::vector<uint8_t> inliers;        // per match (RANSAC inlier mask)
+  int num_inliers = 0;                 // cheirality inliers of the chosen E (recoverPose count)
 };
 
 // Essential matrix from pixel matches with known intrinsics (official estimate_pose):
 // points are normalised with K (inverse of the 2x2 block, principal point removed), the
 // threshold is pixel_threshold / (mean|K0[:2,:2]| + mean|K1[:2,:2]|), and recoverPose is
 // run on each candidate E, keeping the one with most inliers.
-RelativePoseResult EstimateRelativePose(const std::vector<cv::Point2d>& pts0,
-                                        const std::vector<cv::Point2d>& pts1, const cv::Matx33d& K0,
-                                        const cv::Matx33d& K1, const RelativePoseOptions& options = {});
+RelativePoseResult EstimateRelativePose(const std::vector<cv::Point2d>& pts0, const std::vector<cv::Point2d>& pts1,
+                                        const cv::Matx33d& K0, const cv::Matx33d& K1,
+                                        const RelativePoseOptions& options = {});
 
 struct PoseError {
   double rotation_deg = 90;     // angle of R_est^T R_gt
@@ -45,8 +46,7 @@ struct PoseError {
 };
 
 // Official compute_pose_error for an estimate against ground truth (R_gt, t_gt).
-PoseError ComputePoseError(const cv::Matx33d& R_gt, const cv::Vec3d& t_gt, const cv::Matx33d& R,
-                           const cv::Vec3d& t);
+PoseError ComputePoseError(const cv::Matx33d& R_gt, const cv::Vec3d& t_gt, const cv::Matx33d& R, const cv::Vec3d& t);
 
 // Official pose_auc: area under the recall-vs-error curve up to each threshold (trapezoid),
 // normalised by the threshold. Errors of failed estimates should be passed as 90.
@@ -58,16 +58,17 @@ void RelativePose(const cv::Matx33d& R0, const cv::Vec3d& t0, const cv::Matx33d&
                   cv::Matx33d* R, cv::Vec3d* t);
 
 struct HomographyOptions {
-  double pixel_threshold = 3.0;  // reprojection threshold in pixels
-  double confidence = 0.999;     // RANSAC confidence
+  double pixel_threshold = 3.0;                          // reprojection threshold in pixels
+  double confidence = 0.999;                             // RANSAC confidence
   RobustEstimator estimator = RobustEstimator::kRansac;  // robust estimator
-  int max_iterations = 10000;    // iteration cap
+  int max_iterations = 10000;                            // iteration cap
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 struct HomographyResult {
-  bool success = false;          // false: < 4 matches or estimation failed
+  bool success = false;                // false: < 4 matches or estimation failed
   cv::Matx33d H = cv::Matx33d::eye();  // maps image 0 pixels to image 1 pixels
-  std::vector<uint8_t> inliers;  // per match
+  std::vector<uint8_t> inliers;        // per match
   int num_inliers = 0;
 };
 
@@ -75,17 +76,18 @@ HomographyResult EstimateHomography(const std::vector<cv::Point2d>& pts0, const 
                                     const HomographyOptions& options = {});
 
 struct FundamentalOptions {
-  double pixel_threshold = 1.0;  // max distance of a point to its epipolar line, pixels
-  double confidence = 0.999;     // RANSAC confidence
+  double pixel_threshold = 1.0;                          // max distance of a point to its epipolar line, pixels
+  double confidence = 0.999;                             // RANSAC confidence
   RobustEstimator estimator = RobustEstimator::kRansac;  // robust estimator
-  int max_iterations = 10000;    // iteration cap
+  int max_iterations = 10000;                            // iteration cap
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 struct FundamentalResult {
-  bool success = false;          // false: < 15 matches or estimation failed
+  bool success = false;                  // false: < 15 matches or estimation failed
   cv::Matx33d F = cv::Matx33d::zeros();  // x1^T F x0 = 0 for pixels x0 in image 0, x1 in image 1
-  std::vector<uint8_t> inliers;  // per match: 1 = within pixel_threshold of its epipolar lines
-  int num_inliers = 0;           // count of inliers
+  std::vector<uint8_t> inliers;          // per match: 1 = within pixel_threshold of its epipolar lines
+  int num_inliers = 0;                   // count of inliers
 };
 
 // Fundamental matrix from pixel matches (OpenCV findFundamentalMat: 7-point minimal

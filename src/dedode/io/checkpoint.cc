@@ -10,6 +10,11 @@
 #include "dedode/io/zip_archive.h"
 
 namespace dedode::io {
+
+void CheckpointOptions::Check() const {
+  if (limits.max_stack == 0 || limits.max_memo == 0 || limits.max_depth < 1 || limits.max_values == 0)
+    throw std::invalid_argument("CheckpointOptions: pickle limits must be positive");
+}
 namespace {
 
 using Kind = PickleValue::Kind;
@@ -17,11 +22,10 @@ using Kind = PickleValue::Kind;
 // torch.<X>Storage -> dtype; the only storage classes a checkpoint may name.
 bool StorageDtype(const std::string& global, at::ScalarType* out) {
   static const std::map<std::string, at::ScalarType> kTypes = {
-      {"torch.FloatStorage", at::kFloat},   {"torch.HalfStorage", at::kHalf},
-      {"torch.BFloat16Storage", at::kBFloat16}, {"torch.DoubleStorage", at::kDouble},
-      {"torch.LongStorage", at::kLong},     {"torch.IntStorage", at::kInt},
-      {"torch.ShortStorage", at::kShort},   {"torch.CharStorage", at::kChar},
-      {"torch.ByteStorage", at::kByte},     {"torch.BoolStorage", at::kBool},
+      {"torch.FloatStorage", at::kFloat},   {"torch.HalfStorage", at::kHalf}, {"torch.BFloat16Storage", at::kBFloat16},
+      {"torch.DoubleStorage", at::kDouble}, {"torch.LongStorage", at::kLong}, {"torch.IntStorage", at::kInt},
+      {"torch.ShortStorage", at::kShort},   {"torch.CharStorage", at::kChar}, {"torch.ByteStorage", at::kByte},
+      {"torch.BoolStorage", at::kBool},
   };
   auto it = kTypes.find(global);
   if (it == kTypes.end()) return false;
@@ -35,8 +39,7 @@ std::vector<int64_t> IntTuple(const PickleValue& v, const std::string& what, con
   if (v.items.size() > 64) throw std::runtime_error(src + ": " + what + " has too many dimensions");
   std::vector<int64_t> out;
   for (const auto& it : v.items) {
-    if (it->kind != Kind::kInt || it->i < 0)
-      throw std::runtime_error(src + ": " + what + " holds " + it->Describe());
+    if (it->kind != Kind::kInt || it->i < 0) throw std::runtime_error(src + ": " + what + " holds " + it->Describe());
     out.push_back(it->i);
   }
   return out;
@@ -75,9 +78,8 @@ struct Loader {
     const uint64_t elem = at::elementSize(dtype);
     const uint64_t numel = static_cast<uint64_t>(numel_v.i);
     if (numel > e->size / elem || numel * elem != e->size)
-      throw std::runtime_error(src + ": storage '" + name + "' declares " + std::to_string(numel) +
-                               " elements of " + std::to_string(elem) + " bytes but holds " +
-                               std::to_string(e->size) + " bytes");
+      throw std::runtime_error(src + ": storage '" + name + "' declares " + std::to_string(numel) + " elements of " +
+                               std::to_string(elem) + " bytes but holds " + std::to_string(e->size) + " bytes");
     at::Tensor t = at::empty({static_cast<int64_t>(numel)}, at::TensorOptions().dtype(dtype));
     zip.ReadInto(*e, t.data_ptr());
     storages[key.s] = t;
@@ -99,21 +101,20 @@ struct Loader {
     const int64_t offset = args.items[1]->i;
     const auto size = IntTuple(*args.items[2], "tensor size", src);
     const auto stride = IntTuple(*args.items[3], "tensor stride", src);
-    if (size.size() != stride.size())
-      throw std::runtime_error(src + ": tensor size and stride differ in length");
+    if (size.size() != stride.size()) throw std::runtime_error(src + ": tensor size and stride differ in length");
     // Highest element index touched must lie inside the storage (overflow-safe).
     bool empty = false;
     unsigned __int128 last = static_cast<uint64_t>(offset);
     for (size_t d = 0; d < size.size(); ++d) {
-      if (size[d] == 0) empty = true;
-      else last += static_cast<unsigned __int128>(size[d] - 1) * static_cast<uint64_t>(stride[d]);
+      if (size[d] == 0)
+        empty = true;
+      else
+        last += static_cast<unsigned __int128>(size[d] - 1) * static_cast<uint64_t>(stride[d]);
     }
     if (!empty && last >= static_cast<unsigned __int128>(storage.numel()))
       throw std::runtime_error(src + ": tensor view (offset " + std::to_string(offset) +
-                               ") reaches past its storage of " + std::to_string(storage.numel()) +
-                               " elements");
-    at::Tensor t = empty ? at::empty(size, storage.options())
-                         : storage.as_strided(size, stride, offset);
+                               ") reaches past its storage of " + std::to_string(storage.numel()) + " elements");
+    at::Tensor t = empty ? at::empty(size, storage.options()) : storage.as_strided(size, stride, offset);
     return PickleValue::Object("torch.Tensor", std::make_shared<at::Tensor>(t));
   }
 
@@ -124,10 +125,8 @@ struct Loader {
       return PickleValue::Make(Kind::kDict);
     }
     if (global == "torch._utils._rebuild_tensor_v2") return RebuildTensor(args);
-    if (global == "torch._utils._rebuild_parameter" ||
-        global == "torch._utils._rebuild_parameter_with_state") {
-      if (args.items.size() < 3 || args.items[0]->kind != Kind::kObject ||
-          args.items[0]->type != "torch.Tensor")
+    if (global == "torch._utils._rebuild_parameter" || global == "torch._utils._rebuild_parameter_with_state") {
+      if (args.items.size() < 3 || args.items[0]->kind != Kind::kObject || args.items[0]->type != "torch.Tensor")
         throw std::runtime_error(src + ": malformed " + global + " call");
       return args.items[0];
     }
@@ -137,8 +136,7 @@ struct Loader {
   PickleValuePtr Build(PickleValuePtr obj, const PickleValue& state) {
     // OrderedDict.__setstate__ from the `_metadata` attribute of a state_dict: accepted
     // and dropped (it only records module versions).
-    if (obj->kind == Kind::kDict && (state.kind == Kind::kDict || state.kind == Kind::kNone))
-      return obj;
+    if (obj->kind == Kind::kDict && (state.kind == Kind::kDict || state.kind == Kind::kNone)) return obj;
     return nullptr;
   }
 };
@@ -176,15 +174,15 @@ PickleValuePtr LoadTorchPickle(const std::string& path, const PickleLimits& limi
   const ZipEntry* pkl = nullptr;
   for (const auto& e : zip.entries()) {
     const std::string suffix = "data.pkl";
-    if (e.name.size() >= suffix.size() &&
-        e.name.compare(e.name.size() - suffix.size(), suffix.size(), suffix) == 0 &&
+    if (e.name.size() >= suffix.size() && e.name.compare(e.name.size() - suffix.size(), suffix.size(), suffix) == 0 &&
         std::count(e.name.begin(), e.name.end(), '/') <= 1) {
       pkl = &e;
       break;
     }
   }
   if (!pkl)
-    throw std::runtime_error(path + ": no data.pkl in the archive; not a torch.save file "
+    throw std::runtime_error(path +
+                             ": no data.pkl in the archive; not a torch.save file "
                              "(TorchScript archives and the legacy pre-1.6 format are not supported)");
   Loader loader{zip, pkl->name.substr(0, pkl->name.size() - 8), path + ":" + pkl->name, {}};
   if (pkl->size > (uint64_t(1) << 31))
@@ -198,6 +196,7 @@ PickleValuePtr LoadTorchPickle(const std::string& path, const PickleLimits& limi
 }
 
 StateDict LoadStateDict(const std::string& path, const CheckpointOptions& options) {
+  options.Check();
   PickleValuePtr root = LoadTorchPickle(path, options.limits);
   const PickleValue* sd = nullptr;
   if (!options.nested_key.empty()) {
@@ -237,17 +236,28 @@ namespace {
 
 const char* StorageName(at::ScalarType t) {
   switch (t) {
-    case at::kFloat: return "FloatStorage";
-    case at::kHalf: return "HalfStorage";
-    case at::kBFloat16: return "BFloat16Storage";
-    case at::kDouble: return "DoubleStorage";
-    case at::kLong: return "LongStorage";
-    case at::kInt: return "IntStorage";
-    case at::kShort: return "ShortStorage";
-    case at::kChar: return "CharStorage";
-    case at::kByte: return "ByteStorage";
-    case at::kBool: return "BoolStorage";
-    default: throw std::runtime_error(std::string("SaveStateDict: unsupported dtype ") + at::toString(t));
+    case at::kFloat:
+      return "FloatStorage";
+    case at::kHalf:
+      return "HalfStorage";
+    case at::kBFloat16:
+      return "BFloat16Storage";
+    case at::kDouble:
+      return "DoubleStorage";
+    case at::kLong:
+      return "LongStorage";
+    case at::kInt:
+      return "IntStorage";
+    case at::kShort:
+      return "ShortStorage";
+    case at::kChar:
+      return "CharStorage";
+    case at::kByte:
+      return "ByteStorage";
+    case at::kBool:
+      return "BoolStorage";
+    default:
+      throw std::runtime_error(std::string("SaveStateDict: unsupported dtype ") + at::toString(t));
   }
 }
 

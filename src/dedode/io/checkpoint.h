@@ -15,8 +15,8 @@ namespace dedode::io {
 
 // A flat name -> tensor mapping in file order (what nn.Module.state_dict() produces).
 struct StateDict {
-  std::string source;                                        // file path, for messages
-  std::vector<std::pair<std::string, at::Tensor>> entries;   // in file order
+  std::string source;                                       // file path, for messages
+  std::vector<std::pair<std::string, at::Tensor>> entries;  // in file order
 
   const at::Tensor* Find(const std::string& key) const;
   bool Contains(const std::string& key) const { return Find(key) != nullptr; }
@@ -31,6 +31,7 @@ struct CheckpointOptions {
   // of "state_dict", "model", "model_state_dict", "weights".
   std::string nested_key;
   PickleLimits limits;  // bounds for the unpickler
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 // Loads the pickled object tree of a torch.save file; tensors appear as kObject values of

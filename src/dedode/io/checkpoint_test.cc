@@ -22,21 +22,11 @@ std::string ErrorOf(const std::string& path) {
   return "";
 }
 
-// A torch.save-style archive around a hand-written data.pkl (and storages).
 void WriteArchive(const std::string& path, const std::string& pkl,
                   const std::vector<std::pair<std::string, std::string>>& storages = {}) {
-  ZipWriter w(path);
-  w.Add("archive/data.pkl", pkl);
-  for (const auto& [k, v] : storages) w.Add("archive/data/" + k, v);
-  w.Add("archive/version", std::string("3\n"));
-  w.Finish();
+  test::WriteTorchArchive(path, pkl, storages);
 }
-
-std::string BinUnicode(const std::string& s) {
-  std::string out = "X";
-  for (int k = 0; k < 4; ++k) out.push_back(char((s.size() >> (8 * k)) & 0xFF));
-  return out + s;
-}
+using test::BinUnicode;
 
 TEST(Checkpoint, LoadsOfficialStateDict) {
   const StateDict sd = LoadStateDict(test::Reference("detector_L_random.pth"));
@@ -67,11 +57,11 @@ TEST(Checkpoint, NestedStateDictAndDtypes) {
   }
   const std::string rebuild = "ctorch._utils\n_rebuild_tensor_v2\nq\x01";
   std::string p = "\x80\x02}q\x00("s + BinUnicode("epoch") + "K\x03" + BinUnicode("model") +
-                  "ccollections\nOrderedDict\nq\x02)R(" + BinUnicode("w") + rebuild + "((" +
-                  BinUnicode("storage") + "ctorch\nHalfStorage\n" + BinUnicode("0") + BinUnicode("cpu") +
-                  "K\x06tQK\x00K\x02K\x03\x86K\x01K\x02\x86\x89h\x02)RtR"s +
-                  BinUnicode("b") + "h\x01((" + BinUnicode("storage") + "ctorch\nBoolStorage\n" +
-                  BinUnicode("1") + BinUnicode("cpu") + "K\x01tQK\x00))\x89h\x02)RtR"s + "uu.";
+                  "ccollections\nOrderedDict\nq\x02)R(" + BinUnicode("w") + rebuild + "((" + BinUnicode("storage") +
+                  "ctorch\nHalfStorage\n" + BinUnicode("0") + BinUnicode("cpu") +
+                  "K\x06tQK\x00K\x02K\x03\x86K\x01K\x02\x86\x89h\x02)RtR"s + BinUnicode("b") + "h\x01((" +
+                  BinUnicode("storage") + "ctorch\nBoolStorage\n" + BinUnicode("1") + BinUnicode("cpu") +
+                  "K\x01tQK\x00))\x89h\x02)RtR"s + "uu.";
   WriteArchive(dir + "/nested.pth", p, {{"0", half}, {"1", std::string("\x01", 1)}});
   const StateDict sd = LoadStateDict(dir + "/nested.pth");
   ASSERT_EQ(sd.size(), 2u);
@@ -88,7 +78,10 @@ TEST(Checkpoint, NestedStateDictAndDtypes) {
 TEST(Checkpoint, RefusesMaliciousPickle) {
   const std::string dir = test::TempDir();
   const std::string marker = dir + "/marker";
-  WriteArchive(dir + "/evil.pth", "\x80\x02" "cos\nsystem\n" + BinUnicode("touch " + marker) + "\x85R.");
+  WriteArchive(dir + "/evil.pth",
+               "\x80\x02"
+               "cos\nsystem\n" +
+                   BinUnicode("touch " + marker) + "\x85R.");
   const std::string err = ErrorOf(dir + "/evil.pth");
   EXPECT_NE(err.find("os.system"), std::string::npos) << err;
   EXPECT_NE(err.find("evil.pth"), std::string::npos) << err;
@@ -105,13 +98,12 @@ TEST(Checkpoint, RejectsLyingStorages) {
   const std::string rebuild = "ctorch._utils\n_rebuild_tensor_v2\n";
   auto tensor_pkl = [&](int numel, int size) {
     return std::string("\x80\x02}(") + BinUnicode("w") + rebuild + "((" + BinUnicode("storage") +
-           "ctorch\nFloatStorage\n" + BinUnicode("0") + BinUnicode("cpu") + "K" + char(numel) +
-           "tQK\x00K"s + char(size) + "\x85K\x01\x85\x89}tRu.";
+           "ctorch\nFloatStorage\n" + BinUnicode("0") + BinUnicode("cpu") + "K" + char(numel) + "tQK\x00K"s +
+           char(size) + "\x85K\x01\x85\x89}tRu.";
   };
   // Declares 8 floats, archive holds 4 (16 bytes).
   WriteArchive(dir + "/short.pth", tensor_pkl(8, 8), {{"0", std::string(16, '\0')}});
-  EXPECT_NE(ErrorOf(dir + "/short.pth").find("declares 8 elements"), std::string::npos)
-      << ErrorOf(dir + "/short.pth");
+  EXPECT_NE(ErrorOf(dir + "/short.pth").find("declares 8 elements"), std::string::npos) << ErrorOf(dir + "/short.pth");
   // Storage fine (4 floats) but the view wants 9 elements.
   WriteArchive(dir + "/view.pth", tensor_pkl(4, 9), {{"0", std::string(16, '\0')}});
   EXPECT_NE(ErrorOf(dir + "/view.pth").find("reaches past its storage"), std::string::npos)
@@ -120,7 +112,7 @@ TEST(Checkpoint, RejectsLyingStorages) {
   WriteArchive(dir + "/missing.pth", tensor_pkl(4, 4));
   EXPECT_NE(ErrorOf(dir + "/missing.pth").find("missing from the archive"), std::string::npos);
   // Not a state dict at all.
-  WriteArchive(dir + "/list.pth", "\x80\x02]." );
+  WriteArchive(dir + "/list.pth", "\x80\x02].");
   EXPECT_NE(ErrorOf(dir + "/list.pth").find("expected a state_dict"), std::string::npos);
   // A zip without data.pkl.
   {
@@ -151,13 +143,16 @@ TEST(Checkpoint, SaveStateDictRoundTripAndPythonTorchLoad) {
   EXPECT_EQ(back.Find("bn.num_batches_tracked")->item<int64_t>(), 7);
   EXPECT_EQ(back.Find("h")->scalar_type(), at::kHalf);
   // Python's torch.load (Debian python3-torch) reads it as an OrderedDict of tensors.
-  const std::string py = "import torch, collections\n"
-                         "d = torch.load('" + dir + "/x.pth', map_location='cpu')\n"
-                         "assert isinstance(d, collections.OrderedDict), type(d)\n"
-                         "assert list(d) == ['a.weight', 'a.bias', 'bn.num_batches_tracked', 'h']\n"
-                         "assert d['a.weight'].shape == (3, 4) and d['a.weight'][2, 3].item() == 11\n"
-                         "assert d['a.bias'].dtype == torch.float64 and d['bn.num_batches_tracked'].item() == 7\n"
-                         "print('torch-ok')\n";
+  const std::string py =
+      "import torch, collections\n"
+      "d = torch.load('" +
+      dir +
+      "/x.pth', map_location='cpu')\n"
+      "assert isinstance(d, collections.OrderedDict), type(d)\n"
+      "assert list(d) == ['a.weight', 'a.bias', 'bn.num_batches_tracked', 'h']\n"
+      "assert d['a.weight'].shape == (3, 4) and d['a.weight'][2, 3].item() == 11\n"
+      "assert d['a.bias'].dtype == torch.float64 and d['bn.num_batches_tracked'].item() == 7\n"
+      "print('torch-ok')\n";
   test::WriteBytes(dir + "/check.py", py);
   std::string out;
   ASSERT_EQ(test::RunCommand("cd " + dir + " && /usr/bin/python3 check.py", &out), 0) << out;

@@ -40,7 +40,8 @@ cv::Mat ReadDepthH5(const std::string& path, const std::string& dataset) {
   if (ds.id < 0) throw std::runtime_error(path + ": cannot open dataset '" + dataset + "'");
   H5Handle space{H5Dget_space(ds.id), H5Sclose};
   const int rank = H5Sget_simple_extent_ndims(space.id);
-  if (rank != 2) throw std::runtime_error(path + ": dataset '" + dataset + "' has rank " + std::to_string(rank) + ", expected 2");
+  if (rank != 2)
+    throw std::runtime_error(path + ": dataset '" + dataset + "' has rank " + std::to_string(rank) + ", expected 2");
   hsize_t dims[2];
   H5Sget_simple_extent_dims(space.id, dims, nullptr);
   if (dims[0] == 0 || dims[1] == 0 || dims[0] > 32768 || dims[1] > 32768)

@@ -18,8 +18,8 @@
 #include "dedode/io/numpy_pickle.h"
 #include "dedode/io/pickle.h"
 #include "dedode/io/zip_archive.h"
-#include "dedode/train/colmap_model.h"
-#include "dedode/train/prior_detections.h"
+#include "dedode/io/colmap_model.h"
+#include "dedode/io/prior_detections.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::io {
@@ -29,16 +29,13 @@ using namespace std::string_literals;
 
 constexpr double kMaxGrowthMiB = 200;
 
-std::string U32(uint32_t v) { return std::string(reinterpret_cast<const char*>(&v), 4); }
-std::string BinUnicode(const std::string& s) { return "X" + U32(uint32_t(s.size())) + s; }
+using test::BinUnicode;
+using test::U32;
 
-// A torch.save-style archive holding `pkl` as data.pkl (+ extra records).
+// A torch.save-style archive holding `pkl` as data.pkl (+ extra records), no version record.
 void WriteArchive(const std::string& path, const std::string& pkl,
                   const std::vector<std::pair<std::string, std::string>>& records = {}) {
-  ZipWriter w(path);
-  w.Add("archive/data.pkl", pkl);
-  for (const auto& [name, data] : records) w.Add("archive/data/" + name, data);
-  w.Finish();
+  test::WriteTorchArchive(path, pkl, records, /*with_version=*/false);
 }
 
 void WriteFile(const std::string& path, const std::string& bytes) { test::WriteBytes(path, bytes); }
@@ -52,8 +49,8 @@ void ExpectRefused(const std::string& what, const std::function<void()>& f, cons
   for (const auto& n : needles) EXPECT_NE(r.message.find(n), std::string::npos) << "message: " << r.message;
   EXPECT_LT(r.rss_growth_mib, kMaxGrowthMiB);
   EXPECT_LT(r.seconds, 20.0);
-  std::cout << "[hostile] " << what << ": " << r.rss_growth_mib << " MiB, " << r.seconds << " s: " << r.message.substr(0, 120)
-            << "\n";
+  std::cout << "[hostile] " << what << ": " << r.rss_growth_mib << " MiB, " << r.seconds
+            << " s: " << r.message.substr(0, 120) << "\n";
 }
 
 void UnpickleNumpy(const std::string& bytes) { Unpickle(bytes, NumpyHooks(), "crafted.pkl"); }
@@ -76,39 +73,77 @@ TEST(HostileInputs, MeasurementDetectsAnAllocation) {
 TEST(HostileInputs, Pickles) {
   const std::string dir = test::TempDir();
   const std::string marker = dir + "/marker";
-  ExpectRefused("GLOBAL os.system + REDUCE", [&] { UnpickleNumpy("\x80\x02" "cos\nsystem\n" + BinUnicode("touch " + marker) + "\x85R."); },
+  ExpectRefused("GLOBAL os.system + REDUCE",
+                [&] {
+                  UnpickleNumpy(
+                      "\x80\x02"
+                      "cos\nsystem\n" +
+                      BinUnicode("touch " + marker) + "\x85R.");
+                },
                 {"os.system"});
   EXPECT_FALSE(std::filesystem::exists(marker));
-  ExpectRefused("checkpoint with os.system", [&] {
-    WriteArchive(dir + "/evil.pth", "\x80\x02" "cos\nsystem\n" + BinUnicode("touch " + marker) + "\x85R.");
-    LoadStateDict(dir + "/evil.pth");
-  }, {"os.system", "evil.pth"});
+  ExpectRefused("checkpoint with os.system",
+                [&] {
+                  WriteArchive(dir + "/evil.pth",
+                               "\x80\x02"
+                               "cos\nsystem\n" +
+                                   BinUnicode("touch " + marker) + "\x85R.");
+                  LoadStateDict(dir + "/evil.pth");
+                },
+                {"os.system", "evil.pth"});
   EXPECT_FALSE(std::filesystem::exists(marker));
-  ExpectRefused("builtins.eval via STACK_GLOBAL", [] {
-    UnpickleNumpy("\x80\x04\x8c\x08" "builtins\x8c\x04" "eval\x93" + BinUnicode("1+1") + "\x85R."s);
-  }, {"builtins.eval"});
-  ExpectRefused("builtins.exec", [] { UnpickleNumpy("\x80\x02" "cbuiltins\nexec\n" + BinUnicode("import os") + "\x85R."); },
+  ExpectRefused("builtins.eval via STACK_GLOBAL",
+                [] {
+                  UnpickleNumpy(
+                      "\x80\x04\x8c\x08"
+                      "builtins\x8c\x04"
+                      "eval\x93" +
+                      BinUnicode("1+1") + "\x85R."s);
+                },
+                {"builtins.eval"});
+  ExpectRefused("builtins.exec",
+                [] {
+                  UnpickleNumpy(
+                      "\x80\x02"
+                      "cbuiltins\nexec\n" +
+                      BinUnicode("import os") + "\x85R.");
+                },
                 {"builtins.exec"});
-  ExpectRefused("subprocess.Popen via NEWOBJ", [] {
-    UnpickleNumpy("\x80\x02" "csubprocess\nPopen\n" + BinUnicode("ls") + "\x85\x81.");
-  }, {"subprocess.Popen"});
-  ExpectRefused("nesting bomb (1e6 empty lists appended into each other)", [] {
-    std::string p = "\x80\x02";
-    for (int i = 0; i < 1000000; ++i) p += "]";
-    for (int i = 0; i < 999999; ++i) p += "a";
-    UnpickleNumpy(p + ".");
-  }, {"crafted.pkl"});
-  ExpectRefused("depth bomb (1000 nested lists)", [] {
-    UnpickleNumpy("\x80\x02" + std::string(1000, ']') + std::string(999, 'a') + ".");
-  }, {"nesting deeper than 256"});
+  ExpectRefused("subprocess.Popen via NEWOBJ",
+                [] {
+                  UnpickleNumpy(
+                      "\x80\x02"
+                      "csubprocess\nPopen\n" +
+                      BinUnicode("ls") + "\x85\x81.");
+                },
+                {"subprocess.Popen"});
+  ExpectRefused("nesting bomb (1e6 empty lists appended into each other)",
+                [] {
+                  std::string p = "\x80\x02";
+                  for (int i = 0; i < 1000000; ++i) p += "]";
+                  for (int i = 0; i < 999999; ++i) p += "a";
+                  UnpickleNumpy(p + ".");
+                },
+                {"crafted.pkl"});
+  ExpectRefused("depth bomb (1000 nested lists)",
+                [] { UnpickleNumpy("\x80\x02" + std::string(1000, ']') + std::string(999, 'a') + "."); },
+                {"nesting deeper than 256"});
   ExpectRefused("mark bomb", [] { UnpickleNumpy("\x80\x02" + std::string(3000000, '(') + "."); }, {"stack"});
-  ExpectRefused("memo abuse (5e6 MEMOIZE)", [] {
-    std::string p = "\x80\x04]";
-    p += std::string(5000000, '\x94');
-    UnpickleNumpy(p + ".");
-  }, {"memo entries"});
-  ExpectRefused("huge BINUNICODE length", [] { UnpickleNumpy("\x80\x02X\xf0\xff\xff\xffabc."s); }, {"bytes"});
-  ExpectRefused("huge BINBYTES8 length", [] { UnpickleNumpy("\x80\x04\x8e\xff\xff\xff\xff\xff\xff\xff\x7f" "abc."s); }, {"bytes"});
+  ExpectRefused("memo abuse (5e6 MEMOIZE)",
+                [] {
+                  std::string p = "\x80\x04]";
+                  p += std::string(5000000, '\x94');
+                  UnpickleNumpy(p + ".");
+                },
+                {"memo entries"});
+  ExpectRefused("huge BINUNICODE length", [] { UnpickleNumpy("\x80\x02X\xf0\xff\xff\xff"s + "abc."); }, {"bytes"});
+  ExpectRefused("huge BINBYTES8 length",
+                [] {
+                  UnpickleNumpy(
+                      "\x80\x04\x8e\xff\xff\xff\xff\xff\xff\xff\x7f"
+                      "abc."s);
+                },
+                {"bytes"});
   ExpectRefused("memo GET of a missing index", [] { UnpickleNumpy("\x80\x02j\xff\xff\xff\x7f."s); }, {"memo"});
   ExpectRefused("self-referencing list (cycle)", [] { UnpickleNumpy("\x80\x02]q\x00h\x00\x61."s); }, {"cycle"});
   // A dict of 200k distinct keys (SETITEMS batches of 1000, as pickle writes them) is
@@ -125,54 +160,74 @@ TEST(HostileInputs, Pickles) {
   EXPECT_FALSE(big.threw) << big.message;
   EXPECT_LT(big.seconds, 20.0);
   std::cout << "[hostile] dict of 200k keys: " << big.seconds << " s, " << big.rss_growth_mib << " MiB\n";
-  ExpectRefused("numpy _reconstruct of a non-ndarray", [] {
-    UnpickleNumpy("\x80\x02" "cnumpy.core.multiarray\n_reconstruct\n" "cos\nsystem\n" "K\x00\x85"s + BinUnicode("b") + "\x87R."s);
-  }, {"crafted.pkl", "numpy.ndarray"});
+  ExpectRefused("numpy _reconstruct of a non-ndarray",
+                [] {
+                  UnpickleNumpy(
+                      "\x80\x02"
+                      "cnumpy.core.multiarray\n_reconstruct\n"
+                      "cos\nsystem\n"
+                      "K\x00\x85"s +
+                      BinUnicode("b") + "\x87R."s);
+                },
+                {"crafted.pkl", "numpy.ndarray"});
 }
 
 TEST(HostileInputs, Zips) {
   const std::string dir = test::TempDir();
   const std::string good = test::ReadBytes(test::Reference("descriptor_B_random.pth"));
-  ExpectRefused("truncated checkpoint", [&] {
-    WriteFile(dir + "/half.pth", good.substr(0, good.size() / 2));
-    LoadStateDict(dir + "/half.pth");
-  }, {"half.pth"});
-  ExpectRefused("not a zip", [&] {
-    WriteFile(dir + "/text.pth", "hello, I am not a checkpoint\n");
-    LoadStateDict(dir + "/text.pth");
-  }, {"text.pth"});
-  ExpectRefused("empty file", [&] {
-    WriteFile(dir + "/empty.pth", "");
-    LoadStateDict(dir + "/empty.pth");
-  }, {"empty.pth"});
+  ExpectRefused("truncated checkpoint",
+                [&] {
+                  WriteFile(dir + "/half.pth", good.substr(0, good.size() / 2));
+                  LoadStateDict(dir + "/half.pth");
+                },
+                {"half.pth"});
+  ExpectRefused("not a zip",
+                [&] {
+                  WriteFile(dir + "/text.pth", "hello, I am not a checkpoint\n");
+                  LoadStateDict(dir + "/text.pth");
+                },
+                {"text.pth"});
+  ExpectRefused("empty file",
+                [&] {
+                  WriteFile(dir + "/empty.pth", "");
+                  LoadStateDict(dir + "/empty.pth");
+                },
+                {"empty.pth"});
   // Central directory claims a 2 GB entry in a tiny file.
-  ExpectRefused("zip with a lying entry size", [&] {
-    {
-      ZipWriter w(dir + "/lying.zip");
-      w.Add("archive/data.pkl", std::string("\x80\x02}."));
-      w.Finish();
-    }
-    std::string z = test::ReadBytes(dir + "/lying.zip");
-    const size_t cd = z.find("PK\x01\x02");
-    ASSERT_NE(cd, std::string::npos);
-    std::memcpy(&z[cd + 20], U32(0x7fffffff).data(), 4);
-    std::memcpy(&z[cd + 24], U32(0x7fffffff).data(), 4);
-    WriteFile(dir + "/lying.zip", z);
-    LoadStateDict(dir + "/lying.zip");
-  }, {"lying.zip"});
+  ExpectRefused("zip with a lying entry size",
+                [&] {
+                  {
+                    ZipWriter w(dir + "/lying.zip");
+                    w.Add("archive/data.pkl", std::string("\x80\x02}."));
+                    w.Finish();
+                  }
+                  std::string z = test::ReadBytes(dir + "/lying.zip");
+                  const size_t cd = z.find("PK\x01\x02");
+                  ASSERT_NE(cd, std::string::npos);
+                  std::memcpy(&z[cd + 20], U32(0x7fffffff).data(), 4);
+                  std::memcpy(&z[cd + 24], U32(0x7fffffff).data(), 4);
+                  WriteFile(dir + "/lying.zip", z);
+                  LoadStateDict(dir + "/lying.zip");
+                },
+                {"lying.zip"});
   const std::string rebuild = "ctorch._utils\n_rebuild_tensor_v2\n";
   auto tensor_pkl = [&](uint32_t numel, uint32_t size) {
-    return std::string("\x80\x02}(") + BinUnicode("w") + rebuild + "((" + BinUnicode("storage") + "ctorch\nFloatStorage\n" +
-           BinUnicode("0") + BinUnicode("cpu") + "J" + U32(numel) + "tQK\x00J"s + U32(size) + "\x85K\x01\x85\x89}tRu.";
+    return std::string("\x80\x02}(") + BinUnicode("w") + rebuild + "((" + BinUnicode("storage") +
+           "ctorch\nFloatStorage\n" + BinUnicode("0") + BinUnicode("cpu") + "J" + U32(numel) + "tQK\x00J"s + U32(size) +
+           "\x85K\x01\x85\x89}tRu.";
   };
-  ExpectRefused("storage declaring 1e9 floats over 16 bytes", [&] {
-    WriteArchive(dir + "/short.pth", tensor_pkl(1000000000u, 4), {{"0", std::string(16, '\0')}});
-    LoadStateDict(dir + "/short.pth");
-  }, {"declares 1000000000 elements"});
-  ExpectRefused("view past its storage", [&] {
-    WriteArchive(dir + "/view.pth", tensor_pkl(4, 2000000000u), {{"0", std::string(16, '\0')}});
-    LoadStateDict(dir + "/view.pth");
-  }, {"past its storage"});
+  ExpectRefused("storage declaring 1e9 floats over 16 bytes",
+                [&] {
+                  WriteArchive(dir + "/short.pth", tensor_pkl(1000000000u, 4), {{"0", std::string(16, '\0')}});
+                  LoadStateDict(dir + "/short.pth");
+                },
+                {"declares 1000000000 elements"});
+  ExpectRefused("view past its storage",
+                [&] {
+                  WriteArchive(dir + "/view.pth", tensor_pkl(4, 2000000000u), {{"0", std::string(16, '\0')}});
+                  LoadStateDict(dir + "/view.pth");
+                },
+                {"past its storage"});
 }
 
 TEST(HostileInputs, NpyAndScenes) {
@@ -183,39 +238,60 @@ TEST(HostileInputs, NpyAndScenes) {
     h += '\n';
     return "\x93NUMPY\x01\x00"s + char(h.size() & 0xff) + char(h.size() >> 8) + h;
   };
-  ExpectRefused(".npy declaring 1e12 floats", [&] {
-    ParseNpy(npy("{'descr': '<f4', 'fortran_order': False, 'shape': (1000000, 1000000), }") + std::string(64, '\0'), "lie.npy");
-  }, {"lie.npy"});
-  ExpectRefused(".npy with overflowing shape", [&] {
-    ParseNpy(npy("{'descr': '<f8', 'fortran_order': False, 'shape': (4294967296, 4294967296, 4294967296), }"), "ovf.npy");
-  }, {"ovf.npy"});
-  ExpectRefused(".npy header length past the end", [&] { ParseNpy("\x93NUMPY\x01\x00\xff\xff{'descr'"s, "hdr.npy"); }, {"hdr.npy"});
-  ExpectRefused(".npy with unknown dtype", [&] {
-    ParseNpy(npy("{'descr': '<c16', 'fortran_order': False, 'shape': (1,), }") + std::string(16, '\0'), "c16.npy");
-  }, {"c16.npy"});
-  ExpectRefused("pairs file with junk numbers", [&] {
-    WriteFile(dir + "/pairs.txt", "a.jpg b.jpg 1 0 0 0 1 0 0 0 x\n");
-    eval::ReadPairsCalibrated(dir + "/pairs.txt");
-  }, {"pairs.txt"});
-  ExpectRefused("scene info that is a list", [&] {
-    WriteFile(dir + "/scene.npz", "\x80\x02]."s);
-    eval::ReadLoftrSceneInfo(dir + "/scene.npz");
-  }, {"scene.npz"});
-  ExpectRefused("detections file with a negative key", [&] {
-    WriteFile(dir + "/det.npy", npy("{'descr': '|O', 'fortran_order': False, 'shape': (), }") + "\x80\x02}J\xff\xff\xff\xff]s."s);
-    train::LoadDetectionsNpy(dir + "/det.npy");
-  }, {"det.npy"});
-  ExpectRefused("COLMAP binary with 2^62 cameras", [&] {
-    const std::string m = dir + "/model";
-    std::filesystem::create_directories(m);
-    std::string cams(8, '\0');
-    const uint64_t n = 1ULL << 62;
-    std::memcpy(&cams[0], &n, 8);
-    WriteFile(m + "/cameras.bin", cams);
-    WriteFile(m + "/images.bin", std::string(8, '\0'));
-    WriteFile(m + "/points3D.bin", std::string(8, '\0'));
-    train::ReadColmapModel(m);
-  }, {"cameras.bin"});
+  ExpectRefused(
+      ".npy declaring 1e12 floats",
+      [&] {
+        ParseNpy(npy("{'descr': '<f4', 'fortran_order': False, 'shape': (1000000, 1000000), }") + std::string(64, '\0'),
+                 "lie.npy");
+      },
+      {"lie.npy"});
+  ExpectRefused(".npy with overflowing shape",
+                [&] {
+                  ParseNpy(
+                      npy("{'descr': '<f8', 'fortran_order': False, 'shape': (4294967296, 4294967296, 4294967296), }"),
+                      "ovf.npy");
+                },
+                {"ovf.npy"});
+  ExpectRefused(".npy header length past the end", [&] { ParseNpy("\x93NUMPY\x01\x00\xff\xff{'descr'"s, "hdr.npy"); },
+                {"hdr.npy"});
+  ExpectRefused(".npy with unknown dtype",
+                [&] {
+                  ParseNpy(npy("{'descr': '<c16', 'fortran_order': False, 'shape': (1,), }") + std::string(16, '\0'),
+                           "c16.npy");
+                },
+                {"c16.npy"});
+  ExpectRefused("pairs file with junk numbers",
+                [&] {
+                  WriteFile(dir + "/pairs.txt", "a.jpg b.jpg 1 0 0 0 1 0 0 0 x\n");
+                  eval::ReadPairsCalibrated(dir + "/pairs.txt");
+                },
+                {"pairs.txt"});
+  ExpectRefused("scene info that is a list",
+                [&] {
+                  WriteFile(dir + "/scene.npz", "\x80\x02]."s);
+                  eval::ReadLoftrSceneInfo(dir + "/scene.npz");
+                },
+                {"scene.npz"});
+  ExpectRefused("detections file with a negative key",
+                [&] {
+                  WriteFile(dir + "/det.npy", npy("{'descr': '|O', 'fortran_order': False, 'shape': (), }") +
+                                                  "\x80\x02}J\xff\xff\xff\xff]s."s);
+                  io::LoadDetectionsNpy(dir + "/det.npy");
+                },
+                {"det.npy"});
+  ExpectRefused("COLMAP binary with 2^62 cameras",
+                [&] {
+                  const std::string m = dir + "/model";
+                  std::filesystem::create_directories(m);
+                  std::string cams(8, '\0');
+                  const uint64_t n = 1ULL << 62;
+                  std::memcpy(&cams[0], &n, 8);
+                  WriteFile(m + "/cameras.bin", cams);
+                  WriteFile(m + "/images.bin", std::string(8, '\0'));
+                  WriteFile(m + "/points3D.bin", std::string(8, '\0'));
+                  io::ReadColmapModel(m);
+                },
+                {"cameras.bin"});
 }
 
 TEST(HostileInputs, Images) {
@@ -225,46 +301,67 @@ TEST(HostileInputs, Images) {
     return "\x89PNG\r\n\x1a\n"s + be(13) + "IHDR" + be(w) + be(h) + "\x08\x02\x00\x00\x00" + std::string(4, '\0') +
            std::string(64, '\0');
   };
-  ExpectRefused("PNG declaring 100000 x 100000", [&] {
-    WriteFile(dir + "/huge.png", png_header(100000, 100000));
-    ReadImageRgb(dir + "/huge.png");
-  }, {"huge.png", "100000x100000", "limit"});
+  ExpectRefused("PNG declaring 100000 x 100000",
+                [&] {
+                  WriteFile(dir + "/huge.png", png_header(100000, 100000));
+                  ReadImageRgb(dir + "/huge.png");
+                },
+                {"huge.png", "100000x100000", "limit"});
   // Found by fuzz_image: sides near 2^32 made the pixel count overflow (UBSan).
-  ExpectRefused("PNG declaring 3318072773 x 3318072773", [&] {
-    WriteFile(dir + "/ovf.png", png_header(3318072773u, 3318072773u));
-    ReadImageRgb(dir + "/ovf.png");
-  }, {"ovf.png", "3318072773x3318072773", "limit"});
-  ExpectRefused("PNG declaring 15000 x 15000 in 100 bytes", [&] {
-    WriteFile(dir + "/lie.png", png_header(15000, 15000));
-    ReadImageRgb(dir + "/lie.png");
-  }, {"lie.png", "only"});
-  ExpectRefused("JPEG SOF declaring 65535 x 65535", [&] {
-    const std::string j = "\xff\xd8\xff\xc0\x00\x11\x08\xff\xff\xff\xff\x03\x01\x22\x00\x02\x11\x01\x03\x11\x01"s + std::string(200, '\0');
-    WriteFile(dir + "/huge.jpg", j);
-    ReadImageRgb(dir + "/huge.jpg");
-  }, {"huge.jpg", "jpeg"});
-  ExpectRefused("PNG with zero width", [&] {
-    WriteFile(dir + "/zero.png", png_header(0, 10));
-    ReadImageRgb(dir + "/zero.png");
-  }, {"zero.png", "corrupt"});
-  ExpectRefused("1x1 image", [&] {
-    cv::imwrite(dir + "/one.png", cv::Mat(1, 1, CV_8UC3, cv::Scalar(1, 2, 3)));
-    ReadImageRgb(dir + "/one.png");
-  }, {"one.png", "1x1", "minimum"});
-  ExpectRefused("BMP declaring -2^31 rows", [&] {
-    std::string b = "BM" + std::string(12, '\0') + U32(40) + U32(100) + U32(0x80000000u) + std::string(32, '\0');
-    WriteFile(dir + "/neg.bmp", b);
-    ReadImageRgb(dir + "/neg.bmp");
-  }, {"neg.bmp"});
-  ExpectRefused("text file named .jpg", [&] {
-    WriteFile(dir + "/text.jpg", "this is not an image\n");
-    ReadImageRgb(dir + "/text.jpg");
-  }, {"text.jpg", "not a decodable image"});
+  ExpectRefused("PNG declaring 3318072773 x 3318072773",
+                [&] {
+                  WriteFile(dir + "/ovf.png", png_header(3318072773u, 3318072773u));
+                  ReadImageRgb(dir + "/ovf.png");
+                },
+                {"ovf.png", "3318072773x3318072773", "limit"});
+  ExpectRefused("PNG declaring 15000 x 15000 in 100 bytes",
+                [&] {
+                  WriteFile(dir + "/lie.png", png_header(15000, 15000));
+                  ReadImageRgb(dir + "/lie.png");
+                },
+                {"lie.png", "only"});
+  ExpectRefused("JPEG SOF declaring 65535 x 65535",
+                [&] {
+                  const std::string j =
+                      "\xff\xd8\xff\xc0\x00\x11\x08\xff\xff\xff\xff\x03\x01\x22\x00\x02\x11\x01\x03\x11\x01"s +
+                      std::string(200, '\0');
+                  WriteFile(dir + "/huge.jpg", j);
+                  ReadImageRgb(dir + "/huge.jpg");
+                },
+                {"huge.jpg", "jpeg"});
+  ExpectRefused("PNG with zero width",
+                [&] {
+                  WriteFile(dir + "/zero.png", png_header(0, 10));
+                  ReadImageRgb(dir + "/zero.png");
+                },
+                {"zero.png", "corrupt"});
+  ExpectRefused("1x1 image",
+                [&] {
+                  cv::imwrite(dir + "/one.png", cv::Mat(1, 1, CV_8UC3, cv::Scalar(1, 2, 3)));
+                  ReadImageRgb(dir + "/one.png");
+                },
+                {"one.png", "1x1", "minimum"});
+  ExpectRefused("BMP declaring -2^31 rows",
+                [&] {
+                  std::string b =
+                      "BM" + std::string(12, '\0') + U32(40) + U32(100) + U32(0x80000000u) + std::string(32, '\0');
+                  WriteFile(dir + "/neg.bmp", b);
+                  ReadImageRgb(dir + "/neg.bmp");
+                },
+                {"neg.bmp"});
+  ExpectRefused("text file named .jpg",
+                [&] {
+                  WriteFile(dir + "/text.jpg", "this is not an image\n");
+                  ReadImageRgb(dir + "/text.jpg");
+                },
+                {"text.jpg", "not a decodable image"});
   ExpectRefused("missing file", [&] { ReadImageRgb(dir + "/nope.jpg"); }, {"nope.jpg", "not found"});
-  ExpectRefused("empty file", [&] {
-    WriteFile(dir + "/empty.jpg", "");
-    ReadImageRgb(dir + "/empty.jpg");
-  }, {"empty.jpg", "empty"});
+  ExpectRefused("empty file",
+                [&] {
+                  WriteFile(dir + "/empty.jpg", "");
+                  ReadImageRgb(dir + "/empty.jpg");
+                },
+                {"empty.jpg", "empty"});
 }
 
 }  // namespace

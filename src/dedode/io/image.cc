@@ -68,8 +68,8 @@ constexpr int kPrecisionBits = 32 - 8 - 2;
 std::vector<int32_t> FixedPoint(const Coeffs& c) {
   std::vector<int32_t> out(c.k.size());
   for (size_t i = 0; i < c.k.size(); ++i)
-    out[i] = c.k[i] < 0 ? int32_t(-0.5 + c.k[i] * (1 << kPrecisionBits))
-                        : int32_t(0.5 + c.k[i] * (1 << kPrecisionBits));
+    out[i] =
+        c.k[i] < 0 ? int32_t(-0.5 + c.k[i] * (1 << kPrecisionBits)) : int32_t(0.5 + c.k[i] * (1 << kPrecisionBits));
   return out;
 }
 
@@ -92,8 +92,8 @@ cv::Mat Pass8(const cv::Mat& in, int out_len, bool horizontal) {
       const int32_t* kk = &k[size_t(idx) * c.ksize];
       int64_t s0 = 1 << (kPrecisionBits - 1), s1 = s0, s2 = s0;
       for (int t = 0; t < c.xcount[idx]; ++t) {
-        const uint8_t* p = horizontal ? in.ptr<uint8_t>(r) + 3 * (c.xmin[idx] + t)
-                                      : in.ptr<uint8_t>(c.xmin[idx] + t) + 3 * q;
+        const uint8_t* p =
+            horizontal ? in.ptr<uint8_t>(r) + 3 * (c.xmin[idx] + t) : in.ptr<uint8_t>(c.xmin[idx] + t) + 3 * q;
         s0 += int64_t(p[0]) * kk[t];
         s1 += int64_t(p[1]) * kk[t];
         s2 += int64_t(p[2]) * kk[t];
@@ -118,8 +118,8 @@ cv::Mat PassF(const cv::Mat& in, int out_len, bool horizontal) {
       const double* kk = &c.k[size_t(idx) * c.ksize];
       double s0 = 0, s1 = 0, s2 = 0;
       for (int t = 0; t < c.xcount[idx]; ++t) {
-        const double* p = horizontal ? in.ptr<double>(r) + 3 * (c.xmin[idx] + t)
-                                     : in.ptr<double>(c.xmin[idx] + t) + 3 * q;
+        const double* p =
+            horizontal ? in.ptr<double>(r) + 3 * (c.xmin[idx] + t) : in.ptr<double>(c.xmin[idx] + t) + 3 * q;
         s0 += p[0] * kk[t];
         s1 += p[1] * kk[t];
         s2 += p[2] * kk[t];
@@ -135,6 +135,7 @@ cv::Mat PassF(const cv::Mat& in, int out_len, bool horizontal) {
 }  // namespace
 
 cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
+  options.Check();
   std::ifstream f(path, std::ios::binary | std::ios::ate);
   if (!f) throw std::runtime_error(path + ": image file not found or not readable");
   const auto bytes = static_cast<int64_t>(f.tellg());
@@ -167,25 +168,28 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   }();
   (void)env_set;
   cv::Mat img = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (img.empty())
-    throw std::runtime_error(path + ": not a decodable image (" + std::to_string(bytes) + " bytes)");
+  if (img.empty()) throw std::runtime_error(path + ": not a decodable image (" + std::to_string(bytes) + " bytes)");
   if (int64_t(img.cols) * img.rows > options.max_pixels)
-    throw std::runtime_error(path + ": image of " + std::to_string(img.cols) + "x" +
-                             std::to_string(img.rows) + " exceeds the limit of " +
-                             std::to_string(options.max_pixels) + " pixels");
+    throw std::runtime_error(path + ": image of " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
+                             " exceeds the limit of " + std::to_string(options.max_pixels) + " pixels");
   if (img.cols < options.min_side || img.rows < options.min_side)
-    throw std::runtime_error(path + ": image is " + std::to_string(img.cols) + "x" +
-                             std::to_string(img.rows) + ", smaller than the minimum side of " +
-                             std::to_string(options.min_side) + " pixels");
+    throw std::runtime_error(path + ": image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
+                             ", smaller than the minimum side of " + std::to_string(options.min_side) + " pixels");
   const int depth = img.depth();
   if (depth != CV_8U && depth != CV_16U) {
     throw std::runtime_error(path + ": unsupported pixel depth (only 8- and 16-bit images)");
   }
   cv::Mat rgb;
   switch (img.channels()) {
-    case 1: cv::cvtColor(img, rgb, cv::COLOR_GRAY2RGB); break;
-    case 3: cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB); break;
-    case 4: cv::cvtColor(img, rgb, cv::COLOR_BGRA2RGB); break;
+    case 1:
+      cv::cvtColor(img, rgb, cv::COLOR_GRAY2RGB);
+      break;
+    case 3:
+      cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+      break;
+    case 4:
+      cv::cvtColor(img, rgb, cv::COLOR_BGRA2RGB);
+      break;
     default:
       throw std::runtime_error(path + ": unsupported channel count " + std::to_string(img.channels()));
   }
@@ -193,11 +197,10 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
 }
 
 cv::Mat ResizeBicubicPil(const cv::Mat& rgb, int width, int height) {
-  if (rgb.empty() || rgb.channels() != 3)
-    throw std::invalid_argument("ResizeBicubicPil: expected a 3-channel image");
+  if (rgb.empty() || rgb.channels() != 3) throw std::invalid_argument("ResizeBicubicPil: expected a 3-channel image");
   if (width <= 0 || height <= 0)
-    throw std::invalid_argument("ResizeBicubicPil: target size must be positive, got " +
-                                std::to_string(width) + "x" + std::to_string(height));
+    throw std::invalid_argument("ResizeBicubicPil: target size must be positive, got " + std::to_string(width) + "x" +
+                                std::to_string(height));
   if (rgb.depth() == CV_8U) {
     cv::Mat x = rgb.isContinuous() ? rgb : rgb.clone();
     if (width != x.cols) x = Pass8(x, width, true);
@@ -215,8 +218,7 @@ cv::Mat ResizeBicubicPil(const cv::Mat& rgb, int width, int height) {
 }
 
 at::Tensor ToNormalizedTensor(const cv::Mat& rgb) {
-  if (rgb.empty() || rgb.channels() != 3)
-    throw std::invalid_argument("ToNormalizedTensor: expected a 3-channel image");
+  if (rgb.empty() || rgb.channels() != 3) throw std::invalid_argument("ToNormalizedTensor: expected a 3-channel image");
   const double mean[3] = {0.485, 0.456, 0.406};
   const double stdv[3] = {0.229, 0.224, 0.225};
   const int H = rgb.rows, W = rgb.cols;
@@ -228,10 +230,17 @@ at::Tensor ToNormalizedTensor(const cv::Mat& rgb) {
       for (int c = 0; c < 3; ++c) {
         double v;
         switch (rgb.depth()) {
-          case CV_8U: v = rgb.ptr<uint8_t>(y)[3 * x + c] / 255.0; break;
-          case CV_16U: v = rgb.ptr<uint16_t>(y)[3 * x + c] / 65535.0; break;
-          case CV_32F: v = rgb.ptr<float>(y)[3 * x + c]; break;
-          default: throw std::invalid_argument("ToNormalizedTensor: unsupported depth");
+          case CV_8U:
+            v = rgb.ptr<uint8_t>(y)[3 * x + c] / 255.0;
+            break;
+          case CV_16U:
+            v = rgb.ptr<uint16_t>(y)[3 * x + c] / 65535.0;
+            break;
+          case CV_32F:
+            v = rgb.ptr<float>(y)[3 * x + c];
+            break;
+          default:
+            throw std::invalid_argument("ToNormalizedTensor: unsupported depth");
         }
         out[c * plane + size_t(y) * W + x] = float((v - mean[c]) / stdv[c]);
       }
@@ -240,10 +249,20 @@ at::Tensor ToNormalizedTensor(const cv::Mat& rgb) {
   return t;
 }
 
+void ImageReadOptions::Check() const {
+  if (min_side < 1) throw std::invalid_argument("ImageReadOptions: min_side must be >= 1, got " + std::to_string(min_side));
+  if (max_pixels < 1) throw std::invalid_argument("ImageReadOptions: max_pixels must be >= 1");
+  if (max_pixels_per_byte < 1) throw std::invalid_argument("ImageReadOptions: max_pixels_per_byte must be >= 1");
+}
+
+void ImageSizeOptions::Check() const {
+  if (width < 8 || height < 8 || width > 16384 || height > 16384)
+    throw std::invalid_argument("inference size sides must be in [8, 16384], got " + std::to_string(width) + "x" +
+                                std::to_string(height));
+}
+
 cv::Size InferenceSize(int orig_w, int orig_h, const ImageSizeOptions& o) {
-  if (o.width <= 0 || o.height <= 0)
-    throw std::invalid_argument("image size must be positive, got " + std::to_string(o.width) +
-                                "x" + std::to_string(o.height));
+  o.Check();
   if (!o.keep_aspect) return {o.width, o.height};
   const int side = std::max(o.width, o.height);
   auto round8 = [](double v) { return std::max(8, int(std::lround(v / 8.0)) * 8); };
@@ -251,8 +270,7 @@ cv::Size InferenceSize(int orig_w, int orig_h, const ImageSizeOptions& o) {
   return {round8(double(side) * orig_w / orig_h), round8(side)};
 }
 
-PreparedImage PrepareImage(const std::string& path, const ImageSizeOptions& size,
-                           const ImageReadOptions& read) {
+PreparedImage PrepareImage(const std::string& path, const ImageSizeOptions& size, const ImageReadOptions& read) {
   return PrepareImage(ReadImageRgb(path, read), size);
 }
 

@@ -20,6 +20,7 @@ struct ImageReadOptions {
   int64_t max_pixels = 20000LL * 20000;  // larger images are refused before decoding
   int64_t max_pixels_per_byte = 1100;    // declared pixels per file byte above this are refused
                                          // before decoding (deflate's limit is ~1032:1)
+  void Check() const;                    // throws std::invalid_argument on a bad option
 };
 
 // Decodes `path` into RGB order: CV_8UC3 for 8-bit files, CV_16UC3 for 16-bit ones.
@@ -41,16 +42,17 @@ struct ImageSizeOptions {
   int height = 784;          // inference height
   bool keep_aspect = false;  // if true: longest side = max(width, height), the other
                              // side follows the aspect ratio, rounded to a multiple of 8
+  void Check() const;        // sides in [8, 16384]; throws std::invalid_argument
 };
 
 // Inference size for an image of `orig_w` x `orig_h` under `options`.
 cv::Size InferenceSize(int orig_w, int orig_h, const ImageSizeOptions& options);
 
 struct PreparedImage {
-  at::Tensor tensor;    // (1, 3, H, W) normalised, float32, CPU
-  int orig_width = 0;   // size of the file's image
+  at::Tensor tensor;   // (1, 3, H, W) normalised, float32, CPU
+  int orig_width = 0;  // size of the file's image
   int orig_height = 0;
-  cv::Mat rgb;          // the decoded original (for visualisation)
+  cv::Mat rgb;  // the decoded original (for visualisation)
 };
 
 // Resizes an already decoded RGB image (8/16-bit) to InferenceSize and normalises.

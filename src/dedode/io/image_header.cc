@@ -87,7 +87,8 @@ std::optional<ImageHeader> ReadImageHeader(const std::string& b, const std::stri
   if (b.size() >= 10 && (std::memcmp(b.data(), "GIF87a", 6) == 0 || std::memcmp(b.data(), "GIF89a", 6) == 0))
     return Checked("gif", Le16(b, 6), Le16(b, 8), src);
   if (b.size() >= 30 && std::memcmp(b.data(), "RIFF", 4) == 0 && std::memcmp(b.data() + 8, "WEBP", 4) == 0) {
-    if (std::memcmp(b.data() + 12, "VP8 ", 4) == 0) return Checked("webp", Le16(b, 26) & 0x3FFF, Le16(b, 28) & 0x3FFF, src);
+    if (std::memcmp(b.data() + 12, "VP8 ", 4) == 0)
+      return Checked("webp", Le16(b, 26) & 0x3FFF, Le16(b, 28) & 0x3FFF, src);
     if (std::memcmp(b.data() + 12, "VP8L", 4) == 0) {
       const uint32_t bits = Le32(b, 21);
       return Checked("webp", (bits & 0x3FFF) + 1, ((bits >> 14) & 0x3FFF) + 1, src);

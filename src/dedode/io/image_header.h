@@ -12,8 +12,8 @@
 namespace dedode::io {
 
 struct ImageHeader {
-  std::string format;      // "png", "jpeg", "bmp", "gif", "webp", "pnm"
-  int64_t width = 0;       // as declared by the file (may be absurd: check before use)
+  std::string format;  // "png", "jpeg", "bmp", "gif", "webp", "pnm"
+  int64_t width = 0;   // as declared by the file (may be absurd: check before use)
   int64_t height = 0;
 };
 

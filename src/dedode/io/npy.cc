@@ -61,16 +61,26 @@ at::ScalarType DtypeOf(const std::string& descr, const std::string& src) {
 
 const char* DescrOf(at::ScalarType t) {
   switch (t) {
-    case at::kFloat: return "<f4";
-    case at::kDouble: return "<f8";
-    case at::kHalf: return "<f2";
-    case at::kLong: return "<i8";
-    case at::kInt: return "<i4";
-    case at::kShort: return "<i2";
-    case at::kChar: return "|i1";
-    case at::kByte: return "|u1";
-    case at::kBool: return "|b1";
-    default: throw std::runtime_error(std::string("WriteNpy: unsupported dtype ") + at::toString(t));
+    case at::kFloat:
+      return "<f4";
+    case at::kDouble:
+      return "<f8";
+    case at::kHalf:
+      return "<f2";
+    case at::kLong:
+      return "<i8";
+    case at::kInt:
+      return "<i4";
+    case at::kShort:
+      return "<i2";
+    case at::kChar:
+      return "|i1";
+    case at::kByte:
+      return "|u1";
+    case at::kBool:
+      return "|b1";
+    default:
+      throw std::runtime_error(std::string("WriteNpy: unsupported dtype ") + at::toString(t));
   }
 }
 
@@ -93,13 +103,11 @@ at::Tensor ParseNpy(const std::string& b, const std::string& src) {
     throw std::runtime_error(src + ": unsupported .npy version " + std::to_string(major));
   }
   if (header_len > b.size() - header_start)
-    throw std::runtime_error(src + ": .npy header length " + std::to_string(header_len) +
-                             " exceeds the file");
+    throw std::runtime_error(src + ": .npy header length " + std::to_string(header_len) + " exceeds the file");
   const std::string h = b.substr(header_start, header_len);
   const at::ScalarType dtype = DtypeOf(HeaderField(h, "descr", src), src);
   const std::string fortran = HeaderField(h, "fortran_order", src);
-  if (fortran != "False" && fortran != "True")
-    throw std::runtime_error(src + ": bad fortran_order " + fortran);
+  if (fortran != "False" && fortran != "True") throw std::runtime_error(src + ": bad fortran_order " + fortran);
   std::string shape_s = HeaderField(h, "shape", src);
   std::vector<int64_t> shape;
   {
@@ -122,15 +130,14 @@ at::Tensor ParseNpy(const std::string& b, const std::string& src) {
   const uint64_t elem = at::elementSize(dtype);
   uint64_t numel = 1;
   for (int64_t s : shape) {
-    if (s != 0 && numel > (uint64_t(1) << 62) / uint64_t(s))
-      throw std::runtime_error(src + ": .npy shape overflows");
+    if (s != 0 && numel > (uint64_t(1) << 62) / uint64_t(s)) throw std::runtime_error(src + ": .npy shape overflows");
     numel *= uint64_t(s);
   }
   const uint64_t avail = b.size() - data_start;
   if (numel > avail / elem || numel * elem != avail)
     throw std::runtime_error(src + ": .npy header declares " + std::to_string(numel) + " elements (" +
-                             std::to_string(numel * elem) + " bytes) but the file holds " +
-                             std::to_string(avail) + " data bytes");
+                             std::to_string(numel * elem) + " bytes) but the file holds " + std::to_string(avail) +
+                             " data bytes");
   at::Tensor t;
   if (fortran == "True") {
     std::vector<int64_t> rev(shape.rbegin(), shape.rend());
@@ -154,8 +161,8 @@ std::string EncodeNpy(const at::Tensor& tensor) {
   for (int64_t d = 0; d < t.dim(); ++d)
     shape += std::to_string(t.size(d)) + (t.dim() == 1 ? "," : (d + 1 < t.dim() ? ", " : ""));
   shape += ")";
-  std::string header = std::string("{'descr': '") + DescrOf(t.scalar_type()) +
-                       "', 'fortran_order': False, 'shape': " + shape + ", }";
+  std::string header =
+      std::string("{'descr': '") + DescrOf(t.scalar_type()) + "', 'fortran_order': False, 'shape': " + shape + ", }";
   const size_t total = 10 + header.size() + 1;
   header += std::string((64 - total % 64) % 64, ' ') + "\n";
   const uint16_t len = static_cast<uint16_t>(header.size());

@@ -75,10 +75,19 @@ double NumpyArray::at(int64_t i) const {
   }
   const char* p = data.data() + idx * itemsize;
   switch (kind) {
-    case 'b': return p[0] ? 1.0 : 0.0;
+    case 'b':
+      return p[0] ? 1.0 : 0.0;
     case 'f':
-      if (itemsize == 8) { double v; std::memcpy(&v, p, 8); return v; }
-      if (itemsize == 4) { float v; std::memcpy(&v, p, 4); return v; }
+      if (itemsize == 8) {
+        double v;
+        std::memcpy(&v, p, 8);
+        return v;
+      }
+      if (itemsize == 4) {
+        float v;
+        std::memcpy(&v, p, 4);
+        return v;
+      }
       {
         uint16_t h;
         std::memcpy(&h, p, 2);
@@ -110,8 +119,7 @@ PickleHooks NumpyHooks(const PickleHooks& base) {
   h.reduce = [base](const std::string& g, const PickleValue& args) -> PickleValuePtr {
     if (Is(g, "_reconstruct")) {
       // _reconstruct(numpy.ndarray, (0,), b'b'): an empty array to be filled by BUILD.
-      if (args.items.size() != 3 || args.items[0]->kind != Kind::kGlobal ||
-          (args.items[0]->s != "numpy.ndarray"))
+      if (args.items.size() != 3 || args.items[0]->kind != Kind::kGlobal || (args.items[0]->s != "numpy.ndarray"))
         throw std::runtime_error("numpy _reconstruct only accepted for numpy.ndarray");
       return PickleValue::Object("numpy.ndarray", std::make_shared<NumpyArray>());
     }
@@ -194,7 +202,8 @@ PickleValuePtr LoadNumpyPickle(const std::string& path, const PickleLimits& limi
     // .npy with an object array: the payload after the header is a pickle.
     if (bytes.size() < 10 || static_cast<unsigned char>(bytes[6]) != 1)
       throw std::runtime_error(path + ": unsupported .npy header for a pickled object array");
-    const size_t hl = size_t(static_cast<unsigned char>(bytes[8])) | (size_t(static_cast<unsigned char>(bytes[9])) << 8);
+    const size_t hl =
+        size_t(static_cast<unsigned char>(bytes[8])) | (size_t(static_cast<unsigned char>(bytes[9])) << 8);
     const size_t start = 10 + hl;
     if (start > bytes.size() || bytes.substr(10, hl).find("'|O'") == std::string::npos)
       throw std::runtime_error(path + ": .npy file does not hold a pickled object array");

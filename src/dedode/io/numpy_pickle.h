@@ -16,11 +16,11 @@
 namespace dedode::io {
 
 struct NumpyArray {
-  char kind = 'f';            // 'f' float, 'i' signed, 'u' unsigned, 'b' bool, 'O' object
-  int itemsize = 8;           // bytes per element (8 for object arrays)
-  std::vector<int64_t> shape; // () for scalars
-  bool fortran = false;       // column-major data
-  std::string data;           // raw little-endian bytes (numeric arrays)
+  char kind = 'f';             // 'f' float, 'i' signed, 'u' unsigned, 'b' bool, 'O' object
+  int itemsize = 8;            // bytes per element (8 for object arrays)
+  std::vector<int64_t> shape;  // () for scalars
+  bool fortran = false;        // column-major data
+  std::string data;            // raw little-endian bytes (numeric arrays)
   int64_t numel() const;
   // Element i (in C order) as double; throws for object arrays.
   double at(int64_t i) const;

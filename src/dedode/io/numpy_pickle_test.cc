@@ -14,8 +14,7 @@ using namespace std::string_literals;
 TEST(NumpyPickle, ReadsLoftrSceneInfo) {
   PickleValuePtr v = LoadNumpyPickle(test::Shared("fixtures/megadepth1500_scene_info/0015_0.1_0.3.npz"));
   ASSERT_EQ(v->kind, PickleValue::Kind::kDict);
-  for (const char* k : {"image_paths", "depth_paths", "intrinsics", "poses", "pair_infos"})
-    EXPECT_TRUE(v->Get(k)) << k;
+  for (const char* k : {"image_paths", "depth_paths", "intrinsics", "poses", "pair_infos"}) EXPECT_TRUE(v->Get(k)) << k;
   const PickleValue& paths = *v->Get("image_paths");
   const NumpyArray* a = NumpyOf(paths);
   ASSERT_NE(a, nullptr);
@@ -40,8 +39,14 @@ TEST(NumpyPickle, ReadsLoftrSceneInfo) {
 TEST(NumpyPickle, RefusesOtherGlobals) {
   const std::string dir = test::TempDir();
   const std::string marker = dir + "/marker";
-  const std::string evil = "\x80\x02" "cnumpy.core.multiarray\n_reconstruct\n" "cos\nsystem\n"
-                           "X"s + char(6) + "\0\0\0"s + "touch " + "\x85" "R.";
+  const std::string evil =
+      "\x80\x02"
+      "cnumpy.core.multiarray\n_reconstruct\n"
+      "cos\nsystem\n"
+      "X"s +
+      char(6) + "\0\0\0"s + "touch " +
+      "\x85"
+      "R.";
   test::WriteBytes(dir + "/evil.npz", evil);
   try {
     LoadNumpyPickle(dir + "/evil.npz");
@@ -51,14 +56,19 @@ TEST(NumpyPickle, RefusesOtherGlobals) {
   }
   // _reconstruct of anything but numpy.ndarray.
   test::WriteBytes(dir + "/evil1.npz",
-                   "\x80\x02" "cnumpy.core.multiarray\n_reconstruct\ncos\nsystem\nK\x00\x85" "C\x01" "b\x87R."s);
+                   "\x80\x02"
+                   "cnumpy.core.multiarray\n_reconstruct\ncos\nsystem\nK\x00\x85"
+                   "C\x01"
+                   "b\x87R."s);
   try {
     LoadNumpyPickle(dir + "/evil1.npz");
     FAIL();
   } catch (const std::runtime_error& e) {
     EXPECT_NE(std::string(e.what()).find("numpy.ndarray"), std::string::npos) << e.what();
   }
-  test::WriteBytes(dir + "/evil2.npz", "\x80\x02" "cnumpy\nload\n)R."s);
+  test::WriteBytes(dir + "/evil2.npz",
+                   "\x80\x02"
+                   "cnumpy\nload\n)R."s);
   try {
     LoadNumpyPickle(dir + "/evil2.npz");
     FAIL();

@@ -59,18 +59,30 @@ PickleValuePtr PickleValue::Get(const std::string& key) const {
 
 std::string PickleValue::Describe() const {
   switch (kind) {
-    case Kind::kNone: return "None";
-    case Kind::kBool: return b ? "True" : "False";
-    case Kind::kInt: return "int " + std::to_string(i);
-    case Kind::kFloat: return "float " + std::to_string(f);
-    case Kind::kString: return "str '" + s.substr(0, 64) + "'";
-    case Kind::kBytes: return "bytes of length " + std::to_string(s.size());
-    case Kind::kList: return "list of " + std::to_string(items.size());
-    case Kind::kTuple: return "tuple of " + std::to_string(items.size());
-    case Kind::kSet: return "set of " + std::to_string(items.size());
-    case Kind::kDict: return "dict of " + std::to_string(dict.size());
-    case Kind::kGlobal: return "global " + s;
-    case Kind::kObject: return "object " + type;
+    case Kind::kNone:
+      return "None";
+    case Kind::kBool:
+      return b ? "True" : "False";
+    case Kind::kInt:
+      return "int " + std::to_string(i);
+    case Kind::kFloat:
+      return "float " + std::to_string(f);
+    case Kind::kString:
+      return "str '" + s.substr(0, 64) + "'";
+    case Kind::kBytes:
+      return "bytes of length " + std::to_string(s.size());
+    case Kind::kList:
+      return "list of " + std::to_string(items.size());
+    case Kind::kTuple:
+      return "tuple of " + std::to_string(items.size());
+    case Kind::kSet:
+      return "set of " + std::to_string(items.size());
+    case Kind::kDict:
+      return "dict of " + std::to_string(dict.size());
+    case Kind::kGlobal:
+      return "global " + s;
+    case Kind::kObject:
+      return "object " + type;
   }
   return "?";
 }
@@ -81,8 +93,7 @@ using Kind = PickleValue::Kind;
 
 class Unpickler {
  public:
-  Unpickler(const std::string& data, const PickleHooks& hooks, const std::string& source,
-            const PickleLimits& limits)
+  Unpickler(const std::string& data, const PickleHooks& hooks, const std::string& source, const PickleLimits& limits)
       : d_(data), hooks_(hooks), source_(source), lim_(limits) {}
 
   ~Unpickler() {
@@ -143,8 +154,7 @@ class Unpickler {
   std::vector<std::weak_ptr<PickleValue>> containers_;
 
   [[noreturn]] void Fail(const std::string& what) const {
-    throw std::runtime_error(source_ + ": pickle error at byte " + std::to_string(op_pos_) +
-                             ": " + what);
+    throw std::runtime_error(source_ + ": pickle error at byte " + std::to_string(op_pos_) + ": " + what);
   }
 
   // ---- input ----
@@ -180,10 +190,9 @@ class Unpickler {
 
   // ---- values ----
   PickleValuePtr New(PickleValuePtr v) {
-    if (++values_ > lim_.max_values)
-      Fail("more than " + std::to_string(lim_.max_values) + " values");
-    if (v->kind == Kind::kList || v->kind == Kind::kDict || v->kind == Kind::kSet ||
-        v->kind == Kind::kTuple || v->kind == Kind::kObject)
+    if (++values_ > lim_.max_values) Fail("more than " + std::to_string(lim_.max_values) + " values");
+    if (v->kind == Kind::kList || v->kind == Kind::kDict || v->kind == Kind::kSet || v->kind == Kind::kTuple ||
+        v->kind == Kind::kObject)
       containers_.push_back(v);
     return v;
   }
@@ -192,15 +201,13 @@ class Unpickler {
     stack_.push_back(std::move(v));
   }
   PickleValuePtr Pop() {
-    if (stack_.empty() || (!marks_.empty() && stack_.size() <= marks_.back()))
-      Fail("stack underflow");
+    if (stack_.empty() || (!marks_.empty() && stack_.size() <= marks_.back())) Fail("stack underflow");
     PickleValuePtr v = std::move(stack_.back());
     stack_.pop_back();
     return v;
   }
   PickleValuePtr& Top() {
-    if (stack_.empty() || (!marks_.empty() && stack_.size() <= marks_.back()))
-      Fail("stack underflow");
+    if (stack_.empty() || (!marks_.empty() && stack_.size() <= marks_.back())) Fail("stack underflow");
     return stack_.back();
   }
   std::vector<PickleValuePtr> PopMark() {
@@ -233,9 +240,7 @@ class Unpickler {
     // Python dict semantics: an existing str/int key is overwritten in place. A hash index
     // per dict keeps this O(1) per key (a linear scan would let a file with millions of
     // keys run for hours).
-    auto key_of = [](const PickleValue& k) {
-      return k.kind == Kind::kString ? "s" + k.s : "i" + std::to_string(k.i);
-    };
+    auto key_of = [](const PickleValue& k) { return k.kind == Kind::kString ? "s" + k.s : "i" + std::to_string(k.i); };
     auto indexable = [](const PickleValue& k) { return k.kind == Kind::kString || k.kind == Kind::kInt; };
     DictIndex& index = dict_index_[&d];
     auto rebuild = [&] {
@@ -269,8 +274,7 @@ class Unpickler {
   }
 
   void Append(PickleValue& list, std::vector<PickleValuePtr>& items) {
-    if (list.kind != Kind::kList && list.kind != Kind::kSet)
-      Fail("APPEND(S)/ADDITEMS on " + list.Describe());
+    if (list.kind != Kind::kList && list.kind != Kind::kSet) Fail("APPEND(S)/ADDITEMS on " + list.Describe());
     for (auto& v : items) list.items.push_back(v);
   }
   // Decimal text of a protocol-0 INT / LONG argument; fails on junk or > 64 bits.
@@ -279,8 +283,7 @@ class Unpickler {
       size_t used = 0;
       const long long v = std::stoll(l, &used);
       if (used == l.size()) return v;
-    } catch (const std::exception&) {
-    }
+    } catch (const std::exception&) {}
     Fail(std::string("bad or too large ") + op + " text");
   }
   static int64_t SignedLE(const std::string& b) {
@@ -340,17 +343,39 @@ class Unpickler {
         if (p > 5) Fail("unsupported pickle protocol " + std::to_string(p));
         return;
       }
-      case 0x95: UInt(8); return;  // FRAME: just a length hint
-      case '(': marks_.push_back(stack_.size()); return;
-      case '0': Pop(); return;
-      case '1': PopMark(); return;
-      case '2': Push(Top()); return;
-      case 'N': Push(New(PickleValue::None())); return;
-      case 0x88: Push(New(PickleValue::Bool(true))); return;
-      case 0x89: Push(New(PickleValue::Bool(false))); return;
-      case 'J': Push(New(PickleValue::Int(static_cast<int32_t>(UInt(4))))); return;
-      case 'K': Push(New(PickleValue::Int(static_cast<int64_t>(UInt(1))))); return;
-      case 'M': Push(New(PickleValue::Int(static_cast<int64_t>(UInt(2))))); return;
+      case 0x95:
+        UInt(8);
+        return;  // FRAME: just a length hint
+      case '(':
+        marks_.push_back(stack_.size());
+        return;
+      case '0':
+        Pop();
+        return;
+      case '1':
+        PopMark();
+        return;
+      case '2':
+        Push(Top());
+        return;
+      case 'N':
+        Push(New(PickleValue::None()));
+        return;
+      case 0x88:
+        Push(New(PickleValue::Bool(true)));
+        return;
+      case 0x89:
+        Push(New(PickleValue::Bool(false)));
+        return;
+      case 'J':
+        Push(New(PickleValue::Int(static_cast<int32_t>(UInt(4)))));
+        return;
+      case 'K':
+        Push(New(PickleValue::Int(static_cast<int64_t>(UInt(1)))));
+        return;
+      case 'M':
+        Push(New(PickleValue::Int(static_cast<int64_t>(UInt(2)))));
+        return;
       case 0x8a: {  // LONG1
         const uint64_t n = Byte();
         if (n > 8) Fail("integer of " + std::to_string(n) + " bytes does not fit in 64 bits");
@@ -397,19 +422,43 @@ class Unpickler {
         }
         return;
       }
-      case 'X': Push(New(PickleValue::String(Bytes(UInt(4))))); return;
-      case 0x8c: Push(New(PickleValue::String(Bytes(UInt(1))))); return;
-      case 0x8d: Push(New(PickleValue::String(Bytes(UInt(8))))); return;
-      case 'V': Push(New(PickleValue::String(Line()))); return;  // raw-unicode-escape, ASCII subset
-      case 'B': Push(New(PickleValue::Bytes(Bytes(UInt(4))))); return;
-      case 'C': Push(New(PickleValue::Bytes(Bytes(UInt(1))))); return;
-      case 0x8e: Push(New(PickleValue::Bytes(Bytes(UInt(8))))); return;
-      case 0x96: Push(New(PickleValue::Bytes(Bytes(UInt(8))))); return;  // BYTEARRAY8
+      case 'X':
+        Push(New(PickleValue::String(Bytes(UInt(4)))));
+        return;
+      case 0x8c:
+        Push(New(PickleValue::String(Bytes(UInt(1)))));
+        return;
+      case 0x8d:
+        Push(New(PickleValue::String(Bytes(UInt(8)))));
+        return;
+      case 'V':
+        Push(New(PickleValue::String(Line())));
+        return;  // raw-unicode-escape, ASCII subset
+      case 'B':
+        Push(New(PickleValue::Bytes(Bytes(UInt(4)))));
+        return;
+      case 'C':
+        Push(New(PickleValue::Bytes(Bytes(UInt(1)))));
+        return;
+      case 0x8e:
+        Push(New(PickleValue::Bytes(Bytes(UInt(8)))));
+        return;
+      case 0x96:
+        Push(New(PickleValue::Bytes(Bytes(UInt(8)))));
+        return;  // BYTEARRAY8
       // Python-2 str (numpy files written by py2, read with encoding='latin1'): bytes.
-      case 'T': Push(New(PickleValue::Bytes(Bytes(UInt(4))))); return;
-      case 'U': Push(New(PickleValue::Bytes(Bytes(UInt(1))))); return;
-      case ')': Push(Tuple({})); return;
-      case 't': Push(Tuple(PopMark())); return;
+      case 'T':
+        Push(New(PickleValue::Bytes(Bytes(UInt(4)))));
+        return;
+      case 'U':
+        Push(New(PickleValue::Bytes(Bytes(UInt(1)))));
+        return;
+      case ')':
+        Push(Tuple({}));
+        return;
+      case 't':
+        Push(Tuple(PopMark()));
+        return;
       case 0x85: {
         auto a = Pop();
         Push(Tuple({a}));
@@ -425,14 +474,18 @@ class Unpickler {
         Push(Tuple({a, b, c}));
         return;
       }
-      case ']': Push(New(PickleValue::Make(Kind::kList))); return;
+      case ']':
+        Push(New(PickleValue::Make(Kind::kList)));
+        return;
       case 'l': {
         auto l = New(PickleValue::Make(Kind::kList));
         l->items = PopMark();
         Push(l);
         return;
       }
-      case '}': Push(New(PickleValue::Make(Kind::kDict))); return;
+      case '}':
+        Push(New(PickleValue::Make(Kind::kDict)));
+        return;
       case 'd': {
         auto items = PopMark();
         auto d = New(PickleValue::Make(Kind::kDict));
@@ -440,7 +493,9 @@ class Unpickler {
         Push(d);
         return;
       }
-      case 0x8f: Push(New(PickleValue::Make(Kind::kSet))); return;
+      case 0x8f:
+        Push(New(PickleValue::Make(Kind::kSet)));
+        return;
       case 0x91: {  // FROZENSET
         auto s = New(PickleValue::Make(Kind::kSet));
         s->items = PopMark();
@@ -478,9 +533,15 @@ class Unpickler {
         }
         return;
       }
-      case 'q': Memo(UInt(1)); return;
-      case 'r': Memo(UInt(4)); return;
-      case 0x94: Memo(memo_.size()); return;  // MEMOIZE
+      case 'q':
+        Memo(UInt(1));
+        return;
+      case 'r':
+        Memo(UInt(4));
+        return;
+      case 0x94:
+        Memo(memo_.size());
+        return;  // MEMOIZE
       case 'g': {
         const std::string l = Line();
         try {
@@ -490,8 +551,12 @@ class Unpickler {
         }
         return;
       }
-      case 'h': Push(MemoGet(UInt(1))); return;
-      case 'j': Push(MemoGet(UInt(4))); return;
+      case 'h':
+        Push(MemoGet(UInt(1)));
+        return;
+      case 'j':
+        Push(MemoGet(UInt(4)));
+        return;
       case 'c': {  // GLOBAL "module\nname\n"
         const std::string module = Line();
         const std::string name = Line();
@@ -500,8 +565,7 @@ class Unpickler {
       }
       case 0x93: {  // STACK_GLOBAL
         auto name = Pop(), module = Pop();
-        if (module->kind != Kind::kString || name->kind != Kind::kString)
-          Fail("STACK_GLOBAL needs two strings");
+        if (module->kind != Kind::kString || name->kind != Kind::kString) Fail("STACK_GLOBAL needs two strings");
         Push(New(PickleValue::Global(module->s, name->s)));
         return;
       }
@@ -537,12 +601,21 @@ class Unpickler {
         Push(New(r));
         return;
       }
-      case 'P': Fail("text persistent ids (PERSID) are not supported");
-      case 'i': Fail("INST opcode (old-style class instantiation) is refused");
-      case 'o': Fail("OBJ opcode (old-style class instantiation) is refused");
-      case 0x82: case 0x83: case 0x84: Fail("extension registry opcodes (EXT1/2/4) are refused");
-      case 0x97: case 0x98: Fail("out-of-band buffers (protocol 5) are not supported");
-      case 'S': Fail("protocol-0 STRING opcode is not supported");
+      case 'P':
+        Fail("text persistent ids (PERSID) are not supported");
+      case 'i':
+        Fail("INST opcode (old-style class instantiation) is refused");
+      case 'o':
+        Fail("OBJ opcode (old-style class instantiation) is refused");
+      case 0x82:
+      case 0x83:
+      case 0x84:
+        Fail("extension registry opcodes (EXT1/2/4) are refused");
+      case 0x97:
+      case 0x98:
+        Fail("out-of-band buffers (protocol 5) are not supported");
+      case 'S':
+        Fail("protocol-0 STRING opcode is not supported");
       default: {
         char buf[8];
         std::snprintf(buf, sizeof buf, "0x%02x", op);
@@ -554,8 +627,8 @@ class Unpickler {
 
 }  // namespace
 
-PickleValuePtr Unpickle(const std::string& data, const PickleHooks& hooks,
-                        const std::string& source, const PickleLimits& limits) {
+PickleValuePtr Unpickle(const std::string& data, const PickleHooks& hooks, const std::string& source,
+                        const PickleLimits& limits) {
   Unpickler u(data, hooks, source, limits);
   return u.Run();
 }

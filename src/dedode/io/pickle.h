@@ -24,17 +24,16 @@ struct PickleValue;
 using PickleValuePtr = std::shared_ptr<PickleValue>;
 
 struct PickleValue {
-  enum class Kind { kNone, kBool, kInt, kFloat, kString, kBytes, kList, kTuple, kDict, kSet,
-                    kGlobal, kObject };
+  enum class Kind { kNone, kBool, kInt, kFloat, kString, kBytes, kList, kTuple, kDict, kSet, kGlobal, kObject };
   Kind kind = Kind::kNone;
   bool b = false;
   int64_t i = 0;
   double f = 0.0;
-  std::string s;                       // kString (UTF-8), kBytes; kGlobal: "module.name"
-  std::vector<PickleValuePtr> items;   // kList, kTuple, kSet
+  std::string s;                                                // kString (UTF-8), kBytes; kGlobal: "module.name"
+  std::vector<PickleValuePtr> items;                            // kList, kTuple, kSet
   std::vector<std::pair<PickleValuePtr, PickleValuePtr>> dict;  // kDict, insertion order
-  std::string type;                    // kObject: what the hook built (e.g. "torch.Tensor")
-  std::shared_ptr<void> object;        // kObject: the hook's payload
+  std::string type;                                             // kObject: what the hook built (e.g. "torch.Tensor")
+  std::shared_ptr<void> object;                                 // kObject: the hook's payload
 
   static PickleValuePtr None();
   static PickleValuePtr Bool(bool v);
@@ -54,10 +53,10 @@ struct PickleValue {
 };
 
 struct PickleLimits {
-  size_t max_stack = 1 << 20;          // values on the stack (all marks together)
-  size_t max_memo = 1 << 20;           // memo entries (~60 bytes each)
-  int max_depth = 256;                 // nesting of containers
-  size_t max_values = 1 << 19;         // values created in total (~220 bytes each: <= ~120 MB)
+  size_t max_stack = 1 << 20;   // values on the stack (all marks together)
+  size_t max_memo = 1 << 20;    // memo entries (~60 bytes each)
+  int max_depth = 256;          // nesting of containers
+  size_t max_values = 1 << 19;  // values created in total (~220 bytes each: <= ~120 MB)
 };
 
 // What the caller allows. Each hook gets the global's "module.name" and returns a value,
@@ -72,7 +71,7 @@ struct PickleHooks {
 };
 
 // Unpickles `data`. `source` names the input in error messages (e.g. "x.pth:archive/data.pkl").
-PickleValuePtr Unpickle(const std::string& data, const PickleHooks& hooks,
-                        const std::string& source, const PickleLimits& limits = {});
+PickleValuePtr Unpickle(const std::string& data, const PickleHooks& hooks, const std::string& source,
+                        const PickleLimits& limits = {});
 
 }  // namespace dedode::io

@@ -13,12 +13,8 @@ namespace {
 using Kind = PickleValue::Kind;
 using namespace std::string_literals;
 
-std::string U32(uint32_t v) {
-  std::string s;
-  for (int k = 0; k < 4; ++k) s.push_back(char((v >> (8 * k)) & 0xFF));
-  return s;
-}
-std::string BinUnicode(const std::string& s) { return "X" + U32(uint32_t(s.size())) + s; }
+using test::BinUnicode;
+using test::U32;
 
 // No hooks: nothing may be called.
 PickleValuePtr Plain(const std::string& data) { return Unpickle(data, PickleHooks{}, "test"); }
@@ -34,9 +30,8 @@ std::string ErrorOf(const std::string& data, const PickleHooks& hooks = {}) {
 
 TEST(Pickle, BasicValues) {
   // {'a': [1, -2, 300, 70000, 1.5, True, None], 'b': ('x', b'yz')} in protocol 2.
-  std::string p = "\x80\x02}q\x00("s + BinUnicode("a") + "](K\x01J" + U32(uint32_t(-2)) +
-                  "M\x2c\x01J" + U32(70000) + "G\x3f\xf8\x00\x00\x00\x00\x00\x00\x88Ne"s +
-                  BinUnicode("b") + BinUnicode("x") + "C\x02yz\x86u.";
+  std::string p = "\x80\x02}q\x00("s + BinUnicode("a") + "](K\x01J" + U32(uint32_t(-2)) + "M\x2c\x01J" + U32(70000) +
+                  "G\x3f\xf8\x00\x00\x00\x00\x00\x00\x88Ne"s + BinUnicode("b") + BinUnicode("x") + "C\x02yz\x86u.";
   PickleValuePtr v = Plain(p);
   ASSERT_EQ(v->kind, Kind::kDict);
   ASSERT_EQ(v->dict.size(), 2u);
@@ -59,7 +54,9 @@ TEST(Pickle, BasicValues) {
 
 TEST(Pickle, MemoAndLong1) {
   // [big, big] via memo; LONG1 of 5 bytes = 2^32 + 1, LONG1 negative -1.
-  std::string p = "\x80\x02](\x8a\x05\x01\x00\x00\x00\x01q\x01h\x01\x8a\x01\xff" "e."s;
+  std::string p =
+      "\x80\x02](\x8a\x05\x01\x00\x00\x00\x01q\x01h\x01\x8a\x01\xff"
+      "e."s;
   PickleValuePtr v = Plain(p);
   ASSERT_EQ(v->items.size(), 3u);
   EXPECT_EQ(v->items[0]->i, (int64_t(1) << 32) + 1);
@@ -70,27 +67,38 @@ TEST(Pickle, MemoAndLong1) {
 TEST(Pickle, RefusesOsSystemWithoutExecuting) {
   const std::string marker = test::TempDir() + "/pwned";
   // The classic: GLOBAL 'os system', ('touch <marker>',), REDUCE.
-  const std::string p = "\x80\x02" "cos\nsystem\n" + BinUnicode("touch " + marker) + "\x85R.";
+  const std::string p =
+      "\x80\x02"
+      "cos\nsystem\n" +
+      BinUnicode("touch " + marker) + "\x85R.";
   const std::string err = ErrorOf(p);
   EXPECT_NE(err.find("os.system"), std::string::npos) << err;
   EXPECT_NE(err.find("allow-list"), std::string::npos) << err;
   EXPECT_NE(err.find("crafted.pkl"), std::string::npos) << err;
   EXPECT_FALSE(std::filesystem::exists(marker));
   // Same through STACK_GLOBAL (protocol 4) and posix.system.
-  const std::string p4 = "\x80\x04" "\x8c\x05posix\x8c\x06system\x93" + BinUnicode("touch " + marker) + "\x85R.";
+  const std::string p4 =
+      "\x80\x04"
+      "\x8c\x05posix\x8c\x06system\x93" +
+      BinUnicode("touch " + marker) + "\x85R.";
   EXPECT_NE(ErrorOf(p4).find("posix.system"), std::string::npos);
   EXPECT_FALSE(std::filesystem::exists(marker));
 }
 
 TEST(Pickle, RefusesEvalExecAndBuild) {
-  for (const char* g : {"builtins\neval\n", "builtins\nexec\n", "__builtin__\ngetattr\n",
-                        "subprocess\nPopen\n"}) {
-    const std::string p = std::string("\x80\x02" "c") + g + BinUnicode("1+1") + "\x85R.";
+  for (const char* g : {"builtins\neval\n", "builtins\nexec\n", "__builtin__\ngetattr\n", "subprocess\nPopen\n"}) {
+    const std::string p = std::string(
+                              "\x80\x02"
+                              "c") +
+                          g + BinUnicode("1+1") + "\x85R.";
     const std::string err = ErrorOf(p);
     EXPECT_NE(err.find("refused"), std::string::npos) << err;
   }
   // NEWOBJ on a global and BUILD without a hook are refused too.
-  EXPECT_NE(ErrorOf("\x80\x02" "cos\n_wrap_close\n)\x81.").find("refused"), std::string::npos);
+  EXPECT_NE(ErrorOf("\x80\x02"
+                    "cos\n_wrap_close\n)\x81.")
+                .find("refused"),
+            std::string::npos);
   EXPECT_NE(ErrorOf("\x80\x02}}b.").find("refused BUILD"), std::string::npos);
   // INST / OBJ / EXT opcodes.
   EXPECT_NE(ErrorOf("\x80\x02(ios\nsystem\n.").find("INST"), std::string::npos);
@@ -106,14 +114,23 @@ TEST(Pickle, ResourceBounds) {
   EXPECT_NE(ErrorOf(deep).find("nesting deeper"), std::string::npos) << ErrorOf(deep);
   // Memo abuse: GET of an index never stored; self-referencing list (cycle).
   EXPECT_NE(ErrorOf("\x80\x02h\x07.").find("never stored"), std::string::npos);
-  EXPECT_NE(ErrorOf("\x80\x02]q\x00h\x00" "a."s).find("cycle"), std::string::npos);
+  EXPECT_NE(ErrorOf("\x80\x02]q\x00h\x00"
+                    "a."s)
+                .find("cycle"),
+            std::string::npos);
   // Huge BINUNICODE / BINBYTES lengths.
-  EXPECT_NE(ErrorOf("\x80\x02X\xff\xff\xff\x7f" "abc.").find("remain"), std::string::npos);
+  EXPECT_NE(ErrorOf("\x80\x02X\xff\xff\xff\x7f"
+                    "abc.")
+                .find("remain"),
+            std::string::npos);
   EXPECT_NE(ErrorOf(std::string("\x80\x02\x8e\xff\xff\xff\xff\xff\xff\xff\x7f", 11) + ".").find("remain"),
             std::string::npos);
   // Truncated input, stack underflow, empty input, bad protocol.
   EXPECT_NE(ErrorOf("\x80\x02]").find("truncated"), std::string::npos);
-  EXPECT_NE(ErrorOf("\x80\x02" "a.").find("underflow"), std::string::npos);
+  EXPECT_NE(ErrorOf("\x80\x02"
+                    "a.")
+                .find("underflow"),
+            std::string::npos);
   EXPECT_NE(ErrorOf("").find("truncated"), std::string::npos);
   EXPECT_NE(ErrorOf("\x80\x09.").find("protocol"), std::string::npos);
   // Stack limit.
@@ -139,7 +156,11 @@ TEST(Pickle, HooksSeeArguments) {
     EXPECT_EQ(args.items.size(), 0u);
     return PickleValue::Make(Kind::kDict);
   };
-  PickleValuePtr v = Unpickle("\x80\x02" "ccollections\nOrderedDict\nq\x00)R"s + BinUnicode("k") + "K\x05s.", hooks, "t");
+  PickleValuePtr v = Unpickle(
+      "\x80\x02"
+      "ccollections\nOrderedDict\nq\x00)R"s +
+          BinUnicode("k") + "K\x05s.",
+      hooks, "t");
   EXPECT_EQ(seen, "collections.OrderedDict");
   ASSERT_EQ(v->kind, Kind::kDict);
   EXPECT_EQ(v->Get("k")->i, 5);

@@ -30,7 +30,9 @@ class Writer : public PickleEncoder {
     Global("numpy", "ndarray");
     Int(0);
     out += "\x85";
-    out += "C\x01" "b";
+    out +=
+        "C\x01"
+        "b";
     out += "\x87R";
     out.push_back('(');
     Int(1);
@@ -48,12 +50,24 @@ class Writer : public PickleEncoder {
   }
   void Value(const PickleValue& v) {
     switch (v.kind) {
-      case Kind::kNone: out.push_back('N'); return;
-      case Kind::kBool: out.push_back(v.b ? '\x88' : '\x89'); return;
-      case Kind::kInt: Int(v.i); return;
-      case Kind::kFloat: Float(v.f); return;
-      case Kind::kString: Str(v.s); return;
-      case Kind::kBytes: Bytes(v.s); return;
+      case Kind::kNone:
+        out.push_back('N');
+        return;
+      case Kind::kBool:
+        out.push_back(v.b ? '\x88' : '\x89');
+        return;
+      case Kind::kInt:
+        Int(v.i);
+        return;
+      case Kind::kFloat:
+        Float(v.f);
+        return;
+      case Kind::kString:
+        Str(v.s);
+        return;
+      case Kind::kBytes:
+        Bytes(v.s);
+        return;
       case Kind::kList:
         out += "](";
         for (const auto& x : v.items) Value(*x);
@@ -85,7 +99,8 @@ class Writer : public PickleEncoder {
         }
         return;
       }
-      default: break;
+      default:
+        break;
     }
     throw std::invalid_argument("Pickle: cannot serialise " + v.Describe());
   }

@@ -17,12 +17,12 @@ class PickleEncoder {
  public:
   std::string out;
   void U32(uint32_t v);
-  void Str(const std::string& s);                        // BINUNICODE
-  void Bytes(const std::string& s);                      // BINBYTES
-  void Int(int64_t v);                                   // BININT1 / BININT / LONG1
-  void Float(double f);                                  // BINFLOAT
-  void Global(const char* module, const char* name);     // GLOBAL
-  void IntTuple(const std::vector<int64_t>& v);          // MARK ints TUPLE
+  void Str(const std::string& s);                     // BINUNICODE
+  void Bytes(const std::string& s);                   // BINBYTES
+  void Int(int64_t v);                                // BININT1 / BININT / LONG1
+  void Float(double f);                               // BINFLOAT
+  void Global(const char* module, const char* name);  // GLOBAL
+  void IntTuple(const std::vector<int64_t>& v);       // MARK ints TUPLE
 };
 
 std::string Pickle(const PickleValue& value);

@@ -44,8 +44,12 @@ TEST(PickleWriter, NumpyReadsOurFiles) {
   std::string out;
   const std::string py =
       "import numpy as np\n"
-      "d = np.load('" + dir + "/x.npy', allow_pickle=True).item()\n"
-      "e = np.load('" + dir + "/x.npz', allow_pickle=True)\n"
+      "d = np.load('" +
+      dir +
+      "/x.npy', allow_pickle=True).item()\n"
+      "e = np.load('" +
+      dir +
+      "/x.npz', allow_pickle=True)\n"
       "assert d['K'].shape == (3, 3) and d['K'][2, 1] == 8 and d['K'].dtype == np.float64\n"
       "assert d['ids'].dtype == np.int64 and d['ids'].tolist() == [[0, 1], [5, 7]]\n"
       "assert d['objs'].dtype == object and d['objs'][0] == 'a' and d['objs'][1] is None\n"

@@ -18,8 +18,7 @@ constexpr uint64_t kMaxEntries = 1u << 20;
 
 uint16_t U16(const unsigned char* p) { return uint16_t(p[0] | (p[1] << 8)); }
 uint32_t U32(const unsigned char* p) {
-  return uint32_t(p[0]) | (uint32_t(p[1]) << 8) | (uint32_t(p[2]) << 16) |
-         (uint32_t(p[3]) << 24);
+  return uint32_t(p[0]) | (uint32_t(p[1]) << 8) | (uint32_t(p[2]) << 16) | (uint32_t(p[3]) << 24);
 }
 uint64_t U64(const unsigned char* p) { return uint64_t(U32(p)) | (uint64_t(U32(p + 4)) << 32); }
 
@@ -67,8 +66,7 @@ ZipArchive::ZipArchive(const std::string& path) : path_(path) {
     cd_offset = U64(rec + 48);
   }
   if (num_entries > kMaxEntries) fail("too many entries: " + std::to_string(num_entries));
-  if (cd_offset > file_size_ || cd_size > file_size_ - cd_offset)
-    fail("central directory out of range");
+  if (cd_offset > file_size_ || cd_size > file_size_ - cd_offset) fail("central directory out of range");
   if (cd_size < num_entries * 46) fail("central directory too small for its entry count");
 
   std::vector<unsigned char> cd(cd_size);
@@ -145,13 +143,11 @@ std::string ZipArchive::Read(const std::string& name) const {
 void ZipArchive::ReadInto(const ZipEntry& entry, void* dst) const {
   ReadAt(entry.data_offset, dst, entry.size);
   if (Crc32(dst, entry.size) != entry.crc32)
-    throw std::runtime_error(path_ + ": CRC mismatch in entry '" + entry.name +
-                             "' (file corrupt)");
+    throw std::runtime_error(path_ + ": CRC mismatch in entry '" + entry.name + "' (file corrupt)");
 }
 
 void ZipArchive::ReadAt(uint64_t offset, void* dst, uint64_t size) const {
-  if (offset > file_size_ || size > file_size_ - offset)
-    throw std::runtime_error(path_ + ": read past end of file");
+  if (offset > file_size_ || size > file_size_ - offset) throw std::runtime_error(path_ + ": read past end of file");
   in_.clear();
   in_.seekg(static_cast<std::streamoff>(offset));
   in_.read(static_cast<char*>(dst), static_cast<std::streamsize>(size));
@@ -189,8 +185,7 @@ ZipWriter::~ZipWriter() {
   if (!finished_) {
     try {
       Finish();
-    } catch (...) {
-    }
+    } catch (...) {}
   }
 }
 
@@ -210,10 +205,10 @@ void ZipWriter::Add(const std::string& name, const void* data, size_t size) {
   const uint16_t pad = uint16_t((64 - header_end % 64) % 64);
   std::string h;
   Put32(h, kLocalSig);
-  Put16(h, 20);  // version needed
-  Put16(h, 0);   // flags
-  Put16(h, 0);   // method: stored
-  Put16(h, 0);   // time
+  Put16(h, 20);    // version needed
+  Put16(h, 0);     // flags
+  Put16(h, 0);     // method: stored
+  Put16(h, 0);     // time
   Put16(h, 0x21);  // date (1980-01-01)
   Put32(h, crc);
   Put32(h, uint32_t(size));

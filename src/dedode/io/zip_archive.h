@@ -14,10 +14,10 @@
 namespace dedode::io {
 
 struct ZipEntry {
-  std::string name;           // Full path inside the archive.
-  uint64_t data_offset = 0;   // Offset of the first data byte in the file.
-  uint64_t size = 0;          // Uncompressed (= stored) size in bytes.
-  uint32_t crc32 = 0;         // CRC-32 from the central directory.
+  std::string name;          // Full path inside the archive.
+  uint64_t data_offset = 0;  // Offset of the first data byte in the file.
+  uint64_t size = 0;         // Uncompressed (= stored) size in bytes.
+  uint32_t crc32 = 0;        // CRC-32 from the central directory.
 };
 
 class ZipArchive {

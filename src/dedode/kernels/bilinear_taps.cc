@@ -66,13 +66,14 @@ BilinearTaps GridSampleTaps(const at::Tensor& keypoints, int64_t H, int64_t W) {
 BilinearTaps ComposeUpsampleTaps(const BilinearTaps& fine, int64_t H, int64_t W, int64_t h, int64_t w) {
   if (h < 1 || w < 1 || h > H || w > W)
     throw std::invalid_argument("ComposeUpsampleTaps: source grid " + std::to_string(h) + "x" + std::to_string(w) +
-                                " must be non-empty and not larger than " + std::to_string(H) + "x" + std::to_string(W));
+                                " must be non-empty and not larger than " + std::to_string(H) + "x" +
+                                std::to_string(W));
   at::Tensor y0, y1, ly, x0, x1, lx;
   UpsampleAxis(fine.y, h, H, y0, y1, ly);
   UpsampleAxis(fine.x, w, W, x0, x1, lx);
   const at::Tensor ys = at::cat({y0, y0, y1, y1}, 2), xs = at::cat({x0, x1, x0, x1}, 2);
-  const at::Tensor ws = at::cat({(1 - ly) * (1 - lx), (1 - ly) * lx, ly * (1 - lx), ly * lx}, 2) *
-                        fine.weight.repeat({1, 1, 4});
+  const at::Tensor ws =
+      at::cat({(1 - ly) * (1 - lx), (1 - ly) * lx, ly * (1 - lx), ly * lx}, 2) * fine.weight.repeat({1, 1, 4});
   return {ys, xs, ws};
 }
 

@@ -21,7 +21,7 @@ TEST(BilinearTaps, GatherEqualsGridSampleInsideAndOutside) {
   at::manual_seed(1);
   const at::Tensor grid = at::randn({2, 7, 9, 12}).contiguous(at::MemoryFormat::ChannelsLast);
   at::Tensor kp = at::rand({2, 400, 2}) * 2.4 - 1.2;  // about 1/6 outside [-1, 1]
-  kp[0][0] = at::tensor({-1.0f, -1.0f});               // exact corners and pixel centres
+  kp[0][0] = at::tensor({-1.0f, -1.0f});              // exact corners and pixel centres
   kp[0][1] = at::tensor({1.0f, 1.0f});
   kp[1][2] = at::tensor({1.0f / 12 - 1, 1.0f / 9 - 1});
   const BilinearTaps taps = GridSampleTaps(kp, 9, 12);
@@ -39,8 +39,8 @@ TEST(BilinearTaps, ComposedUpsamplingEqualsSamplingTheUpsampledGrid) {
   c10::InferenceMode guard;
   at::manual_seed(2);
   // Exact halvings (the decoder), odd sizes and non-integer ratios.
-  const std::vector<std::array<int64_t, 4>> cases = {
-      {8, 10, 16, 20}, {49, 49, 98, 98}, {5, 7, 11, 13}, {37, 3, 98, 4}, {6, 6, 6, 6}, {1, 1, 4, 5}};
+  const std::vector<std::array<int64_t, 4>> cases = {{8, 10, 16, 20}, {49, 49, 98, 98}, {5, 7, 11, 13},
+                                                     {37, 3, 98, 4},  {6, 6, 6, 6},     {1, 1, 4, 5}};
   for (const auto& [h, w, H, W] : cases) {
     const at::Tensor coarse = at::randn({2, 5, h, w}).contiguous(at::MemoryFormat::ChannelsLast);
     const at::Tensor up = at::upsample_bilinear2d(coarse.contiguous(), {H, W}, false);
@@ -69,7 +69,7 @@ TEST(BilinearTaps, BadShapesAreClearErrors) {
   EXPECT_EQ(GatherTaps(at::zeros({1, 3, 4, 4}), GridSampleTaps(at::zeros({1, 0, 2}), 4, 4)).sizes(),
             (at::IntArrayRef{1, 0, 3}));  // no points
   const BilinearTaps t = GridSampleTaps(at::zeros({1, 3, 2}), 4, 4);
-  EXPECT_THROW(ComposeUpsampleTaps(t, 4, 4, 8, 8), std::invalid_argument);  // not an upsampling
+  EXPECT_THROW(ComposeUpsampleTaps(t, 4, 4, 8, 8), std::invalid_argument);      // not an upsampling
   EXPECT_THROW(GatherTaps(at::zeros({2, 3, 4, 4}), t), std::invalid_argument);  // batch mismatch
   EXPECT_THROW(GatherTaps(at::zeros({3, 4, 4}), t), std::invalid_argument);
   BilinearTaps bad = t;

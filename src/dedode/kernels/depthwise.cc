@@ -87,8 +87,8 @@ __attribute__((target("avx512f"))) inline void StoreVec(uint16_t* p, __m512 v) {
 
 template <typename T, int K>
 __attribute__((target("avx512f"))) void InteriorRowAvx512(const T* __restrict in, T* __restrict out,
-                                                          const float* __restrict w, const float* __restrict b,
-                                                          int W, int C, int y, int xbegin, int xend, bool relu) {
+                                                          const float* __restrict w, const float* __restrict b, int W,
+                                                          int C, int y, int xbegin, int xend, bool relu) {
   constexpr int R = K / 2, XB = 8;
   const __m512 bias = _mm512_loadu_ps(b), zero = _mm512_setzero_ps();
   int x = xbegin;
@@ -122,8 +122,8 @@ __attribute__((target("avx512f"))) void InteriorRowAvx512(const T* __restrict in
 
 // Any pixel range of a row, any slice width (borders and the channel tail): bounds-checked.
 template <typename T, int K>
-void GenericRow(const T* in, T* out, const float* w, const float* b, int H, int W, int C, int y, int xbegin,
-                int xend, int lanes, bool relu) {
+void GenericRow(const T* in, T* out, const float* w, const float* b, int H, int W, int C, int y, int xbegin, int xend,
+                int lanes, bool relu) {
   constexpr int R = K / 2;
   const int y0 = std::max(0, y - R), y1 = std::min(H - 1, y + R);
   for (int x = xbegin; x < xend; ++x) {
@@ -251,10 +251,26 @@ at::Tensor DepthwiseConvNhwc(const at::Tensor& x, const at::Tensor& weight, cons
   // an fp32 scratch (RunBf16).
   const bool direct = !bf16 || CpuHasAvx512F();
   switch (k) {
-    case 1: !direct ? RunBf16<1>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 1>(x, out, w, b, relu) : Run<float, 1>(x, out, w, b, relu); break;
-    case 3: !direct ? RunBf16<3>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 3>(x, out, w, b, relu) : Run<float, 3>(x, out, w, b, relu); break;
-    case 5: !direct ? RunBf16<5>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 5>(x, out, w, b, relu) : Run<float, 5>(x, out, w, b, relu); break;
-    case 7: !direct ? RunBf16<7>(x, out, w, b, relu) : bf16 ? Run<uint16_t, 7>(x, out, w, b, relu) : Run<float, 7>(x, out, w, b, relu); break;
+    case 1:
+      !direct ? RunBf16<1>(x, out, w, b, relu)
+      : bf16  ? Run<uint16_t, 1>(x, out, w, b, relu)
+              : Run<float, 1>(x, out, w, b, relu);
+      break;
+    case 3:
+      !direct ? RunBf16<3>(x, out, w, b, relu)
+      : bf16  ? Run<uint16_t, 3>(x, out, w, b, relu)
+              : Run<float, 3>(x, out, w, b, relu);
+      break;
+    case 5:
+      !direct ? RunBf16<5>(x, out, w, b, relu)
+      : bf16  ? Run<uint16_t, 5>(x, out, w, b, relu)
+              : Run<float, 5>(x, out, w, b, relu);
+      break;
+    case 7:
+      !direct ? RunBf16<7>(x, out, w, b, relu)
+      : bf16  ? Run<uint16_t, 7>(x, out, w, b, relu)
+              : Run<float, 7>(x, out, w, b, relu);
+      break;
   }
   return out;
 }

@@ -52,8 +52,8 @@ __attribute__((target("avx512f"))) inline __m512 ExpNonPositive(__m512 x) {
   return _mm512_scalef_ps(p, n);
 }
 
-__attribute__((target("avx512f"))) void ExpSumsRows(const float* s, int64_t M, float shift, int64_t begin,
-                                                     int64_t end, float* row_sum, float* col) {
+__attribute__((target("avx512f"))) void ExpSumsRows(const float* s, int64_t M, float shift, int64_t begin, int64_t end,
+                                                    float* row_sum, float* col) {
   const __m512 sh = _mm512_set1_ps(shift);
   for (int64_t i = begin; i < end; ++i) {
     const float* row = s + i * M;
@@ -81,8 +81,8 @@ struct RowState {
 
 // 16 columns [jj, jj + 16) (lanes outside `m` ignored) of row i.
 __attribute__((target("avx512f"))) inline void ArgmaxStep(const float* row, const float* half_col, __m512 hr,
-                                                           int64_t jj, __mmask16 m, int64_t global_row,
-                                                           RowState& st, float* best, int64_t* arg) {
+                                                          int64_t jj, __mmask16 m, int64_t global_row, RowState& st,
+                                                          float* best, int64_t* arg) {
   const __m512i lane = _mm512_set_epi32(15, 14, 13, 12, 11, 10, 9, 8, 7, 6, 5, 4, 3, 2, 1, 0);
   const __m512 v = _mm512_maskz_loadu_ps(m, row + jj);
   const __m512 r = _mm512_sub_ps(v, _mm512_maskz_loadu_ps(m, half_col + jj));
@@ -101,8 +101,8 @@ __attribute__((target("avx512f"))) inline void ArgmaxStep(const float* row, cons
 }
 
 __attribute__((target("avx512f"))) void ArgmaxRows(const float* s, int64_t M, const float* half_col,
-                                                    const float* half_row, int64_t row0, int64_t begin, int64_t end,
-                                                    int64_t* row_arg, float* best, int64_t* arg) {
+                                                   const float* half_row, int64_t row0, int64_t begin, int64_t end,
+                                                   int64_t* row_arg, float* best, int64_t* arg) {
   for (int64_t i = begin; i < end; ++i) {
     const float* row = s + i * M;
     const __m512 hr = _mm512_set1_ps(half_row[i]);
@@ -176,8 +176,9 @@ void StripArgmax(const at::Tensor& s, const at::Tensor& half_col, const at::Tens
       col_best.scalar_type() != at::kFloat || !row_arg.is_contiguous() || !col_best.is_contiguous() ||
       !col_arg.is_contiguous() || !row_arg.device().is_cpu() || !col_best.device().is_cpu() ||
       !col_arg.device().is_cpu() || !half_col.device().is_cpu() || !half_row.device().is_cpu())
-    throw std::invalid_argument("StripArgmax: half_col / col_best / col_arg need M entries, half_row / row_arg n "
-                                "(contiguous CPU; values float32, indices int64)");
+    throw std::invalid_argument(
+        "StripArgmax: half_col / col_best / col_arg need M entries, half_row / row_arg n "
+        "(contiguous CPU; values float32, indices int64)");
 #ifdef DEDODE_DUAL_SOFTMAX_AVX512
   const at::Tensor hc = half_col.contiguous(), hr = half_row.contiguous();
   const auto ranges = RowRanges(n);

@@ -18,6 +18,11 @@
 
 namespace dedode::kernels {
 
+void OneDnnVggOptions::Check() const {
+  if (feature_dtype != at::kFloat && feature_dtype != at::kBFloat16)
+    throw std::invalid_argument("OneDnnVggOptions: feature_dtype must be float32 or bfloat16");
+}
+
 #if !DEDODE_HAVE_ONEDNN
 
 bool OneDnnAvailable() { return false; }
@@ -83,7 +88,7 @@ struct LayerPlan {
   memory::desc src_md, dst_md;
   bool reorder_src = false;  // previous output's layout differs from what this conv reads
   dnnl::reorder src_reorder;
-  at::Tensor weights;        // reordered into the conv's weight layout (raw bytes)
+  at::Tensor weights;  // reordered into the conv's weight layout (raw bytes)
   memory::desc weights_md;
   bool winograd = false;
   std::string impl;
@@ -151,13 +156,13 @@ struct OneDnnVgg::Impl {
   mutable std::map<std::tuple<int64_t, int64_t, int64_t>, Cached> plans;
   // Reordered weights per layer, shared by the plans whose weight layout is the same (the
   // Winograd-transformed weights are 4x the fp32 size: ~170 MB for the VGG19 encoder).
-  mutable std::vector<std::vector<std::pair<memory::desc, at::Tensor>>> weights;
+  mutable std::vector<std::vector<std::pair<memory::desc, at::Tensor> > > weights;
   mutable uint64_t tick = 0;
   static constexpr size_t kMaxPlans = 4;  // input shapes kept (least recently used dropped)
 
   // Spatial size at each layer for an H x W input; refuses inputs its max-pools cannot take.
-  std::vector<std::pair<int64_t, int64_t>> LayerSizes(int64_t h, int64_t w) const {
-    std::vector<std::pair<int64_t, int64_t>> sizes;
+  std::vector<std::pair<int64_t, int64_t> > LayerSizes(int64_t h, int64_t w) const {
+    std::vector<std::pair<int64_t, int64_t> > sizes;
     for (size_t i = 0; i < layers.size(); ++i) {
       sizes.emplace_back(h, w);
       if (layers[i].feature && i + 1 < layers.size()) {
@@ -223,7 +228,9 @@ struct OneDnnVgg::Impl {
     // library-managed scratchpad ties a primitive to the thread that created it.
     dnnl::primitive_attr attr;
     attr.set_scratchpad_mode(dnnl::scratchpad_mode::user);
-    auto need = [&](const memory::desc& scratch) { plan->scratch_bytes = std::max(plan->scratch_bytes, scratch.get_size()); };
+    auto need = [&](const memory::desc& scratch) {
+      plan->scratch_bytes = std::max(plan->scratch_bytes, scratch.get_size());
+    };
     for (size_t i = 0; i < layers.size(); ++i) {
       const OneDnnVggLayer& L = layers[i];
       const int64_t ci = L.weight.size(1), co = L.weight.size(0);
@@ -248,7 +255,8 @@ struct OneDnnVgg::Impl {
       p.weights_md = pd.weights_desc();
       p.weights = Weights(i, p.weights_md, stream);
       if (L.feature) {
-        p.feature_md = memory::desc({b, co, h, w}, options.feature_dtype == at::kBFloat16 ? Dt::bf16 : Dt::f32, Tag::nhwc);
+        p.feature_md =
+            memory::desc({b, co, h, w}, options.feature_dtype == at::kBFloat16 ? Dt::bf16 : Dt::f32, Tag::nhwc);
         const dnnl::reorder::primitive_desc rpd(Engine(), p.dst_md, Engine(), p.feature_md, attr);
         need(rpd.scratchpad_desc());
         p.feature_reorder = dnnl::reorder(rpd);
@@ -272,6 +280,7 @@ struct OneDnnVgg::Impl {
 };
 
 OneDnnVgg::OneDnnVgg(std::vector<OneDnnVggLayer> layers, const OneDnnVggOptions& options) {
+  options.Check();
   if (layers.empty()) throw std::invalid_argument("OneDnnVgg: no layers");
   if (options.feature_dtype != at::kFloat && options.feature_dtype != at::kBFloat16)
     throw std::invalid_argument(std::string("OneDnnVgg: feature dtype must be float32 or bfloat16, got ") +
@@ -283,8 +292,8 @@ OneDnnVgg::OneDnnVgg(std::vector<OneDnnVggLayer> layers, const OneDnnVggOptions&
     if (!L.weight.defined() || L.weight.dim() != 4 || L.weight.size(2) != 3 || L.weight.size(3) != 3)
       throw std::invalid_argument(where + ": weight must be (O, I, 3, 3)");
     if (L.weight.size(1) != in)
-      throw std::invalid_argument(where + ": expects " + std::to_string(L.weight.size(1)) + " input channels, the layer before gives " +
-                                  std::to_string(in));
+      throw std::invalid_argument(where + ": expects " + std::to_string(L.weight.size(1)) +
+                                  " input channels, the layer before gives " + std::to_string(in));
     if (!L.bias.defined() || L.bias.dim() != 1 || L.bias.size(0) != L.weight.size(0))
       throw std::invalid_argument(where + ": bias must be (" + std::to_string(L.weight.size(0)) + ",)");
     if (!L.weight.device().is_cpu() || !L.bias.device().is_cpu())
@@ -356,8 +365,9 @@ std::vector<at::Tensor> OneDnnVgg::Run(const at::Tensor& images) const {
               {{DNNL_ARG_WEIGHTS, Mem(p.weights_md, p.weights)},
                {DNNL_ARG_BIAS, memory(memory::desc({p.out_channels}, Dt::f32, Tag::x), Engine(), bias.data_ptr())}});
       if (impl_->layers[i].feature) {
-        at::Tensor f = at::empty({b, p.out_channels, p.height, p.width},
-                                 at::TensorOptions().dtype(impl_->options.feature_dtype).memory_format(at::MemoryFormat::ChannelsLast));
+        at::Tensor f = at::empty(
+            {b, p.out_channels, p.height, p.width},
+            at::TensorOptions().dtype(impl_->options.feature_dtype).memory_format(at::MemoryFormat::ChannelsLast));
         run(p.feature_reorder, {{DNNL_ARG_FROM, cur}, {DNNL_ARG_TO, Mem(p.feature_md, f)}});
         features.push_back(std::move(f));
       }
@@ -394,7 +404,9 @@ std::string OneDnnVgg::Plan(int64_t batch, int64_t height, int64_t width) const 
   std::ostringstream s;
   for (size_t i = 0; i < entries.size();) {
     size_t j = i;
-    while (j + 1 < entries.size() && entries[j + 1].winograd == entries[i].winograd && entries[j + 1].impl == entries[i].impl) ++j;
+    while (j + 1 < entries.size() && entries[j + 1].winograd == entries[i].winograd &&
+           entries[j + 1].impl == entries[i].impl)
+      ++j;
     if (i) s << ", ";
     s << "conv " << i;
     if (j > i) s << "-" << j;

@@ -32,15 +32,16 @@ bool OneDnnHasWinograd();
 void ReleaseOneDnnScratch();
 
 struct OneDnnVggLayer {
-  at::Tensor weight;        // (O, I, 3, 3) float32, BN folded in
-  at::Tensor bias;          // (O,) float32
+  at::Tensor weight;     // (O, I, 3, 3) float32, BN folded in
+  at::Tensor bias;       // (O,) float32
   bool feature = false;  // its ReLU output is a returned feature map, and a 2x2 / stride 2 max-pool (floor,
                          // as at::max_pool2d) follows unless it is the last layer (the VGG19 encoder's layout)
 };
 
 struct OneDnnVggOptions {
-  bool winograd = true;                        // Winograd where oneDNN implements the layer (all VGG layers on AVX-512); else direct
-  at::ScalarType feature_dtype = at::kFloat;   // dtype of the returned feature maps (kFloat or kBFloat16)
+  bool winograd = true;  // Winograd where oneDNN implements the layer (all VGG layers on AVX-512); else direct
+  at::ScalarType feature_dtype = at::kFloat;  // dtype of the returned feature maps (kFloat or kBFloat16)
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 class OneDnnVgg {

@@ -88,9 +88,9 @@ TEST(OneDnnVgg, CachedPlansEvictionAndConcurrentRunsGiveTheSameFeatures) {
       EXPECT_LE(test::MaxAbsDiff(got[i], ref[i]), 2e-5 * std::max(1.0, ref[i].abs().max().item<double>()));
   };
   check(chain.Run(x));
-  check(chain.Run(x));  // cached plan
+  check(chain.Run(x));                                                         // cached plan
   for (int64_t s = 8; s < 8 + 6; ++s) chain.Run(at::randn({1, 3, s, s + 3}));  // more shapes than plans kept
-  check(chain.Run(x));  // rebuilt after eviction
+  check(chain.Run(x));                                                         // rebuilt after eviction
   ReleaseOneDnnScratch();
   check(chain.Run(x));  // scratchpad allocated again
   // Two threads on one chain: one of them takes its own scratchpad.
@@ -143,7 +143,7 @@ TEST(OneDnnVgg, RefusesBadChainsAndInputs) {
   EXPECT_THROW(chain.Run(at::randn({3, 16, 16})), std::invalid_argument);                     // rank
   EXPECT_THROW(chain.Run(at::randn({1, 3, 3, 3})), std::invalid_argument);                    // too small for 2 pools
   EXPECT_THROW(chain.Plan(1, 3, 3), std::invalid_argument);
-  EXPECT_THROW(chain.Run(at::randn({0, 3, 16, 16})), std::invalid_argument);                  // empty batch
+  EXPECT_THROW(chain.Run(at::randn({0, 3, 16, 16})), std::invalid_argument);  // empty batch
   auto broken = layers;
   broken[2].weight = at::randn({32, 31, 3, 3});
   EXPECT_THROW(OneDnnVgg(broken, {}), std::invalid_argument);  // 31 inputs after a 32-channel layer

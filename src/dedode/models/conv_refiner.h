@@ -20,12 +20,13 @@
 namespace dedode::models {
 
 struct ConvRefinerOptions {
-  int in_dim = 6;          // input channels (features + context)
-  int hidden_dim = 16;     // width of the hidden blocks
-  int out_dim = 2;         // num_prototypes + context channels
-  int hidden_blocks = 5;   // number of depthwise blocks (5 for B, 8 for detector L)
-  int kernel_size = 5;     // depthwise kernel size
-  bool residual = true;    // x = (hidden(x0) + x0) / 1.4
+  int in_dim = 6;         // input channels (features + context)
+  int hidden_dim = 16;    // width of the hidden blocks
+  int out_dim = 2;        // num_prototypes + context channels
+  int hidden_blocks = 5;  // number of depthwise blocks (5 for B, 8 for detector L)
+  int kernel_size = 5;    // depthwise kernel size
+  bool residual = true;   // x = (hidden(x0) + x0) / 1.4
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 class ConvRefinerImpl : public torch::nn::Module {
@@ -55,8 +56,7 @@ class DecoderImpl : public torch::nn::Module {
   DecoderImpl(const std::vector<DecoderLevel>& levels, int num_prototypes);
   // Runs the level `index` (0 = coarsest) on cat(features, context).
   // Returns (logits: num_prototypes channels, context: the rest).
-  std::pair<at::Tensor, at::Tensor> forward(const at::Tensor& features, const at::Tensor& context,
-                                            size_t index);
+  std::pair<at::Tensor, at::Tensor> forward(const at::Tensor& features, const at::Tensor& context, size_t index);
   size_t num_levels() const { return refiners_.size(); }
   const std::vector<DecoderLevel>& levels() const { return levels_; }
   int num_prototypes() const { return num_prototypes_; }
@@ -78,7 +78,6 @@ enum class UpsampleMode { kBicubic, kBilinear };
 // optionally DINOv2 stride 14); decoder level i runs on features[n-1-i] plus the context
 // of level i-1; the summed outputs and the context are resized to the next finer feature
 // size after each level (outputs with `mode`, context always bilinear).
-at::Tensor DecodeCoarseToFine(DecoderImpl& decoder, const std::vector<at::Tensor>& features,
-                              UpsampleMode mode);
+at::Tensor DecodeCoarseToFine(DecoderImpl& decoder, const std::vector<at::Tensor>& features, UpsampleMode mode);
 
 }  // namespace dedode::models

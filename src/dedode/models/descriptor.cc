@@ -9,13 +9,19 @@
 
 namespace dedode::models {
 
+void DescriptorLoadOptions::Check() const {
+  if (dinov2_dtype != "fp32" && dinov2_dtype != "bf16" && dinov2_dtype != "fp16")
+    throw std::invalid_argument("DescriptorLoadOptions: dinov2_dtype must be fp32, bf16 or fp16, got '" + dinov2_dtype +
+                                "'");
+  if (dinov2_heads < 0) throw std::invalid_argument("DescriptorLoadOptions: dinov2_heads must be >= 0");
+}
+
 namespace {
 class EncoderHolder : public torch::nn::Module {};
 }  // namespace
 
 DeDoDeDescriptorImpl::DeDoDeDescriptorImpl(const DecoderConfig& config) : config_(config) {
-  if (config.num_prototypes < 2)
-    throw std::invalid_argument("descriptor decoder must have num_prototypes >= 2");
+  if (config.num_prototypes < 2) throw std::invalid_argument("descriptor decoder must have num_prototypes >= 2");
   for (const auto& l : config.levels) is_g_ |= l.scale == "14";
   if (is_g_) {
     auto holder = register_module("encoder", std::make_shared<EncoderHolder>());
@@ -50,12 +56,15 @@ at::Tensor DeDoDeDescriptorImpl::forward(const at::Tensor& images) {
 }
 
 DeDoDeDescriptor LoadDescriptor(const io::StateDict& sd_in, const DescriptorLoadOptions& o) {
+  o.Check();
   // A combined G file carries the DINOv2 weights under "dinov2.".
   io::StateDict sd, dino_sd;
   sd.source = dino_sd.source = sd_in.source;
   for (const auto& [k, t] : sd_in.entries) {
-    if (k.rfind("dinov2.", 0) == 0) dino_sd.entries.emplace_back(k.substr(7), t);
-    else sd.entries.emplace_back(k, t);
+    if (k.rfind("dinov2.", 0) == 0)
+      dino_sd.entries.emplace_back(k.substr(7), t);
+    else
+      sd.entries.emplace_back(k, t);
   }
   const std::string kind = GuessCheckpointKind(sd);
   if (kind != "descriptor_B" && kind != "descriptor_G")
@@ -66,13 +75,16 @@ DeDoDeDescriptor LoadDescriptor(const io::StateDict& sd_in, const DescriptorLoad
   if (kind == "descriptor_G") {
     if (dino_sd.entries.empty()) {
       if (o.dinov2_path.empty())
-        throw std::runtime_error(sd.source + ": descriptor G needs the DINOv2 ViT-L/14 weights "
+        throw std::runtime_error(sd.source +
+                                 ": descriptor G needs the DINOv2 ViT-L/14 weights "
                                  "(dinov2_vitl14_pretrain.pth, --dinov2)");
       dino_sd = io::LoadStateDict(o.dinov2_path);
     }
     DinoV2 dino = LoadDinoV2(dino_sd, o.dinov2_heads);
-    if (o.dinov2_dtype == "bf16") dino->to(at::kBFloat16);
-    else if (o.dinov2_dtype == "fp16") dino->to(at::kHalf);
+    if (o.dinov2_dtype == "bf16")
+      dino->to(at::kBFloat16);
+    else if (o.dinov2_dtype == "fp16")
+      dino->to(at::kHalf);
     else if (o.dinov2_dtype != "fp32")
       throw std::invalid_argument("DINOv2 storage must be fp32, bf16 or fp16, got '" + o.dinov2_dtype + "'");
     desc->SetDinoV2(dino);

@@ -41,7 +41,8 @@ TEST(DescriptorG, TinyViTEndToEndShapesAndFusedAgreement) {
   // The Winograd VGG encoder with the DINOv2 level appended after it (the default encoder
   // under bf16 on AVX-512 CPUs).
   if (kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd()) {
-    const at::Tensor wino = FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU, EncoderConv::kWinograd).Forward(x);
+    const at::Tensor wino =
+        FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU, EncoderConv::kWinograd).Forward(x);
     EXPECT_LT(test::MaxAbsDiff(wino, grid), 1e-3 * (1 + grid.abs().max().item<double>()));
   }
   // Not a multiple of 14: a clear error, not a crop.

@@ -17,7 +17,8 @@ TEST(Descriptor, DescriptionsMatchOfficial) {
   c10::InferenceMode guard;
   DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
   EXPECT_EQ(desc->dim(), 256);
-  const at::Tensor x = at::cat({io::ReadNpy(test::Reference("input_A.npy")), io::ReadNpy(test::Reference("input_B.npy"))});
+  const at::Tensor x =
+      at::cat({io::ReadNpy(test::Reference("input_A.npy")), io::ReadNpy(test::Reference("input_B.npy"))});
   const at::Tensor grid = desc->forward(x);
   ASSERT_EQ(grid.sizes(), (std::vector<int64_t>{2, 256, 256, 320}));
   // Dense probe: description_grid[:, :, ::32, ::40] of A.

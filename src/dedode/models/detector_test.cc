@@ -68,7 +68,8 @@ TEST(Detector, KeypointsMatchOfficial) {
   const char* names[] = {"A", "B"};
   for (int b = 0; b < 2; ++b) {
     const at::Tensor ref = io::ReadNpy(test::Reference(std::string("detector_L_keypoints_") + names[b] + ".npy"))[0];
-    const at::Tensor ref_conf = io::ReadNpy(test::Reference(std::string("detector_L_confidence_") + names[b] + ".npy"))[0];
+    const at::Tensor ref_conf =
+        io::ReadNpy(test::Reference(std::string("detector_L_confidence_") + names[b] + ".npy"))[0];
     // Compare as pixel indices of the 320x256 map.
     auto to_index = [](const at::Tensor& n) {
       const at::Tensor p = feature::ToPixelCoords(n, 320, 256).floor().to(at::kLong);
@@ -79,12 +80,13 @@ TEST(Detector, KeypointsMatchOfficial) {
     const at::Tensor found = at::isin(theirs, ours);
     const double share = found.to(at::kDouble).mean().item<double>();
     EXPECT_GE(share, 0.99) << names[b] << ": only " << share << " of the official keypoints returned";
-    std::cout << "[parity] detector L keypoints " << names[b] << ": " << share * 100 << "% of official top-2048 returned\n";
+    std::cout << "[parity] detector L keypoints " << names[b] << ": " << share * 100
+              << "% of official top-2048 returned\n";
     // Confidences of the common keypoints: within 1e-6 absolute + 1e-3 relative.
     for (int64_t i = 0; i < theirs.size(0); i += 97) {
       if (!found[i].item<bool>()) continue;
       const int64_t pos = (ours == theirs[i]).nonzero()[0][0].item<int64_t>();
-      const double c = k.confidence[b][pos].item<double>(), rc = ref_conf[i].item<double>();
+      const double c = k.scores[b][pos].item<double>(), rc = ref_conf[i].item<double>();
       EXPECT_NEAR(c, rc, 1e-6 + 1e-3 * std::abs(rc)) << names[b] << " keypoint " << i;
     }
   }

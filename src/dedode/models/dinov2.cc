@@ -76,7 +76,8 @@ at::Tensor BatchedMatMul(const at::Tensor& a, const at::Tensor& b) {
 at::Tensor DinoBlockImpl::forward(const at::Tensor& x) {
   const int64_t B = x.size(0), N = x.size(1), C = x.size(2);
   // Attention (official Attention.forward).
-  const at::Tensor qkv_out = Linear(norm1->forward(x), qkv).reshape({B, N, 3, heads_, C / heads_}).permute({2, 0, 3, 1, 4});
+  const at::Tensor qkv_out =
+      Linear(norm1->forward(x), qkv).reshape({B, N, 3, heads_, C / heads_}).permute({2, 0, 3, 1, 4});
   const at::Tensor q = qkv_out[0] * std::pow(double(C / heads_), -0.5), k = qkv_out[1], v = qkv_out[2];
   const at::Tensor attn = BatchedMatMul(q, k.transpose(-2, -1)).softmax(-1);
   const at::Tensor a = Linear(BatchedMatMul(attn, v).transpose(1, 2).reshape({B, N, C}), proj);
@@ -100,8 +101,8 @@ DinoV2Impl::DinoV2Impl(const DinoV2Config& c) : config_(c) {
   pos_embed = register_parameter("pos_embed", at::zeros({1, 1 + grid * grid, c.embed_dim}));
   mask_token = register_parameter("mask_token", at::zeros({1, c.embed_dim}));
   auto pe = register_module("patch_embed", std::make_shared<Holder>());
-  patch_proj = pe->register_module(
-      "proj", nn::Conv2d(nn::Conv2dOptions(3, c.embed_dim, c.patch_size).stride(c.patch_size)));
+  patch_proj =
+      pe->register_module("proj", nn::Conv2d(nn::Conv2dOptions(3, c.embed_dim, c.patch_size).stride(c.patch_size)));
   blocks = nn::ModuleList();
   const int hidden = c.FfnHidden();
   for (int i = 0; i < c.depth; ++i) {
@@ -123,7 +124,8 @@ at::Tensor DinoV2Impl::InterpolatePosEncoding(int64_t gh, int64_t gw) const {
   // scale_factor = (g + 0.1) / n: output size floor(n * s) = g, source coordinates via 1/s.
   const double sh = (double(gh) + 0.1) / double(n), sw = (double(gw) + 0.1) / double(n);
   const at::Tensor up = at::upsample_bicubic2d(patch, {gh, gw}, false, sh, sw);
-  return at::cat({pe.narrow(1, 0, 1), up.permute({0, 2, 3, 1}).reshape({1, gh * gw, D})}, 1).to(pos_embed.scalar_type());
+  return at::cat({pe.narrow(1, 0, 1), up.permute({0, 2, 3, 1}).reshape({1, gh * gw, D})}, 1)
+      .to(pos_embed.scalar_type());
 }
 
 DinoV2Impl::Features DinoV2Impl::forward_features(const at::Tensor& x_in) {
@@ -183,13 +185,19 @@ DinoV2Config DinoV2ConfigFromStateDict(const io::StateDict& sd, int num_heads) {
   } else {
     c.mlp_ratio = double(need("blocks.0.mlp.fc1.weight").size(0)) / c.embed_dim;
   }
-  if (num_heads > 0) c.num_heads = num_heads;
-  else if (c.embed_dim == 384) c.num_heads = 6;
-  else if (c.embed_dim == 768) c.num_heads = 12;
-  else if (c.embed_dim == 1024) c.num_heads = 16;
-  else if (c.embed_dim == 1536) c.num_heads = 24;
-  else throw std::runtime_error(sd.source + ": embed_dim " + std::to_string(c.embed_dim) +
-                                " is not an official DINOv2 variant; give num_heads explicitly");
+  if (num_heads > 0)
+    c.num_heads = num_heads;
+  else if (c.embed_dim == 384)
+    c.num_heads = 6;
+  else if (c.embed_dim == 768)
+    c.num_heads = 12;
+  else if (c.embed_dim == 1024)
+    c.num_heads = 16;
+  else if (c.embed_dim == 1536)
+    c.num_heads = 24;
+  else
+    throw std::runtime_error(sd.source + ": embed_dim " + std::to_string(c.embed_dim) +
+                             " is not an official DINOv2 variant; give num_heads explicitly");
   return c;
 }
 

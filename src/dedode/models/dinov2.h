@@ -52,7 +52,7 @@ class DinoBlockImpl : public torch::nn::Module {
   torch::nn::Linear qkv{nullptr}, proj{nullptr};
   torch::nn::Linear fc1{nullptr}, fc2{nullptr};  // MLP FFN ("mlp.fc1", "mlp.fc2")
   torch::nn::Linear w12{nullptr}, w3{nullptr};   // SwiGLU FFN ("mlp.w12", "mlp.w3")
-  at::Tensor gamma1, gamma2;  // LayerScale
+  at::Tensor gamma1, gamma2;                     // LayerScale
 
  private:
   int heads_;

@@ -22,29 +22,6 @@ const auto Ms = util::MsSince;
 
 }  // namespace
 
-at::ScalarType PrecisionDtype(Precision p) {
-  switch (p) {
-    case Precision::kFloat32: return at::kFloat;
-    case Precision::kBFloat16: return at::kBFloat16;
-    case Precision::kFloat16: return at::kHalf;
-  }
-  return at::kFloat;
-}
-
-Precision ParsePrecision(const std::string& n) {
-  if (n == "fp32" || n == "float32") return Precision::kFloat32;
-  if (n == "bf16" || n == "bfloat16") return Precision::kBFloat16;
-  if (n == "fp16" || n == "float16") return Precision::kFloat16;
-  throw std::invalid_argument("precision must be fp32, bf16 or fp16, got '" + n + "'");
-}
-
-EncoderConv ParseEncoderConv(const std::string& n) {
-  if (n == "auto") return EncoderConv::kAuto;
-  if (n == "direct") return EncoderConv::kDirect;
-  if (n == "winograd") return EncoderConv::kWinograd;
-  throw std::invalid_argument("encoder convolution must be auto, direct or winograd, got '" + n + "'");
-}
-
 EncoderConv ResolveEncoderConv(Precision p, EncoderConv e, const c10::Device& dev) {
   if (e != EncoderConv::kAuto) return e;
   // Reduced precision on the CPU: the VGG's early layers amplify bf16 rounding (one layer in
@@ -53,24 +30,6 @@ EncoderConv ResolveEncoderConv(Precision p, EncoderConv e, const c10::Device& de
   const bool winograd =
       p != Precision::kFloat32 && dev.is_cpu() && kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd();
   return winograd ? EncoderConv::kWinograd : EncoderConv::kDirect;
-}
-
-const char* EncoderConvName(EncoderConv e) {
-  switch (e) {
-    case EncoderConv::kAuto: return "auto";
-    case EncoderConv::kDirect: return "direct";
-    case EncoderConv::kWinograd: return "winograd";
-  }
-  return "?";
-}
-
-const char* PrecisionName(Precision p) {
-  switch (p) {
-    case Precision::kFloat32: return "fp32";
-    case Precision::kBFloat16: return "bf16";
-    case Precision::kFloat16: return "fp16";
-  }
-  return "?";
 }
 
 FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode, Precision p, const c10::Device& dev,
@@ -84,7 +43,8 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
       throw std::invalid_argument("the Winograd encoder runs on the CPU through oneDNN; on " + dev.str() +
                                   " use encoder convolution auto or direct (cuDNN picks its algorithms)");
     if (!kernels::OneDnnAvailable())
-      throw std::invalid_argument("the Winograd encoder needs dedode built with oneDNN (libdnnl-dev, -DDEDODE_WITH_ONEDNN=ON)");
+      throw std::invalid_argument(
+          "the Winograd encoder needs dedode built with oneDNN (libdnnl-dev, -DDEDODE_WITH_ONEDNN=ON)");
     if (!kernels::OneDnnHasWinograd())
       throw std::invalid_argument("the Winograd encoder: oneDNN has no Winograd kernel for this CPU (needs AVX-512)");
   }
@@ -109,8 +69,8 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
     at::Tensor w = conv.weight.detach().to(at::kDouble);
     at::Tensor b = conv.bias.defined() ? conv.bias.detach().to(at::kDouble) : at::zeros({w.size(0)}, at::kDouble);
     if (bn) {
-      const at::Tensor s = bn->weight.detach().to(at::kDouble) /
-                           (bn->running_var.detach().to(at::kDouble) + bn->options.eps()).sqrt();
+      const at::Tensor s =
+          bn->weight.detach().to(at::kDouble) / (bn->running_var.detach().to(at::kDouble) + bn->options.eps()).sqrt();
       w = w * s.view({-1, 1, 1, 1});
       b = (b - bn->running_mean.detach().to(at::kDouble)) * s + bn->bias.detach().to(at::kDouble);
     }
@@ -178,13 +138,16 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
     const int64_t ctx = li == 0 ? 0 : decoder.levels()[li - 1].refiner.out_dim - f.num_prototypes_;
     const int64_t feat = block1_a.weight.size(1) - ctx;
     if (feat <= 0) throw std::logic_error("decoder level " + dl.scale + ": context wider than block1's input");
-    L.block1_feat = {block1_a.weight.narrow(1, 0, feat).contiguous(at::MemoryFormat::ChannelsLast), block1_a.bias, 1, 1};
+    L.block1_feat = {block1_a.weight.narrow(1, 0, feat).contiguous(at::MemoryFormat::ChannelsLast), block1_a.bias, 1,
+                     1};
     if (ctx > 0)
-      L.block1_ctx = {block1_a.weight.narrow(1, feat, ctx).contiguous(at::MemoryFormat::ChannelsLast), at::Tensor(), 1, 1};
+      L.block1_ctx = {block1_a.weight.narrow(1, feat, ctx).contiguous(at::MemoryFormat::ChannelsLast), at::Tensor(), 1,
+                      1};
     for (const auto& hb : r.hidden_blocks->children()) L.hidden.push_back(block(*hb, true));
     const Conv out = fold(*r.out_conv, nullptr, L.residual ? 1.0 / 1.4 : 1.0, false, dt);
     const int64_t P = f.num_prototypes_, total = out.weight.size(0);
-    L.out_proto = {out.weight.narrow(0, 0, P).contiguous(at::MemoryFormat::ChannelsLast), out.bias.narrow(0, 0, P).contiguous(), 1, 1};
+    L.out_proto = {out.weight.narrow(0, 0, P).contiguous(at::MemoryFormat::ChannelsLast),
+                   out.bias.narrow(0, 0, P).contiguous(), 1, 1};
     L.out_context = {out.weight.narrow(0, P, total - P).contiguous(at::MemoryFormat::ChannelsLast),
                      out.bias.narrow(0, P, total - P).contiguous(), 1, 1};
     f.levels_.push_back(std::move(L));
@@ -231,9 +194,7 @@ std::vector<at::Tensor> FusedNet::Encode(const at::Tensor& input) const {
   return feats;
 }
 
-at::Tensor FusedNet::Forward(const at::Tensor& images, StageTimes* times) const {
-  return Run(images, nullptr, times);
-}
+at::Tensor FusedNet::Forward(const at::Tensor& images, StageTimes* times) const { return Run(images, nullptr, times); }
 
 at::Tensor FusedNet::Describe(const at::Tensor& images, const at::Tensor& keypoints, StageTimes* times) const {
   if (mode_ != UpsampleMode::kBilinear)
@@ -298,8 +259,8 @@ at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, 
       result = at::matmul(kernels::GatherTaps(h, taps), w.t())
                    .add_(kernels::TapWeightSum(taps).unsqueeze(2) * L.out_proto.bias.to(at::kFloat));
       if (out.defined())
-        result.add_(kernels::GatherTaps(out, kernels::ComposeUpsampleTaps(taps, h.size(2), h.size(3), out.size(2),
-                                                                           out.size(3))));
+        result.add_(kernels::GatherTaps(
+            out, kernels::ComposeUpsampleTaps(taps, h.size(2), h.size(3), out.size(2), out.size(3))));
       if (times) times->sample_ms += Ms(ts);
       break;
     }
@@ -338,7 +299,8 @@ std::string FusedNet::EngineSummary(int64_t height, int64_t width) const {
   if (winograd_.defined())
     s += "fp32 oneDNN (" + winograd_.Plan(1, height, width) + ")";
   else
-    s += dt + (device_.is_cuda() ? " cuDNN (ATen)" : " ATen/oneDNN direct") + (first_conv_fp32_ ? " (conv 0 fp32)" : "");
+    s +=
+        dt + (device_.is_cuda() ? " cuDNN (ATen)" : " ATen/oneDNN direct") + (first_conv_fp32_ ? " (conv 0 fp32)" : "");
   s += "; decoder " + std::string(decoder_dtype_ == at::kFloat ? "fp32" : PrecisionName(precision_));
   return s;
 }

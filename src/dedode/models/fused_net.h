@@ -15,34 +15,18 @@
 #include "dedode/models/conv_refiner.h"
 #include "dedode/models/descriptor.h"
 #include "dedode/models/detector.h"
+#include "dedode/models/precision.h"
 
 namespace dedode::models {
 
-enum class Precision {
-  kFloat32,   // reference precision
-  kBFloat16,  // bf16 decoder; encoder per EncoderConv (default on AVX-512 CPUs: fp32 Winograd)
-  kFloat16,   // fp16 weights and activations (CUDA only)
-};
-Precision ParsePrecision(const std::string& name);  // "fp32" | "bf16" | "fp16"
-const char* PrecisionName(Precision p);
-at::ScalarType PrecisionDtype(Precision p);  // kFloat / kBFloat16 / kHalf
-
-// How the VGG encoder's 3x3 convolutions run.
-enum class EncoderConv {
-  kAuto,      // fp32: kDirect (the parity path); bf16 on a CPU with oneDNN Winograd: kWinograd; else kDirect
-  kDirect,    // ATen convolutions (oneDNN direct / cuDNN) in the precision's dtype; under bf16 the first conv is fp32
-  kWinograd,  // CPU: fp32 Winograd F(4x4,3x3) through oneDNN (kernels/onednn_vgg.h), features handed over in the decoder's dtype
-};
-EncoderConv ParseEncoderConv(const std::string& name);  // "auto" | "direct" | "winograd"
 // What kAuto becomes for this precision and device (kDirect or kWinograd; others unchanged):
 // the one rule FusedNet builds by, also part of the eval feature-cache key.
 EncoderConv ResolveEncoderConv(Precision precision, EncoderConv encoder, const c10::Device& device);
-const char* EncoderConvName(EncoderConv e);  // "auto" | "direct" | "winograd"
 
 struct StageTimes {
-  double encoder_ms = 0;   // VGG19-BN
-  double decoder_ms = 0;   // ConvRefiner levels + upsampling (incl. sample_ms)
-  double sample_ms = 0;    // Describe: sampling the last levels at the keypoints
+  double encoder_ms = 0;  // VGG19-BN
+  double decoder_ms = 0;  // ConvRefiner levels + upsampling (incl. sample_ms)
+  double sample_ms = 0;   // Describe: sampling the last levels at the keypoints
 };
 
 class FusedNet {
@@ -79,14 +63,14 @@ class FusedNet {
     std::string scale;
     Conv block1_feat, block1_ctx;  // block1's first conv split by input: features | context
     Conv block1_b;
-    Conv out_proto, out_context;  // out_conv split: the prototypes' rows and the context's
+    Conv out_proto, out_context;                // out_conv split: the prototypes' rows and the context's
     std::vector<std::pair<Conv, Conv>> hidden;  // (depthwise + BN + ReLU, 1x1)
     bool residual = true;
   };
-  std::vector<Conv> vgg_;        // the VGG convs (+BN, ReLU)
-  bool first_conv_fp32_ = false; // reduced precision: vgg_[0] is fp32, run on the fp32 image (see .cc)
-  kernels::OneDnnVgg winograd_;  // EncoderConv::kWinograd: the whole encoder (vgg_ then holds its fp32 weights)
-  std::vector<int> pool_after_;  // indices into vgg_ after which a 2x2 max-pool follows
+  std::vector<Conv> vgg_;         // the VGG convs (+BN, ReLU)
+  bool first_conv_fp32_ = false;  // reduced precision: vgg_[0] is fp32, run on the fp32 image (see .cc)
+  kernels::OneDnnVgg winograd_;   // EncoderConv::kWinograd: the whole encoder (vgg_ then holds its fp32 weights)
+  std::vector<int> pool_after_;   // indices into vgg_ after which a 2x2 max-pool follows
   std::vector<Level> levels_;
   int num_prototypes_ = 1;
   UpsampleMode mode_ = UpsampleMode::kBilinear;

@@ -85,8 +85,10 @@ TEST(FusedNet, Bf16IsCloseToFp32) {
   DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
   const at::Tensor x = io::ReadNpy(test::Reference("input_A.npy"));
   const at::Tensor kp = io::ReadNpy(test::Reference("detector_L_keypoints_A.npy"));
-  const at::Tensor d32 = feature::SampleDescriptions(FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU).Forward(x), kp);
-  const at::Tensor d16 = feature::SampleDescriptions(FusedNet::FromDescriptor(*desc, Precision::kBFloat16, c10::kCPU).Forward(x), kp);
+  const at::Tensor d32 =
+      feature::SampleDescriptions(FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU).Forward(x), kp);
+  const at::Tensor d16 =
+      feature::SampleDescriptions(FusedNet::FromDescriptor(*desc, Precision::kBFloat16, c10::kCPU).Forward(x), kp);
   const double cos = at::cosine_similarity(d32[0], d16[0], 1).mean().item<double>();
   std::cout << "[bf16] descriptor B mean cosine similarity to fp32: " << cos << "\n";
   EXPECT_GT(cos, 0.99);
@@ -122,11 +124,13 @@ TEST(FusedNet, Bf16DetectorKeepsTopKeypoints) {
   std::cout << "[bf16] engine: " << bf16.EngineSummary(256, 320) << "\n";
   const auto same = SameTopKeypoints(fp32, bf16, x);
   for (size_t b = 0; b < same.size(); ++b) {
-    std::cout << "[bf16] detector L top-2048 keypoints identical to fp32 (image " << b << "): " << same[b] * 100 << "%\n";
+    std::cout << "[bf16] detector L top-2048 keypoints identical to fp32 (image " << b << "): " << same[b] * 100
+              << "%\n";
     EXPECT_GE(same[b], winograd ? 0.95 : 0.88);
   }
   // bf16 throughout, as it runs without Winograd, so that path stays guarded here too.
-  const auto direct = SameTopKeypoints(fp32, FusedNet::FromDetector(*det, Precision::kBFloat16, c10::kCPU, EncoderConv::kDirect), x);
+  const auto direct =
+      SameTopKeypoints(fp32, FusedNet::FromDetector(*det, Precision::kBFloat16, c10::kCPU, EncoderConv::kDirect), x);
   for (size_t b = 0; b < direct.size(); ++b) {
     std::cout << "[bf16] bf16 direct encoder: top-2048 identical (image " << b << "): " << direct[b] * 100 << "%\n";
     EXPECT_GE(direct[b], 0.88);

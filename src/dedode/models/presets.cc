@@ -41,11 +41,12 @@ DecoderConfig CompactConfig(const char* name, const std::array<int, 4>& w, int b
     if (v < 1) throw std::invalid_argument("compact preset: encoder widths must be >= 1");
   if (blocks < 0) throw std::invalid_argument("compact preset: hidden_blocks must be >= 0");
   if (prototypes < 1) throw std::invalid_argument("compact preset: the output dimension must be >= 1");
-  DecoderConfig c{name,
-                  {Level("8", w[3], w[3], w[2] + prototypes, blocks), Level("4", 2 * w[2], w[2], w[1] + prototypes, blocks),
-                   Level("2", 2 * w[1], w[1], w[0] + prototypes, blocks),
-                   Level("1", 2 * w[0], std::max(w[0], 16), 1 + prototypes, blocks)},
-                  prototypes};
+  DecoderConfig c{
+      name,
+      {Level("8", w[3], w[3], w[2] + prototypes, blocks), Level("4", 2 * w[2], w[2], w[1] + prototypes, blocks),
+       Level("2", 2 * w[1], w[1], w[0] + prototypes, blocks),
+       Level("1", 2 * w[0], std::max(w[0], 16), 1 + prototypes, blocks)},
+      prototypes};
   c.encoder_widths = w;
   return c;
 }
@@ -122,12 +123,15 @@ DecoderConfig DecoderConfigFromStateDict(const io::StateDict& sd) {
   const auto feat_channels = [&](const std::string& scale) {
     const auto& w = cfg.encoder_widths;
     // The coarsest level has no context: its input is the DINOv2 map itself.
-    return scale == "14" ? cfg.levels[0].refiner.in_dim : scale == "8" ? w[3] : scale == "4" ? w[2] : scale == "2" ? w[1] : w[0];
+    return scale == "14"  ? cfg.levels[0].refiner.in_dim
+           : scale == "8" ? w[3]
+           : scale == "4" ? w[2]
+           : scale == "2" ? w[1]
+                          : w[0];
   };
   const int context = cfg.levels[1].refiner.in_dim - feat_channels(cfg.levels[1].scale);
   cfg.num_prototypes = cfg.levels[0].refiner.out_dim - context;
-  if (cfg.num_prototypes <= 0)
-    throw std::runtime_error(sd.source + ": inconsistent decoder channel counts");
+  if (cfg.num_prototypes <= 0) throw std::runtime_error(sd.source + ": inconsistent decoder channel counts");
   return cfg;
 }
 
@@ -148,8 +152,7 @@ std::string GuessCheckpointKind(const io::StateDict& sd) {
     if (cfg.num_prototypes == 1 && vgg_plain) return "detector";
     if (cfg.num_prototypes > 1 && vgg_nested) return "descriptor_G";
     if (cfg.num_prototypes > 1 && vgg_plain) return "descriptor_B";
-  } catch (const std::exception&) {
-  }
+  } catch (const std::exception&) {}
   return "unknown";
 }
 

@@ -12,14 +12,14 @@
 namespace dedode::models {
 
 struct DecoderConfig {
-  std::string name;                  // preset name, e.g. "detector_L"
-  std::vector<DecoderLevel> levels;  // coarsest first
-  int num_prototypes = 1;            // 1 for detectors, 256 for descriptors
+  std::string name;                                         // preset name, e.g. "detector_L"
+  std::vector<DecoderLevel> levels;                         // coarsest first
+  int num_prototypes = 1;                                   // 1 for detectors, 256 for descriptors
   std::array<int, 4> encoder_widths = {64, 128, 256, 512};  // VGG channels at strides 1, 2, 4, 8
 };
 
-DecoderConfig DetectorLConfig();    // dedode_detector_L (v1 and v2 share it)
-DecoderConfig DetectorBConfig();    // dedode_detector_B
+DecoderConfig DetectorLConfig();  // dedode_detector_L (v1 and v2 share it)
+DecoderConfig DetectorBConfig();  // dedode_detector_B
 // Compact networks (ours, not official) with the official key layout and VGG19-BN layer
 // structure but stage widths w = {w0, w1, w2, w3} (strides 1, 2, 4, 8): decoder level "8"
 // runs w3 -> hidden w3 -> w2 context + P, "4" 2 w2 -> w2 -> w1 + P, "2" 2 w1 -> w1 -> w0 + P,

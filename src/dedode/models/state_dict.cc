@@ -26,8 +26,7 @@ io::StateDict ModuleStateDict(const torch::nn::Module& module) {
   return sd;
 }
 
-void LoadStateDictStrict(torch::nn::Module& module, const io::StateDict& sd,
-                         const std::string& what) {
+void LoadStateDictStrict(torch::nn::Module& module, const io::StateDict& sd, const std::string& what) {
   std::map<std::string, at::Tensor> targets;
   for (auto& p : module.named_parameters(true)) targets[p.key()] = p.value();
   for (auto& b : module.named_buffers(true)) targets[b.key()] = b.value();
@@ -43,11 +42,10 @@ void LoadStateDictStrict(torch::nn::Module& module, const io::StateDict& sd,
     }
     const at::Tensor& dst = it->second;
     if (dst.sizes() != t.sizes()) {
-      mismatched.push_back(key + ": expected " + ShapeString(dst.sizes()) + ", got " +
-                           ShapeString(t.sizes()));
+      mismatched.push_back(key + ": expected " + ShapeString(dst.sizes()) + ", got " + ShapeString(t.sizes()));
     } else if (at::isFloatingType(dst.scalar_type()) != at::isFloatingType(t.scalar_type())) {
-      mismatched.push_back(key + ": expected a " + std::string(at::toString(dst.scalar_type())) +
-                           " tensor, got " + at::toString(t.scalar_type()));
+      mismatched.push_back(key + ": expected a " + std::string(at::toString(dst.scalar_type())) + " tensor, got " +
+                           at::toString(t.scalar_type()));
     }
   }
   for (const auto& [key, t] : targets)

@@ -14,8 +14,7 @@ namespace dedode::models {
 
 // Throws std::runtime_error listing (up to 10 each) missing keys, unexpected keys and
 // shape mismatches as "key: expected [..], got [..]", prefixed by sd.source and `what`.
-void LoadStateDictStrict(torch::nn::Module& module, const io::StateDict& sd,
-                         const std::string& what);
+void LoadStateDictStrict(torch::nn::Module& module, const io::StateDict& sd, const std::string& what);
 
 // The module's own parameters and buffers as a StateDict (names = state_dict keys).
 io::StateDict ModuleStateDict(const torch::nn::Module& module);

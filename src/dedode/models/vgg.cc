@@ -38,9 +38,15 @@ std::vector<at::Tensor> VGG19Impl::forward(const at::Tensor& input) {
   at::Tensor x = input;
   for (size_t i = 0; i < kinds_.size(); ++i) {
     switch (kinds_[i]) {
-      case 'c': x = layers[i]->as<torch::nn::Conv2d>()->forward(x); break;
-      case 'b': x = layers[i]->as<torch::nn::BatchNorm2d>()->forward(x); break;
-      case 'r': x = at::relu_(x); break;
+      case 'c':
+        x = layers[i]->as<torch::nn::Conv2d>()->forward(x);
+        break;
+      case 'b':
+        x = layers[i]->as<torch::nn::BatchNorm2d>()->forward(x);
+        break;
+      case 'r':
+        x = at::relu_(x);
+        break;
       case 'm':
         feats.push_back(x);
         // The output of the last pool is never used (official code computes and drops it).

@@ -1,8 +1,8 @@
 #include "dedode/synth/scene_generator.h"
 
 #include "dedode/synth/sparse_model.h"
-#include "dedode/train/colmap_model.h"
-#include "dedode/train/prior_detections.h"
+#include "dedode/io/colmap_model.h"
+#include "dedode/io/prior_detections.h"
 
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -14,7 +14,7 @@
 #include <random>
 #include <stdexcept>
 
-#include "dedode/eval/homography_benchmark.h"
+#include "dedode/io/image_list.h"
 #include "dedode/eval/pose_pairs.h"
 #include "dedode/geometry/pose.h"
 #include "dedode/io/depth_h5.h"
@@ -22,6 +22,21 @@
 #include "dedode/io/pickle_writer.h"
 
 namespace dedode::synth {
+
+void SceneGeneratorOptions::Check() const {
+  auto bad = [](const std::string& what) { throw std::invalid_argument("SceneGeneratorOptions: " + what); };
+  if (textures_dir.empty()) bad("textures_dir is empty");
+  if (scene_name.empty() || scene_name.find('/') != std::string::npos) bad("scene_name must be a plain name");
+  if (num_images < 2) bad("num_images must be >= 2, got " + std::to_string(num_images));
+  if (width < 16 || height < 16 || width > 8192 || height > 8192)
+    bad("image size must be in [16, 8192], got " + std::to_string(width) + "x" + std::to_string(height));
+  if (num_boxes < 0 || num_panels < 0) bad("num_boxes and num_panels must be >= 0");
+  if (supersample < 1 || supersample > 8) bad("supersample must be in [1, 8], got " + std::to_string(supersample));
+  if (!(min_overlap >= 0 && min_overlap <= 1)) bad("min_overlap must be in [0, 1]");
+  if (!(focal_min > 0) || !(focal_max >= focal_min)) bad("focal range must satisfy 0 < focal_min <= focal_max");
+  if (jpeg_quality < 1 || jpeg_quality > 100) bad("jpeg_quality must be in [1, 100]");
+  if (sparse_points_per_image < 0) bad("sparse_points_per_image must be >= 0");
+}
 namespace {
 
 cv::Mat LoadTexture(const std::string& path) {
@@ -71,11 +86,11 @@ void AddBox(std::vector<Quad>& quads, const cv::Vec3d& lo, const cv::Vec3d& hi, 
   std::uniform_int_distribution<int> tex(0, ntex - 1);
   const cv::Vec3d dx(hi[0] - lo[0], 0, 0), dy(0, hi[1] - lo[1], 0), dz(0, 0, hi[2] - lo[2]);
   const double tile = 1.0;
-  quads.push_back({lo, dx, dy, tex(rng), tile});                      // front (z = lo)
-  quads.push_back({lo + dz, dx, dy, tex(rng), tile});                 // back
-  quads.push_back({lo, dz, dy, tex(rng), tile});                      // left
-  quads.push_back({lo + dx, dz, dy, tex(rng), tile});                 // right
-  quads.push_back({lo, dx, dz, tex(rng), tile});                      // top (y = lo, y down)
+  quads.push_back({lo, dx, dy, tex(rng), tile});       // front (z = lo)
+  quads.push_back({lo + dz, dx, dy, tex(rng), tile});  // back
+  quads.push_back({lo, dz, dy, tex(rng), tile});       // left
+  quads.push_back({lo + dx, dz, dy, tex(rng), tile});  // right
+  quads.push_back({lo, dx, dz, tex(rng), tile});       // top (y = lo, y down)
 }
 
 cv::Matx33d LookAt(const cv::Vec3d& C, const cv::Vec3d& target, double roll) {
@@ -93,7 +108,7 @@ Scene MakeScene(const SceneGeneratorOptions& o) {
   if (o.num_images < 2) throw std::invalid_argument("scene generator: need at least 2 images");
   if (o.width < 32 || o.height < 32) throw std::invalid_argument("scene generator: images must be >= 32x32");
   if (o.supersample < 1 || o.supersample > 4) throw std::invalid_argument("scene generator: supersample in [1, 4]");
-  const std::vector<std::string> photos = eval::ListImages(o.textures_dir);
+  const std::vector<std::string> photos = io::ListImages(o.textures_dir);
   if (photos.empty()) throw std::runtime_error(o.textures_dir + ": no texture photos (jpg/png) found");
   std::mt19937_64 rng(o.seed);
   std::uniform_real_distribution<double> u(-1, 1), u01(0, 1);
@@ -107,10 +122,10 @@ Scene MakeScene(const SceneGeneratorOptions& o) {
   std::uniform_int_distribution<int> tex(0, ntex - 1);
   // Room: x in [-5, 5], floor at y = 1.6, walls up to y = -3 (above: sky), back wall z = 10.
   const double X0 = -5, X1 = 5, Yf = 1.6, Yt = -3, Z0 = -3, Z1 = 10;
-  sc.quads.push_back({{X0, Yf, Z0}, {X1 - X0, 0, 0}, {0, 0, Z1 - Z0}, tex(rng), 2.5});   // floor
-  sc.quads.push_back({{X0, Yt, Z1}, {X1 - X0, 0, 0}, {0, Yf - Yt, 0}, tex(rng), 3.0});   // back wall
-  sc.quads.push_back({{X0, Yt, Z0}, {0, 0, Z1 - Z0}, {0, Yf - Yt, 0}, tex(rng), 3.0});   // left wall
-  sc.quads.push_back({{X1, Yt, Z0}, {0, 0, Z1 - Z0}, {0, Yf - Yt, 0}, tex(rng), 3.0});   // right wall
+  sc.quads.push_back({{X0, Yf, Z0}, {X1 - X0, 0, 0}, {0, 0, Z1 - Z0}, tex(rng), 2.5});  // floor
+  sc.quads.push_back({{X0, Yt, Z1}, {X1 - X0, 0, 0}, {0, Yf - Yt, 0}, tex(rng), 3.0});  // back wall
+  sc.quads.push_back({{X0, Yt, Z0}, {0, 0, Z1 - Z0}, {0, Yf - Yt, 0}, tex(rng), 3.0});  // left wall
+  sc.quads.push_back({{X1, Yt, Z0}, {0, 0, Z1 - Z0}, {0, Yf - Yt, 0}, tex(rng), 3.0});  // right wall
   for (int b = 0; b < o.num_boxes; ++b) {
     const double sx = 0.6 + 0.9 * u01(rng), sy = 0.5 + 1.2 * u01(rng), sz = 0.6 + 0.9 * u01(rng);
     const double cx = 3.2 * u(rng), cz = 5.0 + 2.5 * u(rng);
@@ -128,7 +143,8 @@ Scene MakeScene(const SceneGeneratorOptions& o) {
   for (int k = 0; k < o.num_images; ++k) {
     View v;
     const double f = o.width * (o.focal_min + (o.focal_max - o.focal_min) * u01(rng));
-    v.K = cv::Matx33d(f, 0, o.width / 2.0 + 4 * u(rng), 0, f * (1 + 0.01 * u(rng)), o.height / 2.0 + 4 * u(rng), 0, 0, 1);
+    v.K =
+        cv::Matx33d(f, 0, o.width / 2.0 + 4 * u(rng), 0, f * (1 + 0.01 * u(rng)), o.height / 2.0 + 4 * u(rng), 0, 0, 1);
     const cv::Vec3d C(2.2 * u(rng), -0.2 + 0.4 * u(rng), -0.5 + 1.5 * u(rng));
     const cv::Vec3d target(1.2 * u(rng), 0.4 + 0.4 * u(rng), 6.0 + 1.0 * u(rng));
     v.R = LookAt(C, target, 0.08 * u(rng));
@@ -155,8 +171,10 @@ void RenderView(const Scene& sc, const View& v, int W, int H, int ss, cv::Mat* r
           for (int sx = 0; sx < ss; ++sx) {
             const cv::Vec3d d = Rt * (Kinv * cv::Vec3d(x + (sx + 0.5) / ss, y + (sy + 0.5) / ss, 1));
             cv::Vec3f c;
-            if (Trace(sc, C, d, &c) > 0) acc += c;
-            else acc += cv::Vec3f(0.55f, 0.7f, 0.9f) * float(0.8 + 0.2 * (double(y) / H));  // sky
+            if (Trace(sc, C, d, &c) > 0)
+              acc += c;
+            else
+              acc += cv::Vec3f(0.55f, 0.7f, 0.9f) * float(0.8 + 0.2 * (double(y) / H));  // sky
           }
         colour.at<cv::Vec3f>(y, x) = acc / float(ss * ss);
       }
@@ -189,6 +207,7 @@ double Covisibility(const View& a, const cv::Mat& da, const View& b, const cv::M
 }
 
 GeneratedScene GenerateScene(const std::string& root, const SceneGeneratorOptions& o) {
+  o.Check();
   namespace fs = std::filesystem;
   const Scene sc = MakeScene(o);
   const std::string img_dir = "Undistorted_SfM/" + o.scene_name + "/images";
@@ -213,8 +232,9 @@ GeneratedScene GenerateScene(const std::string& root, const SceneGeneratorOption
   }
   for (int i = 0; i < o.num_images; ++i)
     for (int j = i + 1; j < o.num_images; ++j) {
-      const double ov = std::min(Covisibility(sc.views[size_t(i)], depths[size_t(i)], sc.views[size_t(j)], depths[size_t(j)]),
-                                 Covisibility(sc.views[size_t(j)], depths[size_t(j)], sc.views[size_t(i)], depths[size_t(i)]));
+      const double ov =
+          std::min(Covisibility(sc.views[size_t(i)], depths[size_t(i)], sc.views[size_t(j)], depths[size_t(j)]),
+                   Covisibility(sc.views[size_t(j)], depths[size_t(j)], sc.views[size_t(i)], depths[size_t(i)]));
       if (ov >= o.min_overlap) g.pairs.push_back({i, j, ov});
     }
   // Scene infos (pickles numpy reads) and the pairs text file.
@@ -237,27 +257,32 @@ GeneratedScene GenerateScene(const std::string& root, const SceneGeneratorOption
   for (const auto& p : g.pairs) {
     pair_ids.insert(pair_ids.end(), {p.i, p.j});
     overlaps.push_back(p.overlap);
-    pair_infos.push_back(io::MakeTuple({io::MakeNumpyI64({2}, {p.i, p.j}), io::MakeNumpyScalarF64(p.overlap),
-                                        io::MakeNumpyF64({4}, {0, 0, 0, 0})}));
+    pair_infos.push_back(io::MakeTuple(
+        {io::MakeNumpyI64({2}, {p.i, p.j}), io::MakeNumpyScalarF64(p.overlap), io::MakeNumpyF64({4}, {0, 0, 0, 0})}));
   }
   const auto obj = [](const std::vector<io::PickleValuePtr>& v) { return io::MakeNumpyObjectArray(v); };
-  io::WriteNpyObject(*io::MakeDict({{"image_paths", obj(paths)}, {"depth_paths", obj(dpaths)},
-                                    {"intrinsics", obj(Ks)}, {"poses", obj(Ts)},
+  io::WriteNpyObject(*io::MakeDict({{"image_paths", obj(paths)},
+                                    {"depth_paths", obj(dpaths)},
+                                    {"intrinsics", obj(Ks)},
+                                    {"poses", obj(Ts)},
                                     {"pairs", io::MakeNumpyI64({int64_t(g.pairs.size()), 2}, pair_ids)},
                                     {"overlaps", io::MakeNumpyF64({int64_t(g.pairs.size())}, overlaps)}}),
                      (fs::path(root) / "prep_scene_info" / (o.scene_name + ".npy")).string());
-  io::WritePickleFile(*io::MakeDict({{"image_paths", obj(paths)}, {"depth_paths", obj(dpaths)},
-                                     {"intrinsics", obj(Ks)}, {"poses", obj(Ts)},
+  io::WritePickleFile(*io::MakeDict({{"image_paths", obj(paths)},
+                                     {"depth_paths", obj(dpaths)},
+                                     {"intrinsics", obj(Ks)},
+                                     {"poses", obj(Ts)},
                                      {"pair_infos", io::MakeList(pair_infos)}}),
                       (fs::path(root) / "scene_info" / (o.scene_name + ".npz")).string());
   if (o.sparse_points_per_image > 0) {
     std::vector<std::string> names;
     for (const auto& p : g.image_paths) names.push_back(fs::path(p).filename().string());
-    const train::ColmapModel model = MakeSparseModel(sc, rgbs, depths, o.sparse_points_per_image, o.seed, names);
-    train::WriteColmapModelText(model, (fs::path(root) / "Undistorted_SfM" / o.scene_name / "sparse-txt").string());
-    const train::PriorDetections det = train::ComputePriorDetections(model, &names);
+    const io::ColmapModel model = MakeSparseModel(sc, rgbs, depths, o.sparse_points_per_image, o.seed, names);
+    io::WriteColmapModelText(model, (fs::path(root) / "Undistorted_SfM" / o.scene_name / "sparse-txt").string());
+    const io::PriorDetections det = io::ComputePriorDetections(model, &names);
     fs::create_directories(fs::path(root) / "prep_scene_info" / "detections");
-    train::WriteDetectionsNpy(det, (fs::path(root) / "prep_scene_info" / "detections" / ("detections_" + o.scene_name + ".npy")).string());
+    io::WriteDetectionsNpy(
+        det, (fs::path(root) / "prep_scene_info" / "detections" / ("detections_" + o.scene_name + ".npy")).string());
   }
   for (const auto& p : g.pairs) {
     eval::PosePair e;

@@ -25,18 +25,19 @@
 namespace dedode::synth {
 
 struct SceneGeneratorOptions {
-  std::string textures_dir;         // folder of photos used as textures (recursive)
-  std::string scene_name = "synth0000";  // scene id used in file names
-  int num_images = 8;               // cameras
-  int width = 640, height = 480;    // image size
-  int num_boxes = 4;                // boxes on the floor
-  int num_panels = 2;               // tilted textured panels
-  int supersample = 2;              // colour samples per pixel per axis (antialiasing)
-  double min_overlap = 0.1;         // keep pairs whose covisibility is at least this
+  std::string textures_dir;                 // folder of photos used as textures (recursive)
+  std::string scene_name = "synth0000";     // scene id used in file names
+  int num_images = 8;                       // cameras
+  int width = 640, height = 480;            // image size
+  int num_boxes = 4;                        // boxes on the floor
+  int num_panels = 2;                       // tilted textured panels
+  int supersample = 2;                      // colour samples per pixel per axis (antialiasing)
+  double min_overlap = 0.1;                 // keep pairs whose covisibility is at least this
   double focal_min = 0.8, focal_max = 1.2;  // focal length range, in image widths
-  uint64_t seed = 0;                // everything random derives from this
-  int jpeg_quality = 95;            // quality of the written JPEGs
-  int sparse_points_per_image = 400;  // SfM-like points seeded per image (0 = no sparse model)
+  uint64_t seed = 0;                        // everything random derives from this
+  int jpeg_quality = 95;                    // quality of the written JPEGs
+  int sparse_points_per_image = 400;        // SfM-like points seeded per image (0 = no sparse model)
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 struct Quad {
@@ -47,7 +48,7 @@ struct Quad {
 
 struct View {
   cv::Matx33d K;
-  cv::Matx33d R;   // world -> camera
+  cv::Matx33d R;  // world -> camera
   cv::Vec3d t;
 };
 

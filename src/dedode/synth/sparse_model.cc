@@ -73,8 +73,9 @@ void CheckInputs(const Scene& scene, const std::vector<cv::Mat>& rgbs, const std
     if (rgbs[k].type() != CV_8UC3) throw std::invalid_argument(v + ": image must be CV_8UC3 RGB");
     if (depths[k].type() != CV_32F) throw std::invalid_argument(v + ": depth must be CV_32F");
     if (rgbs[k].size() != depths[k].size())
-      throw std::invalid_argument(v + ": image is " + std::to_string(rgbs[k].cols) + "x" + std::to_string(rgbs[k].rows) +
-                                  ", depth " + std::to_string(depths[k].cols) + "x" + std::to_string(depths[k].rows));
+      throw std::invalid_argument(v + ": image is " + std::to_string(rgbs[k].cols) + "x" +
+                                  std::to_string(rgbs[k].rows) + ", depth " + std::to_string(depths[k].cols) + "x" +
+                                  std::to_string(depths[k].rows));
     const cv::Matx33d& K = scene.views[k].K;
     if (K(0, 1) != 0 || K(1, 0) != 0 || K(2, 0) != 0 || K(2, 1) != 0 || K(2, 2) != 1)
       throw std::invalid_argument(v + ": K is not a PINHOLE matrix (skew or bad last row)");
@@ -83,24 +84,24 @@ void CheckInputs(const Scene& scene, const std::vector<cv::Mat>& rgbs, const std
 
 }  // namespace
 
-train::ColmapModel MakeSparseModel(const Scene& scene, const std::vector<cv::Mat>& rgbs,
+io::ColmapModel MakeSparseModel(const Scene& scene, const std::vector<cv::Mat>& rgbs,
                                    const std::vector<cv::Mat>& depths, int max_points_per_image, uint64_t seed,
                                    const std::vector<std::string>& image_names) {
   CheckInputs(scene, rgbs, depths, max_points_per_image, image_names);
   const int n = int(scene.views.size());
-  train::ColmapModel model;
+  io::ColmapModel model;
   for (int k = 0; k < n; ++k) {
     const View& view = scene.views[size_t(k)];
     const uint32_t id = uint32_t(k + 1);
-    train::ColmapCamera& cam = model.cameras[id];
+    io::ColmapCamera& cam = model.cameras[id];
     cam.id = id;
     cam.model = "PINHOLE";
     cam.width = rgbs[size_t(k)].cols;
     cam.height = rgbs[size_t(k)].rows;
     cam.params = {view.K(0, 0), view.K(1, 1), view.K(0, 2), view.K(1, 2)};  // same pixel convention, no shift
-    train::ColmapImage& im = model.images[id];
+    io::ColmapImage& im = model.images[id];
     im.id = id;
-    im.qvec = train::RotationToQvec(view.R);
+    im.qvec = io::RotationToQvec(view.R);
     im.tvec = view.t;
     im.camera_id = id;
     im.name = image_names.empty() ? std::to_string(k) + ".jpg" : image_names[size_t(k)];
@@ -137,13 +138,13 @@ train::ColmapModel MakeSparseModel(const Scene& scene, const std::vector<cv::Mat
       }
       const bool in_seed = std::any_of(obs.begin(), obs.end(), [k](const Observation& o) { return o.view == k; });
       if (!in_seed || obs.size() < 2) continue;
-      train::ColmapPoint3D p;
+      io::ColmapPoint3D p;
       p.id = next_id++;
       p.xyz = X;
       p.rgb = rgbs[size_t(k)].at<cv::Vec3b>(y, x);
       p.error = 0;
       for (const Observation& o : obs) {
-        train::ColmapImage& im = model.images[uint32_t(o.view + 1)];
+        io::ColmapImage& im = model.images[uint32_t(o.view + 1)];
         p.track.push_back({im.id, uint32_t(im.points2D.size())});
         im.points2D.push_back({o.u, o.v, p.id});
         occupied[size_t(o.view)].at<uchar>(int(o.v), int(o.u)) = 1;

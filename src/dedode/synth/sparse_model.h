@@ -38,14 +38,14 @@
 #include <vector>
 
 #include "dedode/synth/scene_generator.h"
-#include "dedode/train/colmap_model.h"
+#include "dedode/io/colmap_model.h"
 
 namespace dedode::synth {
 
 // rgbs / depths: RenderView outputs (CV_8UC3 RGB, CV_32F z-depth, 0 = no surface) for
 // every view of `scene`, in view order. Throws std::invalid_argument on mismatched sizes
 // or types, max_points_per_image < 1, a K with skew, or a wrong number of image_names.
-train::ColmapModel MakeSparseModel(const Scene& scene, const std::vector<cv::Mat>& rgbs,
+io::ColmapModel MakeSparseModel(const Scene& scene, const std::vector<cv::Mat>& rgbs,
                                    const std::vector<cv::Mat>& depths, int max_points_per_image, uint64_t seed,
                                    const std::vector<std::string>& image_names = {});
 

@@ -7,7 +7,7 @@
 #include <cmath>
 #include <set>
 
-#include "dedode/train/prior_detections.h"
+#include "dedode/io/prior_detections.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::synth {
@@ -38,7 +38,7 @@ Rendered SmallScene() {
 
 TEST(SparseModel, TracksProjectOntoTheirObservationsWithConsistentDepth) {
   const Rendered r = SmallScene();
-  const train::ColmapModel m = MakeSparseModel(r.scene, r.rgbs, r.depths, 150, 3);
+  const io::ColmapModel m = MakeSparseModel(r.scene, r.rgbs, r.depths, 150, 3);
   ASSERT_EQ(m.cameras.size(), 4u);
   ASSERT_EQ(m.images.size(), 4u);
   ASSERT_GT(m.points3D.size(), 50u);
@@ -46,15 +46,15 @@ TEST(SparseModel, TracksProjectOntoTheirObservationsWithConsistentDepth) {
   // Cameras and poses: K copied unchanged (same pixel convention), world-to-camera pose.
   for (size_t k = 0; k < 4; ++k) {
     const View& v = r.scene.views[k];
-    const train::ColmapCamera& c = m.cameras.at(uint32_t(k + 1));
+    const io::ColmapCamera& c = m.cameras.at(uint32_t(k + 1));
     EXPECT_EQ(c.model, "PINHOLE");
     EXPECT_EQ(c.width, 200);
     EXPECT_EQ(c.height, 150);
     EXPECT_EQ(c.params, (std::vector<double>{v.K(0, 0), v.K(1, 1), v.K(0, 2), v.K(1, 2)}));
-    const train::ColmapImage& im = m.images.at(uint32_t(k + 1));
+    const io::ColmapImage& im = m.images.at(uint32_t(k + 1));
     EXPECT_EQ(im.camera_id, k + 1);
     EXPECT_EQ(im.name, std::to_string(k) + ".jpg");
-    EXPECT_LT(cv::norm(train::QvecToRotation(im.qvec) - v.R, cv::NORM_INF), 1e-12);
+    EXPECT_LT(cv::norm(io::QvecToRotation(im.qvec) - v.R, cv::NORM_INF), 1e-12);
     EXPECT_EQ(im.tvec, v.t);
   }
   // Every track: >= 2 distinct views, each observation is the projection of xyz with the
@@ -64,14 +64,14 @@ TEST(SparseModel, TracksProjectOntoTheirObservationsWithConsistentDepth) {
     ASSERT_GE(p.track.size(), 2u) << "point " << id;
     std::set<uint32_t> views;
     bool seeded_at_pixel_centre = false;
-    for (const train::ColmapTrackElement& e : p.track) {
+    for (const io::ColmapTrackElement& e : p.track) {
       EXPECT_TRUE(views.insert(e.image_id).second) << "point " << id << " seen twice in image " << e.image_id;
-      const train::ColmapImage& im = m.images.at(e.image_id);
-      const train::ColmapCamera& c = m.cameras.at(im.camera_id);
+      const io::ColmapImage& im = m.images.at(e.image_id);
+      const io::ColmapCamera& c = m.cameras.at(im.camera_id);
       ASSERT_LT(e.point2D_idx, im.points2D.size());
-      const train::ColmapPoint2D& q = im.points2D[e.point2D_idx];
+      const io::ColmapPoint2D& q = im.points2D[e.point2D_idx];
       EXPECT_EQ(q.point3D_id, id);
-      const cv::Vec3d xc = train::QvecToRotation(im.qvec) * p.xyz + im.tvec;
+      const cv::Vec3d xc = io::QvecToRotation(im.qvec) * p.xyz + im.tvec;
       ASSERT_GT(xc[2], 0);
       const double u = c.params[0] * xc[0] / xc[2] + c.params[2], v = c.params[1] * xc[1] / xc[2] + c.params[3];
       EXPECT_NEAR(u, q.x, 1e-3);
@@ -93,17 +93,17 @@ TEST(SparseModel, TracksProjectOntoTheirObservationsWithConsistentDepth) {
     for (size_t i = 0; i < im.points2D.size(); ++i) {
       ASSERT_GE(im.points2D[i].point3D_id, 0);
       const auto& track = m.points3D.at(im.points2D[i].point3D_id).track;
-      EXPECT_TRUE(std::any_of(track.begin(), track.end(), [&](const train::ColmapTrackElement& e) {
+      EXPECT_TRUE(std::any_of(track.begin(), track.end(), [&](const io::ColmapTrackElement& e) {
         return e.image_id == id && e.point2D_idx == i;
       }));
       ++with_3d;
     }
   EXPECT_EQ(with_3d, observations);
   // Deterministic, and the prior detections see every observation.
-  const train::ColmapModel again = MakeSparseModel(r.scene, r.rgbs, r.depths, 150, 3);
+  const io::ColmapModel again = MakeSparseModel(r.scene, r.rgbs, r.depths, 150, 3);
   EXPECT_EQ(again.points3D.size(), m.points3D.size());
   EXPECT_EQ(again.points3D.rbegin()->second.xyz, m.points3D.rbegin()->second.xyz);
-  const train::PriorDetections det = train::ComputePriorDetections(m);
+  const io::PriorDetections det = io::ComputePriorDetections(m);
   size_t rows = 0;
   for (const auto& d : det.detections) rows += d.size();
   EXPECT_EQ(rows, observations);
@@ -111,7 +111,7 @@ TEST(SparseModel, TracksProjectOntoTheirObservationsWithConsistentDepth) {
 
 TEST(SparseModel, NamesAndInputChecks) {
   const Rendered r = SmallScene();
-  const train::ColmapModel m =
+  const io::ColmapModel m =
       MakeSparseModel(r.scene, r.rgbs, r.depths, 20, 1, {"s_0.jpg", "s_1.jpg", "s_2.jpg", "s_3.jpg"});
   EXPECT_EQ(m.images.at(3).name, "s_2.jpg");
   EXPECT_GT(m.points3D.size(), 0u);

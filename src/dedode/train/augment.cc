@@ -9,6 +9,8 @@
 
 namespace dedode::train {
 
+void AugmentOptions::Check() const {}  // every combination of the two switches is valid
+
 PairAugmentation SampleAugmentation(const AugmentOptions& o, std::mt19937_64& rng) {
   PairAugmentation a;
   std::uniform_int_distribution<int> turns(0, 3);
@@ -38,8 +40,7 @@ cv::Matx33d AugmentationPixelMap(int quarter_turns, bool flip, int width, int he
 }
 
 void AugmentView(ViewSample* v, int quarter_turns, bool flip) {
-  if (!v->image.defined() || v->image.dim() != 3)
-    throw std::invalid_argument("AugmentView: image must be (C, H, W)");
+  if (!v->image.defined() || v->image.dim() != 3) throw std::invalid_argument("AugmentView: image must be (C, H, W)");
   const int64_t H = v->image.size(1), W = v->image.size(2);
   if (!v->depth.defined() || v->depth.dim() != 2 || v->depth.size(0) != H || v->depth.size(1) != W)
     throw std::invalid_argument("AugmentView: depth must be (H, W) = (" + std::to_string(H) + ", " + std::to_string(W) +

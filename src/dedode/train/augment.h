@@ -24,11 +24,12 @@ namespace dedode::train {
 struct AugmentOptions {
   bool rotate = true;  // independent k * 90 degree rotation per image (v2)
   bool flip = true;    // joint horizontal flip of the pair with probability 1/2 (v2)
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 struct PairAugmentation {
   int quarter_turns_A = 0, quarter_turns_B = 0;  // counter-clockwise, 0..3
-  bool flip = false;                              // applied before the rotation
+  bool flip = false;                             // applied before the rotation
 };
 
 // One view's tensors. image (C, H, W), depth (H, W) of the same size, K (3, 3) at that

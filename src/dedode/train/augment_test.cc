@@ -42,23 +42,28 @@ TEST(Augment, WarpOfAugmentedPairIsAugmentedWarp) {
   const at::Tensor p = ToPixels(g0.warp.narrow(-1, 0, 2).reshape({-1, 2}), w1, h1);  // A pixel centres
   const at::Tensor q = ToPixels(g0.warp.narrow(-1, 2, 2).reshape({-1, 2}), w2, h2);  // where they land in B
   const at::Tensor valid0 = g0.valid.reshape({-1}) > 0;
-  const at::Tensor near_border = (q.select(-1, 0) < 1.5) | (q.select(-1, 0) > w2 - 1.5) |
-                                 (q.select(-1, 1) < 1.5) | (q.select(-1, 1) > h2 - 1.5);
+  const at::Tensor near_border =
+      (q.select(-1, 0) < 1.5) | (q.select(-1, 0) > w2 - 1.5) | (q.select(-1, 1) < 1.5) | (q.select(-1, 1) > h2 - 1.5);
   ASSERT_GT(valid0.sum().item<int64_t>(), 300);
   for (int ta = 0; ta < 4; ++ta)
     for (int tb = 0; tb < 4; ++tb)
       for (bool flip : {false, true}) {
-        SCOPED_TRACE("turns A " + std::to_string(ta) + ", turns B " + std::to_string(tb) + ", flip " + std::to_string(flip));
+        SCOPED_TRACE("turns A " + std::to_string(ta) + ", turns B " + std::to_string(tb) + ", flip " +
+                     std::to_string(flip));
         ViewSample a = View(d1, K1), b = View(d2, K2);
         AugmentPair(&a, &b, {ta, tb, flip});
-        const GtWarp g = ComputeGtWarp(a.depth.unsqueeze(0), b.depth.unsqueeze(0), T, a.K.unsqueeze(0), b.K.unsqueeze(0));
+        const GtWarp g =
+            ComputeGtWarp(a.depth.unsqueeze(0), b.depth.unsqueeze(0), T, a.K.unsqueeze(0), b.K.unsqueeze(0));
         const int64_t ha = a.depth.size(0), wa = a.depth.size(1), hb = b.depth.size(0), wb = b.depth.size(1);
         EXPECT_EQ(ha * wa, h1 * w1);
         EXPECT_EQ(ta % 2 ? wa : ha, h1);
         // Where each original pixel of A went.
         const at::Tensor pa = Apply(AugmentationPixelMap(ta, flip, int(w1), int(h1)), p);
-        const at::Tensor col = (pa.select(-1, 0) - 0.5).round().to(at::kLong), row = (pa.select(-1, 1) - 0.5).round().to(at::kLong);
-        ASSERT_LE((pa - at::stack({col.to(at::kDouble) + 0.5, row.to(at::kDouble) + 0.5}, -1)).abs().max().item<double>(), 1e-4);  // float32 grid
+        const at::Tensor col = (pa.select(-1, 0) - 0.5).round().to(at::kLong),
+                         row = (pa.select(-1, 1) - 0.5).round().to(at::kLong);
+        ASSERT_LE(
+            (pa - at::stack({col.to(at::kDouble) + 0.5, row.to(at::kDouble) + 0.5}, -1)).abs().max().item<double>(),
+            1e-4);  // float32 grid
         const at::Tensor idx = row * wa + col;
         const at::Tensor valid = g.valid.reshape({-1}).index_select(0, idx) > 0;
         const at::Tensor warp = g.warp.reshape({-1, 4}).index_select(0, idx);

@@ -47,7 +47,8 @@ BothWarps Warp(const at::Tensor& kA, const at::Tensor& kB, const PairBatch& b, c
                                o.relative_depth_error_threshold)};
 }
 
-at::Tensor PairsFromWarps(const at::Tensor& kA, const at::Tensor& kB, const BothWarps& w, const DescriptorLossOptions& o) {
+at::Tensor PairsFromWarps(const at::Tensor& kA, const at::Tensor& kB, const BothWarps& w,
+                          const DescriptorLossOptions& o) {
   at::NoGradGuard no_grad;
   const at::Tensor D_B = at::cdist(w.ab.warped, kB);  // (B, K, M): A warped into B vs B
   const at::Tensor D_A = at::cdist(kA, w.ba.warped);  // (B, K, M): A vs B warped into A
@@ -59,7 +60,9 @@ at::Tensor PairsFromWarps(const at::Tensor& kA, const at::Tensor& kB, const Both
 
 // Official: F.grid_sample(grid.float(), kpts[:, None], bilinear, align_corners=False)[:, :, 0].mT
 at::Tensor Sample(const at::Tensor& grid, const at::Tensor& kpts) {
-  return at::grid_sampler(grid.to(at::kFloat), kpts.to(at::kFloat).unsqueeze(1), 0, 0, false).select(2, 0).transpose(1, 2);
+  return at::grid_sampler(grid.to(at::kFloat), kpts.to(at::kFloat).unsqueeze(1), 0, 0, false)
+      .select(2, 0)
+      .transpose(1, 2);
 }
 
 }  // namespace
@@ -100,7 +103,8 @@ DescriptorLossResult DescriptorLoss(const at::Tensor& grid, const at::Tensor& kp
   o.Check();
   const int64_t P = PairsOf(batch);
   if (!grid.defined() || grid.dim() != 4 || grid.size(0) != 2 * P)
-    throw std::invalid_argument("DescriptorLoss: grid must be (2B, D, h, w) with B = " + std::to_string(P) + " pairs, got " +
+    throw std::invalid_argument("DescriptorLoss: grid must be (2B, D, h, w) with B = " + std::to_string(P) +
+                                " pairs, got " +
                                 (grid.defined() ? models::ShapeString(grid.sizes()) : std::string("undefined")));
   DescriptorLossResult r;
   r.pairs = GroundTruthPairs(kpts_A, kpts_B, batch, o).to(grid.device());
@@ -140,9 +144,8 @@ DescriptionQuality MeasureDescriptions(const at::Tensor& desc_A, const at::Tenso
   DescriptionQuality q;
   q.gt_pairs = gt.size(0);
   const at::Tensor logP = DualLogSoftmax(dA, dB, o.inv_temp, o.normalize);
-  q.nll = q.gt_pairs > 0
-              ? -logP.index({gt.select(1, 0), gt.select(1, 1), gt.select(1, 2)}).mean().item<double>()
-              : std::nan("");
+  q.nll = q.gt_pairs > 0 ? -logP.index({gt.select(1, 0), gt.select(1, 1), gt.select(1, 2)}).mean().item<double>()
+                         : std::nan("");
   // Mutual nearest neighbours of the cosine similarity.
   const at::Tensor sim = at::matmul(dA / dA.norm(2, -1, true), (dB / dB.norm(2, -1, true)).transpose(1, 2));
   const at::Tensor nn_AB = sim.argmax(-1);  // (B, K)

@@ -64,11 +64,11 @@ at::Tensor GroundTruthPairs(const at::Tensor& kpts_A, const at::Tensor& kpts_B, 
 
 // Held-out quality of descriptions at detected keypoints (what the trainer logs):
 struct DescriptionQuality {
-  double nll = 0;           // the loss (NaN when there is no ground-truth pair)
-  int64_t gt_pairs = 0;     // ground-truth pairs
-  int64_t mutual_nn = 0;    // mutual nearest neighbours of the descriptions (cosine similarity)
-  int64_t correct = 0;      // of those, the ones whose A keypoint warps (validly) within `pixels` of its B keypoint
-  double precision = 0;     // correct / mutual_nn (NaN when there is none)
+  double nll = 0;         // the loss (NaN when there is no ground-truth pair)
+  int64_t gt_pairs = 0;   // ground-truth pairs
+  int64_t mutual_nn = 0;  // mutual nearest neighbours of the descriptions (cosine similarity)
+  int64_t correct = 0;    // of those, the ones whose A keypoint warps (validly) within `pixels` of its B keypoint
+  double precision = 0;   // correct / mutual_nn (NaN when there is none)
 };
 // desc_A (B, K, D), desc_B (B, M, D) at kpts_A/kpts_B; `pixels` is measured in B's image of
 // width x height pixels (the training resolution).

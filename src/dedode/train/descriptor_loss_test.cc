@@ -36,13 +36,14 @@ PairBatch HomographyBatch() {
 std::set<std::tuple<int64_t, int64_t, int64_t>> PairSet(const at::Tensor& p) {
   std::set<std::tuple<int64_t, int64_t, int64_t>> s;
   const at::Tensor c = p.to(at::kLong).contiguous();
-  for (int64_t k = 0; k < c.size(0); ++k) s.insert({c[k][0].item<int64_t>(), c[k][1].item<int64_t>(), c[k][2].item<int64_t>()});
+  for (int64_t k = 0; k < c.size(0); ++k)
+    s.insert({c[k][0].item<int64_t>(), c[k][1].item<int64_t>(), c[k][2].item<int64_t>()});
   return s;
 }
 
 // Loss, gradient w.r.t. the grids and the ground-truth pairs against the official code.
-void CheckParity(const std::string& p, const PairBatch& batch, const DescriptorLossOptions& o, const std::string& loss_file,
-                 const std::string& grad_file, const char* tag) {
+void CheckParity(const std::string& p, const PairBatch& batch, const DescriptorLossOptions& o,
+                 const std::string& loss_file, const std::string& grad_file, const char* tag) {
   const at::Tensor grid = Fx(p + "grid.npy").clone().set_requires_grad(true);
   const DescriptorLossResult r = DescriptorLoss(grid, Fx(p + "kpts_A.npy"), Fx(p + "kpts_B.npy"), batch, o);
   const at::Tensor want_pairs = Fx(p + "pairs.npy");
@@ -55,7 +56,8 @@ void CheckParity(const std::string& p, const PairBatch& batch, const DescriptorL
   const double gmax = want_grad.abs().max().item<double>();
   const double gerr = test::MaxAbsDiff(grid.grad(), want_grad);
   std::cout << "[parity] descriptor loss " << tag << ": " << r.nll << " vs " << want << " (rel " << rel << "), "
-            << r.num_pairs << " pairs identical, d loss / d grid max abs error " << gerr << " (max |grad| " << gmax << ")\n";
+            << r.num_pairs << " pairs identical, d loss / d grid max abs error " << gerr << " (max |grad| " << gmax
+            << ")\n";
   EXPECT_LE(rel, 1e-4);
   EXPECT_LE(gerr, 1e-4 * gmax);
 }

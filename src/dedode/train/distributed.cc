@@ -22,7 +22,8 @@
 namespace dedode::train {
 
 void DistributedOptions::Check() const {
-  if (world_size < 1) throw std::invalid_argument("distributed: world_size must be >= 1, got " + std::to_string(world_size));
+  if (world_size < 1)
+    throw std::invalid_argument("distributed: world_size must be >= 1, got " + std::to_string(world_size));
   if (rank < 0 || rank >= world_size)
     throw std::invalid_argument("distributed: rank must be in [0, " + std::to_string(world_size) + "), got " +
                                 std::to_string(rank));
@@ -84,8 +85,9 @@ ProcessGroup::ProcessGroup(const DistributedOptions& o, const at::Device& device
     opts->timeout = timeout;
     impl_->nccl = c10::make_intrusive<c10d::ProcessGroupNCCL>(impl_->store, o.rank, o.world_size, opts);
 #else
-    throw std::invalid_argument("distributed: this build has no NCCL (configure with -DDEDODE_WITH_NCCL=ON "
-                                "against a CUDA libtorch), use --backend gloo");
+    throw std::invalid_argument(
+        "distributed: this build has no NCCL (configure with -DDEDODE_WITH_NCCL=ON "
+        "against a CUDA libtorch), use --backend gloo");
 #endif
   } else {
 #ifndef DEDODE_HAVE_GLOO

@@ -14,12 +14,12 @@
 namespace dedode::train {
 
 struct DistributedOptions {
-  int rank = 0;                            // this process, 0 .. world_size - 1
-  int world_size = 1;                      // number of processes
-  std::string master_addr = "127.0.0.1";   // address of rank 0's rendezvous store
-  int master_port = 29500;                 // its TCP port
-  std::string backend = "auto";            // auto (NCCL for CUDA if built with it, else Gloo), gloo, nccl
-  double timeout_s = 600;                  // collective / rendezvous timeout
+  int rank = 0;                           // this process, 0 .. world_size - 1
+  int world_size = 1;                     // number of processes
+  std::string master_addr = "127.0.0.1";  // address of rank 0's rendezvous store
+  int master_port = 29500;                // its TCP port
+  std::string backend = "auto";           // auto (NCCL for CUDA if built with it, else Gloo), gloo, nccl
+  double timeout_s = 600;                 // collective / rendezvous timeout
 
   void Check() const;
 };

@@ -9,6 +9,14 @@
 #include "dedode/models/state_dict.h"
 
 namespace dedode::train {
+
+void GtWarpOptions::Check() const {
+  if (!(relative_depth_error_threshold > 0))
+    throw std::invalid_argument("GtWarpOptions: relative_depth_error_threshold must be > 0");
+  if ((height != -1 && height < 1) || (width != -1 && width < 1))
+    throw std::invalid_argument("GtWarpOptions: height / width must be -1 or >= 1, got " + std::to_string(height) +
+                                " / " + std::to_string(width));
+}
 namespace {
 
 void CheckShape(const at::Tensor& t, const char* name, std::initializer_list<int64_t> tail, int64_t batch) {
@@ -25,8 +33,8 @@ void CheckShape(const at::Tensor& t, const char* name, std::initializer_list<int
   if (!ok) {
     std::string want = "(B";
     for (int64_t s : tail) want += s > 0 ? ", " + std::to_string(s) : std::string(", *");
-    throw std::invalid_argument(where + ": expected shape " + want + ") with B = " + std::to_string(batch) +
-                                ", got " + models::ShapeString(t.sizes()));
+    throw std::invalid_argument(where + ": expected shape " + want + ") with B = " + std::to_string(batch) + ", got " +
+                                models::ShapeString(t.sizes()));
   }
 }
 
@@ -55,7 +63,8 @@ KeypointWarp WarpKeypointsByDepth(const at::Tensor& kpts_in, const at::Tensor& d
                                 models::ShapeString(T_in.sizes()));
   if (!(threshold > 0)) throw std::invalid_argument("ComputeGtWarp: relative_depth_error_threshold must be > 0");
   at::ScalarType dt = kpts_in.scalar_type();
-  for (const at::Tensor* t : {&depth1_in, &depth2_in, &T_in, &K1_in, &K2_in}) dt = at::promote_types(dt, t->scalar_type());
+  for (const at::Tensor* t : {&depth1_in, &depth2_in, &T_in, &K1_in, &K2_in})
+    dt = at::promote_types(dt, t->scalar_type());
   const auto opt = kpts_in.options().dtype(dt);
   const at::Tensor x1 = kpts_in.to(opt), depth1 = depth1_in.to(opt), depth2 = depth2_in.to(opt);
   const at::Tensor T = T_in.to(opt), K1 = K1_in.to(opt), K2 = K2_in.to(opt);
@@ -67,7 +76,7 @@ KeypointWarp WarpKeypointsByDepth(const at::Tensor& kpts_in, const at::Tensor& d
   const at::Tensor cam1 = at::matmul(at::inverse(K1), ph.transpose(1, 2));                         // (B, 3, L)
   const at::Tensor cam2 = at::matmul(T.narrow(1, 0, 3).narrow(2, 0, 3), cam1) + T.narrow(1, 0, 3).narrow(2, 3, 1);
   const at::Tensor z_computed = cam2.select(1, 2);
-  const at::Tensor proj = at::matmul(K2, cam2).transpose(1, 2);                                    // (B, L, 3)
+  const at::Tensor proj = at::matmul(K2, cam2).transpose(1, 2);                  // (B, L, 3)
   const at::Tensor p2 = proj.narrow(-1, 0, 2) / (proj.narrow(-1, 2, 1) + 1e-4);  // official +1e-4
   const at::Tensor u = p2.select(-1, 0), v = p2.select(-1, 1);
   const at::Tensor covisible = (u > 0) * (u < w2 - 1) * (v > 0) * (v < h2 - 1);
@@ -79,6 +88,7 @@ KeypointWarp WarpKeypointsByDepth(const at::Tensor& kpts_in, const at::Tensor& d
 
 GtWarp ComputeGtWarp(const at::Tensor& depth1_in, const at::Tensor& depth2_in, const at::Tensor& T_in,
                      const at::Tensor& K1_in, const at::Tensor& K2_in, const GtWarpOptions& o) {
+  o.Check();
   CheckShape(depth1_in, "depth1", {0, 0}, -1);
   const int64_t B = depth1_in.size(0);
   const int64_t H = o.height > 0 ? o.height : depth1_in.size(1);

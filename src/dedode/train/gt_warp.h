@@ -17,6 +17,7 @@ namespace dedode::train {
 struct GtWarpOptions {
   double relative_depth_error_threshold = 0.05;  // |d2 - z| / d2 below this is consistent
   int64_t height = -1, width = -1;               // warp grid size; -1 = the depth map size
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 struct GtWarp {
@@ -26,8 +27,8 @@ struct GtWarp {
 
 // depth1: (B, h1, w1), depth2: (B, h2, w2), T_1to2: (B, 4, 4) (or (B, 3, 4)),
 // K1, K2: (B, 3, 3). Any floating dtype, any device.
-GtWarp ComputeGtWarp(const at::Tensor& depth1, const at::Tensor& depth2, const at::Tensor& T_1to2,
-                     const at::Tensor& K1, const at::Tensor& K2, const GtWarpOptions& options = {});
+GtWarp ComputeGtWarp(const at::Tensor& depth1, const at::Tensor& depth2, const at::Tensor& T_1to2, const at::Tensor& K1,
+                     const at::Tensor& K2, const GtWarpOptions& options = {});
 
 // Warped keypoints and their validity.
 struct KeypointWarp {

@@ -11,7 +11,7 @@
 #include <random>
 #include <stdexcept>
 
-#include "dedode/eval/homography_benchmark.h"
+#include "dedode/io/image_list.h"
 #include "dedode/io/image.h"
 
 namespace dedode::train {
@@ -84,8 +84,8 @@ std::vector<cv::Point2d> Sift(const cv::Mat& rgb, int64_t max_points) {
 
 // Points of `a` whose image under H has a point of `b` within r, as a (max_points, 2)
 // tensor padded with -1.
-at::Tensor Repeatable(const std::vector<cv::Point2d>& a, const std::vector<cv::Point2d>& b, const cv::Matx33d& H, double r,
-                      int64_t max_points) {
+at::Tensor Repeatable(const std::vector<cv::Point2d>& a, const std::vector<cv::Point2d>& b, const cv::Matx33d& H,
+                      double r, int64_t max_points) {
   at::Tensor out = at::full({max_points, 2}, -1.0f);
   auto acc = out.accessor<float, 2>();
   int64_t n = 0;
@@ -125,7 +125,8 @@ void HomographyDatasetOptions::Check() const {
     throw std::invalid_argument("homography data: cache_side must be >= the training size");
   if (!(crop_min > 0) || !(crop_max <= 1) || crop_min > crop_max)
     throw std::invalid_argument("homography data: need 0 < crop_min <= crop_max <= 1");
-  if (!(min_scale > 0) || min_scale > max_scale) throw std::invalid_argument("homography data: need 0 < min_scale <= max_scale");
+  if (!(min_scale > 0) || min_scale > max_scale)
+    throw std::invalid_argument("homography data: need 0 < min_scale <= max_scale");
   for (double v : {max_rotation_deg, max_translation, max_corner_shift, brightness, contrast, gamma, noise_std})
     if (!(v >= 0)) throw std::invalid_argument("homography data: ranges must be >= 0");
   if (!(blur_probability >= 0 && blur_probability <= 1) || !(max_blur_sigma >= 0.3))
@@ -136,7 +137,7 @@ void HomographyDatasetOptions::Check() const {
 
 HomographyDataset::HomographyDataset(const HomographyDatasetOptions& o) : options_(o) {
   o.Check();
-  const std::vector<std::string> all = eval::ListImages(o.photos_dir);
+  const std::vector<std::string> all = io::ListImages(o.photos_dir);
   for (size_t k = 0; k < all.size(); ++k) {
     const bool test = o.test_every > 0 && k % size_t(o.test_every) == size_t(o.test_every) - 1;
     if (o.split == "all" || (o.split == "test") == test) photos_.push_back(all[k]);

@@ -37,26 +37,26 @@
 namespace dedode::train {
 
 struct HomographyDatasetOptions {
-  std::string photos_dir;          // folder of photos (jpg/png, recursive); e.g. ../shared/datasets/photos/train
-  std::string split = "train";     // "train": all but every test_every-th photo; "test": those; "all": every photo
-  int test_every = 10;             // every N-th photo (sorted by path) forms the "test" split (held-out metric)
-  int width = 256, height = 256;   // training resolution
-  int cache_side = 640;            // decoded photos are cached with their longest side <= this
-  double crop_min = 0.45, crop_max = 0.95;  // view A's crop side, fraction of the photo's shorter side
-  double max_rotation_deg = 30;    // in-plane rotation of B
+  std::string photos_dir;         // folder of photos (jpg/png, recursive); e.g. ../shared/datasets/photos/train
+  std::string split = "train";    // "train": all but every test_every-th photo; "test": those; "all": every photo
+  int test_every = 10;            // every N-th photo (sorted by path) forms the "test" split (held-out metric)
+  int width = 256, height = 256;  // training resolution
+  int cache_side = 640;           // decoded photos are cached with their longest side <= this
+  double crop_min = 0.45, crop_max = 0.95;    // view A's crop side, fraction of the photo's shorter side
+  double max_rotation_deg = 30;               // in-plane rotation of B
   double min_scale = 0.75, max_scale = 1.35;  // zoom of B
-  double max_translation = 0.08;   // translation of B, fraction of the side
-  double max_corner_shift = 0.12;  // perspective: corner moves, fraction of the side
-  double brightness = 0.12;        // +- additive brightness (fraction of full scale)
-  double contrast = 0.25;          // contrast factor in [1 - c, 1 + c]
-  double gamma = 0.25;             // gamma exp(+-g)
-  double blur_probability = 0.3;   // chance of a Gaussian blur per view
-  double max_blur_sigma = 1.2;     // its sigma, uniform in (0.3, max) px
-  double noise_std = 0.015;        // Gaussian pixel noise (fraction of full scale)
-  bool prior_detections = true;    // SIFT detections repeatable under the warp (for the detector loss)
-  int64_t max_detections = 2000;   // detections per view (padded with -1)
-  double repeat_px = 2.0;          // repeatability radius for a SIFT keypoint to be kept
-  AugmentOptions augment;          // v2 quarter turns + flip (composed into the homography)
+  double max_translation = 0.08;              // translation of B, fraction of the side
+  double max_corner_shift = 0.12;             // perspective: corner moves, fraction of the side
+  double brightness = 0.12;                   // +- additive brightness (fraction of full scale)
+  double contrast = 0.25;                     // contrast factor in [1 - c, 1 + c]
+  double gamma = 0.25;                        // gamma exp(+-g)
+  double blur_probability = 0.3;              // chance of a Gaussian blur per view
+  double max_blur_sigma = 1.2;                // its sigma, uniform in (0.3, max) px
+  double noise_std = 0.015;                   // Gaussian pixel noise (fraction of full scale)
+  bool prior_detections = true;               // SIFT detections repeatable under the warp (for the detector loss)
+  int64_t max_detections = 2000;              // detections per view (padded with -1)
+  double repeat_px = 2.0;                     // repeatability radius for a SIFT keypoint to be kept
+  AugmentOptions augment;                     // v2 quarter turns + flip (composed into the homography)
 
   void Check() const;
 };

@@ -50,7 +50,8 @@ TEST(HomographyDataset, GroundTruthWarpAlignsTheViews) {
     wrong.H_A_to_B = at::eye(3).unsqueeze(0);  // identity instead of the true warp
     shuffled += WarpResidual(wrong);
   }
-  std::cout << "[homography] mean |B(Hx) - A(x)| over 6 pairs: " << aligned / 6 << " (identity warp: " << shuffled / 6 << ")\n";
+  std::cout << "[homography] mean |B(Hx) - A(x)| over 6 pairs: " << aligned / 6 << " (identity warp: " << shuffled / 6
+            << ")\n";
   EXPECT_LT(aligned / 6, 0.12);
   EXPECT_GT(shuffled, 3 * aligned);
 }
@@ -78,10 +79,11 @@ TEST(HomographyDataset, DeterministicWithRepeatableDetections) {
   t.split = "test";
   const HomographyDataset test_set(t);
   EXPECT_EQ(test_set.size() + d.size(), HomographyDataset([&] {
-              HomographyDatasetOptions all = Options();
-              all.split = "all";
-              return all;
-            }()).size());
+                                          HomographyDatasetOptions all = Options();
+                                          all.split = "all";
+                                          return all;
+                                        }())
+                                            .size());
   // Items are a permutation per round.
   const auto items = d.SampleItems(2 * d.size(), 3);
   std::vector<int64_t> first(items.begin(), items.begin() + d.size());

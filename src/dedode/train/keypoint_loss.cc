@@ -61,8 +61,10 @@ KeyPointLossOptions KeyPointLossOptions::V2() { return KeyPointLossOptions(); }
 
 void KeyPointLossOptions::Check() const {
   if (smoothing_size < 1 || smoothing_size % 2 == 0)
-    throw std::invalid_argument("KeyPointLoss: smoothing_size must be odd and >= 1, got " + std::to_string(smoothing_size));
-  if (num_matches < 1) throw std::invalid_argument("KeyPointLoss: num_matches must be >= 1, got " + std::to_string(num_matches));
+    throw std::invalid_argument("KeyPointLoss: smoothing_size must be odd and >= 1, got " +
+                                std::to_string(smoothing_size));
+  if (num_matches < 1)
+    throw std::invalid_argument("KeyPointLoss: num_matches must be >= 1, got " + std::to_string(num_matches));
   if (nms_size < 0 || (nms_size > 0 && nms_size % 2 == 0))
     throw std::invalid_argument("KeyPointLoss: nms_size must be 0 (off) or odd, got " + std::to_string(nms_size));
   if (!(detection_weight >= 0) || !(matchability_weight >= 0))
@@ -90,10 +92,13 @@ double KeypointInlierShare(const at::Tensor& kA, const at::Tensor& kB, const at:
   if (kA.dim() != 3 || kB.dim() != 3 || kA.size(0) != B || kB.size(0) != B || kA.size(2) != 2 || kB.size(2) != 2)
     throw std::invalid_argument("KeypointInlierShare: keypoints must be (B, K, 2) for the B pairs of the warp");
   const at::Tensor grid = kA.to(at::kFloat).unsqueeze(2);  // (B, K, 1, 2)
-  const at::Tensor kA_to_B = at::grid_sampler(warp_A_to_B.narrow(-1, 2, 2).to(at::kFloat).permute({0, 3, 1, 2}),
-                                              grid, 0, 0, false).select(-1, 0).transpose(1, 2);  // (B, K, 2)
+  const at::Tensor kA_to_B =
+      at::grid_sampler(warp_A_to_B.narrow(-1, 2, 2).to(at::kFloat).permute({0, 3, 1, 2}), grid, 0, 0, false)
+          .select(-1, 0)
+          .transpose(1, 2);  // (B, K, 2)
   const at::Tensor legit = at::grid_sampler(valid_A_to_B.to(at::kFloat).view({B, 1, H, W}), grid, 0, 0, false)
-                               .select(1, 0).select(-1, 0);  // (B, K)
+                               .select(1, 0)
+                               .select(-1, 0);  // (B, K)
   const at::Tensor nearest = std::get<0>(at::cdist(kA_to_B, kB.to(at::kFloat)).min(-1));
   const at::Tensor sel = nearest.masked_select(legit > 0);
   if (sel.numel() == 0) return std::nan("");
@@ -113,7 +118,8 @@ GtWarp BatchGtWarp(const PairBatch& batch, int64_t H, int64_t W, double threshol
   wo.relative_depth_error_threshold = threshold;
   if (!b_to_a) return ComputeGtWarp(batch.depth_A, batch.depth_B, batch.T_1to2, batch.K1, batch.K2, wo);
   return ComputeGtWarp(batch.depth_B, batch.depth_A,
-                       at::inverse(batch.T_1to2.to(at::kDouble)).to(batch.T_1to2.scalar_type()), batch.K2, batch.K1, wo);
+                       at::inverse(batch.T_1to2.to(at::kDouble)).to(batch.T_1to2.scalar_type()), batch.K2, batch.K1,
+                       wo);
 }
 
 KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch, const KeyPointLossOptions& o) {
@@ -124,8 +130,9 @@ KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch
   const int64_t P = logits.size(0) / 2, H = logits.size(2), W = logits.size(3), HW = H * W, B = 2 * P;
   const at::Tensor& per_pair = batch.has_homography() ? batch.H_A_to_B : batch.depth_A;
   if (!per_pair.defined() || per_pair.size(0) != P)
-    throw std::invalid_argument("KeyPointLoss: the batch has " + std::to_string(per_pair.defined() ? per_pair.size(0) : 0) +
-                                " pairs but the logits " + std::to_string(P));
+    throw std::invalid_argument("KeyPointLoss: the batch has " +
+                                std::to_string(per_pair.defined() ? per_pair.size(0) : 0) + " pairs but the logits " +
+                                std::to_string(P));
   if (!batch.detections_A.defined() || batch.detections_A.dim() != 3 || batch.detections_A.size(0) != P ||
       batch.detections_A.size(-1) != 2 || !batch.detections_B.defined() ||
       batch.detections_B.sizes() != batch.detections_A.sizes())
@@ -167,8 +174,8 @@ KeyPointLossResult KeyPointLoss(const at::Tensor& logits, const PairBatch& batch
     kth = -std::get<0>((-target).flatten().kthvalue(B * o.num_matches, -1));
   }
   const at::Tensor p_target = (target > kth).to(at::kFloat) / double(o.num_matches);
-  const at::Tensor nll = -(at::where(mask, log_p_own, zero) * p_target).sum() -
-                         (at::where(mask, log_p_warped, zero) * p_target).sum();
+  const at::Tensor nll =
+      -(at::where(mask, log_p_own, zero) * p_target).sum() - (at::where(mask, log_p_warped, zero) * p_target).sum();
 
   // Coverage term (compute_matchability).
   const at::Tensor kp = lg_own.softmax(-1);  // (B, HW), one prototype

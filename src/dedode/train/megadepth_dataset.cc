@@ -14,7 +14,7 @@
 #include "dedode/io/depth_h5.h"
 #include "dedode/io/image.h"
 #include "dedode/io/numpy_pickle.h"
-#include "dedode/train/prior_detections.h"
+#include "dedode/io/prior_detections.h"
 
 namespace dedode::train {
 namespace fs = std::filesystem;
@@ -39,7 +39,8 @@ at::Tensor Shift(const at::Tensor& x, int tx, int ty) {
   at::Tensor out = at::zeros_like(x);
   const int64_t w = W - std::abs(tx), h = H - std::abs(ty);
   if (w <= 0 || h <= 0) return out;
-  out.narrow(-1, std::max(tx, 0), w).narrow(-2, std::max(ty, 0), h)
+  out.narrow(-1, std::max(tx, 0), w)
+      .narrow(-2, std::max(ty, 0), h)
       .copy_(x.narrow(-1, std::max(-tx, 0), w).narrow(-2, std::max(-ty, 0), h));
   return out;
 }
@@ -60,7 +61,8 @@ void MegaDepthDatasetOptions::Check() const {
     throw std::invalid_argument("MegaDepth dataset: shake must be in [0, min(width, height) / 2)");
   if (min_overlaps.empty()) throw std::invalid_argument("MegaDepth dataset: min_overlaps is empty");
   for (double m : min_overlaps)
-    if (!(m >= 0 && m < max_overlap)) throw std::invalid_argument("MegaDepth dataset: need 0 <= min_overlap < max_overlap");
+    if (!(m >= 0 && m < max_overlap))
+      throw std::invalid_argument("MegaDepth dataset: need 0 <= min_overlap < max_overlap");
   if (max_detections < 1 || max_pairs_per_scene < 1 || !(scene_weight_alpha >= 0))
     throw std::invalid_argument("MegaDepth dataset: max_detections and max_pairs_per_scene must be >= 1, alpha >= 0");
 }
@@ -68,7 +70,8 @@ void MegaDepthDatasetOptions::Check() const {
 MegaDepthDataset::MegaDepthDataset(const MegaDepthDatasetOptions& o) : options_(o) {
   o.Check();
   const fs::path info_dir = fs::path(o.data_root) / "prep_scene_info";
-  if (!fs::is_directory(info_dir)) throw std::runtime_error(info_dir.string() + ": no such folder (need prep_scene_info/<scene>.npy)");
+  if (!fs::is_directory(info_dir))
+    throw std::runtime_error(info_dir.string() + ": no such folder (need prep_scene_info/<scene>.npy)");
   std::vector<std::string> names;
   if (o.split == "custom") {
     names = o.scenes;
@@ -86,7 +89,8 @@ MegaDepthDataset::MegaDepthDataset(const MegaDepthDatasetOptions& o) : options_(
   }
   names.erase(std::remove_if(names.begin(), names.end(),
                              [&](const std::string& n) {
-                               return (o.ignore_loftr_scenes && kLoftrIgnore.count(n)) || (o.ignore_imc21_scenes && kImc21.count(n));
+                               return (o.ignore_loftr_scenes && kLoftrIgnore.count(n)) ||
+                                      (o.ignore_imc21_scenes && kImc21.count(n));
                              }),
               names.end());
   if (names.empty()) throw std::runtime_error(info_dir.string() + ": no scenes for split '" + o.split + "'");
@@ -129,9 +133,10 @@ MegaDepthDataset::MegaDepthDataset(const MegaDepthDatasetOptions& o) : options_(
     if (o.prior_detections) {
       const std::string dpath = det_dir + "/detections_" + name + ".npy";
       if (!fs::exists(dpath))
-        throw std::runtime_error(dpath + ": prior detections missing (make them with `dedode prep-detections`, "
+        throw std::runtime_error(dpath +
+                                 ": prior detections missing (make them with `dedode prep-detections`, "
                                  "or train with prior_detections = false)");
-      const auto dets = LoadDetectionsNpy(dpath);
+      const auto dets = io::LoadDetectionsNpy(dpath);
       sc.detections.resize(n);
       for (size_t k = 0; k < std::min(n, dets.size()); ++k) {
         const size_t m = std::min<size_t>(dets[k].size(), size_t(o.max_detections));
@@ -180,8 +185,9 @@ std::vector<int64_t> MegaDepthDataset::SampleItems(int64_t n, uint64_t seed) con
     keys[k] = {weights_[k] > 0 ? std::log(u) / weights_[k] : -INFINITY, int64_t(k)};
   }
   n = std::min<int64_t>(n, int64_t(keys.size()));
-  std::partial_sort(keys.begin(), keys.begin() + n, keys.end(),
-                    [](const auto& a, const auto& b) { return a.first > b.first || (a.first == b.first && a.second < b.second); });
+  std::partial_sort(keys.begin(), keys.begin() + n, keys.end(), [](const auto& a, const auto& b) {
+    return a.first > b.first || (a.first == b.first && a.second < b.second);
+  });
   std::vector<int64_t> out(static_cast<size_t>(n));
   for (int64_t k = 0; k < n; ++k) out[size_t(k)] = keys[size_t(k)].second;
   return out;

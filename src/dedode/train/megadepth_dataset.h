@@ -28,23 +28,23 @@
 namespace dedode::train {
 
 struct MegaDepthDatasetOptions {
-  std::string data_root;                    // folder holding prep_scene_info/ and the data
-  std::string split = "train";              // "train": all but test_scenes; "test": test_scenes; "custom": scenes
-  std::vector<std::string> scenes;          // scene names for split "custom" (e.g. "0001")
+  std::string data_root;            // folder holding prep_scene_info/ and the data
+  std::string split = "train";      // "train": all but test_scenes; "test": test_scenes; "custom": scenes
+  std::vector<std::string> scenes;  // scene names for split "custom" (e.g. "0001")
   std::vector<std::string> test_scenes = {"0015", "0022"};  // held out (official train_loftr split)
-  bool ignore_loftr_scenes = true;          // skip the scenes LoFTR ignores (official default)
-  bool ignore_imc21_scenes = true;          // skip the IMC 2021 scenes (official default)
-  std::vector<double> min_overlaps = {0.01, 0.35};  // one copy of the pairs per minimum overlap
-  double max_overlap = 1.0;                 // pairs need overlap < this
-  int64_t max_pairs_per_scene = 100000;     // official cap per scene copy (random subset)
-  double scene_weight_alpha = 0.75;         // pair weight n_scene^-alpha
-  int width = 512, height = 512;            // training resolution
-  int shake = 32;                           // max random shift in px (0 = off)
-  int64_t max_detections = 10000;           // prior detections kept per image (first ones)
-  bool prior_detections = true;             // read detections_<scene>.npy (required when true)
-  std::string detections_dir;               // default <root>/prep_scene_info/detections
-  AugmentOptions augment;                   // v2 rotations and flip
-  uint64_t seed = 0;                        // seeds the per-scene pair subsets
+  bool ignore_loftr_scenes = true;                          // skip the scenes LoFTR ignores (official default)
+  bool ignore_imc21_scenes = true;                          // skip the IMC 2021 scenes (official default)
+  std::vector<double> min_overlaps = {0.01, 0.35};          // one copy of the pairs per minimum overlap
+  double max_overlap = 1.0;                                 // pairs need overlap < this
+  int64_t max_pairs_per_scene = 100000;                     // official cap per scene copy (random subset)
+  double scene_weight_alpha = 0.75;                         // pair weight n_scene^-alpha
+  int width = 512, height = 512;                            // training resolution
+  int shake = 32;                                           // max random shift in px (0 = off)
+  int64_t max_detections = 10000;                           // prior detections kept per image (first ones)
+  bool prior_detections = true;                             // read detections_<scene>.npy (required when true)
+  std::string detections_dir;                               // default <root>/prep_scene_info/detections
+  AugmentOptions augment;                                   // v2 rotations and flip
+  uint64_t seed = 0;                                        // seeds the per-scene pair subsets
 
   void Check() const;
 };
@@ -65,7 +65,7 @@ class MegaDepthDataset : public PairSource {
   struct Scene {
     std::string name;
     std::vector<std::string> image_paths, depth_paths;  // relative to data_root ("" = none)
-    std::vector<double> K, T;                          // 9 / 16 doubles per image
+    std::vector<double> K, T;                           // 9 / 16 doubles per image
     std::vector<std::vector<float>> detections;         // x, y per point, per image
   };
   struct Item {

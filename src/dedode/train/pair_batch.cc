@@ -16,8 +16,8 @@ void Expect(bool ok, const char* where, const char* field, const std::string& wa
 }
 
 constexpr at::Tensor PairBatch::*kFields[] = {
-    &PairBatch::im_A, &PairBatch::im_B,         &PairBatch::depth_A,      &PairBatch::depth_B,      &PairBatch::K1,
-    &PairBatch::K2,   &PairBatch::T_1to2,       &PairBatch::H_A_to_B,     &PairBatch::detections_A, &PairBatch::detections_B};
+    &PairBatch::im_A, &PairBatch::im_B,   &PairBatch::depth_A,  &PairBatch::depth_B,      &PairBatch::K1,
+    &PairBatch::K2,   &PairBatch::T_1to2, &PairBatch::H_A_to_B, &PairBatch::detections_A, &PairBatch::detections_B};
 
 }  // namespace
 
@@ -33,7 +33,8 @@ void PairBatch::Check(const char* where) const {
     Expect(depth_A.defined() && depth_A.dim() == 3 && depth_A.size(0) == B, where, "depth_A", "(B, h, w)", depth_A);
     Expect(depth_B.defined() && depth_B.dim() == 3 && depth_B.size(0) == B, where, "depth_B", "(B, h, w)", depth_B);
     for (const auto& [t, n] : {std::pair<const at::Tensor&, const char*>{K1, "K1"}, {K2, "K2"}})
-      Expect(t.defined() && t.dim() == 3 && t.size(0) == B && t.size(1) == 3 && t.size(2) == 3, where, n, "(B, 3, 3)", t);
+      Expect(t.defined() && t.dim() == 3 && t.size(0) == B && t.size(1) == 3 && t.size(2) == 3, where, n, "(B, 3, 3)",
+             t);
     Expect(T_1to2.defined() && T_1to2.dim() == 3 && T_1to2.size(0) == B && T_1to2.size(1) == 4 && T_1to2.size(2) == 4,
            where, "T_1to2", "(B, 4, 4)", T_1to2);
   }
@@ -54,8 +55,10 @@ PairBatch PairBatch::Cat(const std::vector<PairBatch>& parts) {
   for (auto f : kFields) {
     size_t defined = 0;
     for (const auto& p : parts) defined += (p.*f).defined();
-    if (defined == parts.size()) b.*f = cat(f);
-    else if (defined != 0) throw std::invalid_argument("PairBatch::Cat: parts mix depth and homography pairs");
+    if (defined == parts.size())
+      b.*f = cat(f);
+    else if (defined != 0)
+      throw std::invalid_argument("PairBatch::Cat: parts mix depth and homography pairs");
   }
   for (const auto& p : parts) {
     b.names_A.insert(b.names_A.end(), p.names_A.begin(), p.names_A.end());

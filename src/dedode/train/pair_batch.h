@@ -23,12 +23,12 @@
 namespace dedode::train {
 
 struct PairBatch {
-  at::Tensor im_A, im_B;                // (B, 3, H, W) float32 ImageNet-normalised
-  at::Tensor depth_A, depth_B;          // (B, h, w) float32 z-depth, 0 = unknown
-  at::Tensor K1, K2;                    // (B, 3, 3) float32 intrinsics at the image size
-  at::Tensor T_1to2;                    // (B, 4, 4) float32 relative pose
-  at::Tensor H_A_to_B;                  // (B, 3, 3) float32 normalised homography (homography pairs only)
-  at::Tensor detections_A, detections_B;  // (B, N, 2) float32 prior detections in pixels
+  at::Tensor im_A, im_B;                      // (B, 3, H, W) float32 ImageNet-normalised
+  at::Tensor depth_A, depth_B;                // (B, h, w) float32 z-depth, 0 = unknown
+  at::Tensor K1, K2;                          // (B, 3, 3) float32 intrinsics at the image size
+  at::Tensor T_1to2;                          // (B, 4, 4) float32 relative pose
+  at::Tensor H_A_to_B;                        // (B, 3, 3) float32 normalised homography (homography pairs only)
+  at::Tensor detections_A, detections_B;      // (B, N, 2) float32 prior detections in pixels
   std::vector<std::string> names_A, names_B;  // image identifiers (for logs)
 
   int64_t size() const { return im_A.defined() ? im_A.size(0) : 0; }

@@ -26,6 +26,7 @@
 #include "dedode/models/presets.h"
 #include "dedode/models/state_dict.h"
 #include "dedode/train/gt_warp.h"
+#include "dedode/util/device.h"
 #include "dedode/util/progress.h"
 #include "dedode/util/stopwatch.h"
 #include "dedode/util/weights.h"
@@ -68,8 +69,8 @@ void LoadVggEncoder(torch::nn::Module& model, const std::string& path) {
       throw std::runtime_error(path + ": missing '" + src + "' (expected torchvision's vgg19_bn state_dict, found " +
                                models::GuessCheckpointKind(vgg) + ")");
     if (t->sizes() != tensor.sizes())
-      throw std::runtime_error(path + ": '" + src + "' has shape " + models::ShapeString(t->sizes()) + ", the encoder needs " +
-                               models::ShapeString(tensor.sizes()));
+      throw std::runtime_error(path + ": '" + src + "' has shape " + models::ShapeString(t->sizes()) +
+                               ", the encoder needs " + models::ShapeString(tensor.sizes()));
     tensor = *t;
   }
   models::LoadStateDictStrict(model, merged, "encoder initialisation");
@@ -84,7 +85,10 @@ struct Checkpoint {
 };
 
 json OptionsFingerprint(const TrainerOptions& o) {
-  json j = {{"preset", o.preset}, {"num_pairs", o.num_pairs}, {"batch_size", o.batch_size}, {"seed", o.seed},
+  json j = {{"preset", o.preset},
+            {"num_pairs", o.num_pairs},
+            {"batch_size", o.batch_size},
+            {"seed", o.seed},
             {"sample_chunk_steps", o.sample_chunk_steps}};
   if (o.task != "detector") {
     j["task"] = o.task;
@@ -92,7 +96,8 @@ json OptionsFingerprint(const TrainerOptions& o) {
     j["num_keypoints"] = o.descriptor.num_keypoints;
   }
   if (!o.arch.encoder_widths.empty() || o.arch.hidden_blocks >= 0 || o.arch.dim >= 0)
-    j["arch"] = {{"encoder_widths", o.arch.encoder_widths}, {"hidden_blocks", o.arch.hidden_blocks}, {"dim", o.arch.dim}};
+    j["arch"] = {
+        {"encoder_widths", o.arch.encoder_widths}, {"hidden_blocks", o.arch.hidden_blocks}, {"dim", o.arch.dim}};
   if (o.HomographyFraction() > 0) j["homography_fraction"] = o.HomographyFraction();
   return j;
 }
@@ -154,8 +159,9 @@ models::DecoderConfig TrainerOptions::ModelConfig() const {
     std::copy(arch.encoder_widths.begin(), arch.encoder_widths.end(), w.begin());
   }
   const int blocks = arch.hidden_blocks >= 0 ? arch.hidden_blocks : base.levels.front().refiner.hidden_blocks;
-  models::DecoderConfig c = det ? models::CompactDetectorConfig(w, blocks)
-                                : models::CompactDescriptorConfig(w, blocks, arch.dim >= 0 ? arch.dim : base.num_prototypes);
+  models::DecoderConfig c =
+      det ? models::CompactDetectorConfig(w, blocks)
+          : models::CompactDescriptorConfig(w, blocks, arch.dim >= 0 ? arch.dim : base.num_prototypes);
   c.name = base.name + "_custom";
   return c;
 }
@@ -163,28 +169,30 @@ models::DecoderConfig TrainerOptions::ModelConfig() const {
 void TrainerOptions::Check() const {
   if (task != "detector" && task != "descriptor")
     throw std::invalid_argument("trainer: task must be detector or descriptor, got '" + task + "'");
+  arch.Check();
   ModelConfig();
   if (num_pairs < 1 || batch_size < 1) throw std::invalid_argument("trainer: num_pairs and batch_size must be >= 1");
   if (!(encoder_lr >= 0) || !(decoder_lr >= 0) || !(weight_decay >= 0))
     throw std::invalid_argument("trainer: learning rates and weight decay must be >= 0");
   if (!(grad_clip > 0)) throw std::invalid_argument("trainer: grad_clip must be > 0");
-  if (device != "cpu" && device != "cuda") throw std::invalid_argument("trainer: device must be cpu or cuda, got '" + device + "'");
-  if (precision != "fp32" && precision != "fp16" && precision != "bf16")
-    throw std::invalid_argument("trainer: precision must be fp32, fp16 or bf16, got '" + precision + "'");
-  if (precision != "fp32" && device != "cuda")
-    throw std::invalid_argument("trainer: precision " + precision + " (autocast) needs --device cuda; CPU trains in fp32");
+  if (!device.is_cpu() && !device.is_cuda())
+    throw std::invalid_argument("trainer: device must be cpu or cuda[:N], got '" + device.str() + "'");
+  if (precision != models::Precision::kFloat32 && !device.is_cuda())
+    throw std::invalid_argument(std::string("trainer: precision ") + models::PrecisionName(precision) +
+                                " (autocast) needs --device cuda; CPU trains in fp32");
   if (sample_chunk_steps < 1 || log_every < 1 || eval_every < 0 || checkpoint_every < 0 || eval_pairs < 0 ||
       eval_keypoints < 1)
     throw std::invalid_argument("trainer: step counts must be >= 1 (eval_every, checkpoint_every, eval_pairs >= 0)");
   if (output_dir.empty()) throw std::invalid_argument("trainer: output_dir is empty");
   dist.Check();
   if (batch_size % dist.world_size != 0)
-    throw std::invalid_argument("trainer: batch_size " + std::to_string(batch_size) + " is not divisible by world_size " +
-                                std::to_string(dist.world_size));
+    throw std::invalid_argument("trainer: batch_size " + std::to_string(batch_size) +
+                                " is not divisible by world_size " + std::to_string(dist.world_size));
   const bool mega = !data.data_root.empty(), homog = !homography.photos_dir.empty();
   if (!mega && !homog)
-    throw std::invalid_argument("trainer: no training data: set data.data_root (MegaDepth layout) and/or "
-                                "homography.photos_dir (a folder of photos)");
+    throw std::invalid_argument(
+        "trainer: no training data: set data.data_root (MegaDepth layout) and/or "
+        "homography.photos_dir (a folder of photos)");
   const double f = HomographyFraction();
   if (!(homography_fraction == -1 || (homography_fraction >= 0 && homography_fraction <= 1)))
     throw std::invalid_argument("trainer: homography_fraction must be in [0, 1] or -1 (auto), got " +
@@ -196,12 +204,26 @@ void TrainerOptions::Check() const {
   if (task == "detector") {
     loss.Check();
   } else {
-    if (descriptor.detector.empty())
-      throw std::invalid_argument("trainer: the descriptor task needs descriptor.detector (a detector .pth)");
-    if (descriptor.num_keypoints < 1) throw std::invalid_argument("trainer: descriptor.num_keypoints must be >= 1");
-    if (!(descriptor.eval_pixels > 0)) throw std::invalid_argument("trainer: descriptor.eval_pixels must be > 0");
-    descriptor.loss.Check();
+    descriptor.Check();
   }
+}
+
+void ArchitectureOptions::Check() const {
+  if (!encoder_widths.empty() && encoder_widths.size() != 4)
+    throw std::invalid_argument("trainer: arch.encoder_widths needs 4 values (strides 1, 2, 4, 8), got " +
+                                std::to_string(encoder_widths.size()));
+  for (int w : encoder_widths)
+    if (w < 1) throw std::invalid_argument("trainer: arch.encoder_widths must be >= 1");
+  if (hidden_blocks < -1 || dim < -1 || dim == 0)
+    throw std::invalid_argument("trainer: arch.hidden_blocks must be >= 0 and arch.dim >= 1 (or -1 = the preset's)");
+}
+
+void DescriptorTrainingOptions::Check() const {
+  if (detector.empty())
+    throw std::invalid_argument("trainer: the descriptor task needs descriptor.detector (a detector .pth)");
+  if (num_keypoints < 1) throw std::invalid_argument("trainer: descriptor.num_keypoints must be >= 1");
+  if (!(eval_pixels > 0)) throw std::invalid_argument("trainer: descriptor.eval_pixels must be > 0");
+  loss.Check();
 }
 
 namespace {
@@ -216,10 +238,10 @@ void Accumulate(EvalSums* acc, const std::string& name, double sum, double count
 // What differs between the tasks: the trained module, its forward + loss on a batch, its
 // held-out evaluation. The loop, optimiser, schedule, checkpoints and logs are shared.
 struct StepResult {
-  at::Tensor objective;   // what backward() runs on (already scaled for the world size)
-  at::Tensor pair_count;  // descriptor: GT pairs on this rank (all-reduced to skip empty steps); undefined otherwise
-  double local_pairs = 0; // descriptor: this rank's GT pairs (before the all-reduce)
-  json metrics;           // per-rank values to sum over ranks: name -> number
+  at::Tensor objective;    // what backward() runs on (already scaled for the world size)
+  at::Tensor pair_count;   // descriptor: GT pairs on this rank (all-reduced to skip empty steps); undefined otherwise
+  double local_pairs = 0;  // descriptor: this rank's GT pairs (before the all-reduce)
+  json metrics;            // per-rank values to sum over ranks: name -> number
 };
 
 class Task {
@@ -237,7 +259,6 @@ class Task {
   virtual std::string ProgressText(const json& line) = 0;
 };
 
-
 class DetectorTask : public Task {
  public:
   DetectorTask(const TrainerOptions& o) : o_(o), model_(o.ModelConfig()) {}
@@ -252,7 +273,9 @@ class DetectorTask : public Task {
     StepResult s;
     s.objective = r.nll_term * double(world) + o_.loss.matchability_weight * r.matchability_term;
     const bool inl = std::isfinite(r.percent_inliers);
-    s.metrics = {{"nll", r.joint_nll}, {"matchability", r.matchability}, {"inliers", inl ? r.percent_inliers : 0.0},
+    s.metrics = {{"nll", r.joint_nll},
+                 {"matchability", r.matchability},
+                 {"inliers", inl ? r.percent_inliers : 0.0},
                  {"inlier_ranks", inl ? 1.0 : 0.0}};
     return s;
   }
@@ -278,7 +301,8 @@ class DetectorTask : public Task {
   }
   std::string ProgressText(const json& l) override {
     char t[160];
-    std::snprintf(t, sizeof t, "loss %.4f  inliers %.3f", l.at("loss").get<double>(), l.at("percent_inliers").get<double>());
+    std::snprintf(t, sizeof t, "loss %.4f  inliers %.3f", l.at("loss").get<double>(),
+                  l.at("percent_inliers").get<double>());
     return t;
   }
 
@@ -291,7 +315,8 @@ class DescriptorTask : public Task {
  public:
   DescriptorTask(const TrainerOptions& o, const at::Device& device)
       : o_(o), model_(o.ModelConfig()), detector_(models::LoadDetector(util::ResolveWeights(o.descriptor.detector))) {
-    if (model_->is_g()) throw std::invalid_argument("trainer: descriptor G training is not supported (use B, S or tiny)");
+    if (model_->is_g())
+      throw std::invalid_argument("trainer: descriptor G training is not supported (use B, S or tiny)");
     detector_->to(device);
     detector_->eval();
     for (auto& p : detector_->parameters()) p.set_requires_grad(false);
@@ -366,7 +391,8 @@ class ChunkedItems {
       items_.clear();
       const int64_t need = o_.sample_chunk_steps * o_.batch_size;
       for (uint64_t round = 0; int64_t(items_.size()) < need; ++round) {
-        const auto draw = src_->SampleItems(need - int64_t(items_.size()), Mix(Mix(o_.seed ^ salt_, uint64_t(c)), round));
+        const auto draw =
+            src_->SampleItems(need - int64_t(items_.size()), Mix(Mix(o_.seed ^ salt_, uint64_t(c)), round));
         items_.insert(items_.end(), draw.begin(), draw.end());
       }
     }
@@ -394,228 +420,229 @@ void LoadModule(torch::nn::Module& m, const fs::path& path, const at::Device& de
   m.load(a);
 }
 
-TrainResult RunTraining(const TrainerOptions& o) {
-  o.Check();
-  if (o.threads > 0) at::set_num_threads(o.threads);
-  const at::Device device(o.device == "cuda" ? at::kCUDA : at::kCPU);
-  if (device.is_cuda() && !at::hasCUDA()) throw std::runtime_error("trainer: --device cuda but this libtorch has no CUDA");
-  ProcessGroup pg(o.dist, device);
-  const bool lead = pg.rank() == 0;
-  const int world = pg.world_size();
-  const int per_rank = o.batch_size / world;
-  const bool descriptor_task = o.task == "descriptor";
+// One training run as named steps (data, model, optimiser, resume, then per step: schedule,
+// batch, forward/backward, update, log, checkpoint, evaluate), the same for both tasks;
+// RunTraining is the loop over them.
+class TrainingRun {
+ public:
+  explicit TrainingRun(const TrainerOptions& o)
+      : o_(o), device_(o.device), pg_(o.dist, device_), lead_(pg_.rank() == 0), world_(pg_.world_size()),
+        descriptor_task_(o.task == "descriptor"), hfrac_(o.HomographyFraction()), out_(o.output_dir),
+        ckpt_root_(out_ / "checkpoints"), metrics_(out_ / "metrics.jsonl"),
+        primary_(descriptor_task_ ? "eval_mnn_precision" : "eval_percent_inliers") {
+    BuildData();
+    BuildModel();
+    BuildOptimizer();
+    Resume();
+  }
+
+  TrainResult Run() {
+    if (ck_.next_step == 0 && lead_) {
+      std::ofstream(metrics_, std::ios::trunc).flush();
+      Evaluate(0);
+    }
+    const int64_t total = o_.TotalSteps();
+    ChunkedItems mega_items(mega_.get(), o_, 0), homog_items(homog_.get(), o_, 0x40E06);
+    t_run_ = t_log_ = util::Clock::now();
+    int64_t step = ck_.next_step;
+    for (; step < total; ++step) {
+      if (o_.stop_after_steps >= 0 && step - ck_.next_step >= o_.stop_after_steps) break;
+      const double factor = SetLearningRates(step, total);
+      const bool use_homog = StepUsesHomography(step);
+      const PairBatch batch = StepBatch(step, use_homog, use_homog ? homog_items : mega_items);
+      const bool log_now = (step + 1) % o_.log_every == 0 || step + 1 == total;
+      StepOutcome r = TrainStep(batch, log_now);
+      Log(step, total, factor, use_homog, r, log_now);
+      if (o_.checkpoint_every > 0 && (step + 1) % o_.checkpoint_every == 0 && step + 1 < total)
+        SaveCheckpoint(step + 1);
+      if (o_.eval_every > 0 && (step + 1) % o_.eval_every == 0 && step + 1 < total) Evaluate(step + 1);
+    }
+    res_.last_step = step;
+    if (step != res_.first_step) SaveCheckpoint(step);
+    if (step == total) {
+      Evaluate(step);
+      Export();
+    }
+    pg_.Barrier();
+    return res_;
+  }
+
+ private:
+  struct StepOutcome {
+    json line;               // the metrics line so far ({"step": ..., task metrics})
+    double loss = 0;         // the step's loss over all ranks
+    double grad_norm = 0;    // before clipping
+    bool empty = false;      // no ground-truth pair on any rank: skipped
+  };
 
   // Data: MegaDepth-layout scenes and/or homography pairs; the held-out set is the
   // MegaDepth one unless the run trains on homography pairs only.
-  const double hfrac = o.HomographyFraction();
-  std::unique_ptr<MegaDepthDataset> mega;
-  std::unique_ptr<HomographyDataset> homog;
-  if (hfrac < 1) mega = std::make_unique<MegaDepthDataset>(o.data);
-  if (hfrac > 0) homog = std::make_unique<HomographyDataset>(o.homography);
-  std::unique_ptr<PairSource> eval_set;
-  if (o.eval_pairs > 0 && lead) {
-    if (mega) {
-      MegaDepthDatasetOptions eo = o.eval_data;
+  void BuildData() {
+    if (hfrac_ < 1) mega_ = std::make_unique<MegaDepthDataset>(o_.data);
+    if (hfrac_ > 0) homog_ = std::make_unique<HomographyDataset>(o_.homography);
+    if (o_.eval_pairs <= 0 || !lead_) return;
+    if (mega_) {
+      MegaDepthDatasetOptions eo = o_.eval_data;
       if (eo.data_root.empty()) {
-        eo = o.data;
+        eo = o_.data;
         eo.split = "test";
         eo.augment.rotate = eo.augment.flip = false;
-        eo.min_overlaps = {o.data.min_overlaps.front()};
+        eo.min_overlaps = {o_.data.min_overlaps.front()};
       }
-      eval_set = std::make_unique<MegaDepthDataset>(eo);
+      eval_set_ = std::make_unique<MegaDepthDataset>(eo);
     } else {
-      HomographyDatasetOptions eo = o.eval_homography;
+      HomographyDatasetOptions eo = o_.eval_homography;
       if (eo.photos_dir.empty()) {
-        eo = o.homography;
+        eo = o_.homography;
         eo.split = "test";
         eo.augment.rotate = eo.augment.flip = false;
       }
       eo.prior_detections = false;  // the evaluation does not use them
-      eval_set = std::make_unique<HomographyDataset>(eo);
+      eval_set_ = std::make_unique<HomographyDataset>(eo);
     }
   }
 
   // Model: same seed on every rank, then rank 0's weights broadcast.
-  torch::manual_seed(o.seed);
-  std::unique_ptr<Task> task;
-  if (descriptor_task) task = std::make_unique<DescriptorTask>(o, device);
-  else task = std::make_unique<DetectorTask>(o);
-  torch::nn::Module& model = task->module();
-  if (!o.vgg19_bn_weights.empty()) LoadVggEncoder(model, util::ResolveWeights(o.vgg19_bn_weights));
-  if (!o.init_weights.empty())
-    models::LoadStateDictStrict(model, io::LoadStateDict(util::ResolveWeights(o.init_weights)),
-                                descriptor_task ? "a DeDoDe descriptor" : "a DeDoDe detector");
-  model.to(device);
-  {
+  void BuildModel() {
+    torch::manual_seed(o_.seed);
+    if (descriptor_task_)
+      task_ = std::make_unique<DescriptorTask>(o_, device_);
+    else
+      task_ = std::make_unique<DetectorTask>(o_);
+    torch::nn::Module& model = task_->module();
+    if (!o_.vgg19_bn_weights.empty()) LoadVggEncoder(model, util::ResolveWeights(o_.vgg19_bn_weights));
+    if (!o_.init_weights.empty())
+      models::LoadStateDictStrict(model, io::LoadStateDict(util::ResolveWeights(o_.init_weights)),
+                                  descriptor_task_ ? "a DeDoDe descriptor" : "a DeDoDe detector");
+    model.to(device_);
     std::vector<at::Tensor> all;
     for (auto& p : model.parameters()) all.push_back(p.data());
     for (auto& b : model.buffers()) all.push_back(b);
-    pg.Broadcast(all);
+    pg_.Broadcast(all);
+    params_ = model.parameters();
   }
-  std::vector<torch::optim::OptimizerParamGroup> groups;
-  groups.emplace_back(task->encoder_params(),
-                      std::make_unique<torch::optim::AdamWOptions>(torch::optim::AdamWOptions(o.encoder_lr).weight_decay(o.weight_decay)));
-  groups.emplace_back(task->decoder_params(),
-                      std::make_unique<torch::optim::AdamWOptions>(torch::optim::AdamWOptions(o.decoder_lr).weight_decay(o.weight_decay)));
-  torch::optim::AdamW optim(std::move(groups), torch::optim::AdamWOptions(o.decoder_lr).weight_decay(o.weight_decay));
-  const double base_lr[2] = {o.encoder_lr, o.decoder_lr};
-  std::vector<at::Tensor> params = model.parameters();
 
-  // Resume.
-  const fs::path out(o.output_dir), ckpt_root = out / "checkpoints";
-  if (lead) fs::create_directories(ckpt_root);
-  pg.Barrier();
-  Checkpoint ck;
-  const fs::path latest = ckpt_root / "latest";
-  if (o.resume && fs::exists(latest)) {
-    std::ifstream lf(latest);
-    std::string name;
-    lf >> name;
-    ck.dir = ckpt_root / name;
-    json st = json::parse(std::ifstream(ck.dir / "state.json"));
-    if (st.at("options") != OptionsFingerprint(o))
-      throw std::runtime_error((ck.dir / "state.json").string() + ": the checkpoint was made with options " +
-                               st.at("options").dump() + ", this run has " + OptionsFingerprint(o).dump() +
-                               " (use another output_dir or resume = false)");
-    LoadModule(model, ck.dir / "model.pt", device);
-    torch::load(optim, (ck.dir / "optimizer.pt").string(), device);
-    ck.next_step = st.at("next_step").get<int64_t>();
-    ck.loss_scale = st.value("loss_scale", 65536.0);
-    ck.good_steps = st.value("good_steps", int64_t(0));
-    ck.empty_steps = st.value("empty_steps", int64_t(0));
-    if (lead) std::cerr << "resuming from " << ck.dir.string() << " at step " << ck.next_step << "\n";
+  // AdamW with the encoder and decoder groups (official learning rates and weight decay).
+  void BuildOptimizer() {
+    std::vector<torch::optim::OptimizerParamGroup> groups;
+    groups.emplace_back(task_->encoder_params(),
+                        std::make_unique<torch::optim::AdamWOptions>(
+                            torch::optim::AdamWOptions(o_.encoder_lr).weight_decay(o_.weight_decay)));
+    groups.emplace_back(task_->decoder_params(),
+                        std::make_unique<torch::optim::AdamWOptions>(
+                            torch::optim::AdamWOptions(o_.decoder_lr).weight_decay(o_.weight_decay)));
+    optim_ = std::make_unique<torch::optim::AdamW>(
+        std::move(groups), torch::optim::AdamWOptions(o_.decoder_lr).weight_decay(o_.weight_decay));
   }
-  const int64_t total = o.TotalSteps();
-  TrainResult res;
-  res.first_step = ck.next_step;
-  res.empty_steps = ck.empty_steps;
-  const fs::path metrics = out / "metrics.jsonl";
 
-  auto save_checkpoint = [&](int64_t next_step) {
-    if (!lead) return;
-    char name[32];
-    std::snprintf(name, sizeof name, "step_%08lld", static_cast<long long>(next_step));
-    const fs::path dir = ckpt_root / name, tmp = ckpt_root / (std::string(name) + ".tmp");
-    fs::remove_all(tmp);
-    fs::create_directories(tmp);
-    SaveModule(model, tmp / "model.pt");
-    torch::save(optim, (tmp / "optimizer.pt").string());
-    json st = {{"next_step", next_step}, {"options", OptionsFingerprint(o)}, {"loss_scale", ck.loss_scale},
-               {"good_steps", ck.good_steps}, {"empty_steps", res.empty_steps}};
-    std::ofstream(tmp / "state.json") << st.dump(2) << "\n";
-    fs::remove_all(dir);
-    fs::rename(tmp, dir);
-    std::ofstream(ckpt_root / "latest.tmp") << name << "\n";
-    fs::rename(ckpt_root / "latest.tmp", latest);
-  };
-
-  const std::string primary = descriptor_task ? "eval_mnn_precision" : "eval_percent_inliers";
-  auto evaluate = [&](int64_t step) {
-    if (!eval_set) return;
-    at::NoGradGuard no_grad;
-    model.eval();
-    const std::vector<int64_t> items = eval_set->SampleItems(o.eval_pairs, Mix(o.seed, 0xE7A1));
-    EvalSums acc;
-    for (size_t k = 0; k < items.size(); ++k)
-      task->EvalPair(eval_set->Get(items[k], Mix(o.seed ^ 0xE7A1, k)).To(device), &acc);
-    // eval_pairs: pairs with a finite primary metric (as before for the detector).
-    json line = {{"step", step}, {"eval_pairs", acc.count(primary) && !descriptor_task ? int64_t(acc[primary].second)
-                                                                                     : int64_t(items.size())}};
-    std::string text;
-    for (const auto& [name, sc] : acc) {
-      const double v = sc.second > 0 ? sc.first / sc.second : std::nan("");
-      line[name] = Finite(v);
-      text += "  " + name.substr(5) + " " + std::to_string(v);
-      if (name == primary) res.evaluations.push_back({step, v});
-      if (name == "eval_nll") res.eval_nll.push_back({step, v});
+  void Resume() {
+    if (lead_) fs::create_directories(ckpt_root_);
+    pg_.Barrier();
+    const fs::path latest = ckpt_root_ / "latest";
+    if (o_.resume && fs::exists(latest)) {
+      std::ifstream lf(latest);
+      std::string name;
+      lf >> name;
+      ck_.dir = ckpt_root_ / name;
+      json st = json::parse(std::ifstream(ck_.dir / "state.json"));
+      if (st.at("options") != OptionsFingerprint(o_))
+        throw std::runtime_error((ck_.dir / "state.json").string() + ": the checkpoint was made with options " +
+                                 st.at("options").dump() + ", this run has " + OptionsFingerprint(o_).dump() +
+                                 " (use another output_dir or resume = false)");
+      LoadModule(task_->module(), ck_.dir / "model.pt", device_);
+      torch::load(*optim_, (ck_.dir / "optimizer.pt").string(), device_);
+      ck_.next_step = st.at("next_step").get<int64_t>();
+      ck_.loss_scale = st.value("loss_scale", 65536.0);
+      ck_.good_steps = st.value("good_steps", int64_t(0));
+      ck_.empty_steps = st.value("empty_steps", int64_t(0));
+      if (lead_) std::cerr << "resuming from " << ck_.dir.string() << " at step " << ck_.next_step << "\n";
     }
-    if (!acc.count(primary)) {
-      res.evaluations.push_back({step, std::nan("")});
-      line[primary] = Finite(std::nan(""));
-      if (!descriptor_task) line["eval_pairs"] = 0;
-    }
-    WriteJsonLine(metrics, line);
-    if (o.progress) std::cerr << "\n[eval] step " << step << ":" << text << " over " << items.size() << " pairs\n";
-  };
-
-  if (ck.next_step == 0 && lead) {
-    std::ofstream(metrics, std::ios::trunc).flush();
-    evaluate(0);
+    res_.first_step = ck_.next_step;
+    res_.empty_steps = ck_.empty_steps;
   }
 
-  ChunkedItems mega_items(mega.get(), o, 0), homog_items(homog.get(), o, 0x40E06);
-  const bool autocast = device.is_cuda() && o.precision != "fp32";
-  const bool scale_loss = device.is_cuda() && o.precision == "fp16";
-  const auto t_run = util::Clock::now();
-  auto t_log = util::Clock::now();
-  int64_t pairs_since_log = 0;
-  int64_t step = ck.next_step;
-  for (; step < total; ++step) {
-    if (o.stop_after_steps >= 0 && step - ck.next_step >= o.stop_after_steps) break;
-    const double factor = 0.5 * (1 + std::cos(M_PI * double(step) / double(total)));  // CosineAnnealingLR(T_max = total)
+  // CosineAnnealingLR(T_max = total) on both groups; returns the factor.
+  double SetLearningRates(int64_t step, int64_t total) {
+    const double factor = 0.5 * (1 + std::cos(M_PI * double(step) / double(total)));
+    const double base[2] = {o_.encoder_lr, o_.decoder_lr};
     for (size_t g = 0; g < 2; ++g)
-      static_cast<torch::optim::AdamWOptions&>(optim.param_groups()[g].options()).lr(base_lr[g] * factor);
-    // The step's source: a draw from (seed, step) against homography_fraction.
-    bool use_homog = hfrac >= 1;
-    if (hfrac > 0 && hfrac < 1)
-      use_homog = double(Mix(Mix(o.seed, uint64_t(step)), 0x50C) >> 11) * 0x1.0p-53 < hfrac;
-    const PairSource& src = use_homog ? static_cast<const PairSource&>(*homog) : *mega;
-    const std::vector<int64_t> items = use_homog ? homog_items.ForStep(step) : mega_items.ForStep(step);
+      static_cast<torch::optim::AdamWOptions&>(optim_->param_groups()[g].options()).lr(base[g] * factor);
+    return factor;
+  }
+
+  // The step's source: a draw from (seed, step) against homography_fraction.
+  bool StepUsesHomography(int64_t step) const {
+    if (hfrac_ >= 1) return true;
+    if (hfrac_ <= 0) return false;
+    return double(Mix(Mix(o_.seed, uint64_t(step)), 0x50C) >> 11) * 0x1.0p-53 < hfrac_;
+  }
+
+  // This rank's share of the step's pairs, on the device.
+  PairBatch StepBatch(int64_t step, bool use_homog, ChunkedItems& chunks) {
+    const PairSource& src = use_homog ? static_cast<const PairSource&>(*homog_) : *mega_;
+    const std::vector<int64_t> items = chunks.ForStep(step);
+    const int per_rank = o_.batch_size / world_;
     std::vector<PairBatch> parts;
-    for (int s = pg.rank() * per_rank; s < (pg.rank() + 1) * per_rank; ++s)
-      parts.push_back(src.Get(items[size_t(s)], Mix(Mix(o.seed, uint64_t(step)), uint64_t(s) + 1)));
-    const PairBatch batch = PairBatch::Cat(parts).To(device);
+    for (int s = pg_.rank() * per_rank; s < (pg_.rank() + 1) * per_rank; ++s)
+      parts.push_back(src.Get(items[size_t(s)], Mix(Mix(o_.seed, uint64_t(step)), uint64_t(s) + 1)));
+    return PairBatch::Cat(parts).To(device_);
+  }
+
+  // Forward (autocast on CUDA when asked), loss, backward, gradient all-reduce and clipping,
+  // optimiser step (skipped for empty steps and, under fp16 loss scaling, non-finite ones).
+  StepOutcome TrainStep(const PairBatch& batch, bool log_now) {
+    const bool autocast = device_.is_cuda() && o_.precision != models::Precision::kFloat32;
+    const bool scale_loss = device_.is_cuda() && o_.precision == models::Precision::kFloat16;
+    torch::nn::Module& model = task_->module();
     model.train();
-    if (!o.batchnorm_train)
+    if (!o_.batchnorm_train)
       for (auto& m : model.modules(false))
         if (dynamic_cast<torch::nn::BatchNorm2dImpl*>(m.get())) m->eval();
-    const bool log_now = (step + 1) % o.log_every == 0 || step + 1 == total;
-    optim.zero_grad();
+    optim_->zero_grad();
     at::Tensor out_t;
-    {
-      if (autocast) SetCudaAutocast(true, o.precision == "fp16" ? at::kHalf : at::kBFloat16);
-      out_t = task->Forward(at::cat({batch.im_A, batch.im_B}));
-      if (autocast) {
-        SetCudaAutocast(false, at::kFloat);
-        at::autocast::clear_cache();
-      }
+    if (autocast) SetCudaAutocast(true, models::PrecisionDtype(o_.precision));
+    out_t = task_->Forward(at::cat({batch.im_A, batch.im_B}));
+    if (autocast) {
+      SetCudaAutocast(false, at::kFloat);
+      at::autocast::clear_cache();
     }
-    StepResult r = task->Loss(out_t, batch, log_now, world);
+    StepResult r = task_->Loss(out_t, batch, log_now, world_);
+    StepOutcome s;
     // Descriptor: a step without any ground-truth pair on any rank is skipped (counted).
-    bool empty = false;
     if (r.pair_count.defined()) {
       r.local_pairs = r.pair_count.item<double>();
-      pg.AllReduceSum({r.pair_count});
-      empty = r.pair_count.item<double>() == 0;
+      pg_.AllReduceSum({r.pair_count});
+      s.empty = r.pair_count.item<double>() == 0;
     }
     at::Tensor objective = r.objective;
     // Descriptor: the official loss is one mean over all pairs of the batch; each rank's
     // mean is weighted by its share of the pairs so the averaged gradient equals it.
-    if (r.pair_count.defined() && world > 1 && !empty)
-      objective = objective * (double(world) * r.local_pairs / r.pair_count.item<double>());
-    if (scale_loss) objective = objective * ck.loss_scale;
+    if (r.pair_count.defined() && world_ > 1 && !s.empty)
+      objective = objective * (double(world_) * r.local_pairs / r.pair_count.item<double>());
+    if (scale_loss) objective = objective * ck_.loss_scale;
     objective.backward();
     std::vector<at::Tensor> grads;
-    for (auto& p : params)
+    for (auto& p : params_)
       if (p.grad().defined()) grads.push_back(p.mutable_grad());
-    pg.AllReduceMean(grads);
+    pg_.AllReduceMean(grads);
     bool finite = true;
     if (scale_loss) {
-      for (auto& g : grads) g.div_(ck.loss_scale);
-      at::Tensor bad = at::zeros({1}, at::TensorOptions().device(device));
+      for (auto& g : grads) g.div_(ck_.loss_scale);
+      at::Tensor bad = at::zeros({1}, at::TensorOptions().device(device_));
       for (auto& g : grads) bad += (~at::isfinite(g)).sum();
       finite = bad.item<int64_t>() == 0;
     }
-    const double grad_norm = torch::nn::utils::clip_grad_norm_(params, o.grad_clip);
-    if (empty) {
-      ++res.empty_steps;
+    s.grad_norm = torch::nn::utils::clip_grad_norm_(params_, o_.grad_clip);
+    if (s.empty) {
+      ++res_.empty_steps;
     } else if (finite) {
-      optim.step();
-      if (scale_loss && ++ck.good_steps % 2000 == 0) ck.loss_scale *= 2;
+      optim_->step();
+      if (scale_loss && ++ck_.good_steps % 2000 == 0) ck_.loss_scale *= 2;
     } else {
-      ck.loss_scale /= 2;  // skip the step, as torch.cuda.amp.GradScaler
-      ck.good_steps = 0;
+      ck_.loss_scale /= 2;  // skip the step, as torch.cuda.amp.GradScaler
+      ck_.good_steps = 0;
     }
+    // The task's metrics summed over the ranks.
     std::vector<std::string> names;
     std::vector<double> values;
     for (auto it = r.metrics.begin(); it != r.metrics.end(); ++it) {
@@ -623,55 +650,135 @@ TrainResult RunTraining(const TrainerOptions& o) {
       values.push_back(it.value().get<double>());
     }
     at::Tensor vals = at::tensor(values, at::kDouble);
-    pg.AllReduceSum({vals});
+    pg_.AllReduceSum({vals});
     std::map<std::string, double> sums;
     for (size_t k = 0; k < names.size(); ++k) sums[names[k]] = vals[int64_t(k)].item<double>();
-    json line = {{"step", step + 1}};
-    double loss = 0;
-    task->Summarise(sums, world, &line, &loss);
-    res.losses.push_back(loss);
-    pairs_since_log += o.batch_size;
-    if (!empty && !std::isfinite(loss))
-      throw std::runtime_error("trainer: loss became " + std::to_string(loss) + " at step " + std::to_string(step));
-    if (log_now && lead) {
-      const double dt = util::MsSince(t_log) / 1000;
-      const double pps = dt > 0 ? double(pairs_since_log) / dt : 0;
-      line["loss"] = Finite(loss);
-      line["lr_encoder"] = base_lr[0] * factor;
-      line["lr_decoder"] = base_lr[1] * factor;
-      line["grad_norm"] = grad_norm;
-      line["pairs_per_s"] = pps;
-      line["elapsed_s"] = util::MsSince(t_run) / 1000;
-      line["world_size"] = world;
-      line["source"] = use_homog ? "homography" : "megadepth";
-      if (descriptor_task) line["empty_steps"] = res.empty_steps;
-      WriteJsonLine(metrics, line);
-      if (o.progress) {
-        char extra[64];
-        std::snprintf(extra, sizeof extra, "  %.2f pairs/s", pps);
-        std::cerr << "\r" << util::ProgressLine(step + 1 - ck.next_step, total - ck.next_step, util::MsSince(t_run) / 1000,
-                                                "step " + std::to_string(step + 1) + "  " + task->ProgressText(line) + extra)
-                  << std::flush;
-      }
-      t_log = util::Clock::now();
-      pairs_since_log = 0;
-    }
-    if (o.checkpoint_every > 0 && (step + 1) % o.checkpoint_every == 0 && step + 1 < total) save_checkpoint(step + 1);
-    if (o.eval_every > 0 && (step + 1) % o.eval_every == 0 && step + 1 < total) evaluate(step + 1);
+    s.line = {{"step", 0}};
+    task_->Summarise(sums, world_, &s.line, &s.loss);
+    return s;
   }
-  res.last_step = step;
-  if (step != res.first_step) save_checkpoint(step);
-  if (step == total) {
-    evaluate(step);
-    if (lead) {
-      model.to(at::kCPU);
-      res.exported = (out / ("dedode_" + o.task + "_" + o.preset + ".pth")).string();
-      io::SaveStateDict(models::ModuleStateDict(model), res.exported);
-      if (o.progress) std::cerr << "\nexported " << res.exported << "\n";
+
+  // The metrics line (every log_every steps) and the progress bar.
+  void Log(int64_t step, int64_t total, double factor, bool use_homog, StepOutcome& r, bool log_now) {
+    res_.losses.push_back(r.loss);
+    pairs_since_log_ += o_.batch_size;
+    if (!r.empty && !std::isfinite(r.loss))
+      throw std::runtime_error("trainer: loss became " + std::to_string(r.loss) + " at step " + std::to_string(step));
+    if (!log_now || !lead_) return;
+    const double dt = util::MsSince(t_log_) / 1000;
+    const double pps = dt > 0 ? double(pairs_since_log_) / dt : 0;
+    json& line = r.line;
+    line["step"] = step + 1;
+    line["loss"] = Finite(r.loss);
+    line["lr_encoder"] = o_.encoder_lr * factor;
+    line["lr_decoder"] = o_.decoder_lr * factor;
+    line["grad_norm"] = r.grad_norm;
+    line["pairs_per_s"] = pps;
+    line["elapsed_s"] = util::MsSince(t_run_) / 1000;
+    line["world_size"] = world_;
+    line["source"] = use_homog ? "homography" : "megadepth";
+    if (descriptor_task_) line["empty_steps"] = res_.empty_steps;
+    WriteJsonLine(metrics_, line);
+    if (o_.progress) {
+      char extra[64];
+      std::snprintf(extra, sizeof extra, "  %.2f pairs/s", pps);
+      std::cerr << "\r"
+                << util::ProgressLine(step + 1 - ck_.next_step, total - ck_.next_step, util::MsSince(t_run_) / 1000,
+                                      "step " + std::to_string(step + 1) + "  " + task_->ProgressText(line) + extra)
+                << std::flush;
     }
+    t_log_ = util::Clock::now();
+    pairs_since_log_ = 0;
   }
-  pg.Barrier();
-  return res;
+
+  // checkpoints/step_N (model, optimiser, state.json) written to a temporary folder and
+  // renamed; then checkpoints/latest points at it.
+  void SaveCheckpoint(int64_t next_step) {
+    if (!lead_) return;
+    char name[32];
+    std::snprintf(name, sizeof name, "step_%08lld", static_cast<long long>(next_step));
+    const fs::path dir = ckpt_root_ / name, tmp = ckpt_root_ / (std::string(name) + ".tmp");
+    fs::remove_all(tmp);
+    fs::create_directories(tmp);
+    SaveModule(task_->module(), tmp / "model.pt");
+    torch::save(*optim_, (tmp / "optimizer.pt").string());
+    json st = {{"next_step", next_step},
+               {"options", OptionsFingerprint(o_)},
+               {"loss_scale", ck_.loss_scale},
+               {"good_steps", ck_.good_steps},
+               {"empty_steps", res_.empty_steps}};
+    std::ofstream(tmp / "state.json") << st.dump(2) << "\n";
+    fs::remove_all(dir);
+    fs::rename(tmp, dir);
+    std::ofstream(ckpt_root_ / "latest.tmp") << name << "\n";
+    fs::rename(ckpt_root_ / "latest.tmp", ckpt_root_ / "latest");
+  }
+
+  // The held-out metrics (rank 0), one metrics line.
+  void Evaluate(int64_t step) {
+    if (!eval_set_) return;
+    at::NoGradGuard no_grad;
+    task_->module().eval();
+    const std::vector<int64_t> items = eval_set_->SampleItems(o_.eval_pairs, Mix(o_.seed, 0xE7A1));
+    EvalSums acc;
+    for (size_t k = 0; k < items.size(); ++k)
+      task_->EvalPair(eval_set_->Get(items[k], Mix(o_.seed ^ 0xE7A1, k)).To(device_), &acc);
+    // eval_pairs: pairs with a finite primary metric (as before for the detector).
+    json line = {{"step", step},
+                 {"eval_pairs", acc.count(primary_) && !descriptor_task_ ? int64_t(acc[primary_].second)
+                                                                         : int64_t(items.size())}};
+    std::string text;
+    for (const auto& [name, sc] : acc) {
+      const double v = sc.second > 0 ? sc.first / sc.second : std::nan("");
+      line[name] = Finite(v);
+      text += "  " + name.substr(5) + " " + std::to_string(v);
+      if (name == primary_) res_.evaluations.push_back({step, v});
+      if (name == "eval_nll") res_.eval_nll.push_back({step, v});
+    }
+    if (!acc.count(primary_)) {
+      res_.evaluations.push_back({step, std::nan("")});
+      line[primary_] = Finite(std::nan(""));
+      if (!descriptor_task_) line["eval_pairs"] = 0;
+    }
+    WriteJsonLine(metrics_, line);
+    if (o_.progress) std::cerr << "\n[eval] step " << step << ":" << text << " over " << items.size() << " pairs\n";
+  }
+
+  // The trained network as an official-layout .pth (rank 0).
+  void Export() {
+    if (!lead_) return;
+    task_->module().to(at::kCPU);
+    res_.exported = (out_ / ("dedode_" + o_.task + "_" + o_.preset + ".pth")).string();
+    io::SaveStateDict(models::ModuleStateDict(task_->module()), res_.exported);
+    if (o_.progress) std::cerr << "\nexported " << res_.exported << "\n";
+  }
+
+  const TrainerOptions& o_;
+  const at::Device device_;
+  ProcessGroup pg_;
+  const bool lead_;
+  const int world_;
+  const bool descriptor_task_;
+  const double hfrac_;
+  const fs::path out_, ckpt_root_, metrics_;
+  const std::string primary_;
+  std::unique_ptr<MegaDepthDataset> mega_;
+  std::unique_ptr<HomographyDataset> homog_;
+  std::unique_ptr<PairSource> eval_set_;
+  std::unique_ptr<Task> task_;
+  std::vector<at::Tensor> params_;
+  std::unique_ptr<torch::optim::AdamW> optim_;
+  Checkpoint ck_;
+  TrainResult res_;
+  util::Clock::time_point t_run_, t_log_;
+  int64_t pairs_since_log_ = 0;
+};
+
+TrainResult RunTraining(const TrainerOptions& o) {
+  o.Check();
+  if (o.threads > 0) at::set_num_threads(o.threads);
+  util::CheckDeviceAvailable(o.device, "trainer");
+  return TrainingRun(o).Run();
 }
 
 }  // namespace
@@ -830,6 +937,9 @@ class JsonReader {
       throw std::invalid_argument(where_ + ": bad value for '" + key + "': " + e.what());
     }
   }
+  // Typed fields are read from their text form with the library's parsers.
+  void Field(const char* key, c10::Device* v) { ParsedField(key, v, util::ParseDevice); }
+  void Field(const char* key, models::Precision* v) { ParsedField(key, v, models::ParsePrecision); }
   template <typename F>
   void Object(const char* key, F&& f) {
     if (!j_.contains(key)) return;
@@ -838,6 +948,17 @@ class JsonReader {
     JsonReader sub(j_.at(key), where_ + ": " + key);
     f(sub);
     sub.Finish();
+  }
+  template <typename T, typename Parse>
+  void ParsedField(const char* key, T* v, Parse parse) {
+    std::string text;
+    Field(key, &text);
+    if (!j_.contains(key)) return;
+    try {
+      *v = parse(text);
+    } catch (const std::exception& e) {
+      throw std::invalid_argument(where_ + ": bad value for '" + key + "': " + e.what());
+    }
   }
   void Finish() const {
     for (auto it = j_.begin(); it != j_.end(); ++it)
@@ -858,6 +979,8 @@ class JsonWriter {
   void Field(const char* key, T* v) {
     (*j_)[key] = *v;
   }
+  void Field(const char* key, c10::Device* v) { (*j_)[key] = util::DeviceName(*v); }
+  void Field(const char* key, models::Precision* v) { (*j_)[key] = models::PrecisionName(*v); }
   template <typename F>
   void Object(const char* key, F&& f) {
     json sub = json::object();

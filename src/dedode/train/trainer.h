@@ -27,6 +27,9 @@
 #include <utility>
 #include <vector>
 
+#include <c10/core/Device.h>
+
+#include "dedode/models/precision.h"
 #include "dedode/models/presets.h"
 #include "dedode/train/descriptor_loss.h"
 #include "dedode/train/distributed.h"
@@ -41,13 +44,15 @@ struct ArchitectureOptions {
   std::vector<int> encoder_widths;  // VGG stage widths w0..w3 (4 values; empty = the preset's); S and tiny only
   int hidden_blocks = -1;           // depthwise blocks per decoder level (-1 = the preset's); S and tiny only
   int dim = -1;                     // descriptor: description dimension (-1 = the preset's); S and tiny only
+  void Check() const;               // throws std::invalid_argument naming the bad option
 };
 
 struct DescriptorTrainingOptions {
-  std::string detector;             // frozen detector .pth (path, weights-dir name, or one trained here); required
-  int64_t num_keypoints = 5000;     // detector top-k per image fed to the loss (official 5000)
-  DescriptorLossOptions loss;       // objective (B recipe: normalise, inv_temp 20)
-  double eval_pixels = 3;           // held-out mutual-NN precision: correct within this many px (training size)
+  std::string detector;          // frozen detector .pth (path, weights-dir name, or one trained here); required
+  int64_t num_keypoints = 5000;  // detector top-k per image fed to the loss (official 5000)
+  DescriptorLossOptions loss;    // objective (B recipe: normalise, inv_temp 20)
+  double eval_pixels = 3;        // held-out mutual-NN precision: correct within this many px (training size)
+  void Check() const;            // throws std::invalid_argument naming the bad option
 };
 
 struct TrainerOptions {
@@ -63,8 +68,8 @@ struct TrainerOptions {
   double weight_decay = 1e-5;         // AdamW weight decay (official)
   double grad_clip = 0.01;            // max global gradient norm (official clip_grad_norm_)
   bool batchnorm_train = true;        // BatchNorm uses batch statistics (official); false freezes them
-  std::string device = "cpu";         // cpu or cuda
-  std::string precision = "fp32";     // fp32; on CUDA also fp16 (with loss scaling) or bf16 autocast
+  c10::Device device = c10::Device(c10::kCPU);                // cpu or cuda[:N] ("device" in configs: text)
+  models::Precision precision = models::Precision::kFloat32;  // fp32; on CUDA also fp16 (loss scaling) / bf16 autocast
   int threads = 0;                    // CPU threads (0 = all cores)
   int64_t sample_chunk_steps = 1000;  // steps per weighted draw without replacement (official k)
   int64_t log_every = 10;             // metrics line (with the inlier metric) every N steps
@@ -76,16 +81,16 @@ struct TrainerOptions {
   bool resume = true;                 // continue from <output_dir>/checkpoints/latest when present
   bool progress = true;               // progress bar on stderr (rank 0)
   std::string output_dir = "dedode_train";  // checkpoints, metrics.jsonl, exported .pth
-  uint64_t seed = 0;                  // model init, pair draws, augmentation
-  KeyPointLossOptions loss;           // the objective (v2 switches by default)
-  MegaDepthDatasetOptions data;       // MegaDepth-layout training pairs (split "train"); empty data_root = none
-  MegaDepthDatasetOptions eval_data;  // held-out pairs; empty data_root = `data` with split "test", no augmentation
-  HomographyDatasetOptions homography;       // homography pairs from photos; empty photos_dir = none
+  uint64_t seed = 0;                        // model init, pair draws, augmentation
+  KeyPointLossOptions loss;                 // the objective (v2 switches by default)
+  MegaDepthDatasetOptions data;             // MegaDepth-layout training pairs (split "train"); empty data_root = none
+  MegaDepthDatasetOptions eval_data;    // held-out pairs; empty data_root = `data` with split "test", no augmentation
+  HomographyDatasetOptions homography;  // homography pairs from photos; empty photos_dir = none
   HomographyDatasetOptions eval_homography;  // held-out ones; empty photos_dir = `homography` with split "test"
-  double homography_fraction = -1;    // share of steps from homography pairs; -1 = 1 with photos only, 0 with
-                                      // MegaDepth only, 0.5 with both
-  DescriptorTrainingOptions descriptor;  // task descriptor: the frozen detector and the loss
-  DistributedOptions dist;            // rank / world size / rendezvous
+  double homography_fraction = -1;           // share of steps from homography pairs; -1 = 1 with photos only, 0 with
+                                             // MegaDepth only, 0.5 with both
+  DescriptorTrainingOptions descriptor;      // task descriptor: the frozen detector and the loss
+  DistributedOptions dist;                   // rank / world size / rendezvous
 
   // The official recipes: DeDoDe v2 detector (the defaults above) and DeDoDe v1 descriptor B.
   static TrainerOptions Detector();

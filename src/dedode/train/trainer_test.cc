@@ -87,7 +87,10 @@ TEST(MegaDepthDataset, SamplesPairsWithConsistentGeometry) {
   EXPECT_EQ(p.depth_A.sizes(), at::IntArrayRef({1, 128, 128}));
   // Prior detections are present and mostly inside the image.
   const at::Tensor dx = p.detections_A[0];
-  const int64_t legit = ((dx.select(1, 0) > 0) & (dx.select(1, 1) > 0) & (dx.select(1, 0) < 128) & (dx.select(1, 1) < 128)).sum().item<int64_t>();
+  const int64_t legit =
+      ((dx.select(1, 0) > 0) & (dx.select(1, 1) > 0) & (dx.select(1, 0) < 128) & (dx.select(1, 1) < 128))
+          .sum()
+          .item<int64_t>();
   EXPECT_GT(legit, 20);
   // Missing detections are a clear error; asking for none works.
   MegaDepthDatasetOptions bad = o;
@@ -122,8 +125,8 @@ TEST(Trainer, TinyDetectorLearnsOnSyntheticScenes) {
   const size_t n = r.losses.size();
   const double first = mean(r.losses, 0, kWindow), last = mean(r.losses, n - kWindow, n);
   const double e0 = r.evaluations.front().second, e1 = r.evaluations.back().second;
-  std::cout << "[train] tiny detector " << n << " steps: loss " << first << " -> " << last << ", held-out percent inliers "
-            << e0 << " -> " << e1 << "\n";
+  std::cout << "[train] tiny detector " << n << " steps: loss " << first << " -> " << last
+            << ", held-out percent inliers " << e0 << " -> " << e1 << "\n";
   EXPECT_LT(last, first - 0.5);
   EXPECT_GT(e1, e0 + 0.1);  // measured 0.012 -> 0.27 with the CLI (docs/TRAINING.md)
   EXPECT_GT(e1, 3 * e0);
@@ -167,7 +170,8 @@ TEST(Trainer, ResumeReproducesTheUninterruptedRun) {
   // Same final weights.
   const io::StateDict wa = io::LoadStateDict(full.exported), wb = io::LoadStateDict(part2.exported);
   ASSERT_EQ(wa.size(), wb.size());
-  for (size_t k = 0; k < wa.size(); ++k) EXPECT_TRUE(at::equal(wa.entries[k].second, wb.entries[k].second)) << wa.entries[k].first;
+  for (size_t k = 0; k < wa.size(); ++k)
+    EXPECT_TRUE(at::equal(wa.entries[k].second, wb.entries[k].second)) << wa.entries[k].first;
   // Resuming with a different schedule is refused.
   TrainerOptions c = b;
   c.num_pairs = 2 * 9;
@@ -187,18 +191,33 @@ TEST(Trainer, TwoProcessGlooEqualsCombinedBatch) {
   const TrainResult single = TrainDetector(o);
   // Same options as a config file for the CLI, run as two processes.
   const std::string dir = test::TempDir();
-  nlohmann::json cfg = {{"preset", "tiny"}, {"batch_size", 2}, {"num_pairs", o.num_pairs}, {"encoder_lr", o.encoder_lr},
-                        {"decoder_lr", o.decoder_lr}, {"progress", false}, {"log_every", 1}, {"eval_every", 0},
-                        {"eval_pairs", 0}, {"checkpoint_every", 0}, {"batchnorm_train", false}, {"grad_clip", o.grad_clip},
+  nlohmann::json cfg = {{"preset", "tiny"},
+                        {"batch_size", 2},
+                        {"num_pairs", o.num_pairs},
+                        {"encoder_lr", o.encoder_lr},
+                        {"decoder_lr", o.decoder_lr},
+                        {"progress", false},
+                        {"log_every", 1},
+                        {"eval_every", 0},
+                        {"eval_pairs", 0},
+                        {"checkpoint_every", 0},
+                        {"batchnorm_train", false},
+                        {"grad_clip", o.grad_clip},
                         {"loss", {{"num_matches", 128}, {"inlier_samples", 1024}}},
-                        {"data", {{"data_root", DataRoot()}, {"test_scenes", {"synth0100"}}, {"width", 64}, {"height", 64},
-                                  {"shake", 4}, {"max_detections", 300}}}};
+                        {"data",
+                         {{"data_root", DataRoot()},
+                          {"test_scenes", {"synth0100"}},
+                          {"width", 64},
+                          {"height", 64},
+                          {"shake", 4},
+                          {"max_detections", 300}}}};
   std::ofstream(dir + "/train.json") << cfg.dump(2);
   const int port = 20000 + int(getpid() % 20000);
   const std::string cmd = test::CliPath() + " train detector --config " + dir + "/train.json --output " + dir +
                           "/ddp --threads 1 --world-size 2 --master-port " + std::to_string(port);
   std::string out;
-  ASSERT_EQ(test::RunCommand("(" + cmd + " --rank 1 > " + dir + "/rank1.log 2>&1 &) ; " + cmd + " --rank 0", &out), 0) << out;
+  ASSERT_EQ(test::RunCommand("(" + cmd + " --rank 1 > " + dir + "/rank1.log 2>&1 &) ; " + cmd + " --rank 0", &out), 0)
+      << out;
   std::cout << out;
   const io::StateDict a = io::LoadStateDict(single.exported);
   const io::StateDict b = io::LoadStateDict(dir + "/ddp/dedode_detector_tiny.pth");
@@ -214,7 +233,8 @@ TEST(Trainer, TwoProcessGlooEqualsCombinedBatch) {
     worst = std::max(worst, test::MaxAbsDiff(a.entries[k].second, b.entries[k].second));
     moved = std::max(moved, test::MaxAbsDiff(a.entries[k].second, init.entries[k].second));
   }
-  std::cout << "[ddp] 2 x Gloo vs combined batch: max abs weight difference " << worst << " (training moved weights by up to " << moved << ")\n";
+  std::cout << "[ddp] 2 x Gloo vs combined batch: max abs weight difference " << worst
+            << " (training moved weights by up to " << moved << ")\n";
   EXPECT_GT(moved, 1e-3);
   EXPECT_LE(worst, 1e-5);
 }
@@ -312,7 +332,8 @@ TEST(Trainer, DescriptorResumeReproducesTheUninterruptedRun) {
   }
   const io::StateDict wa = io::LoadStateDict(full.exported), wb = io::LoadStateDict(part2.exported);
   ASSERT_EQ(wa.size(), wb.size());
-  for (size_t k = 0; k < wa.size(); ++k) EXPECT_TRUE(at::equal(wa.entries[k].second, wb.entries[k].second)) << wa.entries[k].first;
+  for (size_t k = 0; k < wa.size(); ++k)
+    EXPECT_TRUE(at::equal(wa.entries[k].second, wb.entries[k].second)) << wa.entries[k].first;
 }
 
 // Mixing MegaDepth-layout scenes and homography pairs is one switch; both trainers take it.
@@ -351,12 +372,13 @@ TEST(Trainer, BadDescriptorConfigsGiveClearErrors) {
     }
   };
   const std::string photos = test::Shared("datasets/photos/train/skimage");
-  const nlohmann::json ok = {{"preset", "tiny"},
-                             {"num_pairs", 2},
-                             {"batch_size", 2},
-                             {"eval_pairs", 0},
-                             {"descriptor", {{"detector", TinyDetectorFile()}}},
-                             {"homography", {{"photos_dir", photos}, {"width", 64}, {"height", 64}, {"cache_side", 128}}}};
+  const nlohmann::json ok = {
+      {"preset", "tiny"},
+      {"num_pairs", 2},
+      {"batch_size", 2},
+      {"eval_pairs", 0},
+      {"descriptor", {{"detector", TinyDetectorFile()}}},
+      {"homography", {{"photos_dir", photos}, {"width", 64}, {"height", 64}, {"cache_side", 128}}}};
   nlohmann::json c = ok;
   c["descriptor"]["num_keypoint"] = 10;
   expect_error(c, "unknown option 'num_keypoint'");

@@ -17,6 +17,11 @@
 #include <string>
 
 namespace dedode::util {
+
+void CachingAllocatorOptions::Check() const {
+  if (!(max_slack >= 0)) throw std::invalid_argument("CachingAllocatorOptions::max_slack must be >= 0");
+  if (min_block_bytes == 0) throw std::invalid_argument("CachingAllocatorOptions::min_block_bytes must be > 0");
+}
 namespace {
 
 // A "<key>:  <n> kB" line of /proc/self/status, in MiB; negative when absent.
@@ -178,7 +183,7 @@ std::mutex g_install_mutex;
 bool InstallCachingAllocator(const CachingAllocatorOptions& options) {
   if (const char* e = std::getenv("DEDODE_DEFAULT_MALLOC"); e && *e == '1') return false;  // opt out
 #ifdef DEDODE_CACHING_ALLOCATOR
-  if (options.max_slack < 0) throw std::invalid_argument("CachingAllocatorOptions::max_slack must be >= 0");
+  options.Check();
   std::lock_guard<std::mutex> lock(g_install_mutex);
   if (!g_allocator) {
     g_allocator = new CachingCpuAllocator(c10::GetCPUAllocator());  // lives to the end of the process
@@ -188,6 +193,28 @@ bool InstallCachingAllocator(const CachingAllocatorOptions& options) {
   return true;
 #else
   (void)options;
+  return false;
+#endif
+}
+
+bool EnsureCachingAllocator() {
+  if (const char* e = std::getenv("DEDODE_DEFAULT_MALLOC"); e && *e == '1') return false;
+#ifdef DEDODE_CACHING_ALLOCATOR
+  {
+    std::lock_guard<std::mutex> lock(g_install_mutex);
+    if (g_allocator) return true;  // keeps the options of an earlier install
+  }
+  return InstallCachingAllocator();
+#else
+  return false;
+#endif
+}
+
+bool CachingAllocatorInstalled() {
+#ifdef DEDODE_CACHING_ALLOCATOR
+  std::lock_guard<std::mutex> lock(g_install_mutex);
+  return g_allocator != nullptr;
+#else
   return false;
 #endif
 }

@@ -17,21 +17,31 @@ namespace dedode::util {
 struct CachingAllocatorOptions {
   size_t min_block_bytes = size_t(1) << 20;   // smaller requests use libtorch's default allocator
   double max_slack = 0.25;                    // a free block serves requests >= its size / (1 + slack)
-  size_t max_cached_bytes = size_t(2) << 30;  // free blocks kept at most, largest unmapped first (1 GiB refaulted the bf16 pipeline: +0.4 s per 784x784 image)
+  size_t max_cached_bytes = size_t(2) << 30;  // free blocks kept at most, largest unmapped first (1 GiB refaulted the
+                                              // bf16 pipeline: +0.4 s per 784x784 image)
   bool huge_pages = true;                     // madvise(MADV_HUGEPAGE) on new blocks (fewer page faults)
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
-// Call once at start-up, before the first large tensor (the dedode CLI does). Later calls
+// feature::Extractor installs it with the defaults when it is built (ExtractorOptions::
+// caching_allocator, default on), so inference users need no call of their own. Call it
+// yourself to choose options, ideally at start-up before the first large tensor (tensors
+// allocated before stay valid: each is freed by the allocator that made it). Later calls
 // only update the options. Not installed (returns false) when DEDODE_DEFAULT_MALLOC=1 is
 // set, under AddressSanitizer (it must see every heap block) or off Linux.
 bool InstallCachingAllocator(const CachingAllocatorOptions& options = {});
+
+// Installs it with the default options unless it is installed already (then its options
+// stay); false where InstallCachingAllocator would not install it.
+bool EnsureCachingAllocator();
+bool CachingAllocatorInstalled();
 
 // Unmaps every cached free block (live tensors are untouched), like torch.cuda.empty_cache.
 void ReleaseCachedMemory();
 
 struct CachingAllocatorStats {
-  size_t live_bytes = 0;    // in blocks held by tensors
-  size_t cached_bytes = 0;  // in free blocks kept for reuse
+  size_t live_bytes = 0;       // in blocks held by tensors
+  size_t cached_bytes = 0;     // in free blocks kept for reuse
   size_t peak_live_bytes = 0;  // largest live_bytes since install or ResetPeakLiveBytes()
   size_t hits = 0, misses = 0;
 };

@@ -14,6 +14,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "dedode/io/zip_archive.h"
 #include "dedode/test_paths.h"
 
 namespace dedode::test {
@@ -145,6 +146,63 @@ IsolatedRun RunIsolated(const std::function<void()>& f) {
     r.message = got.substr(nl + 1);
   }
   return r;
+}
+
+io::ColmapModel SampleColmapModel() {
+  using namespace io;
+  ColmapModel m;
+  m.cameras[1] = {1, "PINHOLE", 640, 480, {500.5, 501.25, 320.125, 239.875}};
+  m.cameras[3] = {3, "SIMPLE_RADIAL", 1024, 768, {800.0, 512.0, 384.0, -0.0123456789012345}};
+  ColmapImage a;
+  a.id = 2;
+  a.qvec = {0.5, 0.5, -0.5, 0.5};
+  a.tvec = {0.1, -2.5, 3e-7};
+  a.camera_id = 1;
+  a.name = "a.jpg";
+  a.points2D = {{10.5, 20.25, 1}, {11.0, 0.1, -1}, {600.75, 470.5, 4}};
+  ColmapImage b;
+  b.id = 9;
+  b.qvec = RotationToQvec(QvecToRotation({0.9, 0.1, 0.2, 0.3}));
+  b.tvec = {1.0 / 3, 2e10, -7};
+  b.camera_id = 3;
+  b.name = "sub/b.jpg";
+  b.points2D = {{1.0 / 3, 2.0 / 3, 4}, {5, 6, 7}};
+  ColmapImage c;  // no keypoints: an empty POINTS2D line
+  c.id = 5;
+  c.camera_id = 1;
+  c.name = "x/c.jpg";
+  m.images[a.id] = a;
+  m.images[b.id] = b;
+  m.images[c.id] = c;
+  ColmapPoint3D p1{1, {1, 2, 3}, {255, 0, 17}, 0.5, {{2, 0}}};
+  ColmapPoint3D p4{4, {-1e-3, 1e5, 0.1}, {1, 2, 3}, 1.25, {{2, 2}, {9, 0}}};
+  ColmapPoint3D p7{7, {0.1, 0.2, 0.3}, {9, 8, 7}, 0.0, {{9, 1}}};
+  for (const auto& p : {p1, p4, p7}) m.points3D[p.id] = p;
+  return m;
+}
+
+ScopedEnv::ScopedEnv(const char* name, const std::string& value) : name_(name) {
+  if (const char* old = std::getenv(name)) old_ = old, had_ = true;
+  setenv(name, value.c_str(), 1);
+}
+
+ScopedEnv::~ScopedEnv() { had_ ? setenv(name_, old_.c_str(), 1) : unsetenv(name_); }
+
+std::string U32(uint32_t v) {
+  std::string out;
+  for (int k = 0; k < 4; ++k) out.push_back(char((v >> (8 * k)) & 0xFF));
+  return out;
+}
+
+std::string BinUnicode(const std::string& text) { return "X" + U32(uint32_t(text.size())) + text; }
+
+void WriteTorchArchive(const std::string& path, const std::string& pkl,
+                       const std::vector<std::pair<std::string, std::string>>& records, bool with_version) {
+  io::ZipWriter w(path);
+  w.Add("archive/data.pkl", pkl);
+  for (const auto& [name, data] : records) w.Add("archive/data/" + name, data);
+  if (with_version) w.Add("archive/version", std::string("3\n"));
+  w.Finish();
 }
 
 }  // namespace dedode::test

@@ -4,8 +4,17 @@
 
 #include <ATen/core/Tensor.h>
 
+#include <gtest/gtest.h>
+
+#include <cstdint>
+#include <exception>
 #include <functional>
+#include <initializer_list>
 #include <string>
+#include <utility>
+#include <vector>
+
+#include "dedode/io/colmap_model.h"
 
 namespace dedode::test {
 
@@ -40,5 +49,43 @@ struct IsolatedRun {
   double seconds = 0;
 };
 IsolatedRun RunIsolated(const std::function<void()>& f);
+
+// Runs f, which must throw std::exception whose message contains every needle.
+template <typename F>
+void ExpectError(F&& f, std::initializer_list<const char*> needles) {
+  try {
+    f();
+    ADD_FAILURE() << "no exception; expected one mentioning '" << *needles.begin() << "'";
+  } catch (const std::exception& e) {
+    for (const char* n : needles) EXPECT_NE(std::string(e.what()).find(n), std::string::npos) << e.what();
+  }
+}
+
+// A small COLMAP model with two camera models, an image without keypoints, ids out of
+// order, a name with a folder and extreme values (colmap_model and prior_detections tests).
+io::ColmapModel SampleColmapModel();
+
+// Sets an environment variable for one scope and restores (or unsets) it after.
+class ScopedEnv {
+ public:
+  ScopedEnv(const char* name, const std::string& value);
+  ~ScopedEnv();
+  ScopedEnv(const ScopedEnv&) = delete;
+  ScopedEnv& operator=(const ScopedEnv&) = delete;
+
+ private:
+  const char* name_;
+  std::string old_;
+  bool had_ = false;
+};
+
+// Crafting pickles and torch.save archives by hand (checkpoint, pickle and hostile-input tests).
+std::string U32(uint32_t v);                      // little-endian 4 bytes
+std::string BinUnicode(const std::string& text);  // pickle BINUNICODE opcode with its text
+// A torch.save-style zip: archive/data.pkl = `pkl`, archive/data/<name> = bytes for each
+// record, and archive/version ("3") unless `with_version` is false.
+void WriteTorchArchive(const std::string& path, const std::string& pkl,
+                       const std::vector<std::pair<std::string, std::string>>& records = {},
+                       bool with_version = true);
 
 }  // namespace dedode::test

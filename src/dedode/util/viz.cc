@@ -7,13 +7,22 @@
 #include <stdexcept>
 
 namespace dedode::util {
+
+void MatchVizOptions::Check() const {
+  if (height < 16 || height > 16384) throw std::invalid_argument("MatchVizOptions: height must be in [16, 16384]");
+  if (max_lines < 0) throw std::invalid_argument("MatchVizOptions: max_lines must be >= 0");
+  if (thickness < 1 || thickness > 64) throw std::invalid_argument("MatchVizOptions: thickness must be in [1, 64]");
+}
 namespace {
 
 cv::Mat ToBgr8(const cv::Mat& rgb, double scale) {
   cv::Mat x;
-  if (rgb.depth() == CV_16U) rgb.convertTo(x, CV_8U, 1.0 / 257);
-  else if (rgb.depth() == CV_32F) rgb.convertTo(x, CV_8U, 255.0);
-  else x = rgb;
+  if (rgb.depth() == CV_16U)
+    rgb.convertTo(x, CV_8U, 1.0 / 257);
+  else if (rgb.depth() == CV_32F)
+    rgb.convertTo(x, CV_8U, 255.0);
+  else
+    x = rgb;
   cv::Mat bgr, out;
   cv::cvtColor(x, bgr, cv::COLOR_RGB2BGR);
   cv::resize(bgr, out, cv::Size(), scale, scale, cv::INTER_AREA);
@@ -22,8 +31,9 @@ cv::Mat ToBgr8(const cv::Mat& rgb, double scale) {
 
 }  // namespace
 
-cv::Mat DrawMatches(const cv::Mat& rgb_a, const at::Tensor& kpts_a, const cv::Mat& rgb_b,
-                    const at::Tensor& kpts_b, const MatchVizOptions& o) {
+cv::Mat DrawMatches(const cv::Mat& rgb_a, const at::Tensor& kpts_a, const cv::Mat& rgb_b, const at::Tensor& kpts_b,
+                    const MatchVizOptions& o) {
+  o.Check();
   if (rgb_a.empty() || rgb_b.empty()) throw std::invalid_argument("DrawMatches: empty image");
   if (kpts_a.dim() != 2 || kpts_a.size(1) != 2 || !kpts_a.sizes().equals(kpts_b.sizes()))
     throw std::invalid_argument("DrawMatches: keypoints must be two (K, 2) tensors of equal size");

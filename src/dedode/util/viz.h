@@ -10,15 +10,16 @@
 namespace dedode::util {
 
 struct MatchVizOptions {
-  int height = 600;       // height of the drawing; images are scaled to it
-  int max_lines = 2000;   // draw at most this many matches (evenly subsampled)
-  int thickness = 1;      // line thickness in pixels
+  int height = 600;      // height of the drawing; images are scaled to it
+  int max_lines = 2000;  // draw at most this many matches (evenly subsampled)
+  int thickness = 1;     // line thickness in pixels
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 // rgb_a / rgb_b: 8-bit or 16-bit RGB images; kpts: (K, 2) pixel coordinates (x, y) in the
 // respective originals (pixel centres at i + 0.5). Returns a BGR 8-bit drawing.
-cv::Mat DrawMatches(const cv::Mat& rgb_a, const at::Tensor& kpts_a, const cv::Mat& rgb_b,
-                    const at::Tensor& kpts_b, const MatchVizOptions& options = {});
+cv::Mat DrawMatches(const cv::Mat& rgb_a, const at::Tensor& kpts_a, const cv::Mat& rgb_b, const at::Tensor& kpts_b,
+                    const MatchVizOptions& options = {});
 
 // Writes a drawing; throws naming the file on failure.
 void WriteImage(const std::string& path, const cv::Mat& bgr);

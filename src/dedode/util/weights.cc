@@ -1,5 +1,7 @@
 #include "dedode/util/weights.h"
 
+#include <dlfcn.h>
+
 #include <algorithm>
 #include <cstdlib>
 #include <filesystem>
@@ -33,7 +35,16 @@ std::vector<std::string> BundledModelDirs() {
   if (const char* d = std::getenv("DEDODE_MODELS_DIR"); d && *d) dirs.emplace_back(d);
   std::error_code ec;
   const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
-  if (!ec && exe.has_parent_path()) dirs.push_back((exe.parent_path().parent_path() / "share" / "dedode" / "models").string());
+  if (!ec && exe.has_parent_path())
+    dirs.push_back((exe.parent_path().parent_path() / "share" / "dedode" / "models").string());
+  // Relative to the library holding this function (an installed libdedode_core.so used by
+  // another program, also when the prefix was moved): <libdir>/../share/dedode/models.
+  Dl_info info{};
+  if (dladdr(reinterpret_cast<void*>(&BundledModelDirs), &info) && info.dli_fname) {
+    const fs::path lib = fs::weakly_canonical(info.dli_fname, ec);
+    if (!ec && lib.has_parent_path())
+      dirs.push_back((lib.parent_path().parent_path() / "share" / "dedode" / "models").string());
+  }
 #ifdef DEDODE_SOURCE_MODELS_DIR
   dirs.emplace_back(DEDODE_SOURCE_MODELS_DIR);
 #endif
@@ -59,7 +70,8 @@ std::vector<std::string> InDirs(const std::vector<std::string>& dirs, const std:
 std::vector<std::string> Candidates(const std::string& name) {
   std::vector<std::string> dirs;
   if (const char* d = std::getenv("DEDODE_WEIGHTS_DIR"); d && *d) dirs.emplace_back(d);
-  if (const char* h = std::getenv("HOME"); h && *h) dirs.push_back((std::filesystem::path(h) / ".cache" / "dedode").string());
+  if (const char* h = std::getenv("HOME"); h && *h)
+    dirs.push_back((std::filesystem::path(h) / ".cache" / "dedode").string());
   for (const auto& d : BundledModelDirs()) dirs.push_back(d);
   return InDirs(dirs, name);
 }
@@ -92,8 +104,7 @@ std::string ResolveWeights(const std::string& name_or_path) {
   if (name_or_path.empty()) throw std::runtime_error("no weights file given");
   std::error_code ec;
   if (fs::is_regular_file(name_or_path, ec)) return name_or_path;
-  if (fs::exists(name_or_path, ec))
-    throw std::runtime_error(name_or_path + ": exists but is not a regular file");
+  if (fs::exists(name_or_path, ec)) throw std::runtime_error(name_or_path + ": exists but is not a regular file");
   std::vector<std::string> searched{name_or_path};
   const fs::path p(name_or_path);
   if (!p.has_parent_path()) {

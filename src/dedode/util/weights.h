@@ -12,6 +12,7 @@ struct OfficialWeights {
   const char* file;  // official file name
   const char* what;  // short description
   const char* url;   // download URL
+  const char* sha256 = nullptr;  // pinned SHA-256 (hex) for --download; nullptr = none pinned yet
 };
 
 const std::vector<OfficialWeights>& OfficialWeightsList();
@@ -21,9 +22,10 @@ inline constexpr const char* kBundledDetector = "dedode_detector_S.pth";
 inline constexpr const char* kBundledDescriptor = "dedode_descriptor_S.pth";
 
 // Folders that hold the bundled models, in search order: $DEDODE_MODELS_DIR,
-// <executable dir>/../share/dedode/models (an installed binary, also when relocated), the
-// source tree's models/ (a build-tree binary), and the configured install prefix's
-// share/dedode/models.
+// <executable dir>/../share/dedode/models (an installed binary, also when relocated),
+// <dir of libdedode_core>/../share/dedode/models (a program linking the installed
+// library), the source tree's models/ (a build-tree binary), and the configured install
+// prefix's share/dedode/models.
 std::vector<std::string> BundledModelDirs();
 
 // Resolves `name_or_path`. An existing path is returned as is; a bare file name is looked

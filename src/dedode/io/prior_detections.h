@@ -17,9 +17,9 @@
 #include <string>
 #include <vector>
 
-#include "dedode/train/colmap_model.h"
+#include "dedode/io/colmap_model.h"
 
-namespace dedode::train {
+namespace dedode::io {
 
 // Largest point3D_id a dense detections3D array may be built for (1e8 rows = 2.4 GB).
 constexpr int64_t kMaxDensePoint3DId = 100'000'000;
@@ -28,12 +28,12 @@ constexpr int64_t kMaxDetectionsIndex = 10'000'000;
 
 struct PriorDetections {
   std::vector<std::vector<cv::Vec3f>> detections;  // per index: (x, y, point3D_id) rows
-  std::vector<int64_t> image_ids;     // model IMAGE_ID of each index, -1 where it has none
-  std::vector<std::string> names;     // model image name of each index ("" where it has none)
-  std::vector<cv::Vec3d> points3D;    // row i: xyz of point3D_id i, zeros where the model has none
-  int64_t max_point3D_id = -1;        // largest id in points3D or referenced by a 2-D point
-  int num_missing = 0;                // requested names with no image of that basename in the model
-  int64_t num_dangling = 0;           // kept 2-D points whose point3D_id is not in points3D
+  std::vector<int64_t> image_ids;                  // model IMAGE_ID of each index, -1 where it has none
+  std::vector<std::string> names;                  // model image name of each index ("" where it has none)
+  std::vector<cv::Vec3d> points3D;                 // row i: xyz of point3D_id i, zeros where the model has none
+  int64_t max_point3D_id = -1;                     // largest id in points3D or referenced by a 2-D point
+  int num_missing = 0;                             // requested names with no image of that basename in the model
+  int64_t num_dangling = 0;                        // kept 2-D points whose point3D_id is not in points3D
 };
 
 // Detections of every image of `model`. With `order_by_image_names`, index k is the model
@@ -63,4 +63,4 @@ std::vector<std::vector<cv::Vec3f>> LoadDetectionsNpy(const std::string& path);
 // array or list of str; None entries become ""), for order_by_image_names.
 std::vector<std::string> ReadSceneInfoImagePaths(const std::string& path);
 
-}  // namespace dedode::train
+}  // namespace dedode::io

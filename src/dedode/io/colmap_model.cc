@@ -1,4 +1,4 @@
-#include "dedode/train/colmap_model.h"
+#include "dedode/io/colmap_model.h"
 
 #include <charconv>
 #include <cmath>
@@ -11,19 +11,25 @@
 #include <stdexcept>
 #include <string_view>
 
-namespace dedode::train {
+namespace dedode::io {
 namespace {
 
 namespace fs = std::filesystem;
 
 // COLMAP's camera models (src/colmap/sensor/models.h), id order.
 constexpr ColmapCameraModelInfo kModels[] = {
-    {0, "SIMPLE_PINHOLE", 3},         {1, "PINHOLE", 4},
-    {2, "SIMPLE_RADIAL", 4},          {3, "RADIAL", 5},
-    {4, "OPENCV", 8},                 {5, "OPENCV_FISHEYE", 8},
-    {6, "FULL_OPENCV", 12},           {7, "FOV", 5},
-    {8, "SIMPLE_RADIAL_FISHEYE", 4},  {9, "RADIAL_FISHEYE", 5},
-    {10, "THIN_PRISM_FISHEYE", 12},   {11, "RAD_TAN_THIN_PRISM_FISHEYE", 16},
+    {0, "SIMPLE_PINHOLE", 3},
+    {1, "PINHOLE", 4},
+    {2, "SIMPLE_RADIAL", 4},
+    {3, "RADIAL", 5},
+    {4, "OPENCV", 8},
+    {5, "OPENCV_FISHEYE", 8},
+    {6, "FULL_OPENCV", 12},
+    {7, "FOV", 5},
+    {8, "SIMPLE_RADIAL_FISHEYE", 4},
+    {9, "RADIAL_FISHEYE", 5},
+    {10, "THIN_PRISM_FISHEYE", 12},
+    {11, "RAD_TAN_THIN_PRISM_FISHEYE", 16},
 };
 
 constexpr uint64_t kInvalidPoint3DId = std::numeric_limits<uint64_t>::max();  // COLMAP's "none"
@@ -47,7 +53,8 @@ void WriteFile(const std::string& path, const std::string& bytes) {
 
 const ColmapCameraModelInfo& ModelForWrite(const ColmapCamera& c) {
   const ColmapCameraModelInfo* m = FindColmapCameraModel(c.model);
-  if (!m) throw std::invalid_argument("camera " + std::to_string(c.id) + ": unknown COLMAP camera model '" + c.model + "'");
+  if (!m)
+    throw std::invalid_argument("camera " + std::to_string(c.id) + ": unknown COLMAP camera model '" + c.model + "'");
   if (int(c.params.size()) != m->num_params)
     throw std::invalid_argument("camera " + std::to_string(c.id) + ": model " + c.model + " takes " +
                                 std::to_string(m->num_params) + " parameters, got " + std::to_string(c.params.size()));
@@ -458,15 +465,16 @@ ColmapModel ReadColmapModelBinary(const std::string& dir) {
 
 ColmapModel ReadColmapModel(const std::string& dir) {
   if (!fs::is_directory(dir)) throw std::runtime_error(dir + ": not a directory (expected a COLMAP sparse model)");
-  const auto any = [&](const char* const (&files)[3]) {
+  const auto any = [&](const char* const(&files)[3]) {
     for (const char* f : files)
       if (fs::exists(Path(dir, f))) return true;
     return false;
   };
   if (any(kBinaryFiles)) return ReadColmapModelBinary(dir);
   if (any(kTextFiles)) return ReadColmapModelText(dir);
-  throw std::runtime_error(dir + ": no COLMAP model (expected cameras.bin, images.bin, points3D.bin or "
-                                 "cameras.txt, images.txt, points3D.txt)");
+  throw std::runtime_error(dir +
+                           ": no COLMAP model (expected cameras.bin, images.bin, points3D.bin or "
+                           "cameras.txt, images.txt, points3D.txt)");
 }
 
 void WriteColmapModelText(const ColmapModel& m, const std::string& dir) {
@@ -603,9 +611,9 @@ cv::Matx33d QvecToRotation(const cv::Vec4d& q_in) {
   if (!(n > 0) || !std::isfinite(n)) throw std::invalid_argument("QvecToRotation: zero or non-finite quaternion");
   const cv::Vec4d q = q_in / n;
   const double w = q[0], x = q[1], y = q[2], z = q[3];
-  return cv::Matx33d(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-                     2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-                     2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y));
+  return cv::Matx33d(1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y), 2 * (x * y + w * z),
+                     1 - 2 * (x * x + z * z), 2 * (y * z - w * x), 2 * (x * z - w * y), 2 * (y * z + w * x),
+                     1 - 2 * (x * x + y * y));
 }
 
 cv::Vec4d RotationToQvec(const cv::Matx33d& R) {
@@ -630,4 +638,4 @@ cv::Vec4d RotationToQvec(const cv::Matx33d& R) {
   return q;
 }
 
-}  // namespace dedode::train
+}  // namespace dedode::io

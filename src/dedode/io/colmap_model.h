@@ -22,39 +22,39 @@
 #include <string>
 #include <vector>
 
-namespace dedode::train {
+namespace dedode::io {
 
 struct ColmapCamera {
-  uint32_t id = 0;                  // CAMERA_ID
-  std::string model = "PINHOLE";    // COLMAP model name (SIMPLE_PINHOLE, PINHOLE, OPENCV, ...)
-  int64_t width = 0, height = 0;    // image size in pixels
-  std::vector<double> params;       // parameters in COLMAP's order (PINHOLE: fx fy cx cy)
+  uint32_t id = 0;                // CAMERA_ID
+  std::string model = "PINHOLE";  // COLMAP model name (SIMPLE_PINHOLE, PINHOLE, OPENCV, ...)
+  int64_t width = 0, height = 0;  // image size in pixels
+  std::vector<double> params;     // parameters in COLMAP's order (PINHOLE: fx fy cx cy)
 };
 
 struct ColmapPoint2D {
-  double x = 0, y = 0;              // pixel coordinates, first pixel centre at (0.5, 0.5)
-  int64_t point3D_id = -1;          // id of its 3-D point, -1 for none
+  double x = 0, y = 0;      // pixel coordinates, first pixel centre at (0.5, 0.5)
+  int64_t point3D_id = -1;  // id of its 3-D point, -1 for none
 };
 
 struct ColmapImage {
-  uint32_t id = 0;                  // IMAGE_ID
-  cv::Vec4d qvec{1, 0, 0, 0};       // world-to-camera rotation as a quaternion (w, x, y, z)
-  cv::Vec3d tvec{0, 0, 0};          // world-to-camera translation
-  uint32_t camera_id = 0;           // CAMERA_ID of its camera
-  std::string name;                 // file name relative to the image folder
+  uint32_t id = 0;                      // IMAGE_ID
+  cv::Vec4d qvec{1, 0, 0, 0};           // world-to-camera rotation as a quaternion (w, x, y, z)
+  cv::Vec3d tvec{0, 0, 0};              // world-to-camera translation
+  uint32_t camera_id = 0;               // CAMERA_ID of its camera
+  std::string name;                     // file name relative to the image folder
   std::vector<ColmapPoint2D> points2D;  // keypoints, in COLMAP's POINT2D_IDX order
 };
 
 struct ColmapTrackElement {
-  uint32_t image_id = 0;            // image observing the point
-  uint32_t point2D_idx = 0;         // index into that image's points2D
+  uint32_t image_id = 0;     // image observing the point
+  uint32_t point2D_idx = 0;  // index into that image's points2D
 };
 
 struct ColmapPoint3D {
-  int64_t id = 0;                   // POINT3D_ID (COLMAP's uint64; kept in [0, 2^63))
-  cv::Vec3d xyz{0, 0, 0};           // world position
-  cv::Vec3b rgb{0, 0, 0};           // colour
-  double error = 0;                 // mean reprojection error in pixels
+  int64_t id = 0;                         // POINT3D_ID (COLMAP's uint64; kept in [0, 2^63))
+  cv::Vec3d xyz{0, 0, 0};                 // world position
+  cv::Vec3b rgb{0, 0, 0};                 // colour
+  double error = 0;                       // mean reprojection error in pixels
   std::vector<ColmapTrackElement> track;  // observations
 };
 
@@ -67,9 +67,9 @@ struct ColmapModel {
 };
 
 struct ColmapCameraModelInfo {
-  int id;                           // COLMAP model id (binary files)
-  const char* name;                 // COLMAP model name (text files)
-  int num_params;                   // parameter count
+  int id;            // COLMAP model id (binary files)
+  const char* name;  // COLMAP model name (text files)
+  int num_params;    // parameter count
 };
 
 // The camera model with this name / id, or nullptr if COLMAP has no such model.
@@ -96,4 +96,4 @@ void WriteColmapModelBinary(const ColmapModel& model, const std::string& dir);
 cv::Matx33d QvecToRotation(const cv::Vec4d& qvec);
 cv::Vec4d RotationToQvec(const cv::Matx33d& R);
 
-}  // namespace dedode::train
+}  // namespace dedode::io

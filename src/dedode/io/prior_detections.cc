@@ -1,4 +1,4 @@
-#include "dedode/train/prior_detections.h"
+#include "dedode/io/prior_detections.h"
 
 #include <ATen/ATen.h>
 
@@ -11,7 +11,7 @@
 #include "dedode/io/numpy_pickle.h"
 #include "dedode/io/pickle_writer.h"
 
-namespace dedode::train {
+namespace dedode::io {
 namespace {
 
 using Kind = io::PickleValue::Kind;
@@ -109,8 +109,8 @@ void WriteDetectionsNpy(const PriorDetections& det, const std::string& path) {
 void WriteDetections3DNpy(const PriorDetections& det, const std::string& path) {
   static_assert(sizeof(cv::Vec3d) == 24, "cv::Vec3d must be 3 packed doubles");
   const int64_t n = int64_t(det.points3D.size());
-  const at::Tensor t = n ? at::from_blob(const_cast<double*>(det.points3D[0].val), {n, 3}, at::kDouble)
-                         : at::zeros({0, 3}, at::kDouble);
+  const at::Tensor t =
+      n ? at::from_blob(const_cast<double*>(det.points3D[0].val), {n, 3}, at::kDouble) : at::zeros({0, 3}, at::kDouble);
   io::WriteNpy(t, path);
 }
 
@@ -121,8 +121,7 @@ std::vector<std::vector<cv::Vec3f>> LoadDetectionsNpy(const std::string& path) {
                              v->Describe());
   int64_t max_key = -1;
   for (const auto& [k, a] : v->dict) {
-    if (k->kind != Kind::kInt)
-      throw std::runtime_error(path + ": key " + k->Describe() + " is not an int image index");
+    if (k->kind != Kind::kInt) throw std::runtime_error(path + ": key " + k->Describe() + " is not an int image index");
     if (k->i < 0 || k->i >= kMaxDetectionsIndex)
       throw std::runtime_error(path + ": key " + std::to_string(k->i) + " is outside [0, " +
                                std::to_string(kMaxDetectionsIndex) + ")");
@@ -145,7 +144,8 @@ std::vector<std::vector<cv::Vec3f>> LoadDetectionsNpy(const std::string& path) {
     std::vector<cv::Vec3f>& rows = out[size_t(k->i)];
     rows.resize(size_t(n));
     for (int64_t r = 0; r < n; ++r)
-      rows[size_t(r)] = cv::Vec3f(float(a->at(r * c)), float(a->at(r * c + 1)), c == 3 ? float(a->at(r * c + 2)) : -1.f);
+      rows[size_t(r)] =
+          cv::Vec3f(float(a->at(r * c)), float(a->at(r * c + 1)), c == 3 ? float(a->at(r * c + 2)) : -1.f);
   }
   return out;
 }
@@ -158,15 +158,17 @@ std::vector<std::string> ReadSceneInfoImagePaths(const std::string& path) {
   const io::NumpyArray* a = io::NumpyOf(*paths);
   const bool object_array = a && a->kind == 'O' && a->shape.size() == 1;
   if (!object_array && paths->kind != Kind::kList && paths->kind != Kind::kTuple)
-    throw std::runtime_error(path + ": 'image_paths' must be a 1-D object array or a list, got " +
-                             (a ? "a numpy " + std::string(1, a->kind) + " array of shape " + ShapeString(a->shape)
-                                : paths->Describe()));
+    throw std::runtime_error(
+        path + ": 'image_paths' must be a 1-D object array or a list, got " +
+        (a ? "a numpy " + std::string(1, a->kind) + " array of shape " + ShapeString(a->shape) : paths->Describe()));
   std::vector<std::string> out;
   out.reserve(paths->items.size());
   for (size_t i = 0; i < paths->items.size(); ++i) {
     const io::PickleValue& p = *paths->items[i];
-    if (p.kind == Kind::kString) out.push_back(p.s);
-    else if (p.kind == Kind::kNone) out.emplace_back();
+    if (p.kind == Kind::kString)
+      out.push_back(p.s);
+    else if (p.kind == Kind::kNone)
+      out.emplace_back();
     else
       throw std::runtime_error(path + ": image_paths[" + std::to_string(i) + "]: expected str or None, got " +
                                p.Describe());
@@ -174,4 +176,4 @@ std::vector<std::string> ReadSceneInfoImagePaths(const std::string& path) {
   return out;
 }
 
-}  // namespace dedode::train
+}  // namespace dedode::io

@@ -1,0 +1,102 @@
+#include "dedode/eval/homography_methods.h"
+
+#include <ATen/ATen.h>
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <stdexcept>
+
+#include "dedode/eval/pixel_convention.h"
+#include "dedode/io/image.h"
+
+namespace dedode::eval {
+
+void SiftOptions::Check() const {
+  if (num_features < 0) throw std::invalid_argument("SiftOptions: num_features must be >= 0");
+  if (!(ratio > 0 && ratio <= 1)) throw std::invalid_argument("SiftOptions: ratio must be in (0, 1]");
+}
+namespace {
+
+class SiftMethod : public HomographyMethod {
+ public:
+  explicit SiftMethod(const SiftOptions& o) : o_(o), sift_(cv::SIFT::create(o.num_features)) {}
+  std::string name() const override { return "SIFT (OpenCV) + ratio " + std::to_string(o_.ratio).substr(0, 4); }
+  MatchedPoints Match(const cv::Mat& rgb0, const cv::Mat& rgb1) override {
+    std::vector<cv::KeyPoint> k0, k1;
+    cv::Mat d0, d1, g0, g1;
+    cv::cvtColor(rgb0, g0, cv::COLOR_RGB2GRAY);
+    cv::cvtColor(rgb1, g1, cv::COLOR_RGB2GRAY);
+    sift_->detectAndCompute(g0, cv::noArray(), k0, d0);
+    sift_->detectAndCompute(g1, cv::noArray(), k1, d1);
+    MatchedPoints m;
+    for (const auto& k : k0) m.kpts0.push_back(FromCv(cv::Point2d(k.pt)));
+    for (const auto& k : k1) m.kpts1.push_back(FromCv(cv::Point2d(k.pt)));
+    if (k0.size() < 2 || k1.size() < 2) return m;
+    cv::BFMatcher bf(cv::NORM_L2);
+    std::vector<std::vector<cv::DMatch>> knn01, knn10;
+    bf.knnMatch(d0, d1, knn01, 2);
+    std::vector<int> back(k1.size(), -1);
+    if (o_.mutual) {
+      std::vector<std::vector<cv::DMatch>> nn10;
+      bf.knnMatch(d1, d0, nn10, 1);
+      for (const auto& v : nn10)
+        if (!v.empty()) back[v[0].queryIdx] = v[0].trainIdx;
+    }
+    for (const auto& v : knn01) {
+      if (v.size() < 2 || v[0].distance >= o_.ratio * v[1].distance) continue;
+      if (o_.mutual && back[v[0].trainIdx] != v[0].queryIdx) continue;
+      m.match0.push_back(m.kpts0[v[0].queryIdx]);
+      m.match1.push_back(m.kpts1[v[0].trainIdx]);
+    }
+    return m;
+  }
+
+ private:
+  SiftOptions o_;
+  cv::Ptr<cv::SIFT> sift_;
+};
+
+class DeDoDeMethod : public HomographyMethod {
+ public:
+  DeDoDeMethod(std::shared_ptr<feature::Extractor> ex, const feature::MatcherOptions& m, std::string label)
+      : ex_(std::move(ex)), m_(m), label_(std::move(label)) {}
+  std::string name() const override { return label_; }
+  MatchedPoints Match(const cv::Mat& rgb0, const cv::Mat& rgb1) override {
+    const auto& size = ex_->options().size;
+    const feature::ImageFeatures f0 = ex_->Extract(io::PrepareImage(rgb0, size));
+    const feature::ImageFeatures f1 = ex_->Extract(io::PrepareImage(rgb1, size));
+    const feature::Matches mt = feature::DualSoftmaxMatch(f0.descriptions, f1.descriptions, m_);
+    MatchedPoints m;
+    auto a = f0.keypoints.accessor<float, 2>(), b = f1.keypoints.accessor<float, 2>();
+    for (int64_t i = 0; i < a.size(0); ++i) m.kpts0.emplace_back(a[i][0], a[i][1]);
+    for (int64_t i = 0; i < b.size(0); ++i) m.kpts1.emplace_back(b[i][0], b[i][1]);
+    const at::Tensor idx = mt.indices.to(at::kCPU);
+    auto ii = idx.accessor<int64_t, 2>();
+    for (int64_t k = 0; k < idx.size(0); ++k) {
+      m.match0.push_back(m.kpts0[ii[k][0]]);
+      m.match1.push_back(m.kpts1[ii[k][1]]);
+    }
+    return m;
+  }
+
+ private:
+  std::shared_ptr<feature::Extractor> ex_;
+  feature::MatcherOptions m_;
+  std::string label_;
+};
+
+}  // namespace
+
+std::unique_ptr<HomographyMethod> MakeSiftMethod(const SiftOptions& o) {
+  o.Check();
+  return std::make_unique<SiftMethod>(o);
+}
+
+std::unique_ptr<HomographyMethod> MakeDeDoDeMethod(std::shared_ptr<feature::Extractor> ex,
+                                                   const feature::MatcherOptions& m, const std::string& label) {
+  if (!ex) throw std::invalid_argument("MakeDeDoDeMethod: no extractor");
+  m.Check();
+  return std::make_unique<DeDoDeMethod>(std::move(ex), m, label);
+}
+
+}  // namespace dedode::eval

@@ -1,0 +1,80 @@
+#include "dedode/feature/extractor.h"
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include <stdexcept>
+
+#include "dedode/models/load_preset.h"
+#include "dedode/util/allocator.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::feature {
+namespace {
+
+TEST(ExtractorOptions, CheckNamesTheBadOption) {
+  ExtractorOptions o;
+  EXPECT_NO_THROW(o.Check());
+  o.precision = models::Precision::kFloat16;
+  test::ExpectError([&] { o.Check(); }, {"fp16", "CUDA"});
+  o = ExtractorOptions();
+  o.reference_engine = true;
+  o.precision = models::Precision::kBFloat16;
+  test::ExpectError([&] { o.Check(); }, {"reference engine"});
+  o = ExtractorOptions();
+  o.size.width = 4;
+  test::ExpectError([&] { o.Check(); }, {"4x784"});
+  o = ExtractorOptions();
+  o.keypoints.num_keypoints = 0;
+  EXPECT_THROW(o.Check(), std::invalid_argument);
+}
+
+// The bundled S at 64x64: cheap enough for the sanitizer suite.
+Extractor SmallExtractor(bool with_descriptor) {
+  models::PresetOptions p;
+  p.announce_fallback = false;
+  ExtractorOptions o;
+  o.size.width = o.size.height = 64;
+  o.keypoints.num_keypoints = 50;
+  std::optional<models::DeDoDeDescriptor> desc;
+  if (with_descriptor) desc = models::LoadDescriptorPreset("S", p);
+  return Extractor(models::LoadDetectorPreset("S", p), desc, o);
+}
+
+TEST(Extractor, ResultsAndProfileAreSeparateAndTheFastAllocatorIsTheDefault) {
+  Extractor ex = SmallExtractor(true);
+#if !defined(__SANITIZE_ADDRESS__)
+  if (!std::getenv("DEDODE_DEFAULT_MALLOC")) {
+    EXPECT_TRUE(util::CachingAllocatorInstalled());
+  }
+#endif
+  const io::PreparedImage im = io::PrepareImage(test::Reference("im_A.jpg"), ex.options().size);
+  ExtractionProfile prof;
+  const ImageFeatures a = ex.Extract(im, &prof);
+  const ImageFeatures b = ex.Extract(im);
+  EXPECT_GT(prof.detect_ms, 0);
+  EXPECT_GT(prof.describe_ms, 0);
+  ASSERT_EQ(a.keypoints.sizes(), (std::vector<int64_t>{50, 2}));
+  EXPECT_EQ(a.scores.sizes(), (std::vector<int64_t>{50}));
+  EXPECT_EQ(a.descriptions.size(0), 50);
+  EXPECT_TRUE(at::equal(a.keypoints, b.keypoints));
+  EXPECT_TRUE(at::equal(a.descriptions, b.descriptions));
+  EXPECT_EQ(a.width, im.orig_width);
+  // Scores descend; normalised keypoints map back to the pixels.
+  EXPECT_TRUE(at::all(a.scores.slice(0, 1) <= a.scores.slice(0, 0, -1)).item<bool>());
+  const at::Tensor n = NormalizedKeypoints(a);
+  EXPECT_LT(test::MaxAbsDiff(ToPixelCoords(n, a.width, a.height), a.keypoints), 1e-3);
+  EXPECT_TRUE(at::all(n.abs() <= 1).item<bool>());
+}
+
+TEST(Extractor, RefusesInputsThatAreNotPreparedImages) {
+  Extractor ex = SmallExtractor(false);
+  io::PreparedImage bad;
+  test::ExpectError([&] { ex.Extract(bad); }, {"prepared (1, 3, H, W) image"});
+  bad.tensor = at::zeros({1, 1, 64, 64});
+  bad.orig_width = bad.orig_height = 64;
+  test::ExpectError([&] { ex.Extract(bad); }, {"[1, 1, 64, 64]"});
+}
+
+}  // namespace
+}  // namespace dedode::feature

@@ -1,0 +1,112 @@
+#include "dedode/models/load_preset.h"
+
+#include <filesystem>
+#include <iostream>
+#include <stdexcept>
+
+#include "dedode/io/checkpoint.h"
+#include "dedode/models/presets.h"
+#include "dedode/util/download.h"
+#include "dedode/util/weights.h"
+
+namespace dedode::models {
+namespace {
+
+const char* KindName(NetworkKind kind) { return kind == NetworkKind::kDetector ? "detector" : "descriptor"; }
+
+// S by its folders only; an error naming them when it is absent.
+std::string BundledModel(NetworkKind kind) {
+  const std::string name = kind == NetworkKind::kDetector ? util::kBundledDetector : util::kBundledDescriptor;
+  const std::string path = util::FindBundledModel(name);
+  if (path.empty()) {
+    std::string msg = "the bundled model " + name + " was not found; searched:";
+    for (const auto& d : util::BundledModelDirs()) msg += "\n  " + d + "/" + name;
+    throw std::runtime_error(msg + "\n(set $DEDODE_MODELS_DIR to the repository's models/ folder)");
+  }
+  return path;
+}
+
+// A file by name or path; with `download`, a missing official file is fetched first.
+std::string Locate(const std::string& file, bool download) {
+  if (download && util::FindWeights(file).empty() && util::FindOfficialWeights(file))
+    return util::DownloadOfficialWeights(file);
+  return util::ResolveWeights(file);
+}
+
+}  // namespace
+
+std::string ModelFileForAlias(const std::string& n, NetworkKind kind) {
+  if (n == "S") return BundledModel(kind);
+  if (kind == NetworkKind::kDetector) {
+    if (n == "L" || n == "L-v2") return "dedode_detector_L_v2.pth";
+    if (n == "L-v1") return "dedode_detector_L.pth";
+    if (n == "B" || n == "G")
+      throw std::invalid_argument("--detector " + n + ": " + n + " is a descriptor (use --descriptor)");
+  } else {
+    if (n == "B") return "dedode_descriptor_B.pth";
+    if (n == "G") return "dedode_descriptor_G.pth";
+    if (n == "L" || n == "L-v2" || n == "L-v1")
+      throw std::invalid_argument("--descriptor " + n + ": " + n + " is a detector (use --detector)");
+  }
+  return n;
+}
+
+ResolvedModel ResolveModel(const std::string& name, NetworkKind kind, bool download) {
+  if (name.empty()) throw std::invalid_argument(std::string("no ") + KindName(kind) + " named");
+  ResolvedModel r;
+  if (name != "auto") {
+    r.path = Locate(ModelFileForAlias(name, kind), download);
+    return r;
+  }
+  const std::string official = ModelFileForAlias(kind == NetworkKind::kDetector ? "L" : "B", kind);
+  if (download) {
+    r.path = Locate(official, true);
+    return r;
+  }
+  r.path = util::FindWeights(official);
+  if (!r.path.empty()) return r;
+  r.missing_official = official;
+  r.path = BundledModel(kind);
+  return r;
+}
+
+std::string FallbackNote(const ResolvedModel& det, const ResolvedModel& desc) {
+  const bool d = !det.missing_official.empty(), s = !desc.missing_official.empty();
+  if (!d && !s) return "";
+  const std::string missing = d && s ? det.missing_official + ", " + desc.missing_official
+                                     : det.missing_official + desc.missing_official;
+  const std::string dir = std::filesystem::path(d ? det.path : desc.path).parent_path().string();
+  return "dedode: official weights not found (" + missing + "); running the bundled compact model S as " +
+         (d && s ? "detector and descriptor" : d ? "detector" : "descriptor") + " (" + dir +
+         ", docs/MODEL.md). Official weights: https://github.com/Parskatt/DeDoDe/releases into "
+         "$DEDODE_WEIGHTS_DIR or ~/.cache/dedode (or --download)";
+}
+
+void PresetOptions::Check() const {
+  if (dinov2_dtype != "fp32" && dinov2_dtype != "bf16" && dinov2_dtype != "fp16")
+    throw std::invalid_argument("DINOv2 storage dtype must be fp32, bf16 or fp16, got '" + dinov2_dtype + "'");
+  if (dinov2_heads < 0) throw std::invalid_argument("DINOv2 heads must be >= 0, got " + std::to_string(dinov2_heads));
+}
+
+DeDoDeDetector LoadDetectorPreset(const std::string& name, const PresetOptions& o) {
+  o.Check();
+  const ResolvedModel r = ResolveModel(name, NetworkKind::kDetector, o.download);
+  if (o.announce_fallback && !r.missing_official.empty()) std::cerr << FallbackNote(r, {}) << "\n";
+  return LoadDetector(r.path);
+}
+
+DeDoDeDescriptor LoadDescriptorPreset(const std::string& name, const PresetOptions& o) {
+  o.Check();
+  const ResolvedModel r = ResolveModel(name, NetworkKind::kDescriptor, o.download);
+  if (o.announce_fallback && !r.missing_official.empty()) std::cerr << FallbackNote({}, r) << "\n";
+  const io::StateDict sd = io::LoadStateDict(r.path);
+  DescriptorLoadOptions lo;
+  lo.dinov2_dtype = o.dinov2_dtype;
+  lo.dinov2_heads = o.dinov2_heads;
+  bool combined = false;
+  for (const auto& [k, t] : sd.entries) combined |= k.rfind("dinov2.", 0) == 0;
+  if (GuessCheckpointKind(sd) == "descriptor_G" && !combined) lo.dinov2_path = Locate(o.dinov2, o.download);
+  return LoadDescriptor(sd, lo);
+}
+
+}  // namespace dedode::models

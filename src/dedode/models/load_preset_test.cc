@@ -1,0 +1,53 @@
+#include "dedode/models/load_preset.h"
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <stdexcept>
+
+#include "dedode/util/test_util.h"
+#include "dedode/models/presets.h"
+#include "dedode/util/weights.h"
+
+namespace dedode::models {
+namespace {
+
+TEST(LoadPreset, AliasesNameTheOfficialFilesAndTheBundledModel) {
+  EXPECT_EQ(ModelFileForAlias("L", NetworkKind::kDetector), "dedode_detector_L_v2.pth");
+  EXPECT_EQ(ModelFileForAlias("L-v2", NetworkKind::kDetector), "dedode_detector_L_v2.pth");
+  EXPECT_EQ(ModelFileForAlias("L-v1", NetworkKind::kDetector), "dedode_detector_L.pth");
+  EXPECT_EQ(ModelFileForAlias("B", NetworkKind::kDescriptor), "dedode_descriptor_B.pth");
+  EXPECT_EQ(ModelFileForAlias("G", NetworkKind::kDescriptor), "dedode_descriptor_G.pth");
+  EXPECT_EQ(std::filesystem::path(ModelFileForAlias("S", NetworkKind::kDetector)).filename(),
+            util::kBundledDetector);
+  EXPECT_EQ(std::filesystem::path(ModelFileForAlias("S", NetworkKind::kDescriptor)).filename(),
+            util::kBundledDescriptor);
+  EXPECT_EQ(ModelFileForAlias("my/own.pth", NetworkKind::kDetector), "my/own.pth");
+  test::ExpectError([] { ModelFileForAlias("B", NetworkKind::kDetector); }, {"descriptor"});
+  test::ExpectError([] { ModelFileForAlias("L", NetworkKind::kDescriptor); }, {"detector"});
+}
+
+TEST(LoadPreset, MissingOfficialFileNamesItsUrlAndAutoFallsBackVisibly) {
+  const std::string empty = test::TempDir();
+  test::ScopedEnv w("DEDODE_WEIGHTS_DIR", empty), h("HOME", empty);
+  test::ExpectError([] { ResolveModel("L", NetworkKind::kDetector); },
+                    {"dedode_detector_L_v2.pth", "https://github.com/Parskatt/DeDoDe/releases/download/v2/"});
+  const ResolvedModel det = ResolveModel("auto", NetworkKind::kDetector);
+  const ResolvedModel desc = ResolveModel("auto", NetworkKind::kDescriptor);
+  EXPECT_EQ(det.missing_official, "dedode_detector_L_v2.pth");
+  EXPECT_EQ(desc.missing_official, "dedode_descriptor_B.pth");
+  const std::string note = FallbackNote(det, desc);
+  EXPECT_NE(note.find("dedode_detector_L_v2.pth, dedode_descriptor_B.pth"), std::string::npos) << note;
+  EXPECT_NE(note.find("detector and descriptor"), std::string::npos) << note;
+  EXPECT_EQ(FallbackNote({}, {}), "");
+  // The library loads them like the CLI: S through "auto".
+  PresetOptions o;
+  o.announce_fallback = false;
+  EXPECT_EQ(LoadDetectorPreset("auto", o)->config().encoder_widths, LoadDetectorPreset("S", o)->config().encoder_widths);
+  EXPECT_NE(LoadDetectorPreset("auto", o)->config().encoder_widths, DetectorLConfig().encoder_widths);
+  o.dinov2_dtype = "fp8";
+  EXPECT_THROW(LoadDescriptorPreset("S", o), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dedode::models

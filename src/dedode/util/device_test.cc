@@ -1,0 +1,35 @@
+#include "dedode/util/device.h"
+
+#include <ATen/Context.h>
+#include <gtest/gtest.h>
+
+#include <stdexcept>
+
+namespace dedode::util {
+namespace {
+
+TEST(Device, OneParserForEveryEntryPoint) {
+  EXPECT_TRUE(ParseDevice("cpu").is_cpu());
+  EXPECT_TRUE(ParseDevice("cuda").is_cuda());
+  EXPECT_FALSE(ParseDevice("cuda").has_index());
+  EXPECT_EQ(ParseDevice("cuda:1").index(), 1);
+  EXPECT_EQ(DeviceName(ParseDevice("cuda:1")), "cuda:1");
+  EXPECT_EQ(DeviceName(ParseDevice("cpu")), "cpu");
+  for (const char* bad : {"", "gpu", "CPU", "cuda:", "cuda:x", "cpu:0", "mps", "cuda:-1"})
+    EXPECT_THROW(ParseDevice(bad), std::invalid_argument) << bad;
+}
+
+TEST(Device, AvailabilityIsCheckedWithTheCallersName) {
+  EXPECT_NO_THROW(CheckDeviceAvailable(ParseDevice("cpu"), "extractor"));
+  if (at::hasCUDA()) GTEST_SKIP() << "CUDA present";
+  try {
+    CheckDeviceAvailable(ParseDevice("cuda:0"), "extractor");
+    FAIL() << "expected an error";
+  } catch (const std::invalid_argument& e) {
+    EXPECT_NE(std::string(e.what()).find("extractor"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("no CUDA"), std::string::npos) << e.what();
+  }
+}
+
+}  // namespace
+}  // namespace dedode::util
