@@ -29,19 +29,22 @@ OUT=$(env -u DEDODE_MODELS_DIR DEDODE_WEIGHTS_DIR="$WORK/none" HOME="$WORK/none"
   "$EXE" "$SHARED/fixtures/homography/graf1.png" "$SHARED/fixtures/homography/graf3.png" \
   "$SHARED/fixtures/homography/H1to3p.xml" 2>&1)
 echo "$OUT"
-echo "$OUT" | grep -q "share/dedode/models" || { echo "example.sh: the installed bundled model was not used"; exit 1; }
-ERR=$(echo "$OUT" | sed -n 's/^mean corner error: \([0-9.e+-]*\) px$/\1/p')
+grep -q "share/dedode/models" <<<"$OUT" || { echo "example.sh: the installed bundled model was not used"; exit 1; }
+ERR=$(sed -n 's/^mean corner error: \([0-9.e+-]*\) px$/\1/p' <<<"$OUT")
 [ -n "$ERR" ] || { echo "example.sh: no corner error printed"; exit 1; }
 awk -v e="$ERR" 'BEGIN { exit !(e < 10) }' || { echo "example.sh: corner error $ERR px >= 10"; exit 1; }
 CORE=$(ls "$PREFIX"/lib*/libdedode_core.so* 2>/dev/null | head -1 || true)
 for f in "$EXE" ${CORE:+"$CORE"}; do
-  if readelf -d "$f" | grep NEEDED | grep -Ei 'hdf5|gloo|sqlite'; then
+  if readelf -d "$f" | grep NEEDED | grep -Ei 'hdf5|gloo|sqlite' >/dev/null; then
     echo "example.sh: $f needs HDF5/Gloo/SQLite directly"; exit 1
   fi
 done
-TORCH_CPU=$(ldd "$EXE" | awk '/libtorch_cpu/ {print $3}')
-for lib in $(ldd "$EXE" | awk '{print $1}' | grep -Ei 'hdf5|gloo|sqlite' || true); do
-  ldd "$TORCH_CPU" | grep -q "$lib" || { echo "example.sh: $lib is not from libtorch_cpu"; exit 1; }
+# (Outputs go to variables first: `ldd | grep -q` under pipefail fails when grep exits early.)
+EXE_LDD=$(ldd "$EXE")
+TORCH_CPU=$(echo "$EXE_LDD" | awk '/libtorch_cpu/ {print $3}')
+TORCH_LDD=$(ldd "$TORCH_CPU")
+for lib in $(echo "$EXE_LDD" | awk '{print $1}' | grep -Ei 'hdf5|gloo|sqlite' || true); do
+  grep -qF "$lib" <<<"$TORCH_LDD" || { echo "example.sh: $lib is not from libtorch_cpu"; exit 1; }
 done
 echo "example.sh: NEEDED of the example: $(readelf -d "$EXE" | sed -n 's/.*Shared library: \[\(.*\)\]/\1/p' | tr '\n' ' ')"
-echo "example.sh: ok (HDF5/Gloo/SQLite only through libtorch_cpu: $(ldd "$EXE" | awk '{print $1}' | grep -Eic 'hdf5|gloo|sqlite' || true) libraries)"
+echo "example.sh: ok (HDF5/Gloo/SQLite only through libtorch_cpu: $(echo "$EXE_LDD" | awk '{print $1}' | grep -Eic 'hdf5|gloo|sqlite' || true) libraries)"

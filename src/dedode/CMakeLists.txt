@@ -29,7 +29,7 @@ endif()
 include(GNUInstallDirs)
 
 add_library(dedode_core ${_dedode_lib_type} ${DEDODE_CORE_SOURCES})
-target_include_directories(dedode_core PUBLIC $<BUILD_INTERFACE:${CMAKE_SOURCE_DIR}/src>
+target_include_directories(dedode_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/src>
                                               $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
 target_link_libraries(dedode_core PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS}
                       PRIVATE nlohmann_json::nlohmann_json ZLIB::ZLIB ${CMAKE_DL_LIBS})
@@ -132,10 +132,13 @@ file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/build_config.h CONTENT
 # Where the bundled compact models are found (util/weights.h BundledModelDirs): the source
 # tree for a build-tree binary, share/dedode/models under the install prefix. A header of
 # its own, included by util/weights.cc only, so the absolute paths reach one file.
+# The models relative to the installed library (lib/ or a multiarch lib/x86_64-linux-gnu/).
+file(RELATIVE_PATH _dedode_lib_to_models "${CMAKE_INSTALL_FULL_LIBDIR}" "${CMAKE_INSTALL_FULL_DATADIR}/dedode/models")
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/model_dirs.h CONTENT
 "#pragma once
 #define DEDODE_SOURCE_MODELS_DIR \"${PROJECT_SOURCE_DIR}/models\"
 #define DEDODE_INSTALL_MODELS_DIR \"${CMAKE_INSTALL_FULL_DATADIR}/dedode/models\"
+#define DEDODE_LIBDIR_TO_MODELS_DIR \"${_dedode_lib_to_models}\"
 ")
 foreach(_lib ${DEDODE_LIBRARIES})
   target_include_directories(${_lib} PRIVATE $<BUILD_INTERFACE:${CMAKE_BINARY_DIR}/generated>)
@@ -209,7 +212,10 @@ install(FILES ${CMAKE_BINARY_DIR}/dedodeConfig.cmake ${CMAKE_BINARY_DIR}/dedodeC
 if(DEDODE_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
-  set(DEDODE_TESTS
+  # Two suites: dedode_core_tests (readers, networks, kernels, features, geometry, util, eval;
+  # label "core") needs no CLI and runs under the sanitizers in CI; dedode_tests (CLI,
+  # training, scenes; label "app") adds the end-to-end paths.
+  set(DEDODE_CORE_TESTS
     io/zip_archive_test.cc
     io/pickle_test.cc
     io/checkpoint_test.cc
@@ -219,8 +225,6 @@ if(DEDODE_BUILD_TESTS)
     models/descriptor_test.cc
     feature/keypoints_test.cc
     feature/matcher_test.cc
-    exe/cli_test.cc
-    exe/default_model_test.cc
     util/weights_test.cc
     util/download_test.cc
     util/device_test.cc
@@ -232,26 +236,36 @@ if(DEDODE_BUILD_TESTS)
     eval/homography_benchmark_test.cc
     io/pickle_writer_test.cc
     io/depth_h5_test.cc
-    synth/scene_generator_test.cc
     models/fused_net_test.cc
     kernels/bilinear_taps_test.cc
     kernels/onednn_vgg_test.cc
     util/allocator_test.cc
     models/dinov2_test.cc
     models/descriptor_g_test.cc
-    train/keypoint_loss_test.cc
-    train/augment_test.cc
     io/colmap_model_test.cc
     io/prior_detections_test.cc
+    io/hostile_inputs_test.cc
+  )
+  set(DEDODE_APP_TESTS
+    exe/cli_test.cc
+    exe/default_model_test.cc
+    synth/scene_generator_test.cc
+    train/keypoint_loss_test.cc
+    train/augment_test.cc
     synth/sparse_model_test.cc
     train/trainer_test.cc
     train/descriptor_loss_test.cc
     train/homography_dataset_test.cc
-    io/hostile_inputs_test.cc
   )
-  add_executable(dedode_tests ${DEDODE_TESTS} util/test_util.cc)
-  target_link_libraries(dedode_tests PRIVATE dedode_core dedode_hdf5 dedode_eval dedode_train dedode_synth
+  add_library(dedode_test_util STATIC util/test_util.cc)
+  target_link_libraries(dedode_test_util PUBLIC dedode_core GTest::gtest)
+  target_include_directories(dedode_test_util PRIVATE ${CMAKE_BINARY_DIR}/generated)
+  add_executable(dedode_core_tests ${DEDODE_CORE_TESTS})
+  target_link_libraries(dedode_core_tests PRIVATE dedode_test_util dedode_core dedode_hdf5 dedode_eval
                         nlohmann_json::nlohmann_json GTest::gtest GTest::gtest_main)
+  add_executable(dedode_tests ${DEDODE_APP_TESTS})
+  target_link_libraries(dedode_tests PRIVATE dedode_test_util dedode_core dedode_hdf5 dedode_eval dedode_train
+                        dedode_synth nlohmann_json::nlohmann_json GTest::gtest GTest::gtest_main)
   # Paths go through a generated header, not -D flags, so the shared PCH stays valid.
   file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/test_paths.h CONTENT
 "#pragma once
@@ -259,14 +273,17 @@ if(DEDODE_BUILD_TESTS)
 #define DEDODE_CLI_PATH \"$<TARGET_FILE:dedode_cli>\"
 #define DEDODE_SOURCE_DIR \"${CMAKE_SOURCE_DIR}\"
 ")
-  target_include_directories(dedode_tests PRIVATE ${CMAKE_BINARY_DIR}/generated)
-  if(DEDODE_USE_PCH)
-    target_precompile_headers(dedode_tests REUSE_FROM dedode_core)
-    target_compile_options(dedode_tests PRIVATE -fPIC)
-  endif()
+  foreach(_t dedode_test_util dedode_core_tests dedode_tests)
+    target_include_directories(${_t} PRIVATE ${CMAKE_BINARY_DIR}/generated)
+    if(DEDODE_USE_PCH)
+      target_precompile_headers(${_t} REUSE_FROM dedode_core)
+      target_compile_options(${_t} PRIVATE -fPIC)
+    endif()
+  endforeach()
   add_dependencies(dedode_tests dedode_cli)
   include(GoogleTest)
-  gtest_discover_tests(dedode_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600)
+  gtest_discover_tests(dedode_core_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600 LABELS core)
+  gtest_discover_tests(dedode_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600 LABELS app)
 endif()
 
 # libFuzzer targets (scripts/fuzz.sh builds them with clang and ASan/UBSan). The readers

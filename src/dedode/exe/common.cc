@@ -52,7 +52,8 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
       ->capture_default_str();
   app.add_flag("--download", f.download,
                "Download missing official weights (L, L-v1, B, G, DINOv2; also auto) over HTTPS into "
-               "$DEDODE_WEIGHTS_DIR or ~/.cache/dedode, size and SHA-256 checked (no network use without it)");
+               "$DEDODE_WEIGHTS_DIR or ~/.cache/dedode; size checked, SHA-256 printed (and checked where pinned), "
+               "validated by the restricted loader (no network use without it)");
   app.add_flag("--reference-engine", f.extractor.reference_engine,
                "Run the plain module graph (unfused, fp32) instead of the fused inference engine");
 }

@@ -1,6 +1,7 @@
 #include "dedode/io/image_list.h"
 
 #include <algorithm>
+#include <cctype>
 #include <filesystem>
 #include <stdexcept>
 

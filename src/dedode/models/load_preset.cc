@@ -28,9 +28,10 @@ std::string BundledModel(NetworkKind kind) {
 
 // A file by name or path; with `download`, a missing official file is fetched first.
 std::string Locate(const std::string& file, bool download) {
-  if (download && util::FindWeights(file).empty() && util::FindOfficialWeights(file))
+  if (download && util::FindOfficialWeights(file) && !std::filesystem::is_regular_file(file) &&
+      util::FindWeights(file).empty())
     return util::DownloadOfficialWeights(file);
-  return util::ResolveWeights(file);
+  return util::ResolveWeights(file);  // the same choice as without --download
 }
 
 }  // namespace
@@ -63,8 +64,10 @@ ResolvedModel ResolveModel(const std::string& name, NetworkKind kind, bool downl
     r.path = Locate(official, true);
     return r;
   }
-  r.path = util::FindWeights(official);
-  if (!r.path.empty()) return r;
+  if (!util::FindWeights(official).empty()) {
+    r.path = util::ResolveWeights(official);
+    return r;
+  }
   r.missing_official = official;
   r.path = BundledModel(kind);
   return r;

@@ -1,5 +1,6 @@
 #include "dedode/util/download.h"
 
+#include <fcntl.h>
 #include <unistd.h>
 
 #include <cstdio>
@@ -99,8 +100,13 @@ std::string DownloadOfficialWeights(const std::string& file, const DownloadOptio
   if (!init) throw std::runtime_error("download: libcurl failed to initialise");
   Sink sink;
   sink.max_bytes = o.max_bytes;
-  sink.file = std::fopen(part.c_str(), "wb");
-  if (!sink.file) throw std::runtime_error("download: cannot write " + part.string());
+  fs::remove(part, ec);  // a stale one of a killed run with the same pid
+  const int fd = ::open(part.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_NOFOLLOW | O_CLOEXEC, 0644);
+  sink.file = fd >= 0 ? fdopen(fd, "wb") : nullptr;
+  if (!sink.file) {
+    if (fd >= 0) ::close(fd);
+    throw std::runtime_error("download: cannot create " + part.string());
+  }
   CURL* curl = curl_easy_init();
   if (!curl) {
     std::fclose(sink.file);
@@ -122,6 +128,8 @@ std::string DownloadOfficialWeights(const std::string& file, const DownloadOptio
   curl_easy_setopt(curl, CURLOPT_REDIR_PROTOCOLS, long(CURLPROTO_HTTPS));
 #endif
   curl_easy_setopt(curl, CURLOPT_CONNECTTIMEOUT, o.connect_timeout_s);
+  curl_easy_setopt(curl, CURLOPT_LOW_SPEED_LIMIT, 1024L);  // a stalled transfer (< 1 KiB/s for a minute) fails
+  curl_easy_setopt(curl, CURLOPT_LOW_SPEED_TIME, 60L);
   curl_easy_setopt(curl, CURLOPT_WRITEFUNCTION, Write);
   curl_easy_setopt(curl, CURLOPT_WRITEDATA, &sink);
   if (o.progress) {

@@ -1,7 +1,10 @@
 // Fetching a missing official weights file (--download): HTTPS (or file://) through libcurl
-// into the weights cache, size and SHA-256 checked, the file validated by the restricted
-// checkpoint loader (io/checkpoint.h) before it is renamed into place. No network use
-// unless asked for; a build without libcurl (CMake found none) refuses with a clear error.
+// into the weights cache. The size must equal the announced Content-Length; the SHA-256 is
+// computed and printed, and must equal the expected one where one is given or pinned
+// (OfficialWeights::sha256: none is pinned yet, since the files cannot be fetched where this
+// is developed); the file must load through the restricted checkpoint loader (io/
+// checkpoint.h) before it is renamed into place. No network use unless asked for; a build
+// without libcurl (CMake found none) refuses with a clear error.
 #pragma once
 
 #include <cstdint>

@@ -1,5 +1,6 @@
 #include "dedode/util/sha256.h"
 
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <stdexcept>

@@ -38,12 +38,12 @@ std::vector<std::string> BundledModelDirs() {
   if (!ec && exe.has_parent_path())
     dirs.push_back((exe.parent_path().parent_path() / "share" / "dedode" / "models").string());
   // Relative to the library holding this function (an installed libdedode_core.so used by
-  // another program, also when the prefix was moved): <libdir>/../share/dedode/models.
+  // another program, also when the prefix was moved): the datadir relative to the libdir.
   Dl_info info{};
   if (dladdr(reinterpret_cast<void*>(&BundledModelDirs), &info) && info.dli_fname) {
     const fs::path lib = fs::weakly_canonical(info.dli_fname, ec);
     if (!ec && lib.has_parent_path())
-      dirs.push_back((lib.parent_path().parent_path() / "share" / "dedode" / "models").string());
+      dirs.push_back((lib.parent_path() / DEDODE_LIBDIR_TO_MODELS_DIR).lexically_normal().string());
   }
 #ifdef DEDODE_SOURCE_MODELS_DIR
   dirs.emplace_back(DEDODE_SOURCE_MODELS_DIR);

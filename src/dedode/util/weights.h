@@ -23,8 +23,8 @@ inline constexpr const char* kBundledDescriptor = "dedode_descriptor_S.pth";
 
 // Folders that hold the bundled models, in search order: $DEDODE_MODELS_DIR,
 // <executable dir>/../share/dedode/models (an installed binary, also when relocated),
-// <dir of libdedode_core>/../share/dedode/models (a program linking the installed
-// library), the source tree's models/ (a build-tree binary), and the configured install
+// the installed datadir relative to libdedode_core's folder (a program linking the
+// installed library, also when the prefix was moved), the source tree's models/ (a build-tree binary), and the configured install
 // prefix's share/dedode/models.
 std::vector<std::string> BundledModelDirs();
 
