@@ -39,8 +39,7 @@ FeatureCache::FeatureCache(std::string dir, std::string model_key, const feature
     << (o.reference_engine ? "|ref" : "")
     // The encoder algorithm as it resolves here (auto means Winograd under bf16 on AVX-512
     // CPUs): features of the two engines differ slightly and must not be mixed.
-    << "|enc="
-    << models::EncoderConvName(models::ResolveEncoderConv(o.precision, o.encoder_conv, o.device));
+    << "|enc=" << models::EncoderConvName(models::ResolveEncoderConv(o.precision, o.encoder_conv, o.device));
   key_ = k.str();
   if (!dir_.empty()) std::filesystem::create_directories(dir_);
 }

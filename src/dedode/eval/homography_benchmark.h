@@ -19,7 +19,7 @@ struct HomographyBenchmarkOptions {
   std::vector<double> thresholds = {1, 3, 5};  // pixel thresholds for MMA and H accuracy
   double repeatability_px = 3;                 // distance for a repeated keypoint
   geometry::HomographyOptions estimator;       // robust estimator (3 px RANSAC)
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                          // throws std::invalid_argument naming the bad option
 };
 
 struct HomographyMethodResult {

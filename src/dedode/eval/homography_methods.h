@@ -32,7 +32,7 @@ struct SiftOptions {
   int num_features = 8000;  // cv::SIFT nfeatures (0 = unlimited)
   double ratio = 0.8;       // Lowe's ratio test threshold
   bool mutual = true;       // also require mutual nearest neighbours
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;       // throws std::invalid_argument naming the bad option
 };
 std::unique_ptr<HomographyMethod> MakeSiftMethod(const SiftOptions& options = {});
 // DeDoDe detector + descriptor + dual-softmax matcher; `label` names it in the results.

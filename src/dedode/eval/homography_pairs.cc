@@ -14,7 +14,8 @@
 namespace dedode::eval {
 
 void SyntheticPairOptions::Check() const {
-  if (max_side < 16 || max_side > 16384) throw std::invalid_argument("SyntheticPairOptions: max_side must be in [16, 16384]");
+  if (max_side < 16 || max_side > 16384)
+    throw std::invalid_argument("SyntheticPairOptions: max_side must be in [16, 16384]");
   if (!(max_corner_shift >= 0 && max_corner_shift < 0.5))
     throw std::invalid_argument("SyntheticPairOptions: max_corner_shift must be in [0, 0.5)");
   if (!(max_rotation_deg >= 0 && max_rotation_deg <= 180))

@@ -27,7 +27,7 @@ struct SyntheticPairOptions {
   double max_rotation_deg = 25;              // random in-plane rotation
   double min_scale = 0.75, max_scale = 1.3;  // random zoom
   bool photometric = true;                   // brightness / contrast / gamma / noise on image1
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                        // throws std::invalid_argument naming the bad option
 };
 
 // HPatches-like pairs generated from photos: image1 = warp(image0) with a random

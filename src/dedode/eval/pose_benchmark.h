@@ -25,7 +25,7 @@ struct PoseBenchmarkOptions {
   int64_t max_pairs = 0;                         // evaluate only the first N pairs (0 = all)
   bool progress = true;                          // progress bar with ETA on stderr
   std::vector<double> thresholds = {5, 10, 20};  // AUC thresholds in degrees
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                            // throws std::invalid_argument naming the bad option
 };
 
 struct PairResult {

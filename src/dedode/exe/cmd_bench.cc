@@ -182,8 +182,7 @@ int RunBench(BenchFlags& f) {
   j["descriptor_gflop"] = desc_flops / 1e9;
   std::cout << "dedode bench: " << W << "x" << H << ", " << opts.keypoints.num_keypoints << " keypoints, "
             << util::DeviceName(opts.device) << ", " << models::PrecisionName(opts.precision) << ", "
-            << at::get_num_threads() << " threads, median of "
-            << f.runs << " runs\n"
+            << at::get_num_threads() << " threads, median of " << f.runs << " runs\n"
             << "detector: " << det_engine << "\ndescriptor: " << desc_engine << "\n";
   std::cout << "| stage | median ms | GFLOP/s |\n|---|---|---|\n";
   for (const auto& [name, v] : t) {

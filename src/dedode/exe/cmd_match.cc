@@ -58,8 +58,8 @@ int RunMatch(MatchFlags& f) {
   std::cout << "keypoints: " << fa.keypoints.size(0) << " (A), " << fb.keypoints.size(0) << " (B)\n"
             << "matches: " << idx.size(0) << "\n"
             << std::fixed << std::setprecision(1) << "time [ms]: load " << load_ms << ", detect "
-            << pa_prof.detect_ms + pb_prof.detect_ms << ", describe " << pa_prof.describe_ms + pb_prof.describe_ms << ", match " << match_ms
-            << "\n";
+            << pa_prof.detect_ms + pb_prof.detect_ms << ", describe " << pa_prof.describe_ms + pb_prof.describe_ms
+            << ", match " << match_ms << "\n";
   // The uncalibrated two-view check: matches consistent with one fundamental matrix.
   at::Tensor va = pa, vb = pb;
   geometry::FundamentalResult fr;

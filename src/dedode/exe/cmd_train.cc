@@ -69,9 +69,11 @@ CLI::App* AddTrainSubcommand(CLI::App* parent, const char* name, const char* wha
     sub->add_option("--detector", f->detector,
                     "Overrides descriptor.detector: the frozen detector (a .pth, or L / L-v1 / S)");
   sub->add_option("--output", f->output_dir, "Overrides output_dir (default " + d.output_dir + ")");
-  sub->add_option("--device", f->device, "Overrides device: cpu, cuda or cuda:N (default " + util::DeviceName(d.device) + ")");
+  sub->add_option("--device", f->device,
+                  "Overrides device: cpu, cuda or cuda:N (default " + util::DeviceName(d.device) + ")");
   sub->add_option("--precision", f->precision,
-                  "Overrides precision: fp32, or fp16 / bf16 autocast on CUDA (default " + std::string(models::PrecisionName(d.precision)) + ")");
+                  "Overrides precision: fp32, or fp16 / bf16 autocast on CUDA (default " +
+                      std::string(models::PrecisionName(d.precision)) + ")");
   sub->add_option("--threads", f->threads, "Overrides threads (0 = all cores)");
   sub->add_option("--steps", f->steps, "Stop this run after N steps (the schedule still spans num_pairs)");
   sub->add_flag("--no-resume", f->no_resume, "Start fresh even if a checkpoint exists");

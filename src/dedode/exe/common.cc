@@ -37,8 +37,7 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_flag("--remove-borders", f.extractor.keypoints.remove_borders, "Ignore the 4-pixel image border");
   app.add_option("--threads", f.threads, "CPU threads (0 = all cores)")->capture_default_str();
   app.add_option("--device", f.device, "Device: cpu or cuda[:N]")->capture_default_str();
-  app.add_option("--precision", f.precision,
-                 "Network precision: fp32, bf16 (CPU with oneDNN or CUDA), fp16 (CUDA)")
+  app.add_option("--precision", f.precision, "Network precision: fp32, bf16 (CPU with oneDNN or CUDA), fp16 (CUDA)")
       ->capture_default_str();
   app.add_option("--encoder-conv", f.encoder_conv,
                  "VGG 3x3 convolutions: auto (fp32: direct; bf16 on AVX-512 CPUs: fp32 Winograd), direct, "

@@ -41,10 +41,7 @@ at::Tensor NormalizedKeypoints(const ImageFeatures& f) {
 
 Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDoDeDescriptor> descriptor,
                      const ExtractorOptions& options)
-    : detector_(std::move(detector)),
-      descriptor_(std::move(descriptor)),
-      options_(options),
-      device_(options.device) {
+    : detector_(std::move(detector)), descriptor_(std::move(descriptor)), options_(options), device_(options.device) {
   options_.Check();
   if (!detector_) throw std::invalid_argument("Extractor: no detector");
   if (descriptor_ && !*descriptor_) throw std::invalid_argument("Extractor: empty descriptor module");

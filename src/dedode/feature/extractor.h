@@ -36,9 +36,9 @@ struct ExtractorOptions {
 
 // What one image gives: keypoints, their scores and descriptions, and the image size.
 struct ImageFeatures {
-  at::Tensor keypoints;     // (K, 2) float32 (x, y) pixels of the original image, first pixel centre at (0.5, 0.5)
-  at::Tensor scores;        // (K,) float32 keypoint scores (Keypoints::scores), descending
-  at::Tensor descriptions;  // (K, D) float32, undefined without a descriptor
+  at::Tensor keypoints;       // (K, 2) float32 (x, y) pixels of the original image, first pixel centre at (0.5, 0.5)
+  at::Tensor scores;          // (K,) float32 keypoint scores (Keypoints::scores), descending
+  at::Tensor descriptions;    // (K, D) float32, undefined without a descriptor
   int width = 0, height = 0;  // original image size in pixels
 };
 
@@ -47,7 +47,7 @@ at::Tensor NormalizedKeypoints(const ImageFeatures& features);
 
 // Where the time of one Extract went (wall clock, ms).
 struct ExtractionProfile {
-  double detect_ms = 0, describe_ms = 0;  // each network incl. sampling
+  double detect_ms = 0, describe_ms = 0;                  // each network incl. sampling
   models::StageTimes detector_stages, descriptor_stages;  // encoder / decoder split (fused engine)
   double sampling_ms = 0;                                 // score map + top-k
   double describe_sample_ms = 0;  // grid_sample of the descriptions (reference engine; the fused engine samples

@@ -19,9 +19,11 @@ void CheckRobustOptions(const char* name, double pixel_threshold, double confide
     throw std::invalid_argument(std::string(name) + ": pixel_threshold must be a positive number, got " +
                                 std::to_string(pixel_threshold));
   if (!(confidence > 0 && confidence < 1))
-    throw std::invalid_argument(std::string(name) + ": confidence must be in (0, 1), got " + std::to_string(confidence));
+    throw std::invalid_argument(std::string(name) + ": confidence must be in (0, 1), got " +
+                                std::to_string(confidence));
   if (max_iterations < 1)
-    throw std::invalid_argument(std::string(name) + ": max_iterations must be >= 1, got " + std::to_string(max_iterations));
+    throw std::invalid_argument(std::string(name) + ": max_iterations must be >= 1, got " +
+                                std::to_string(max_iterations));
 }
 
 int Method(RobustEstimator e) { return e == RobustEstimator::kRansac ? cv::RANSAC : cv::USAC_MAGSAC; }

@@ -20,7 +20,7 @@ struct RelativePoseOptions {
   double confidence = 0.99999;                           // RANSAC confidence (official: 0.99999)
   RobustEstimator estimator = RobustEstimator::kRansac;  // robust estimator
   int max_iterations = 10000;                            // USAC iteration cap (RANSAC uses OpenCV's default)
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                                    // throws std::invalid_argument naming the bad option
 };
 
 struct RelativePoseResult {
@@ -62,7 +62,7 @@ struct HomographyOptions {
   double confidence = 0.999;                             // RANSAC confidence
   RobustEstimator estimator = RobustEstimator::kRansac;  // robust estimator
   int max_iterations = 10000;                            // iteration cap
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                                    // throws std::invalid_argument naming the bad option
 };
 
 struct HomographyResult {
@@ -80,7 +80,7 @@ struct FundamentalOptions {
   double confidence = 0.999;                             // RANSAC confidence
   RobustEstimator estimator = RobustEstimator::kRansac;  // robust estimator
   int max_iterations = 10000;                            // iteration cap
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                                    // throws std::invalid_argument naming the bad option
 };
 
 struct FundamentalResult {

@@ -31,7 +31,7 @@ struct CheckpointOptions {
   // of "state_dict", "model", "model_state_dict", "weights".
   std::string nested_key;
   PickleLimits limits;  // bounds for the unpickler
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;   // throws std::invalid_argument naming the bad option
 };
 
 // Loads the pickled object tree of a torch.save file; tensors appear as kObject values of

@@ -303,6 +303,5 @@ TEST(ColmapModel, QuaternionsMatchRotations) {
 // ---------------------------------------------------------------------------------------
 // Prior detections (official data_prep/prep_keypoints.py).
 
-
 }  // namespace
 }  // namespace dedode::io

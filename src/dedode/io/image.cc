@@ -250,7 +250,8 @@ at::Tensor ToNormalizedTensor(const cv::Mat& rgb) {
 }
 
 void ImageReadOptions::Check() const {
-  if (min_side < 1) throw std::invalid_argument("ImageReadOptions: min_side must be >= 1, got " + std::to_string(min_side));
+  if (min_side < 1)
+    throw std::invalid_argument("ImageReadOptions: min_side must be >= 1, got " + std::to_string(min_side));
   if (max_pixels < 1) throw std::invalid_argument("ImageReadOptions: max_pixels must be >= 1");
   if (max_pixels_per_byte < 1) throw std::invalid_argument("ImageReadOptions: max_pixels_per_byte must be >= 1");
 }

@@ -205,6 +205,5 @@ TEST(PriorDetections, NumpyReadsAndWritesTheSameFiles) {
   EXPECT_TRUE(official[2].empty());
 }
 
-
 }  // namespace
 }  // namespace dedode::io

@@ -41,7 +41,7 @@ struct OneDnnVggLayer {
 struct OneDnnVggOptions {
   bool winograd = true;  // Winograd where oneDNN implements the layer (all VGG layers on AVX-512); else direct
   at::ScalarType feature_dtype = at::kFloat;  // dtype of the returned feature maps (kFloat or kBFloat16)
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                         // throws std::invalid_argument naming the bad option
 };
 
 class OneDnnVgg {

@@ -26,7 +26,7 @@ struct ConvRefinerOptions {
   int hidden_blocks = 5;  // number of depthwise blocks (5 for B, 8 for detector L)
   int kernel_size = 5;    // depthwise kernel size
   bool residual = true;   // x = (hidden(x0) + x0) / 1.4
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;     // throws std::invalid_argument naming the bad option
 };
 
 class ConvRefinerImpl : public torch::nn::Module {

@@ -48,7 +48,7 @@ struct DescriptorLoadOptions {
   std::string dinov2_path;            // G: DINOv2 weights file (unless the file is combined)
   int dinov2_heads = 0;               // G: attention heads (0 = from the official variants)
   std::string dinov2_dtype = "fp32";  // G: storage of the frozen DINOv2: fp32 | bf16 | fp16
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                 // throws std::invalid_argument naming the bad option
 };
 
 // Builds a descriptor (B or G) from a checkpoint's shapes, loads strictly, eval mode.

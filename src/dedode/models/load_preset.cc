@@ -76,11 +76,14 @@ ResolvedModel ResolveModel(const std::string& name, NetworkKind kind, bool downl
 std::string FallbackNote(const ResolvedModel& det, const ResolvedModel& desc) {
   const bool d = !det.missing_official.empty(), s = !desc.missing_official.empty();
   if (!d && !s) return "";
-  const std::string missing = d && s ? det.missing_official + ", " + desc.missing_official
-                                     : det.missing_official + desc.missing_official;
+  const std::string missing =
+      d && s ? det.missing_official + ", " + desc.missing_official : det.missing_official + desc.missing_official;
   const std::string dir = std::filesystem::path(d ? det.path : desc.path).parent_path().string();
   return "dedode: official weights not found (" + missing + "); running the bundled compact model S as " +
-         (d && s ? "detector and descriptor" : d ? "detector" : "descriptor") + " (" + dir +
+         (d && s ? "detector and descriptor"
+          : d    ? "detector"
+                 : "descriptor") +
+         " (" + dir +
          ", docs/MODEL.md). Official weights: https://github.com/Parskatt/DeDoDe/releases into "
          "$DEDODE_WEIGHTS_DIR or ~/.cache/dedode (or --download)";
 }

@@ -18,8 +18,7 @@ TEST(LoadPreset, AliasesNameTheOfficialFilesAndTheBundledModel) {
   EXPECT_EQ(ModelFileForAlias("L-v1", NetworkKind::kDetector), "dedode_detector_L.pth");
   EXPECT_EQ(ModelFileForAlias("B", NetworkKind::kDescriptor), "dedode_descriptor_B.pth");
   EXPECT_EQ(ModelFileForAlias("G", NetworkKind::kDescriptor), "dedode_descriptor_G.pth");
-  EXPECT_EQ(std::filesystem::path(ModelFileForAlias("S", NetworkKind::kDetector)).filename(),
-            util::kBundledDetector);
+  EXPECT_EQ(std::filesystem::path(ModelFileForAlias("S", NetworkKind::kDetector)).filename(), util::kBundledDetector);
   EXPECT_EQ(std::filesystem::path(ModelFileForAlias("S", NetworkKind::kDescriptor)).filename(),
             util::kBundledDescriptor);
   EXPECT_EQ(ModelFileForAlias("my/own.pth", NetworkKind::kDetector), "my/own.pth");
@@ -43,7 +42,8 @@ TEST(LoadPreset, MissingOfficialFileNamesItsUrlAndAutoFallsBackVisibly) {
   // The library loads them like the CLI: S through "auto".
   PresetOptions o;
   o.announce_fallback = false;
-  EXPECT_EQ(LoadDetectorPreset("auto", o)->config().encoder_widths, LoadDetectorPreset("S", o)->config().encoder_widths);
+  EXPECT_EQ(LoadDetectorPreset("auto", o)->config().encoder_widths,
+            LoadDetectorPreset("S", o)->config().encoder_widths);
   EXPECT_NE(LoadDetectorPreset("auto", o)->config().encoder_widths, DetectorLConfig().encoder_widths);
   o.dinov2_dtype = "fp8";
   EXPECT_THROW(LoadDescriptorPreset("S", o), std::invalid_argument);

@@ -37,7 +37,7 @@ struct SceneGeneratorOptions {
   uint64_t seed = 0;                        // everything random derives from this
   int jpeg_quality = 95;                    // quality of the written JPEGs
   int sparse_points_per_image = 400;        // SfM-like points seeded per image (0 = no sparse model)
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                       // throws std::invalid_argument naming the bad option
 };
 
 struct Quad {

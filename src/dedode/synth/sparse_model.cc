@@ -85,8 +85,8 @@ void CheckInputs(const Scene& scene, const std::vector<cv::Mat>& rgbs, const std
 }  // namespace
 
 io::ColmapModel MakeSparseModel(const Scene& scene, const std::vector<cv::Mat>& rgbs,
-                                   const std::vector<cv::Mat>& depths, int max_points_per_image, uint64_t seed,
-                                   const std::vector<std::string>& image_names) {
+                                const std::vector<cv::Mat>& depths, int max_points_per_image, uint64_t seed,
+                                const std::vector<std::string>& image_names) {
   CheckInputs(scene, rgbs, depths, max_points_per_image, image_names);
   const int n = int(scene.views.size());
   io::ColmapModel model;

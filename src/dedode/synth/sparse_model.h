@@ -46,7 +46,7 @@ namespace dedode::synth {
 // every view of `scene`, in view order. Throws std::invalid_argument on mismatched sizes
 // or types, max_points_per_image < 1, a K with skew, or a wrong number of image_names.
 io::ColmapModel MakeSparseModel(const Scene& scene, const std::vector<cv::Mat>& rgbs,
-                                   const std::vector<cv::Mat>& depths, int max_points_per_image, uint64_t seed,
-                                   const std::vector<std::string>& image_names = {});
+                                const std::vector<cv::Mat>& depths, int max_points_per_image, uint64_t seed,
+                                const std::vector<std::string>& image_names = {});
 
 }  // namespace dedode::synth

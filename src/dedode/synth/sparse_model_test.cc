@@ -93,9 +93,8 @@ TEST(SparseModel, TracksProjectOntoTheirObservationsWithConsistentDepth) {
     for (size_t i = 0; i < im.points2D.size(); ++i) {
       ASSERT_GE(im.points2D[i].point3D_id, 0);
       const auto& track = m.points3D.at(im.points2D[i].point3D_id).track;
-      EXPECT_TRUE(std::any_of(track.begin(), track.end(), [&](const io::ColmapTrackElement& e) {
-        return e.image_id == id && e.point2D_idx == i;
-      }));
+      EXPECT_TRUE(std::any_of(track.begin(), track.end(),
+                              [&](const io::ColmapTrackElement& e) { return e.image_id == id && e.point2D_idx == i; }));
       ++with_3d;
     }
   EXPECT_EQ(with_3d, observations);

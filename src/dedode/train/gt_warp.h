@@ -17,7 +17,7 @@ namespace dedode::train {
 struct GtWarpOptions {
   double relative_depth_error_threshold = 0.05;  // |d2 - z| / d2 below this is consistent
   int64_t height = -1, width = -1;               // warp grid size; -1 = the depth map size
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                            // throws std::invalid_argument naming the bad option
 };
 
 struct GtWarp {

@@ -426,9 +426,16 @@ void LoadModule(torch::nn::Module& m, const fs::path& path, const at::Device& de
 class TrainingRun {
  public:
   explicit TrainingRun(const TrainerOptions& o)
-      : o_(o), device_(o.device), pg_(o.dist, device_), lead_(pg_.rank() == 0), world_(pg_.world_size()),
-        descriptor_task_(o.task == "descriptor"), hfrac_(o.HomographyFraction()), out_(o.output_dir),
-        ckpt_root_(out_ / "checkpoints"), metrics_(out_ / "metrics.jsonl"),
+      : o_(o),
+        device_(o.device),
+        pg_(o.dist, device_),
+        lead_(pg_.rank() == 0),
+        world_(pg_.world_size()),
+        descriptor_task_(o.task == "descriptor"),
+        hfrac_(o.HomographyFraction()),
+        out_(o.output_dir),
+        ckpt_root_(out_ / "checkpoints"),
+        metrics_(out_ / "metrics.jsonl"),
         primary_(descriptor_task_ ? "eval_mnn_precision" : "eval_percent_inliers") {
     BuildData();
     BuildModel();
@@ -469,10 +476,10 @@ class TrainingRun {
 
  private:
   struct StepOutcome {
-    json line;               // the metrics line so far ({"step": ..., task metrics})
-    double loss = 0;         // the step's loss over all ranks
-    double grad_norm = 0;    // before clipping
-    bool empty = false;      // no ground-truth pair on any rank: skipped
+    json line;             // the metrics line so far ({"step": ..., task metrics})
+    double loss = 0;       // the step's loss over all ranks
+    double grad_norm = 0;  // before clipping
+    bool empty = false;    // no ground-truth pair on any rank: skipped
   };
 
   // Data: MegaDepth-layout scenes and/or homography pairs; the held-out set is the
@@ -725,8 +732,8 @@ class TrainingRun {
       task_->EvalPair(eval_set_->Get(items[k], Mix(o_.seed ^ 0xE7A1, k)).To(device_), &acc);
     // eval_pairs: pairs with a finite primary metric (as before for the detector).
     json line = {{"step", step},
-                 {"eval_pairs", acc.count(primary_) && !descriptor_task_ ? int64_t(acc[primary_].second)
-                                                                         : int64_t(items.size())}};
+                 {"eval_pairs",
+                  acc.count(primary_) && !descriptor_task_ ? int64_t(acc[primary_].second) : int64_t(items.size())}};
     std::string text;
     for (const auto& [name, sc] : acc) {
       const double v = sc.second > 0 ? sc.first / sc.second : std::nan("");

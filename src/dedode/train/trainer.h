@@ -56,30 +56,30 @@ struct DescriptorTrainingOptions {
 };
 
 struct TrainerOptions {
-  std::string task = "detector";      // detector (KeyPointLoss) or descriptor (DescriptorLoss)
-  std::string preset = "L";           // detector: L, B, S, tiny; descriptor: B, S, tiny (S/tiny: compact, ours)
-  ArchitectureOptions arch;           // compact presets' widths / depth / dimension
-  std::string init_weights;           // .pth of the same task to start from ("" = fresh); path or weights-dir name
-  std::string vgg19_bn_weights;       // torchvision vgg19_bn .pth (e.g. vgg19_bn-c79401a0.pth) for the encoder
-  int64_t num_pairs = 10000;          // training pairs in total (v2: 10,000)
-  int batch_size = 7;                 // pairs per step over all ranks (v2: 7)
-  double encoder_lr = 2e-5;           // AdamW learning rate of the VGG encoder
-  double decoder_lr = 1e-4;           // AdamW learning rate of the decoder
-  double weight_decay = 1e-5;         // AdamW weight decay (official)
-  double grad_clip = 0.01;            // max global gradient norm (official clip_grad_norm_)
-  bool batchnorm_train = true;        // BatchNorm uses batch statistics (official); false freezes them
+  std::string task = "detector";  // detector (KeyPointLoss) or descriptor (DescriptorLoss)
+  std::string preset = "L";       // detector: L, B, S, tiny; descriptor: B, S, tiny (S/tiny: compact, ours)
+  ArchitectureOptions arch;       // compact presets' widths / depth / dimension
+  std::string init_weights;       // .pth of the same task to start from ("" = fresh); path or weights-dir name
+  std::string vgg19_bn_weights;   // torchvision vgg19_bn .pth (e.g. vgg19_bn-c79401a0.pth) for the encoder
+  int64_t num_pairs = 10000;      // training pairs in total (v2: 10,000)
+  int batch_size = 7;             // pairs per step over all ranks (v2: 7)
+  double encoder_lr = 2e-5;       // AdamW learning rate of the VGG encoder
+  double decoder_lr = 1e-4;       // AdamW learning rate of the decoder
+  double weight_decay = 1e-5;     // AdamW weight decay (official)
+  double grad_clip = 0.01;        // max global gradient norm (official clip_grad_norm_)
+  bool batchnorm_train = true;    // BatchNorm uses batch statistics (official); false freezes them
   c10::Device device = c10::Device(c10::kCPU);                // cpu or cuda[:N] ("device" in configs: text)
   models::Precision precision = models::Precision::kFloat32;  // fp32; on CUDA also fp16 (loss scaling) / bf16 autocast
-  int threads = 0;                    // CPU threads (0 = all cores)
-  int64_t sample_chunk_steps = 1000;  // steps per weighted draw without replacement (official k)
-  int64_t log_every = 10;             // metrics line (with the inlier metric) every N steps
-  int64_t eval_every = 500;           // held-out evaluation every N steps (0 = start and end only)
-  int64_t eval_pairs = 100;           // held-out pairs per evaluation
-  int64_t eval_keypoints = 10000;     // detections per image in the evaluation
-  int64_t checkpoint_every = 500;     // checkpoint every N steps (0 = only at the end)
-  int64_t stop_after_steps = -1;      // end this run after N steps (schedule unchanged; -1 = run to the end)
-  bool resume = true;                 // continue from <output_dir>/checkpoints/latest when present
-  bool progress = true;               // progress bar on stderr (rank 0)
+  int threads = 0;                                            // CPU threads (0 = all cores)
+  int64_t sample_chunk_steps = 1000;        // steps per weighted draw without replacement (official k)
+  int64_t log_every = 10;                   // metrics line (with the inlier metric) every N steps
+  int64_t eval_every = 500;                 // held-out evaluation every N steps (0 = start and end only)
+  int64_t eval_pairs = 100;                 // held-out pairs per evaluation
+  int64_t eval_keypoints = 10000;           // detections per image in the evaluation
+  int64_t checkpoint_every = 500;           // checkpoint every N steps (0 = only at the end)
+  int64_t stop_after_steps = -1;            // end this run after N steps (schedule unchanged; -1 = run to the end)
+  bool resume = true;                       // continue from <output_dir>/checkpoints/latest when present
+  bool progress = true;                     // progress bar on stderr (rank 0)
   std::string output_dir = "dedode_train";  // checkpoints, metrics.jsonl, exported .pth
   uint64_t seed = 0;                        // model init, pair draws, augmentation
   KeyPointLossOptions loss;                 // the objective (v2 switches by default)

@@ -20,7 +20,7 @@ struct CachingAllocatorOptions {
   size_t max_cached_bytes = size_t(2) << 30;  // free blocks kept at most, largest unmapped first (1 GiB refaulted the
                                               // bf16 pipeline: +0.4 s per 784x784 image)
   bool huge_pages = true;                     // madvise(MADV_HUGEPAGE) on new blocks (fewer page faults)
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;                         // throws std::invalid_argument naming the bad option
 };
 
 // feature::Extractor installs it with the defaults when it is built (ExtractorOptions::

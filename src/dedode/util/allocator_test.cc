@@ -74,7 +74,9 @@ TEST(CachingAllocator, PeakRssCanBeReset) {
   EXPECT_LE(PeakRssMiB(), CurrentRssMiB() + 64);
   // The freed 256 MiB went back to the kernel (with the caching allocator: on release),
   // so the restarted peak is well below the old one.
-  if (caching) EXPECT_LT(PeakRssMiB(), high - 200);
+  if (caching) {
+    EXPECT_LT(PeakRssMiB(), high - 200);
+  }
 }
 
 }  // namespace

@@ -85,7 +85,6 @@ std::string BinUnicode(const std::string& text);  // pickle BINUNICODE opcode wi
 // A torch.save-style zip: archive/data.pkl = `pkl`, archive/data/<name> = bytes for each
 // record, and archive/version ("3") unless `with_version` is false.
 void WriteTorchArchive(const std::string& path, const std::string& pkl,
-                       const std::vector<std::pair<std::string, std::string>>& records = {},
-                       bool with_version = true);
+                       const std::vector<std::pair<std::string, std::string>>& records = {}, bool with_version = true);
 
 }  // namespace dedode::test

@@ -13,7 +13,7 @@ struct MatchVizOptions {
   int height = 600;      // height of the drawing; images are scaled to it
   int max_lines = 2000;  // draw at most this many matches (evenly subsampled)
   int thickness = 1;     // line thickness in pixels
-  void Check() const;  // throws std::invalid_argument naming the bad option
+  void Check() const;    // throws std::invalid_argument naming the bad option
 };
 
 // rgb_a / rgb_b: 8-bit or 16-bit RGB images; kpts: (K, 2) pixel coordinates (x, y) in the

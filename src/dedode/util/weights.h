@@ -9,9 +9,9 @@
 namespace dedode::util {
 
 struct OfficialWeights {
-  const char* file;  // official file name
-  const char* what;  // short description
-  const char* url;   // download URL
+  const char* file;              // official file name
+  const char* what;              // short description
+  const char* url;               // download URL
   const char* sha256 = nullptr;  // pinned SHA-256 (hex) for --download; nullptr = none pinned yet
 };
 
@@ -24,8 +24,8 @@ inline constexpr const char* kBundledDescriptor = "dedode_descriptor_S.pth";
 // Folders that hold the bundled models, in search order: $DEDODE_MODELS_DIR,
 // <executable dir>/../share/dedode/models (an installed binary, also when relocated),
 // the installed datadir relative to libdedode_core's folder (a program linking the
-// installed library, also when the prefix was moved), the source tree's models/ (a build-tree binary), and the configured install
-// prefix's share/dedode/models.
+// installed library, also when the prefix was moved), the source tree's models/ (a build-tree binary), and the
+// configured install prefix's share/dedode/models.
 std::vector<std::string> BundledModelDirs();
 
 // Resolves `name_or_path`. An existing path is returned as is; a bare file name is looked
