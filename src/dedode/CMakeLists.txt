@@ -6,7 +6,7 @@ set(DEDODE_CORE_SOURCES
   models/state_dict.cc models/presets.cc models/precision.cc models/vgg.cc models/conv_refiner.cc
   models/detector.cc models/descriptor.cc models/fused_net.cc models/dinov2.cc models/load_preset.cc
   kernels/depthwise.cc kernels/matmul.cc kernels/bilinear_taps.cc kernels/dual_softmax.cc kernels/onednn_vgg.cc
-  feature/keypoints.cc feature/describe.cc feature/matcher.cc feature/extractor.cc
+  feature/keypoints.cc feature/describe.cc feature/matcher.cc feature/extractor.cc feature/opencv_adapters.cc
   geometry/pose.cc
   util/weights.cc util/download.cc util/sha256.cc util/device.cc util/viz.cc util/allocator.cc util/progress.cc
 )
@@ -230,6 +230,7 @@ if(DEDODE_BUILD_TESTS)
     util/device_test.cc
     models/load_preset_test.cc
     feature/extractor_test.cc
+    feature/opencv_adapters_test.cc
     io/numpy_pickle_test.cc
     geometry/pose_test.cc
     eval/pose_pairs_test.cc

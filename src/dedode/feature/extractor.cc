@@ -117,6 +117,24 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, ExtractionProfi
   return f;
 }
 
+at::Tensor Extractor::Describe(const io::PreparedImage& image, const at::Tensor& keypoints) {
+  c10::InferenceMode guard;
+  if (!descriptor_) throw std::invalid_argument("Extractor::Describe: this extractor has no descriptor");
+  if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.orig_width <= 0)
+    throw std::invalid_argument("Extractor::Describe: expected a prepared (1, 3, H, W) image");
+  if (!keypoints.defined() || keypoints.dim() != 2 || keypoints.size(1) != 2)
+    throw std::invalid_argument("Extractor::Describe: keypoints must be (K, 2), got " +
+                                (keypoints.defined() ? models::ShapeString(keypoints.sizes()) : "none"));
+  const at::Tensor x = image.tensor.to(device_);
+  if (keypoints.size(0) == 0) return at::empty({0, int64_t(descriptor_.value()->config().num_prototypes)});
+  const at::Tensor n = ToNormalizedCoords(keypoints.to(at::kCPU, at::kFloat), image.orig_width, image.orig_height)
+                           .unsqueeze(0)
+                           .to(device_);
+  at::Tensor d =
+      options_.reference_engine ? SampleDescriptions((*descriptor_)->forward(x), n) : fused_descriptor_.Describe(x, n);
+  return d[0].to(at::kCPU);
+}
+
 ImageFeatures Extractor::ExtractFromPath(const std::string& path, ExtractionProfile* profile) {
   return Extract(io::PrepareImage(path, options_.size), profile);
 }

@@ -62,11 +62,16 @@ class Extractor {
   // `profile`, when given, receives the timings.
   ImageFeatures Extract(const io::PreparedImage& image, ExtractionProfile* profile = nullptr);
   ImageFeatures ExtractFromPath(const std::string& path, ExtractionProfile* profile = nullptr);
+  // Descriptions (K, D) float32 of given keypoints: (K, 2) pixels of the original image
+  // (first pixel centre at (0.5, 0.5)), as Extract samples them. Needs a descriptor.
+  at::Tensor Describe(const io::PreparedImage& image, const at::Tensor& keypoints);
   const ExtractorOptions& options() const { return options_; }
   // Which engine, dtypes and convolution algorithms run (at the configured inference size),
   // e.g. "detector: encoder fp32 oneDNN (conv 0-11 winograd (...)); decoder bf16 | descriptor: ...".
   std::string EngineSummary() const;
   c10::Device device() const { return device_; }
+  bool has_descriptor() const { return descriptor_.has_value(); }
+  int descriptor_dim() const { return descriptor_ ? (*descriptor_)->config().num_prototypes : 0; }
 
  private:
   models::DeDoDeDetector detector_;

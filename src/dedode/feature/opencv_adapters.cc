@@ -1,0 +1,150 @@
+#include "dedode/feature/opencv_adapters.h"
+
+#include <ATen/ATen.h>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "dedode/io/image.h"
+
+namespace dedode::feature {
+namespace {
+
+constexpr float kKeypointSize = 8;  // nominal: one stride-8 cell
+
+// OpenCV image (BGR / BGRA / grey, 8 or 16 bit) -> the RGB cv::Mat io::PrepareImage takes.
+cv::Mat ToRgb(cv::InputArray image) {
+  const cv::Mat m = image.getMat();
+  if (m.empty()) CV_Error(cv::Error::StsBadArg, "DeDoDeFeature2D: empty image");
+  if (m.depth() != CV_8U && m.depth() != CV_16U)
+    CV_Error(cv::Error::StsBadArg, "DeDoDeFeature2D: the image must be 8- or 16-bit");
+  cv::Mat rgb;
+  switch (m.channels()) {
+    case 1:
+      cv::cvtColor(m, rgb, cv::COLOR_GRAY2RGB);
+      break;
+    case 3:
+      cv::cvtColor(m, rgb, cv::COLOR_BGR2RGB);
+      break;
+    case 4:
+      cv::cvtColor(m, rgb, cv::COLOR_BGRA2RGB);
+      break;
+    default:
+      CV_Error(cv::Error::StsBadArg, "DeDoDeFeature2D: the image must have 1, 3 or 4 channels");
+  }
+  return rgb;
+}
+
+cv::Mat RowsToMat(const at::Tensor& t) {  // (K, D) float32 CPU -> CV_32F K x D (copied)
+  const at::Tensor c = t.to(at::kCPU, at::kFloat).contiguous();
+  return cv::Mat(int(c.size(0)), int(c.size(1)), CV_32F, c.data_ptr<float>()).clone();
+}
+
+at::Tensor MatToRows(const cv::Mat& m, const char* what) {
+  if (m.empty()) return at::empty({0, 0});
+  if (m.type() != CV_32F || m.dims != 2)
+    CV_Error(cv::Error::StsBadArg, std::string("DualSoftmaxDescriptorMatcher: ") + what + " must be CV_32F rows");
+  const cv::Mat c = m.isContinuous() ? m : m.clone();
+  return at::from_blob(const_cast<float*>(c.ptr<float>()), {c.rows, c.cols}, at::kFloat).clone();
+}
+
+}  // namespace
+
+cv::Ptr<DeDoDeFeature2D> DeDoDeFeature2D::create(std::shared_ptr<Extractor> extractor) {
+  return cv::makePtr<DeDoDeFeature2D>(std::move(extractor));
+}
+
+DeDoDeFeature2D::DeDoDeFeature2D(std::shared_ptr<Extractor> extractor) : extractor_(std::move(extractor)) {
+  if (!extractor_) CV_Error(cv::Error::StsNullPtr, "DeDoDeFeature2D: no extractor");
+}
+
+int DeDoDeFeature2D::descriptorSize() const { return extractor_->descriptor_dim(); }
+
+void DeDoDeFeature2D::detectAndCompute(cv::InputArray image, cv::InputArray mask, std::vector<cv::KeyPoint>& keypoints,
+                                       cv::OutputArray descriptors, bool useProvidedKeypoints) {
+  const cv::Mat rgb = ToRgb(image);
+  const cv::Mat m = mask.getMat();
+  if (!m.empty() && (m.type() != CV_8U || m.size() != rgb.size()))
+    CV_Error(cv::Error::StsBadArg, "DeDoDeFeature2D: the mask must be CV_8U of the image's size");
+  const bool want_desc = descriptors.needed();
+  const io::PreparedImage prepared = io::PrepareImage(rgb, extractor_->options().size);
+  at::Tensor desc;
+  if (useProvidedKeypoints) {
+    at::Tensor pts = at::empty({int64_t(keypoints.size()), 2});
+    auto a = pts.accessor<float, 2>();
+    for (size_t i = 0; i < keypoints.size(); ++i) {
+      a[int64_t(i)][0] = keypoints[i].pt.x + 0.5f;
+      a[int64_t(i)][1] = keypoints[i].pt.y + 0.5f;
+    }
+    if (want_desc) desc = extractor_->Describe(prepared, pts);
+  } else {
+    if (want_desc && !extractor_->has_descriptor())
+      CV_Error(cv::Error::StsBadArg, "DeDoDeFeature2D: compute needs an extractor with a descriptor");
+    const ImageFeatures f = extractor_->Extract(prepared);
+    auto k = f.keypoints.accessor<float, 2>();
+    auto s = f.scores.accessor<float, 1>();
+    std::vector<int64_t> keep;
+    keypoints.clear();
+    for (int64_t i = 0; i < k.size(0); ++i) {
+      const float x = k[i][0] - 0.5f, y = k[i][1] - 0.5f;
+      if (!m.empty()) {
+        const int c = std::clamp(int(std::lround(x)), 0, m.cols - 1),
+                  r = std::clamp(int(std::lround(y)), 0, m.rows - 1);
+        if (!m.at<uint8_t>(r, c)) continue;
+      }
+      keypoints.emplace_back(cv::Point2f(x, y), kKeypointSize, -1.f, s[i], 0, -1);
+      keep.push_back(i);
+    }
+    if (want_desc) desc = f.descriptions.index_select(0, at::tensor(keep, at::kLong));
+  }
+  if (want_desc) RowsToMat(desc).copyTo(descriptors);
+}
+
+cv::Ptr<DualSoftmaxDescriptorMatcher> DualSoftmaxDescriptorMatcher::create(const MatcherOptions& options) {
+  return cv::makePtr<DualSoftmaxDescriptorMatcher>(options);
+}
+
+DualSoftmaxDescriptorMatcher::DualSoftmaxDescriptorMatcher(const MatcherOptions& options) : options_(options) {
+  options_.Check();
+}
+
+cv::Ptr<cv::DescriptorMatcher> DualSoftmaxDescriptorMatcher::clone(bool emptyTrainData) const {
+  auto c = cv::makePtr<DualSoftmaxDescriptorMatcher>(options_);
+  if (!emptyTrainData) c->add(getTrainDescriptors());
+  return c;
+}
+
+void DualSoftmaxDescriptorMatcher::knnMatchImpl(cv::InputArray queryDescriptors,
+                                                std::vector<std::vector<cv::DMatch>>& matches, int k,
+                                                cv::InputArrayOfArrays masks, bool compactResult) {
+  if (k != 1) CV_Error(cv::Error::StsNotImplemented, "DualSoftmaxDescriptorMatcher: only k = 1 (mutual matches)");
+  // match(query, train, ...) passes one empty mask: only non-empty ones are refused.
+  for (size_t i = 0; !masks.empty() && i < masks.total(); ++i)
+    if (!masks.getMat(int(i)).empty())
+      CV_Error(cv::Error::StsNotImplemented, "DualSoftmaxDescriptorMatcher: masks are not supported");
+  const std::vector<cv::Mat>& train = getTrainDescriptors();
+  if (train.size() != 1)
+    CV_Error(cv::Error::StsBadArg, "DualSoftmaxDescriptorMatcher: exactly one train descriptor set is supported");
+  const at::Tensor q = MatToRows(queryDescriptors.getMat(), "query descriptors");
+  const at::Tensor t = MatToRows(train[0], "train descriptors");
+  matches.assign(size_t(q.size(0)), {});
+  if (q.size(0) > 0 && t.size(0) > 0) {
+    const Matches m = DualSoftmaxMatch(q, t, options_);
+    auto idx = m.indices.accessor<int64_t, 2>();
+    auto p = m.probabilities.accessor<float, 1>();
+    for (int64_t r = 0; r < idx.size(0); ++r)
+      matches[size_t(idx[r][0])].emplace_back(int(idx[r][0]), int(idx[r][1]), 0, 1.f - p[r]);
+  }
+  if (compactResult)
+    matches.erase(std::remove_if(matches.begin(), matches.end(), [](const auto& v) { return v.empty(); }),
+                  matches.end());
+}
+
+void DualSoftmaxDescriptorMatcher::radiusMatchImpl(cv::InputArray, std::vector<std::vector<cv::DMatch>>&, float,
+                                                   cv::InputArrayOfArrays, bool) {
+  CV_Error(cv::Error::StsNotImplemented, "DualSoftmaxDescriptorMatcher: radiusMatch is not supported");
+}
+
+}  // namespace dedode::feature

@@ -1,0 +1,62 @@
+// DeDoDe where OpenCV code expects its own interfaces: a cv::Feature2D (detect, compute,
+// detectAndCompute) and a cv::DescriptorMatcher (mutual dual-softmax with a threshold).
+// Keypoints are in OpenCV's pixel convention (first pixel centre at (0, 0)), i.e. dedode's
+// minus 0.5; KeyPoint::response is the detector score, KeyPoint::size a nominal 8 px (one
+// stride-8 cell; DeDoDe keypoints have no scale), angle -1. Images are OpenCV's 8- or
+// 16-bit BGR or grey (BGRA: alpha dropped). Descriptors are CV_32F rows.
+#pragma once
+
+#include <opencv2/features2d.hpp>
+
+#include <memory>
+#include <vector>
+
+#include "dedode/feature/extractor.h"
+#include "dedode/feature/matcher.h"
+
+namespace dedode::feature {
+
+class DeDoDeFeature2D : public cv::Feature2D {
+ public:
+  // `extractor` needs a descriptor for compute / detectAndCompute.
+  static cv::Ptr<DeDoDeFeature2D> create(std::shared_ptr<Extractor> extractor);
+  explicit DeDoDeFeature2D(std::shared_ptr<Extractor> extractor);
+
+  // Keypoints where `mask` (CV_8U, image size; empty = all) is non-zero are kept, after the
+  // top-k (so fewer than num_keypoints may remain); without useProvidedKeypoints they are
+  // sorted by descending score.
+  void detectAndCompute(cv::InputArray image, cv::InputArray mask, std::vector<cv::KeyPoint>& keypoints,
+                        cv::OutputArray descriptors, bool useProvidedKeypoints = false) override;
+  int descriptorSize() const override;
+  int descriptorType() const override { return CV_32F; }
+  int defaultNorm() const override { return cv::NORM_L2; }
+  cv::String getDefaultName() const override { return "Feature2D.DeDoDe"; }
+
+ private:
+  std::shared_ptr<Extractor> extractor_;
+};
+
+// cv::DescriptorMatcher over DualSoftmaxMatch (options: inv_temp, threshold, normalise).
+// match / knnMatch with k = 1 give the mutual matches of the query against the single train
+// set (DMatch::distance = 1 - probability); a query without a match gets none (knnMatch:
+// an empty row unless compactResult). Masks, k > 1, radiusMatch and several train sets are
+// refused with cv::Exception.
+class DualSoftmaxDescriptorMatcher : public cv::DescriptorMatcher {
+ public:
+  static cv::Ptr<DualSoftmaxDescriptorMatcher> create(const MatcherOptions& options = {});
+  explicit DualSoftmaxDescriptorMatcher(const MatcherOptions& options = {});
+  bool isMaskSupported() const override { return false; }
+  cv::Ptr<cv::DescriptorMatcher> clone(bool emptyTrainData = false) const override;
+
+ protected:
+  void knnMatchImpl(cv::InputArray queryDescriptors, std::vector<std::vector<cv::DMatch>>& matches, int k,
+                    cv::InputArrayOfArrays masks = cv::noArray(), bool compactResult = false) override;
+  void radiusMatchImpl(cv::InputArray queryDescriptors, std::vector<std::vector<cv::DMatch>>& matches,
+                       float maxDistance, cv::InputArrayOfArrays masks = cv::noArray(),
+                       bool compactResult = false) override;
+
+ private:
+  MatcherOptions options_;
+};
+
+}  // namespace dedode::feature
