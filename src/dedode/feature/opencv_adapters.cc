@@ -7,6 +7,7 @@
 #include <cmath>
 #include <string>
 
+#include "dedode/io/color.h"
 #include "dedode/io/image.h"
 
 namespace dedode::feature {
@@ -18,23 +19,11 @@ constexpr float kKeypointSize = 8;  // nominal: one stride-8 cell
 cv::Mat ToRgb(cv::InputArray image) {
   const cv::Mat m = image.getMat();
   if (m.empty()) CV_Error(cv::Error::StsBadArg, "DeDoDeFeature2D: empty image");
-  if (m.depth() != CV_8U && m.depth() != CV_16U)
-    CV_Error(cv::Error::StsBadArg, "DeDoDeFeature2D: the image must be 8- or 16-bit");
-  cv::Mat rgb;
-  switch (m.channels()) {
-    case 1:
-      cv::cvtColor(m, rgb, cv::COLOR_GRAY2RGB);
-      break;
-    case 3:
-      cv::cvtColor(m, rgb, cv::COLOR_BGR2RGB);
-      break;
-    case 4:
-      cv::cvtColor(m, rgb, cv::COLOR_BGRA2RGB);
-      break;
-    default:
-      CV_Error(cv::Error::StsBadArg, "DeDoDeFeature2D: the image must have 1, 3 or 4 channels");
+  try {
+    return io::DecodedToRgb(m, "DeDoDeFeature2D");
+  } catch (const std::runtime_error& e) {
+    CV_Error(cv::Error::StsBadArg, e.what());
   }
-  return rgb;
 }
 
 cv::Mat RowsToMat(const at::Tensor& t) {  // (K, D) float32 CPU -> CV_32F K x D (copied)

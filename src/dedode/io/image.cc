@@ -1,5 +1,6 @@
 #include "dedode/io/image.h"
 
+#include "dedode/io/color.h"
 #include "dedode/io/image_header.h"
 
 #include <ATen/ATen.h>
@@ -134,6 +135,28 @@ cv::Mat PassF(const cv::Mat& in, int out_len, bool horizontal) {
 
 }  // namespace
 
+cv::Mat DecodedToRgb(const cv::Mat& img, const std::string& where) {
+  const int depth = img.depth();
+  if (depth != CV_8U && depth != CV_16U) {
+    throw std::runtime_error(where + ": unsupported pixel depth (only 8- and 16-bit images)");
+  }
+  cv::Mat rgb;
+  switch (img.channels()) {
+    case 1:
+      cv::cvtColor(img, rgb, cv::COLOR_GRAY2RGB);
+      break;
+    case 3:
+      cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
+      break;
+    case 4:
+      cv::cvtColor(img, rgb, cv::COLOR_BGRA2RGB);
+      break;
+    default:
+      throw std::runtime_error(where + ": unsupported channel count " + std::to_string(img.channels()));
+  }
+  return rgb;
+}
+
 cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   options.Check();
   std::ifstream f(path, std::ios::binary | std::ios::ate);
@@ -175,25 +198,7 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   if (img.cols < options.min_side || img.rows < options.min_side)
     throw std::runtime_error(path + ": image is " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +
                              ", smaller than the minimum side of " + std::to_string(options.min_side) + " pixels");
-  const int depth = img.depth();
-  if (depth != CV_8U && depth != CV_16U) {
-    throw std::runtime_error(path + ": unsupported pixel depth (only 8- and 16-bit images)");
-  }
-  cv::Mat rgb;
-  switch (img.channels()) {
-    case 1:
-      cv::cvtColor(img, rgb, cv::COLOR_GRAY2RGB);
-      break;
-    case 3:
-      cv::cvtColor(img, rgb, cv::COLOR_BGR2RGB);
-      break;
-    case 4:
-      cv::cvtColor(img, rgb, cv::COLOR_BGRA2RGB);
-      break;
-    default:
-      throw std::runtime_error(path + ": unsupported channel count " + std::to_string(img.channels()));
-  }
-  return rgb;
+  return DecodedToRgb(img, path);
 }
 
 cv::Mat ResizeBicubicPil(const cv::Mat& rgb, int width, int height) {
