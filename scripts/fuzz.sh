@@ -77,6 +77,14 @@ m = glob.glob(os.path.join(t, "Undistorted_SfM/*/sparse-txt"))[0]
 c, i, p = (open(os.path.join(m, f), "rb").read() for f in ("cameras.txt", "images.txt", "points3D.txt"))
 c, i = c[:65535], i[:65535]
 open(os.path.join(seeds, "scene", "colmap_text"), "wb").write(b"\x04" + struct.pack("<HH", len(c), len(i)) + c + i + p[:20000])
+# The JPEG with an EXIF block (IFD0 -> Exif IFD: FocalLengthIn35mmFilm, FocalLength) for the
+# EXIF reader in the image target.
+jpg = open(os.path.join(seeds, "image", "synth.jpg"), "rb").read()
+exif = struct.pack("<2sHI", b"II", 42, 8) + struct.pack("<HHHII I", 1, 0x8769, 4, 1, 26, 0)
+exif += struct.pack("<H", 2) + struct.pack("<HHII", 0xA405, 3, 1, 28) + struct.pack("<HHII", 0x920A, 5, 1, 56) + struct.pack("<I", 0)
+exif += struct.pack("<II", 45, 10)
+seg = b"Exif\x00\x00" + exif
+open(os.path.join(seeds, "image", "exif.jpg"), "wb").write(jpg[:2] + b"\xff\xe1" + struct.pack(">H", len(seg) + 2) + seg + jpg[2:])
 PY
     for ext in png bmp webp pgm; do
       /usr/bin/python3 -c "import cv2" 2>/dev/null && /usr/bin/python3 -c "import cv2; im=cv2.imread('$img')[:24,:32]; cv2.imwrite('$SEEDS/image/synth.$ext', cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) if '$ext' == 'pgm' else im)" || true

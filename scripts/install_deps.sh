@@ -8,7 +8,7 @@ PKGS=(
   libopencv-dev libhdf5-dev libsqlite3-dev zlib1g-dev libcurl4-openssl-dev
   libcli11-dev nlohmann-json3-dev libspdlog-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
-  python3-numpy python3-torch
+  python3-numpy python3-torch python3-h5py colmap
   clang-14 libclang-rt-14-dev
 )
 missing=()

@@ -8,7 +8,7 @@ set(DEDODE_CORE_SOURCES
   kernels/depthwise.cc kernels/matmul.cc kernels/bilinear_taps.cc kernels/dual_softmax.cc kernels/onednn_vgg.cc
   feature/keypoints.cc feature/describe.cc feature/matcher.cc feature/extractor.cc feature/opencv_adapters.cc
   geometry/pose.cc
-  util/weights.cc util/download.cc util/sha256.cc util/device.cc util/viz.cc util/allocator.cc util/progress.cc
+  util/weights.cc util/download.cc util/sha256.cc util/device.cc util/viz.cc util/allocator.cc util/progress.cc util/atomic_file.cc
 )
 set(DEDODE_EVAL_SOURCES
   eval/pose_pairs.cc eval/feature_cache.cc eval/pose_benchmark.cc
@@ -19,6 +19,11 @@ set(DEDODE_TRAIN_SOURCES
   train/distributed.cc train/descriptor_loss.cc train/homography_dataset.cc train/trainer.cc
 )
 set(DEDODE_SYNTH_SOURCES synth/scene_generator.cc synth/sparse_model.cc)
+set(DEDODE_INTEROP_SOURCES
+  interop/h5_file.cc interop/h5_parts.cc interop/features_h5.cc interop/extract_folder.cc interop/pairs.cc
+  interop/matches_h5.cc interop/match_pairs.cc interop/exif_focal.cc interop/colmap_database.cc
+  interop/colmap_import.cc
+)
 
 option(DEDODE_SHARED_LIBS "Build the dedode libraries as shared libraries" ON)
 if(DEDODE_SHARED_LIBS)
@@ -43,7 +48,12 @@ add_library(dedode_train ${_dedode_lib_type} ${DEDODE_TRAIN_SOURCES})
 target_link_libraries(dedode_train PUBLIC dedode_core PRIVATE dedode_hdf5 nlohmann_json::nlohmann_json)
 add_library(dedode_synth ${_dedode_lib_type} ${DEDODE_SYNTH_SOURCES})
 target_link_libraries(dedode_synth PUBLIC dedode_eval PRIVATE dedode_hdf5 nlohmann_json::nlohmann_json)
-set(DEDODE_LIBRARIES dedode_core dedode_hdf5 dedode_eval dedode_train dedode_synth)
+# hloc files (HDF5) and COLMAP databases (SQLite): `dedode extract / match-pairs / colmap / sfm`.
+find_package(SQLite3 REQUIRED)
+add_library(dedode_interop ${_dedode_lib_type} ${DEDODE_INTEROP_SOURCES})
+target_include_directories(dedode_interop PRIVATE ${HDF5_INCLUDE_DIRS})
+target_link_libraries(dedode_interop PUBLIC dedode_core PRIVATE ${HDF5_C_LIBRARIES} SQLite::SQLite3)
+set(DEDODE_LIBRARIES dedode_core dedode_hdf5 dedode_eval dedode_train dedode_synth dedode_interop)
 foreach(_lib ${DEDODE_LIBRARIES})
   string(REPLACE "dedode_" "" _short ${_lib})
   add_library(dedode::${_short} ALIAS ${_lib})
@@ -150,7 +160,7 @@ if(DEDODE_WITH_NCCL)
 endif()
 if(DEDODE_USE_PCH)
   target_precompile_headers(dedode_core PRIVATE <torch/nn/module.h> <ATen/ATen.h>)
-  foreach(_lib dedode_hdf5 dedode_eval dedode_train dedode_synth)
+  foreach(_lib dedode_hdf5 dedode_eval dedode_train dedode_synth dedode_interop)
     target_precompile_headers(${_lib} REUSE_FROM dedode_core)
   endforeach()
   # ccache hashes a precompiled header's bytes, which differ between build folders, so a
@@ -174,9 +184,10 @@ if(DEDODE_USE_PCH)
 endif()
 
 add_executable(dedode_cli exe/dedode.cc exe/cmd_info.cc exe/cmd_detect.cc exe/cmd_match.cc exe/cmd_eval.cc exe/cmd_synth.cc exe/cmd_bench.cc exe/cmd_prep_detections.cc exe/cmd_train.cc
-  exe/common.cc)
+  exe/cmd_extract.cc exe/cmd_match_pairs.cc exe/cmd_colmap.cc exe/progress_printer.cc exe/common.cc)
 set_target_properties(dedode_cli PROPERTIES OUTPUT_NAME dedode)
-target_link_libraries(dedode_cli PRIVATE dedode_core dedode_eval dedode_train dedode_synth nlohmann_json::nlohmann_json)
+target_link_libraries(dedode_cli PRIVATE dedode_core dedode_eval dedode_train dedode_synth dedode_interop
+                      nlohmann_json::nlohmann_json)
 if(DEDODE_USE_PCH)
   target_precompile_headers(dedode_cli REUSE_FROM dedode_core)
   target_compile_options(dedode_cli PRIVATE -fPIC)  # as the PCH (Debian's gcc defaults to -fPIE otherwise)
@@ -246,6 +257,11 @@ if(DEDODE_BUILD_TESTS)
     io/colmap_model_test.cc
     io/prior_detections_test.cc
     io/hostile_inputs_test.cc
+    interop/features_h5_test.cc
+    interop/h5_parts_test.cc
+    interop/pairs_test.cc
+    interop/exif_focal_test.cc
+    interop/colmap_database_test.cc
   )
   set(DEDODE_APP_TESTS
     exe/cli_test.cc
@@ -257,15 +273,16 @@ if(DEDODE_BUILD_TESTS)
     train/trainer_test.cc
     train/descriptor_loss_test.cc
     train/homography_dataset_test.cc
+    exe/interop_cli_test.cc
   )
   add_library(dedode_test_util STATIC util/test_util.cc)
   target_link_libraries(dedode_test_util PUBLIC dedode_core GTest::gtest)
   target_include_directories(dedode_test_util PRIVATE ${CMAKE_BINARY_DIR}/generated)
   add_executable(dedode_core_tests ${DEDODE_CORE_TESTS})
-  target_link_libraries(dedode_core_tests PRIVATE dedode_test_util dedode_core dedode_hdf5 dedode_eval
-                        nlohmann_json::nlohmann_json GTest::gtest GTest::gtest_main)
+  target_link_libraries(dedode_core_tests PRIVATE dedode_test_util dedode_core dedode_hdf5 dedode_eval dedode_interop
+                        SQLite::SQLite3                         nlohmann_json::nlohmann_json GTest::gtest GTest::gtest_main)
   add_executable(dedode_tests ${DEDODE_APP_TESTS})
-  target_link_libraries(dedode_tests PRIVATE dedode_test_util dedode_core dedode_hdf5 dedode_eval dedode_train
+  target_link_libraries(dedode_tests PRIVATE dedode_test_util dedode_core dedode_hdf5 dedode_eval dedode_train dedode_interop
                         dedode_synth nlohmann_json::nlohmann_json GTest::gtest GTest::gtest_main)
   # Paths go through a generated header, not -D flags, so the shared PCH stays valid.
   file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/dedode/test_paths.h CONTENT
@@ -294,7 +311,7 @@ if(DEDODE_BUILD_FUZZERS)
   add_library(dedode_readers STATIC
     io/zip_archive.cc io/pickle.cc io/checkpoint.cc io/npy.cc io/image.cc io/image_header.cc
     io/numpy_pickle.cc io/pickle_writer.cc eval/pose_pairs.cc geometry/pose.cc
-    io/colmap_model.cc io/prior_detections.cc)
+    io/colmap_model.cc io/prior_detections.cc interop/exif_focal.cc)
   target_include_directories(dedode_readers PUBLIC ${CMAKE_SOURCE_DIR}/src)
   target_link_libraries(dedode_readers PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} nlohmann_json::nlohmann_json ZLIB::ZLIB)
   target_compile_options(dedode_readers PRIVATE -fsanitize=fuzzer-no-link)

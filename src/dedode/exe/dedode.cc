@@ -21,6 +21,9 @@ int main(int argc, char** argv) {
   dedode::exe::RegisterBench(app, &run);           // bench: per-stage speed, GFLOP/s, peak RSS
   dedode::exe::RegisterPrepDetections(app, &run);  // prep-detections: prior detections from a COLMAP model
   dedode::exe::RegisterTrain(app, &run);           // train detector: the DeDoDe v2 recipe
+  dedode::exe::RegisterExtract(app, &run);         // extract: a folder into an hloc features.h5; merge: join shards
+  dedode::exe::RegisterMatchPairs(app, &run);      // match-pairs: pairs of a features.h5 into an hloc matches.h5
+  dedode::exe::RegisterColmap(app, &run);          // colmap: a COLMAP database; sfm: the whole reconstruction
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

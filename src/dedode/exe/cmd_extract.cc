@@ -1,0 +1,136 @@
+// `dedode extract IMAGES_DIR -o features.h5` (hloc features.h5 for a folder) and
+// `dedode merge A.h5 B.h5 ... -o OUT.h5` (shards or match files joined).
+#include <ATen/Parallel.h>
+
+#include <cctype>
+#include <fstream>
+#include <iostream>
+#include <memory>
+
+#include "dedode/exe/commands.h"
+#include "dedode/exe/common.h"
+#include "dedode/exe/interop_steps.h"
+#include "dedode/exe/progress_printer.h"
+#include "dedode/interop/extract_folder.h"
+#include "dedode/interop/h5_parts.h"
+
+namespace dedode::exe {
+namespace {
+
+struct ExtractFlags {
+  CommonFlags common;
+  interop::FolderExtractionOptions folder;
+  std::string shard = "1/1";   // --shard k/n
+  std::string image_list;      // --image-list: names to extract, one per line
+};
+
+void ParseShard(const std::string& text, int* k, int* n) {
+  const size_t slash = text.find('/');
+  try {
+    size_t used = 0;
+    if (slash == std::string::npos) throw std::invalid_argument("");
+    *k = std::stoi(text.substr(0, slash), &used);
+    if (used != slash) throw std::invalid_argument("");
+    *n = std::stoi(text.substr(slash + 1), &used);
+    if (used != text.size() - slash - 1) throw std::invalid_argument("");
+  } catch (const std::exception&) {
+    throw std::invalid_argument("--shard must be k/n (e.g. 2/4), got '" + text + "'");
+  }
+}
+
+}  // namespace
+
+interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop::FolderExtractionOptions folder) {
+  const feature::ExtractorOptions opts = Finalize(common);
+  auto detector = LoadDetectorFromFlags(common);
+  auto descriptor = LoadDescriptorFromFlags(common);
+  feature::Extractor ex(detector, descriptor, opts);
+  std::cerr << "engine: " << ex.EngineSummary() << "\n";
+  ProgressPrinter printer("extract");
+  const interop::FolderExtractionReport r = interop::ExtractFolder(ex, folder, [&](const interop::FolderExtractionProgress& p) {
+    printer.Update(p.done, p.total, p.elapsed_s, p.name + " (" + std::to_string(p.keypoints) + " kp)");
+  });
+  printer.Finish();
+  std::cout << folder.output << ": " << r.extracted << " images extracted, " << r.skipped
+            << " already there (shard " << folder.shard_index << "/" << folder.shard_count << ": " << r.in_shard
+            << " of " << r.listed << " images";
+  if (r.resumed_parts) std::cout << "; resumed " << r.resumed_parts << " committed parts";
+  std::cout << "), " << r.keypoints << " keypoints, " << r.seconds << " s";
+  if (r.extracted) std::cout << " (" << 1000.0 * r.seconds / double(r.extracted) << " ms/image)";
+  std::cout << "\n";
+  for (const std::string& f : r.failures) std::cerr << "dedode: extract: skipped unreadable image " << f << "\n";
+  return r;
+}
+
+namespace {
+
+// One image name per line (blank lines and '#' comments skipped), as hloc's image_list.
+std::vector<std::string> ReadNameList(const std::string& path) {
+  std::ifstream in(path);
+  if (!in) throw std::runtime_error(path + ": cannot open image list");
+  std::vector<std::string> names;
+  std::string line;
+  while (std::getline(in, line)) {
+    while (!line.empty() && std::isspace(static_cast<unsigned char>(line.back()))) line.pop_back();
+    size_t start = 0;
+    while (start < line.size() && std::isspace(static_cast<unsigned char>(line[start]))) ++start;
+    if (start < line.size() && line[start] != '#') names.push_back(line.substr(start));
+  }
+  if (names.empty()) throw std::invalid_argument(path + ": no image names in the image list");
+  return names;
+}
+
+int RunExtract(ExtractFlags& f) {
+  ParseShard(f.shard, &f.folder.shard_index, &f.folder.shard_count);
+  if (!f.image_list.empty()) f.folder.names = ReadNameList(f.image_list);
+  f.folder.Check();
+  const interop::FolderExtractionReport r = RunFolderExtraction(f.common, f.folder);
+  return r.failures.empty() ? 0 : 1;
+}
+
+struct MergeFlags {
+  std::vector<std::string> inputs;
+  std::string output;
+  bool keep_first = false;
+};
+
+}  // namespace
+
+void RegisterExtract(CLI::App& app, Action* run) {
+  auto f = std::make_shared<ExtractFlags>();
+  auto* sub = app.add_subcommand(
+      "extract", "Features of every image under a folder into an hloc features.h5 (resumable, shardable)");
+  sub->add_option("images", f->folder.images_dir, "Image folder (searched recursively; names are relative to it)")
+      ->required();
+  sub->add_option("-o,--output", f->folder.output, "features.h5 to write or complete")->required();
+  AddCommonFlags(*sub, f->common, /*descriptor_default=*/true);
+  sub->add_option("--image-list", f->image_list, "Extract only the names in this file (one per line, relative to the folder)");
+  sub->add_flag("--as-half", f->folder.h5.as_half, "Store descriptors and scores as float16 (keypoints stay float32)");
+  sub->add_option("--shard", f->shard, "k/n: extract only shard k of n (1 + FNV-1a(name) mod n)")
+      ->capture_default_str();
+  sub->add_option("--commit-every", f->folder.commit_every, "Images per committed part (lost to a kill at most)")
+      ->capture_default_str();
+  sub->add_option("--commit-seconds", f->folder.commit_seconds, "Commit the open part after this many seconds")
+      ->capture_default_str();
+  sub->add_option("--prefetch", f->folder.prefetch, "Images decoded ahead of the networks")->capture_default_str();
+  sub->callback([run, f] { *run = [f] { return RunExtract(*f); }; });
+
+  auto m = std::make_shared<MergeFlags>();
+  auto* merge = app.add_subcommand("merge", "Join features.h5 shards (or matches.h5 files) into one file");
+  merge->add_option("inputs", m->inputs, "Input .h5 files")->required();
+  merge->add_option("-o,--output", m->output, "Merged .h5 (may be one of the inputs)")->required();
+  merge->add_flag("--keep-first", m->keep_first, "Keep the first copy of a group found in several inputs (default: refuse)");
+  merge->callback([run, m] {
+    *run = [m] {
+      util::FileLock lock(m->output);
+      const interop::MergeReport r = interop::MergeH5Files(
+          m->inputs, m->output, m->keep_first ? interop::DuplicateGroups::kKeepFirst : interop::DuplicateGroups::kRefuse);
+      std::cout << m->output << ": " << r.groups << " groups from " << m->inputs.size() << " files";
+      if (r.duplicates) std::cout << " (" << r.duplicates << " duplicates dropped)";
+      std::cout << "\n";
+      return 0;
+    };
+  });
+}
+
+}  // namespace dedode::exe

@@ -1,0 +1,80 @@
+// `dedode match-pairs --features features.h5 --pairs exhaustive|sequential|FILE -o matches.h5`.
+#include <iostream>
+#include <memory>
+
+#include "dedode/exe/commands.h"
+#include "dedode/exe/interop_steps.h"
+#include "dedode/exe/progress_printer.h"
+#include "dedode/interop/features_h5.h"
+#include "dedode/util/device.h"
+
+namespace dedode::exe {
+
+void AddPairFlags(CLI::App& app, PairFlags& f) {
+  app.add_option("--pairs", f.pairs,
+                 "Pairs: exhaustive (every pair), sequential (each image with the next --window), or a pairs file "
+                 "(\"name0 name1\" per line, hloc's format)")
+      ->capture_default_str();
+  app.add_option("--window", f.window, "sequential: pairs of each image with the next K images")->capture_default_str();
+  app.add_option("--pairs-out", f.pairs_out, "Also write the pairs used to this file (hloc pairs.txt)");
+}
+
+std::vector<interop::ImagePair> MakePairs(const PairFlags& f, const std::string& features_path) {
+  std::vector<interop::ImagePair> pairs;
+  if (f.pairs == "exhaustive" || f.pairs == "sequential") {
+    const std::vector<std::string> names = interop::ListFeatureNames(interop::H5File(features_path, interop::H5File::Mode::kRead));
+    pairs = f.pairs == "exhaustive" ? interop::ExhaustivePairs(names) : interop::SequentialPairs(names, f.window);
+  } else {
+    pairs = interop::ReadPairsFile(f.pairs);
+  }
+  if (!f.pairs_out.empty()) interop::WritePairsFile(pairs, f.pairs_out);
+  return pairs;
+}
+
+interop::PairMatchingReport RunPairMatching(const std::string& features, const std::vector<interop::ImagePair>& pairs,
+                                            const std::string& output, const interop::PairMatchingOptions& options) {
+  ProgressPrinter printer("match-pairs");
+  const interop::PairMatchingReport r =
+      interop::MatchPairs(features, pairs, output, options, [&](const interop::PairMatchingProgress& p) {
+        printer.Update(p.done, p.total, p.elapsed_s, std::to_string(p.matches) + " matches");
+      });
+  printer.Finish();
+  std::cout << output << ": " << r.matched << " pairs matched, " << r.skipped << " already there (" << r.pairs
+            << " pairs), " << r.total_matches << " matches, " << r.seconds << " s\n";
+  return r;
+}
+
+namespace {
+
+struct MatchPairsFlags {
+  std::string features, output, device = "cpu";
+  PairFlags pairs;
+  interop::PairMatchingOptions options;
+};
+
+}  // namespace
+
+void RegisterMatchPairs(CLI::App& app, Action* run) {
+  auto f = std::make_shared<MatchPairsFlags>();
+  auto* sub = app.add_subcommand("match-pairs", "Match image pairs of a features.h5 into an hloc matches.h5 (resumable)");
+  sub->add_option("--features", f->features, "features.h5 (dedode extract)")->required();
+  sub->add_option("-o,--output", f->output, "matches.h5 to write or complete")->required();
+  AddPairFlags(*sub, f->pairs);
+  AddMatcherFlags(*sub, f->options.matcher);
+  sub->add_option("--device", f->device, "cpu, cuda or cuda:N")->capture_default_str();
+  sub->add_flag("--as-half", f->options.as_half, "Store matching_scores0 as float16 (hloc's dtype)");
+  sub->add_option("--commit-every", f->options.commit_every, "Pairs per committed part (lost to a kill at most)")
+      ->capture_default_str();
+  sub->add_option("--cache-mb", f->options.cache_mb, "Descriptions kept in memory between pairs (MiB)")
+      ->capture_default_str();
+  sub->callback([run, f] {
+    *run = [f] {
+      f->options.device = util::ParseDevice(f->device);
+      f->options.Check();
+      RunPairMatching(f->features, MakePairs(f->pairs, f->features), f->output, f->options);
+      return 0;
+    };
+  });
+}
+
+}  // namespace dedode::exe

@@ -1,0 +1,210 @@
+// End-to-end tests of `dedode extract / merge / match-pairs / colmap / sfm` on a generated
+// scene (dedode synth: exact poses) with the bundled model S and Debian's colmap.
+#include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <thread>
+
+#include "dedode/interop/features_h5.h"
+#include "dedode/interop/h5_parts.h"
+#include "dedode/io/colmap_model.h"
+#include "dedode/test_paths.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string Cli() { return test::CliPath(); }
+
+// Small settings that keep each image at a few tens of ms.
+const char* kFast = " --size 320x240 -n 1500";
+
+// One generated scene (10 views, 640x480) for every test here; its images are also copied
+// into two subfolders so names contain '/'.
+class InteropCli : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    root_ = test::TempDir();
+    std::string out;
+    ASSERT_EQ(test::RunCommand(Cli() + " synth --out " + root_ + "/scene --textures " +
+                                   test::Shared("datasets/photos/train") + " --num-images 10 --seed 3",
+                               &out),
+              0)
+        << out;
+    for (const auto& e : fs::directory_iterator(root_ + "/scene/Undistorted_SfM")) scene_ = e.path().string();
+    images_ = scene_ + "/images";
+    nested_ = root_ + "/nested";
+    int k = 0;
+    for (const auto& e : fs::directory_iterator(images_)) {
+      const fs::path sub = fs::path(nested_) / (k++ % 2 ? "left" : "right/deeper");
+      fs::create_directories(sub);
+      fs::copy_file(e.path(), sub / e.path().filename());
+    }
+  }
+  static std::string root_, scene_, images_, nested_;
+};
+std::string InteropCli::root_, InteropCli::scene_, InteropCli::images_, InteropCli::nested_;
+
+double AngleDeg(const cv::Matx33d& R) {
+  const double c = std::clamp((cv::trace(R) - 1) / 2, -1.0, 1.0);
+  return std::acos(c) * 180 / M_PI;
+}
+
+TEST_F(InteropCli, ExtractResumesAfterKill9) {
+  const std::string dir = test::TempDir(), out = dir + "/features.h5";
+  const std::string cmd = Cli() + " extract " + nested_ + " -o " + out + kFast + " --commit-every 1";
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd + " > " + dir + "/first.log 2>&1").c_str(), nullptr);
+    _exit(127);
+  }
+  // Kill -9 as soon as two parts are committed (mid-run: 10 images, one part each).
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  int parts = 0;
+  while (std::chrono::steady_clock::now() < deadline) {
+    parts = 0;
+    if (fs::is_directory(out + ".parts"))
+      for (const auto& e : fs::directory_iterator(out + ".parts")) parts += e.path().extension() == ".h5";
+    if (parts >= 2) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  kill(pid, SIGKILL);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_GE(parts, 2) << test::ReadBytes(dir + "/first.log");
+  ASSERT_TRUE(WIFSIGNALED(status)) << "finished before the kill: " << test::ReadBytes(dir + "/first.log");
+  EXPECT_FALSE(fs::exists(out));  // never half-written: it appears only at the end
+  int committed = 0;
+  {
+    // What the killed run committed is readable.
+    interop::PartedH5Writer probe(out);
+    committed = static_cast<int>(probe.done().size());
+  }
+  EXPECT_GE(committed, 2);
+  EXPECT_LT(committed, 10);
+  std::string log;
+  ASSERT_EQ(test::RunCommand(cmd, &log), 0) << log;
+  EXPECT_NE(log.find(std::to_string(10 - committed) + " images extracted, " + std::to_string(committed) +
+                     " already there"),
+            std::string::npos)
+      << log;
+  EXPECT_FALSE(fs::exists(out + ".parts"));
+  const interop::H5File f(out, interop::H5File::Mode::kRead);
+  const auto names = interop::ListFeatureNames(f);
+  ASSERT_EQ(names.size(), 10u);
+  EXPECT_EQ(names[0].rfind("left/", 0), 0u);
+  EXPECT_NE(names.back().find("right/deeper/"), std::string::npos);
+  // A run with nothing left to do changes nothing.
+  ASSERT_EQ(test::RunCommand(cmd, &log), 0) << log;
+  EXPECT_NE(log.find("0 images extracted, 10 already there"), std::string::npos) << log;
+}
+
+TEST_F(InteropCli, ShardsMergeToTheWholeFolder) {
+  const std::string dir = test::TempDir();
+  std::string log;
+  for (int k = 1; k <= 2; ++k)
+    ASSERT_EQ(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/f" + std::to_string(k) + ".h5 --shard " +
+                                   std::to_string(k) + "/2" + kFast,
+                               &log),
+              0)
+        << log;
+  ASSERT_EQ(test::RunCommand(Cli() + " merge " + dir + "/f1.h5 " + dir + "/f2.h5 -o " + dir + "/f.h5", &log), 0) << log;
+  EXPECT_NE(log.find("10 groups from 2 files"), std::string::npos) << log;
+  EXPECT_NE(test::RunCommand(Cli() + " merge " + dir + "/f1.h5 " + dir + "/f1.h5 -o " + dir + "/g.h5", &log), 0);
+  EXPECT_NE(log.find("is in both"), std::string::npos) << log;
+  EXPECT_NE(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/x.h5 --shard 3/2", &log), 0);
+  EXPECT_NE(log.find("--shard"), std::string::npos) << log;
+}
+
+TEST_F(InteropCli, SfmRegistersTheSceneWithTrueRotations) {
+  const std::string out = test::TempDir() + "/sfm";
+  std::string log;
+  // The generated cameras (fx != fy by up to 1%, principal points up to 4 px off centre) are
+  // given as known, as a calibrated rig would be: estimating them (COLMAP's one-focal
+  // SIMPLE_RADIAL) costs up to 1.7 degrees here (docs/BENCHMARKS.md).
+  ASSERT_EQ(test::RunCommand(Cli() + " sfm " + images_ + " --out " + out + " --size 512x384 -n 4000 --cameras " +
+                                 scene_ + "/sparse-txt",
+                             &log),
+            0)
+      << log;
+  EXPECT_NE(log.find("match-pairs ["), std::string::npos) << log;  // progress lines
+  EXPECT_NE(log.find("sfm: registered"), std::string::npos) << log;
+  const io::ColmapModel est = io::ReadColmapModel(out + "/sparse/0");
+  const io::ColmapModel txt = io::ReadColmapModel(out + "/sparse/0-txt");
+  EXPECT_EQ(txt.images.size(), est.images.size());
+  const io::ColmapModel gt = io::ReadColmapModel(scene_ + "/sparse-txt");
+  std::map<std::string, cv::Matx33d> truth, found;
+  for (const auto& [id, im] : gt.images) truth[im.name] = io::QvecToRotation(im.qvec);
+  for (const auto& [id, im] : est.images) found[im.name] = io::QvecToRotation(im.qvec);
+  EXPECT_GE(found.size(), 9u) << log;  // >= 90% of the 10 images
+  double worst = 0;
+  int pairs = 0;
+  for (const auto& [a, Ra] : found)
+    for (const auto& [b, Rb] : found) {
+      if (a >= b) continue;
+      ASSERT_TRUE(truth.count(a) && truth.count(b)) << a << " " << b;
+      const cv::Matx33d rel_est = Rb * Ra.t(), rel_gt = truth[b] * truth[a].t();
+      worst = std::max(worst, AngleDeg(rel_est * rel_gt.t()));
+      ++pairs;
+    }
+  EXPECT_LT(worst, 1.0) << pairs << " pairs";
+  RecordProperty("worst_relative_rotation_error_deg", std::to_string(worst));
+  std::cout << "sfm: " << found.size() << " registered, worst relative rotation error " << worst << " deg over "
+            << pairs << " pairs\n";
+
+  // The pieces on their own: match-pairs resumes (nothing to redo), colmap refuses to
+  // overwrite without --overwrite and rewrites the same database with it.
+  ASSERT_EQ(test::RunCommand(Cli() + " match-pairs --features " + out + "/features.h5 --pairs " + out +
+                                 "/pairs.txt -o " + out + "/matches.h5",
+                             &log),
+            0)
+      << log;
+  EXPECT_NE(log.find("0 pairs matched, 45 already there"), std::string::npos) << log;
+  const std::string colmap = Cli() + " colmap --features " + out + "/features.h5 --matches " + out +
+                             "/matches.h5 --database " + out + "/database.db";
+  EXPECT_NE(test::RunCommand(colmap, &log), 0);
+  EXPECT_NE(log.find("--overwrite"), std::string::npos) << log;
+  ASSERT_EQ(test::RunCommand(colmap + " --overwrite", &log), 0) << log;
+  EXPECT_NE(log.find("10 images, 10 cameras (0 focal lengths from EXIF), 45 pairs"), std::string::npos) << log;
+  EXPECT_NE(test::RunCommand(colmap + " --overwrite --cameras " + root_, &log), 0);  // not a model
+  EXPECT_NE(log.find(root_), std::string::npos) << log;
+}
+
+TEST_F(InteropCli, ImageListAndMissingPairImages) {
+  const std::string dir = test::TempDir();
+  std::string log;
+  fs::path first;
+  for (const auto& e : fs::recursive_directory_iterator(nested_))
+    if (e.is_regular_file()) first = fs::relative(e.path(), nested_);
+  test::WriteBytes(dir + "/list.txt", "# one image\n" + first.string() + "\n");
+  ASSERT_EQ(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/f.h5 --image-list " + dir + "/list.txt" +
+                                 kFast,
+                             &log),
+            0)
+      << log;
+  EXPECT_EQ(interop::ListFeatureNames(interop::H5File(dir + "/f.h5", interop::H5File::Mode::kRead)),
+            std::vector<std::string>{first.string()});
+  test::WriteBytes(dir + "/empty.txt", "# nothing\n");
+  EXPECT_NE(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/g.h5 --image-list " + dir + "/empty.txt",
+                             &log),
+            0);
+  EXPECT_NE(log.find("no image names"), std::string::npos) << log;
+  test::WriteBytes(dir + "/pairs.txt", first.string() + " left/nope.jpg\n");
+  EXPECT_NE(test::RunCommand(Cli() + " match-pairs --features " + dir + "/f.h5 --pairs " + dir + "/pairs.txt -o " +
+                                 dir + "/m.h5",
+                             &log),
+            0);
+  EXPECT_NE(log.find("no features for 'left/nope.jpg'"), std::string::npos) << log;
+  EXPECT_FALSE(fs::exists(dir + "/m.h5"));
+}
+
+}  // namespace
+}  // namespace dedode

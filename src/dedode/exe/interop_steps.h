@@ -1,0 +1,29 @@
+// The steps `dedode extract`, `match-pairs` and `sfm` share: each loads what the flags
+// name, runs the library step with a progress line and prints its summary.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "dedode/exe/common.h"
+#include "dedode/interop/extract_folder.h"
+#include "dedode/interop/match_pairs.h"
+
+namespace dedode::exe {
+
+interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop::FolderExtractionOptions folder);
+
+// Pair generator flags: --pairs exhaustive | sequential | FILE, --window K.
+struct PairFlags {
+  std::string pairs = "exhaustive";  // exhaustive | sequential | a pairs file
+  int window = 10;                   // sequential: each image with the next K
+  std::string pairs_out;             // write the generated pairs here (hloc pairs.txt)
+};
+void AddPairFlags(CLI::App& app, PairFlags& flags);
+// The pairs the flags name, over the images of `features_path` (sorted names).
+std::vector<interop::ImagePair> MakePairs(const PairFlags& flags, const std::string& features_path);
+
+interop::PairMatchingReport RunPairMatching(const std::string& features, const std::vector<interop::ImagePair>& pairs,
+                                            const std::string& output, const interop::PairMatchingOptions& options);
+
+}  // namespace dedode::exe

@@ -1,0 +1,123 @@
+#include "dedode/interop/features_h5.h"
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <stdexcept>
+
+#include "dedode/interop/matches_h5.h"
+#include "dedode/test_paths.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::interop {
+namespace {
+
+feature::ImageFeatures RandomFeatures(int64_t n, int64_t d, int w, int h, uint64_t seed) {
+  at::manual_seed(seed);
+  feature::ImageFeatures f;
+  f.keypoints = at::rand({n, 2}) * at::tensor({float(w), float(h)});
+  f.scores = std::get<0>(at::rand({n}).sort(0, /*descending=*/true));
+  f.descriptions = at::randn({n, d});
+  f.width = w;
+  f.height = h;
+  return f;
+}
+
+// Runs scripts/read_like_hloc.py (h5py, hloc's get_keypoints / get_matches logic).
+nlohmann::json ReadLikeHloc(const std::string& args) {
+  std::string out;
+  // Debian's python3 with python3-h5py (scripts/install_deps.sh), not a virtualenv's.
+  const int rc = test::RunCommand(std::string("/usr/bin/python3 ") + DEDODE_SOURCE_DIR + "/scripts/read_like_hloc.py " +
+                                      args + " 2>&1",
+                                  &out);
+  if (rc != 0 || out.find('{') == std::string::npos) throw std::runtime_error("read_like_hloc.py failed:\n" + out);
+  return nlohmann::json::parse(out.substr(out.find('{')));
+}
+
+TEST(FeaturesH5, RoundTripWithNestedNamesAndManyKeypoints) {
+  const std::string dir = test::TempDir(), path = dir + "/features.h5";
+  // 40000 keypoints: past hloc's int16 index range.
+  const auto a = RandomFeatures(40000, 64, 1600, 1200, 1), b = RandomFeatures(300, 64, 640, 480, 2);
+  {
+    H5File f(path, H5File::Mode::kCreate);
+    WriteFeatures(f, "sub/dir/a.jpg", a, 800, 600);
+    WriteFeatures(f, "b.png", b, 640, 480, {.as_half = true});
+    test::ExpectError([&] { WriteFeatures(f, "b.png", b, 640, 480); }, {"already in the file"});
+    test::ExpectError([&] { WriteFeatures(f, "x/../y.png", b, 640, 480); }, {"not usable as an HDF5 name"});
+    f.Close();
+  }
+  const H5File f(path, H5File::Mode::kRead);
+  EXPECT_EQ(ListFeatureNames(f), (std::vector<std::string>{"b.png", "sub/dir/a.jpg"}));
+  const feature::ImageFeatures ra = ReadFeatures(f, "sub/dir/a.jpg");
+  EXPECT_LT(test::MaxAbsDiff(ra.keypoints, a.keypoints), 1e-4);
+  EXPECT_TRUE(at::equal(ra.descriptions, a.descriptions));
+  EXPECT_TRUE(at::equal(ra.scores, a.scores));
+  EXPECT_EQ(ra.width, 1600);
+  EXPECT_EQ(ra.height, 1200);
+  const feature::ImageFeatures rb = ReadFeatures(f, "b.png");
+  EXPECT_LT(test::MaxAbsDiff(rb.descriptions, b.descriptions), 4e-3);  // float16
+  EXPECT_GT(test::MaxAbsDiff(rb.descriptions, b.descriptions), 0);
+  test::ExpectError([&] { ReadFeatures(f, "sub/dir"); }, {"not in the features file"});
+
+  // hloc's reader: keypoints in its convention (ours - 0.5), float32, the uncertainty
+  // attribute scaled to the original image, descriptors transposed.
+  const nlohmann::json j = ReadLikeHloc(path + " - sub/dir/a.jpg b.png");
+  const auto& ja = j["images"]["sub/dir/a.jpg"];
+  EXPECT_EQ(ja["n"], 40000);
+  EXPECT_EQ(ja["dtype"], "float32");
+  EXPECT_NEAR(ja["sum"].get<double>(), (a.keypoints.to(at::kDouble) - 0.5).sum().item<double>(), 1e-3);
+  EXPECT_NEAR(ja["first"][0].get<double>(), a.keypoints[0][0].item<float>() - 0.5, 1e-4);
+  EXPECT_DOUBLE_EQ(ja["uncertainty"].get<double>(), 2.0);  // 1600/800, 1200/600
+  EXPECT_EQ(ja["datasets"]["descriptors"][0], "float32");
+  EXPECT_EQ(ja["datasets"]["descriptors"][1], (nlohmann::json{64, 40000}));
+  EXPECT_EQ(ja["datasets"]["image_size"], (nlohmann::json{"int64", {2}}));
+  EXPECT_EQ(j["images"]["b.png"]["datasets"]["descriptors"][0], "float16");
+  EXPECT_EQ(j["images"]["b.png"]["datasets"]["scores"][0], "float16");
+  EXPECT_EQ(j["images"]["b.png"]["dtype"], "float32");  // keypoints stay float32 under as_half
+}
+
+TEST(MatchesH5, IndicesPastInt16AndBothOrdersAsHlocReadsThem) {
+  const std::string dir = test::TempDir(), path = dir + "/matches.h5", feats = dir + "/f.h5";
+  {
+    H5File f(feats, H5File::Mode::kCreate);
+    WriteFeatures(f, "a/x.jpg", RandomFeatures(5, 8, 64, 64, 3), 64, 64);
+    f.Close();
+  }
+  feature::Matches m;
+  // Image 0 has 40000 keypoints, image 1 has 50000: indices up to 49999.
+  m.indices = at::stack({at::arange(0, 40000, 7), at::arange(49999, 49999 - 7 * 5715, -7)}, 1);
+  m.probabilities = at::rand({m.indices.size(0)});
+  {
+    H5File f(path, H5File::Mode::kCreate);
+    WritePairMatches(f, "a/x.jpg", "b/y.jpg", m, 40000, 50000);
+    feature::Matches bad = m;
+    bad.indices = at::tensor(std::vector<int64_t>{0, 50000}).view({1, 2});
+    bad.probabilities = at::ones({1});
+    test::ExpectError([&] { WritePairMatches(f, "c", "d", bad, 40000, 50000); }, {"outside"});
+    f.Close();
+  }
+  const H5File f(path, H5File::Mode::kRead);
+  EXPECT_EQ(f.LeafGroups(), (std::vector<std::string>{"a-x.jpg/b-y.jpg"}));
+  const PairMatchesRead fwd = ReadPairMatches(f, "a/x.jpg", "b/y.jpg");
+  ASSERT_TRUE(fwd.found);
+  EXPECT_TRUE(at::equal(fwd.indices, m.indices));
+  EXPECT_TRUE(at::equal(fwd.scores, m.probabilities));
+  const PairMatchesRead rev = ReadPairMatches(f, "b/y.jpg", "a/x.jpg");
+  EXPECT_TRUE(at::equal(rev.indices, m.indices.flip({1})));
+  EXPECT_FALSE(ReadPairMatches(f, "a/x.jpg", "c.jpg").found);
+
+  const nlohmann::json j = ReadLikeHloc(feats + " " + path + " a/x.jpg --pair a/x.jpg b/y.jpg b/y.jpg a/x.jpg");
+  for (int r = 0; r < 2; ++r) {
+    const auto& p = j["pairs"][r];
+    EXPECT_EQ(p["dtype"], "int32");
+    EXPECT_EQ(p["k"], m.indices.size(0));
+    EXPECT_EQ(p["max1"], r == 0 ? 49999 : 39998);
+    EXPECT_EQ(p[r == 0 ? "sum0" : "sum1"], m.indices.select(1, 0).sum().item<int64_t>());
+    EXPECT_EQ(p[r == 0 ? "sum1" : "sum0"], m.indices.select(1, 1).sum().item<int64_t>());
+  }
+}
+
+}  // namespace
+}  // namespace dedode::interop

@@ -1,0 +1,73 @@
+// Crash-safe, resumable writing of an HDF5 output made of many independent groups (one per
+// image in features.h5, one per pair in matches.h5).
+//
+// Work is committed in part files: groups are written into a temporary file
+// "OUTPUT.parts/part-NNNNNN.h5.tmp-PID", which Commit() syncs and renames to
+// "part-NNNNNN.h5" (util::CommitFile). Finish() joins OUTPUT (when it exists) and the parts
+// into a temporary file, renames it over OUTPUT and removes the parts. So a kill at any
+// moment leaves OUTPUT as it was and every committed part intact; the next run with the
+// same OUTPUT counts the groups of both as done and redoes only the uncommitted work.
+// A lock on OUTPUT (util::FileLock) keeps two processes from writing it at once.
+#pragma once
+
+#include <memory>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "dedode/interop/h5_file.h"
+#include "dedode/util/atomic_file.h"
+
+namespace dedode::interop {
+
+class PartedH5Writer {
+ public:
+  // Locks `output` and reads the names already done (leaf groups of OUTPUT and of the
+  // committed parts; a part that does not open is reported and removed). Throws when
+  // OUTPUT exists but is not a readable HDF5 file.
+  explicit PartedH5Writer(const std::string& output);
+  ~PartedH5Writer();
+
+  const std::string& output() const { return output_; }
+  // Leaf groups in OUTPUT and committed parts, plus those written since.
+  const std::set<std::string>& done() const { return done_; }
+  // Parts left by an interrupted run that were found, and how many were unreadable.
+  int resumed_parts() const { return resumed_parts_; }
+  int dropped_parts() const { return dropped_parts_; }
+
+  // The part file being filled (created on first use).
+  H5File& Current();
+  // Records that group `name` has been written to Current().
+  void MarkWritten(const std::string& name);
+  // Groups written to Current() since the last commit.
+  int pending() const { return pending_; }
+  // Makes the pending groups durable (closes and renames the current part); no-op if none.
+  void Commit();
+  // Commit(), then joins OUTPUT and every part into OUTPUT and removes the parts folder.
+  void Finish();
+
+ private:
+  std::string output_, parts_dir_;
+  util::FileLock lock_;
+  std::set<std::string> done_;
+  std::vector<std::string> parts_;  // committed part files, in order
+  std::unique_ptr<H5File> current_;
+  std::string current_tmp_, current_final_;
+  int next_part_ = 0, pending_ = 0, resumed_parts_ = 0, dropped_parts_ = 0;
+};
+
+// What to do with a group that is in more than one input of MergeH5Files.
+enum class DuplicateGroups { kRefuse, kKeepFirst };
+
+struct MergeReport {
+  int64_t groups = 0;      // groups in the output
+  int64_t duplicates = 0;  // groups found again in a later input (kept from the first)
+};
+
+// Copies every leaf group of `inputs` into a new `output` (written to a temporary file and
+// renamed): the merge of shards written by `dedode extract --shard k/n` or of match files.
+// `output` may be one of the inputs. Throws naming both files on a duplicate under kRefuse.
+MergeReport MergeH5Files(const std::vector<std::string>& inputs, const std::string& output,
+                         DuplicateGroups duplicates = DuplicateGroups::kRefuse);
+
+}  // namespace dedode::interop

@@ -1,0 +1,125 @@
+#include "dedode/interop/match_pairs.h"
+
+#include <ATen/ATen.h>
+
+#include <algorithm>
+#include <chrono>
+#include <list>
+#include <set>
+#include <stdexcept>
+#include <unordered_map>
+
+#include "dedode/interop/features_h5.h"
+#include "dedode/interop/h5_parts.h"
+#include "dedode/interop/matches_h5.h"
+#include "dedode/util/device.h"
+
+namespace dedode::interop {
+
+void PairMatchingOptions::Check() const {
+  matcher.Check();
+  util::CheckDeviceAvailable(device, "match-pairs --device");
+  if (commit_every < 1) throw std::invalid_argument("match-pairs: --commit-every must be >= 1");
+  if (!(commit_seconds > 0)) throw std::invalid_argument("match-pairs: --commit-seconds must be > 0");
+  if (cache_mb < 0) throw std::invalid_argument("match-pairs: --cache-mb must be >= 0");
+}
+
+namespace {
+
+// Descriptions of recently used images, least recently used dropped first.
+class DescriptionCache {
+ public:
+  DescriptionCache(const H5File& file, int64_t budget_bytes, c10::Device device)
+      : file_(file), budget_(budget_bytes), device_(device) {}
+  const at::Tensor& Get(const std::string& name) {
+    auto it = map_.find(name);
+    if (it != map_.end()) {
+      order_.splice(order_.begin(), order_, it->second.second);
+      return it->second.first;
+    }
+    const feature::ImageFeatures f = ReadFeatures(file_, name);
+    if (!f.descriptions.defined())
+      throw std::runtime_error(file_.path() + ": image '" + name + "' has keypoints but no descriptors");
+    const int64_t bytes = f.descriptions.numel() * 4;
+    while (!order_.empty() && used_ + bytes > budget_) {
+      used_ -= map_.at(order_.back()).first.numel() * 4;
+      map_.erase(order_.back());
+      order_.pop_back();
+    }
+    order_.push_front(name);
+    used_ += bytes;
+    auto& slot = map_[name];
+    slot = {f.descriptions.to(device_), order_.begin()};
+    return slot.first;
+  }
+
+ private:
+  const H5File& file_;
+  int64_t budget_, used_ = 0;
+  c10::Device device_;
+  std::list<std::string> order_;
+  std::unordered_map<std::string, std::pair<at::Tensor, std::list<std::string>::iterator>> map_;
+};
+
+}  // namespace
+
+PairMatchingReport MatchPairs(const std::string& features_path, const std::vector<ImagePair>& pairs,
+                              const std::string& output, const PairMatchingOptions& o,
+                              const std::function<void(const PairMatchingProgress&)>& progress) {
+  o.Check();
+  const auto t0 = std::chrono::steady_clock::now();
+  const H5File features(features_path, H5File::Mode::kRead);
+  const std::vector<std::string> listed = ListFeatureNames(features);
+  const std::set<std::string> have(listed.begin(), listed.end());
+  std::vector<std::string> missing;
+  for (const auto& [a, b] : pairs)
+    for (const std::string* n : {&a, &b})
+      if (!have.count(*n) && missing.size() < 5 &&
+          std::find(missing.begin(), missing.end(), *n) == missing.end())
+        missing.push_back(*n);
+  if (!missing.empty()) {
+    std::string list;
+    for (const std::string& n : missing) list += (list.empty() ? "'" : ", '") + n + "'";
+    throw std::runtime_error(features_path + ": no features for " + list +
+                             " (names are relative to the image folder, as `dedode extract` writes them)");
+  }
+
+  PartedH5Writer writer(output);
+  PairMatchingReport report;
+  std::vector<ImagePair> todo;
+  std::set<std::string> seen;
+  for (const auto& [a, b] : pairs) {
+    if (!seen.insert(NamesToPair(a, b)).second || !seen.insert(NamesToPair(b, a)).second) continue;
+    ++report.pairs;
+    if (writer.done().count(NamesToPair(a, b)) || writer.done().count(NamesToPair(b, a)))
+      ++report.skipped;
+    else
+      todo.emplace_back(a, b);
+  }
+  DescriptionCache cache(features, o.cache_mb << 20, o.device);
+  PairMatchingProgress p;
+  p.total = static_cast<int64_t>(todo.size());
+  auto part_opened = std::chrono::steady_clock::now();
+  for (const auto& [a, b] : todo) {
+    const at::Tensor da = cache.Get(a);  // a copy of the handle: Get(b) may evict a
+    const at::Tensor& db = cache.Get(b);
+    const feature::Matches m = feature::DualSoftmaxMatch(da, db, o.matcher);
+    if (writer.pending() == 0) part_opened = std::chrono::steady_clock::now();
+    WritePairMatches(writer.Current(), a, b, m, da.size(0), db.size(0), o.as_half);
+    writer.MarkWritten(NamesToPair(a, b));
+    ++report.matched;
+    p.matches = m.indices.size(0);
+    report.total_matches += p.matches;
+    if (writer.pending() >= o.commit_every ||
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - part_opened).count() >= o.commit_seconds)
+      writer.Commit();
+    ++p.done;
+    p.elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    if (progress) progress(p);
+  }
+  writer.Finish();
+  report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return report;
+}
+
+}  // namespace dedode::interop

@@ -1,0 +1,31 @@
+// Image pairs to match: hloc's pair generators and pairs files ("name0 name1" per line,
+// hloc/pairs_from_exhaustive.py, pairs_from_sequential.py) and hloc's pair keys in
+// matches.h5 (hloc/utils/io.py names_to_pair / find_pair).
+#pragma once
+
+#include <string>
+#include <utility>
+#include <vector>
+
+namespace dedode::interop {
+
+using ImagePair = std::pair<std::string, std::string>;
+
+// Every unordered pair (i < j) of `names` in order.
+std::vector<ImagePair> ExhaustivePairs(const std::vector<std::string>& names);
+// Each image with the next `window` images (video / sequential capture); window >= 1.
+std::vector<ImagePair> SequentialPairs(const std::vector<std::string>& names, int window);
+
+// Reads a pairs file: two names per line separated by blanks (extra columns are ignored,
+// as hloc does; blank lines and lines starting with '#' are skipped). Throws naming the
+// file and line for a line with one name or a pair of an image with itself.
+std::vector<ImagePair> ReadPairsFile(const std::string& path);
+// Writes "name0 name1" lines (names may not contain blanks or newlines: refused).
+void WritePairsFile(const std::vector<ImagePair>& pairs, const std::string& path);
+
+// hloc's key of a pair: each name with '/' replaced by '-', joined by '/', so a pair is a
+// group two levels deep ("a-b.jpg/c.jpg"). hloc looks up (name0, name1) and then
+// (name1, name0).
+std::string NamesToPair(const std::string& name0, const std::string& name1);
+
+}  // namespace dedode::interop
