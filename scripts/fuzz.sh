@@ -49,6 +49,7 @@ try:
 except Exception as e:
     print("no python3-torch for checkpoint seeds:", e)
 os.system(f"cp '{ref}/dinov2_tiny_random.pth' '{seeds}/checkpoint/'")
+os.system(f"cp src/dedode/io/testdata/legacy/*_legacy.pth '{seeds}/checkpoint/'")  # the legacy (pre-1.6) format
 # .npy files below 100 kB.
 for p in glob.glob(os.path.join(ref, "*.npy")):
     if os.path.getsize(p) < 100_000:
@@ -106,7 +107,7 @@ for t in "${TARGETS[@]}"; do
   [ "$t" = pickle ] && maxlen=65536  # whole-file pickles: smaller inputs, many more executions
   set +e
   ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:allocator_may_return_null=1} UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-    "$B/src/dedode/fuzz_$t" "$C" "$SEEDS/$t" -max_total_time="$SECONDS_PER_TARGET" -timeout=10 -rss_limit_mb=2048 \
+    "$B/src/dedode/fuzz_$t" "$C" "$SEEDS/$t" -max_total_time="$SECONDS_PER_TARGET" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=256 \
     -max_len=$maxlen -print_final_stats=1 -artifact_prefix="$A/" >"$log" 2>&1
   rc=$?
   set -e

@@ -16,7 +16,7 @@ set(DEDODE_EVAL_SOURCES
 )
 set(DEDODE_TRAIN_SOURCES
   train/megadepth_dataset.cc train/pair_batch.cc train/gt_warp.cc train/keypoint_loss.cc train/augment.cc
-  train/distributed.cc train/descriptor_loss.cc train/homography_dataset.cc train/trainer.cc
+  train/distributed.cc train/descriptor_loss.cc train/homography_dataset.cc train/training_state.cc train/trainer.cc
 )
 set(DEDODE_SYNTH_SOURCES synth/scene_generator.cc synth/sparse_model.cc)
 set(DEDODE_INTEROP_SOURCES
@@ -274,6 +274,7 @@ if(DEDODE_BUILD_TESTS)
     train/descriptor_loss_test.cc
     train/homography_dataset_test.cc
     exe/interop_cli_test.cc
+    exe/crash_safety_test.cc
   )
   add_library(dedode_test_util STATIC util/test_util.cc)
   target_link_libraries(dedode_test_util PUBLIC dedode_core GTest::gtest)
@@ -311,7 +312,7 @@ if(DEDODE_BUILD_FUZZERS)
   add_library(dedode_readers STATIC
     io/zip_archive.cc io/pickle.cc io/checkpoint.cc io/npy.cc io/image.cc io/image_header.cc
     io/numpy_pickle.cc io/pickle_writer.cc eval/pose_pairs.cc geometry/pose.cc
-    io/colmap_model.cc io/prior_detections.cc interop/exif_focal.cc)
+    io/colmap_model.cc io/prior_detections.cc interop/exif_focal.cc util/atomic_file.cc)
   target_include_directories(dedode_readers PUBLIC ${CMAKE_SOURCE_DIR}/src)
   target_link_libraries(dedode_readers PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} nlohmann_json::nlohmann_json ZLIB::ZLIB)
   target_compile_options(dedode_readers PRIVATE -fsanitize=fuzzer-no-link)

@@ -7,6 +7,7 @@
 
 #include "dedode/geometry/pose.h"
 #include "dedode/io/numpy_pickle.h"
+#include "dedode/util/atomic_file.h"
 
 namespace dedode::eval {
 namespace {
@@ -91,8 +92,7 @@ std::vector<PosePair> ReadPairsCalibrated(const std::string& path) {
 }
 
 void WritePairsCalibrated(const std::vector<PosePair>& pairs, const std::string& path) {
-  std::ofstream out(path);
-  if (!out) throw std::runtime_error(path + ": cannot open for writing");
+  std::ostringstream out;
   out << std::setprecision(17);
   for (const auto& p : pairs) {
     out << p.image0 << " " << p.image1;
@@ -100,7 +100,7 @@ void WritePairsCalibrated(const std::vector<PosePair>& pairs, const std::string&
       for (int k = 0; k < 9; ++k) out << " " << m->val[k];
     out << " " << p.t[0] << " " << p.t[1] << " " << p.t[2] << "\n";
   }
-  if (!out) throw std::runtime_error(path + ": write failed");
+  util::WriteFileAtomically(path, out.str());
 }
 
 }  // namespace dedode::eval

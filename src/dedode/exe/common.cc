@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "dedode/util/device.h"
+#include "dedode/util/atomic_file.h"
 
 namespace dedode::exe {
 
@@ -128,11 +129,6 @@ std::string Extension(const std::string& path) {
   return e;
 }
 
-void WriteText(const std::string& path, const std::string& text) {
-  std::ofstream out(path);
-  if (!out) throw std::runtime_error(path + ": cannot open for writing");
-  out << text;
-  if (!out) throw std::runtime_error(path + ": write failed");
-}
+void WriteText(const std::string& path, const std::string& text) { util::WriteFileAtomically(path, text); }
 
 }  // namespace dedode::exe

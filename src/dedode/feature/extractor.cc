@@ -70,6 +70,7 @@ std::string Extractor::EngineSummary() const {
 }
 
 ImageFeatures Extractor::Extract(const io::PreparedImage& image, ExtractionProfile* profile) {
+  std::lock_guard<std::mutex> lock(*mutex_);
   c10::InferenceMode guard;
   if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.tensor.size(1) != 3)
     throw std::invalid_argument("Extractor::Extract: expected a prepared (1, 3, H, W) image, got " +
@@ -118,6 +119,7 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, ExtractionProfi
 }
 
 at::Tensor Extractor::Describe(const io::PreparedImage& image, const at::Tensor& keypoints) {
+  std::lock_guard<std::mutex> lock(*mutex_);
   c10::InferenceMode guard;
   if (!descriptor_) throw std::invalid_argument("Extractor::Describe: this extractor has no descriptor");
   if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.orig_width <= 0)

@@ -7,6 +7,8 @@
 #include <ATen/core/Tensor.h>
 #include <c10/core/Device.h>
 
+#include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 
@@ -54,6 +56,12 @@ struct ExtractionProfile {
                                   // inside its decoder)
 };
 
+// Thread safety: calls on one Extractor (and on its copies, which share the networks)
+// may come from several threads; they run one at a time (a mutex per Extractor), each
+// with libtorch's intra-op threads, and give the same results as calls from one thread.
+// For throughput on many cores, prefer one Extractor with all threads (the default) over
+// several concurrent ones: the process-wide pieces (caching allocator, oneDNN scratch)
+// are locked, not duplicated.
 class Extractor {
  public:
   // `descriptor` may be empty (detection only).
@@ -79,6 +87,7 @@ class Extractor {
   models::FusedNet fused_detector_, fused_descriptor_;
   ExtractorOptions options_;
   c10::Device device_;
+  std::shared_ptr<std::mutex> mutex_ = std::make_shared<std::mutex>();  // serialises Extract / Describe
 };
 
 }  // namespace dedode::feature

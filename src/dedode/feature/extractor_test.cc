@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 
 #include <stdexcept>
+#include <thread>
+#include <vector>
 
 #include "dedode/models/load_preset.h"
 #include "dedode/util/allocator.h"
@@ -65,6 +67,37 @@ TEST(Extractor, ResultsAndProfileAreSeparateAndTheFastAllocatorIsTheDefault) {
   const at::Tensor n = NormalizedKeypoints(a);
   EXPECT_LT(test::MaxAbsDiff(ToPixelCoords(n, a.width, a.height), a.keypoints), 1e-3);
   EXPECT_TRUE(at::all(n.abs() <= 1).item<bool>());
+}
+
+// #17 item 5: one Extractor (and a copy of it) used from four threads at once gives
+// exactly what one thread gets, and so does a second, independent Extractor running
+// concurrently (the process-wide allocator and oneDNN scratch are shared).
+TEST(Extractor, ConcurrentCallsGiveTheSingleThreadResults) {
+  Extractor ex = SmallExtractor(true);
+  Extractor other = SmallExtractor(true);
+  const std::vector<io::PreparedImage> images{io::PrepareImage(test::Reference("im_A.jpg"), ex.options().size),
+                                              io::PrepareImage(test::Reference("im_B.jpg"), ex.options().size)};
+  std::vector<ImageFeatures> expected;
+  for (const auto& im : images) expected.push_back(ex.Extract(im));
+  const at::Tensor kp = expected[0].keypoints.slice(0, 0, 10);
+  const at::Tensor expected_desc = ex.Describe(images[1], kp);
+  std::vector<std::string> errors(4);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t] {
+      Extractor copy = ex;  // copies share the networks and the lock
+      Extractor& e = t == 3 ? other : (t == 2 ? copy : ex);
+      for (int round = 0; round < 3; ++round) {
+        const size_t k = size_t(t + round) % images.size();
+        const ImageFeatures f = e.Extract(images[k]);
+        if (!at::equal(f.keypoints, expected[k].keypoints) || !at::equal(f.descriptions, expected[k].descriptions))
+          errors[t] = "thread " + std::to_string(t) + " round " + std::to_string(round) + ": different features";
+        if (!at::equal(e.Describe(images[1], kp), expected_desc))
+          errors[t] = "thread " + std::to_string(t) + ": different descriptions";
+      }
+    });
+  for (auto& th : threads) th.join();
+  for (const std::string& e : errors) EXPECT_EQ(e, "");
 }
 
 TEST(Extractor, RefusesInputsThatAreNotPreparedImages) {

@@ -191,6 +191,14 @@ at::Tensor H5File::ReadDataset(const std::string& name, at::ScalarType dtype, in
                                " elements");
     n *= d;
   }
+  // Bounded allocation: HDF5 datasets may be compressed, so a small file could declare a
+  // huge dataset of zeros; allow 16 x the file's size + 64 MiB (real features compress < 2x).
+  const uint64_t bytes = uint64_t(n) * c10::elementSize(dtype);
+  const uint64_t bound = 16 * std::filesystem::file_size(path_) + (uint64_t(64) << 20);
+  if (bytes > bound)
+    throw std::runtime_error(path_ + ": dataset '" + name + "' would take " + std::to_string(bytes) +
+                             " bytes, more than 16 x the file + 64 MiB (" + std::to_string(bound) +
+                             "): refused as an allocation-amplifying file");
   Handle ds{H5Dopen2(id_, name.c_str(), H5P_DEFAULT), H5Dclose};
   Handle type{H5Dget_type(ds.id), H5Tclose};
   const H5T_class_t cls = H5Tget_class(type.id);

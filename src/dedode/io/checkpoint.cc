@@ -3,11 +3,17 @@
 #include <ATen/ATen.h>
 
 #include <algorithm>
+#include <cctype>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <functional>
 #include <map>
 #include <stdexcept>
 
 #include "dedode/io/pickle_writer.h"
 #include "dedode/io/zip_archive.h"
+#include "dedode/util/atomic_file.h"
 
 namespace dedode::io {
 
@@ -45,17 +51,24 @@ std::vector<int64_t> IntTuple(const PickleValue& v, const std::string& what, con
   return out;
 }
 
+// The restricted torch.save loader: the allow-listed globals (OrderedDict, tensor and
+// parameter rebuilds) and storages fetched through `fetch` (from the zip archive, or laid
+// out after the pickles in the legacy format).
 struct Loader {
-  const ZipArchive& zip;
-  std::string prefix;  // "archive/" of "archive/data.pkl"
+  using Fetch = std::function<at::Tensor(const std::string& key, at::ScalarType dtype, uint64_t numel)>;
+  Fetch fetch;
   std::string src;
   std::map<std::string, at::Tensor> storages;
 
   PickleValuePtr Persistent(const PickleValue& pid) {
-    // ('storage', storage_type, key, location, numel)
-    if (pid.kind != Kind::kTuple || pid.items.size() != 5 || pid.items[0]->kind != Kind::kString ||
-        pid.items[0]->s != "storage")
+    // zip: ('storage', storage_type, key, location, numel)
+    // legacy: ('storage', storage_type, key, location, numel, view_metadata = None)
+    if (pid.kind != Kind::kTuple || (pid.items.size() != 5 && pid.items.size() != 6) ||
+        pid.items[0]->kind != Kind::kString || pid.items[0]->s != "storage")
       throw std::runtime_error(src + ": unsupported persistent id " + pid.Describe());
+    if (pid.items.size() == 6 && pid.items[5]->kind != Kind::kNone)
+      throw std::runtime_error(src + ": storage views (legacy view_metadata " + pid.items[5]->Describe() +
+                               ") are not supported");
     const auto& type = *pid.items[1];
     const auto& key = *pid.items[2];
     const auto& numel_v = *pid.items[4];
@@ -72,16 +85,7 @@ struct Loader {
         throw std::runtime_error(src + ": storage '" + key.s + "' used with two dtypes");
       return PickleValue::Object("torch.Storage", std::make_shared<at::Tensor>(cached->second));
     }
-    const std::string name = prefix + "data/" + key.s;
-    const ZipEntry* e = zip.Find(name);
-    if (!e) throw std::runtime_error(src + ": storage '" + name + "' missing from the archive");
-    const uint64_t elem = at::elementSize(dtype);
-    const uint64_t numel = static_cast<uint64_t>(numel_v.i);
-    if (numel > e->size / elem || numel * elem != e->size)
-      throw std::runtime_error(src + ": storage '" + name + "' declares " + std::to_string(numel) + " elements of " +
-                               std::to_string(elem) + " bytes but holds " + std::to_string(e->size) + " bytes");
-    at::Tensor t = at::empty({static_cast<int64_t>(numel)}, at::TensorOptions().dtype(dtype));
-    zip.ReadInto(*e, t.data_ptr());
+    at::Tensor t = fetch(key.s, dtype, static_cast<uint64_t>(numel_v.i));
     storages[key.s] = t;
     return PickleValue::Object("torch.Storage", std::make_shared<at::Tensor>(t));
   }
@@ -168,7 +172,107 @@ int64_t StateDict::NumParameters() const {
   return n;
 }
 
+namespace {
+
+// torch.save's legacy (pre-1.6, `_use_new_zipfile_serialization=False`) layout, five
+// pickles and the raw storages in a row (torch/serialization.py _legacy_save):
+//   1. the magic number 0x1950a86a20f9469cfc6c (a 10-byte LONG1)
+//   2. the protocol version 1001
+//   3. sys_info {"protocol_version", "little_endian", "type_sizes"}
+//   4. the object; storages are persistent ids ('storage', type, key, location, numel, None)
+//   5. the sorted list of storage keys
+// then per key: numel as a little-endian int64 and numel * element-size raw bytes.
+constexpr char kLegacyMagic[] = "\x80\x02\x8a\x0a\x6c\xfc\x9c\x46\xf9\x20\x6a\xa8\x50\x19.";
+constexpr size_t kLegacyMagicSize = sizeof(kLegacyMagic) - 1;
+
+bool IsLegacyTorchFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  char head[kLegacyMagicSize] = {};
+  in.read(head, kLegacyMagicSize);
+  return in.gcount() == static_cast<std::streamsize>(kLegacyMagicSize) &&
+         std::memcmp(head, kLegacyMagic, kLegacyMagicSize) == 0;
+}
+
+PickleValuePtr LoadLegacyTorchPickle(const std::string& path, const PickleLimits& limits) {
+  const uint64_t file_size = std::filesystem::file_size(path);
+  if (file_size > (uint64_t(1) << 36)) throw std::runtime_error(path + ": implausibly large legacy checkpoint");
+  std::string data(file_size, '\0');
+  {
+    std::ifstream in(path, std::ios::binary);
+    in.read(data.data(), static_cast<std::streamsize>(file_size));
+    if (static_cast<uint64_t>(in.gcount()) != file_size) throw std::runtime_error(path + ": read error");
+  }
+  const std::string src = path + " (legacy torch.save format)";
+  size_t off = kLegacyMagicSize;
+  const PickleHooks plain;
+  const PickleValuePtr protocol = UnpickleAt(data, &off, plain, src + " protocol", limits);
+  if (protocol->kind != Kind::kInt || protocol->i != 1001)
+    throw std::runtime_error(src + ": protocol version " + protocol->Describe() + ", expected 1001");
+  const PickleValuePtr info = UnpickleAt(data, &off, plain, src + " sys_info", limits);
+  const PickleValuePtr little = info->kind == Kind::kDict ? info->Get("little_endian") : nullptr;
+  if (!little || little->kind != Kind::kBool)
+    throw std::runtime_error(src + ": sys_info " + info->Describe() + " has no little_endian flag");
+  if (!little->b)
+    throw std::runtime_error(src + ": written on a big-endian machine; only little-endian checkpoints are supported");
+
+  // Storages are allocated when the object names them (their bytes come after it), each
+  // bounded by what the file can still hold, so the total never exceeds the file's size.
+  struct Pending {
+    at::Tensor tensor;
+    uint64_t numel;
+  };
+  std::map<std::string, Pending> pending;
+  uint64_t reserved = 0;
+  Loader loader;
+  loader.src = src;
+  loader.fetch = [&](const std::string& key, at::ScalarType dtype, uint64_t numel) {
+    const uint64_t elem = at::elementSize(dtype);
+    const uint64_t room = file_size - std::min<uint64_t>(file_size, reserved + 8);
+    if (numel > room / elem)
+      throw std::runtime_error(src + ": storage '" + key + "' declares " + std::to_string(numel) + " elements of " +
+                               std::to_string(elem) + " bytes, more than the file holds");
+    reserved += numel * elem + 8;
+    at::Tensor t = at::empty({static_cast<int64_t>(numel)}, at::TensorOptions().dtype(dtype));
+    pending[key] = {t, numel};
+    return t;
+  };
+  PickleHooks hooks;
+  hooks.reduce = [&](const std::string& g, const PickleValue& a) { return loader.Reduce(g, a); };
+  hooks.build = [&](PickleValuePtr o, const PickleValue& st) { return loader.Build(o, st); };
+  hooks.persistent_load = [&](const PickleValue& pid) { return loader.Persistent(pid); };
+  PickleValuePtr root = UnpickleAt(data, &off, hooks, src, limits);
+  const PickleValuePtr keys = UnpickleAt(data, &off, plain, src + " storage keys", limits);
+  if (keys->kind != Kind::kList || keys->items.size() != pending.size())
+    throw std::runtime_error(src + ": storage key list " + keys->Describe() + " does not list the " +
+                             std::to_string(pending.size()) + " storages the object uses");
+  for (const PickleValuePtr& k : keys->items) {
+    const auto it = k->kind == Kind::kString ? pending.find(k->s) : pending.end();
+    if (it == pending.end()) throw std::runtime_error(src + ": storage key " + k->Describe() + " is not used or repeated");
+    if (data.size() - off < 8) throw std::runtime_error(src + ": truncated before storage '" + k->s + "'");
+    int64_t numel = 0;
+    std::memcpy(&numel, data.data() + off, 8);
+    off += 8;
+    const at::Tensor& t = it->second.tensor;
+    if (numel < 0 || static_cast<uint64_t>(numel) != it->second.numel)
+      throw std::runtime_error(src + ": storage '" + k->s + "' records " + std::to_string(numel) +
+                               " elements, its tensor " + std::to_string(it->second.numel));
+    const uint64_t bytes = it->second.numel * t.element_size();
+    if (data.size() - off < bytes)
+      throw std::runtime_error(src + ": storage '" + k->s + "' is truncated (" + std::to_string(bytes) + " bytes, " +
+                               std::to_string(data.size() - off) + " left)");
+    std::memcpy(t.data_ptr(), data.data() + off, bytes);
+    off += bytes;
+    pending.erase(it);
+  }
+  if (off != data.size())
+    throw std::runtime_error(src + ": " + std::to_string(data.size() - off) + " unexpected bytes after the storages");
+  return root;
+}
+
+}  // namespace
+
 PickleValuePtr LoadTorchPickle(const std::string& path, const PickleLimits& limits) {
+  if (IsLegacyTorchFile(path)) return LoadLegacyTorchPickle(path, limits);
   ZipArchive zip(path);
   // torch.save writes "<name>/data.pkl", "<name>/data/<key>", "<name>/version".
   const ZipEntry* pkl = nullptr;
@@ -183,8 +287,36 @@ PickleValuePtr LoadTorchPickle(const std::string& path, const PickleLimits& limi
   if (!pkl)
     throw std::runtime_error(path +
                              ": no data.pkl in the archive; not a torch.save file "
-                             "(TorchScript archives and the legacy pre-1.6 format are not supported)");
-  Loader loader{zip, pkl->name.substr(0, pkl->name.size() - 8), path + ":" + pkl->name, {}};
+                             "(TorchScript archives are not supported)");
+  const std::string prefix = pkl->name.substr(0, pkl->name.size() - 8);  // "archive/" of "archive/data.pkl"
+  Loader loader;
+  loader.src = path + ":" + pkl->name;
+  loader.fetch = [&zip, prefix, &loader](const std::string& key, at::ScalarType dtype, uint64_t numel) {
+    const std::string name = prefix + "data/" + key;
+    const ZipEntry* e = zip.Find(name);
+    if (!e) throw std::runtime_error(loader.src + ": storage '" + name + "' missing from the archive");
+    const uint64_t elem = at::elementSize(dtype);
+    if (numel > e->size / elem || numel * elem != e->size)
+      throw std::runtime_error(loader.src + ": storage '" + name + "' declares " + std::to_string(numel) +
+                               " elements of " + std::to_string(elem) + " bytes but holds " + std::to_string(e->size) +
+                               " bytes");
+    at::Tensor t = at::empty({static_cast<int64_t>(numel)}, at::TensorOptions().dtype(dtype));
+    zip.ReadInto(*e, t.data_ptr());
+    return t;
+  };
+  // torch >= 1.13 records the byte order of the storages; without the record they are
+  // little-endian (what every earlier writer produced on the machines torch ran on).
+  if (const ZipEntry* bo = zip.Find(prefix + "byteorder")) {
+    if (bo->size > 16) throw std::runtime_error(path + ": " + bo->name + " is " + std::to_string(bo->size) + " bytes");
+    std::string order = zip.Read(bo->name);
+    while (!order.empty() && std::isspace(static_cast<unsigned char>(order.back()))) order.pop_back();
+    if (order == "big")
+      throw std::runtime_error(path + ": the storages are big-endian (" + bo->name +
+                               " = 'big'); only little-endian checkpoints are supported (re-save it with torch.save "
+                               "on a little-endian machine)");
+    if (order != "little")
+      throw std::runtime_error(path + ": " + bo->name + " is '" + order + "', expected 'little' or 'big'");
+  }
   if (pkl->size > (uint64_t(1) << 31))
     throw std::runtime_error(path + ": data.pkl of " + std::to_string(pkl->size) + " bytes is implausibly large");
   const std::string data = zip.Read(pkl->name);
@@ -290,13 +422,15 @@ void SaveStateDict(const StateDict& sd, const std::string& path, const std::stri
     p.out += ")RtR";  // backward_hooks = OrderedDict(); close args; REDUCE
   }
   p.out += "u.";
-  ZipWriter w(path);
+  const std::string tmp = util::TemporaryPathFor(path);
+  ZipWriter w(tmp);
   w.Add(archive_name + "/data.pkl", p.out);
   w.Add(archive_name + "/byteorder", std::string("little"));
   for (size_t i = 0; i < storages.size(); ++i)
     w.Add(archive_name + "/data/" + std::to_string(i), storages[i].data_ptr(), storages[i].nbytes());
   w.Add(archive_name + "/version", std::string("3\n"));
   w.Finish();
+  util::CommitFile(tmp, path);  // a crash never leaves a half-written .pth
 }
 
 }  // namespace dedode::io

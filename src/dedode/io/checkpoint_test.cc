@@ -168,5 +168,66 @@ TEST(Checkpoint, SaveStateDictRoundTripAndPythonTorchLoad) {
   }
 }
 
+
+// #17 item 6: torch.save's legacy (pre-1.6) format, as torchvision's vgg19_bn-c79401a0.pth,
+// written by Debian's python3-torch (scripts/make_legacy_checkpoint_fixture.py) next to
+// the same state_dict in the zip format.
+TEST(LegacyFormat, LoadsLikeTheZipFormat) {
+  const StateDict legacy = LoadStateDict(test::TestData("io/testdata/legacy/state_dict_legacy.pth"));
+  const StateDict zip = LoadStateDict(test::TestData("io/testdata/legacy/state_dict_zip.pth"));
+  ASSERT_EQ(legacy.size(), zip.size());
+  for (size_t k = 0; k < zip.size(); ++k) {
+    SCOPED_TRACE(zip.entries[k].first);
+    EXPECT_EQ(legacy.entries[k].first, zip.entries[k].first);
+    const at::Tensor& a = legacy.entries[k].second;
+    const at::Tensor& b = zip.entries[k].second;
+    EXPECT_EQ(a.scalar_type(), b.scalar_type());
+    EXPECT_EQ(a.sizes(), b.sizes());
+    EXPECT_TRUE(at::equal(a, b));
+  }
+  // Views of one storage at offsets: base = arange(12).reshape(4, 3), b = base[1:4, 1:].
+  EXPECT_TRUE(at::equal(*legacy.Find("shared.b"),
+                        at::arange(12, at::kFloat).reshape({4, 3}).slice(0, 1, 4).slice(1, 1, 3)));
+  EXPECT_EQ(legacy.Find("1.num_batches_tracked")->item<int64_t>(), 7);
+  const StateDict nested = LoadStateDict(test::TestData("io/testdata/legacy/nested_legacy.pth"));
+  EXPECT_EQ(nested.size(), zip.size());
+}
+
+TEST(LegacyFormat, CorruptAndHostileVariantsAreRefused) {
+  const std::string good = test::ReadBytes(test::TestData("io/testdata/legacy/state_dict_legacy.pth"));
+  const std::string dir = test::TempDir();
+  auto refused = [&](const std::string& bytes, const std::string& needle) {
+    test::WriteBytes(dir + "/x.pth", bytes);
+    const std::string e = ErrorOf(dir + "/x.pth");
+    EXPECT_NE(e.find(needle), std::string::npos) << e;
+    EXPECT_NE(e.find("legacy"), std::string::npos) << e;
+  };
+  // Every truncation point: an error, never a crash or a partial state_dict.
+  for (size_t n = 16; n < good.size(); n += 37) {
+    test::WriteBytes(dir + "/t.pth", good.substr(0, n));
+    EXPECT_NE(ErrorOf(dir + "/t.pth"), "") << n;
+  }
+  refused(good + "junk", "unexpected bytes after the storages");
+  std::string big_endian = good;
+  const size_t le = big_endian.find("little_endian");
+  ASSERT_NE(le, std::string::npos);
+  const size_t flag = big_endian.find('\x88', le);
+  ASSERT_LT(flag - le, 20u);
+  big_endian[flag] = '\x89';
+  refused(big_endian, "big-endian");
+  // The object declares storages; growing one to 2^40 floats must be refused before any allocation.
+  std::string huge = good;
+  const size_t rebuild = huge.find("FloatStorage");
+  ASSERT_NE(rebuild, std::string::npos);
+  // After "FloatStorage\nq\x..X<len><key>q..X\x03\0\0\0cpuq..K<numel>" the numel follows: patch its
+  // opcode K (1 byte) into a LONG1 of 2^40.
+  const size_t cpu = huge.find("cpu", rebuild);
+  ASSERT_NE(cpu, std::string::npos);
+  size_t k = huge.find('K', cpu);
+  ASSERT_LT(k - cpu, 8u);
+  huge.replace(k, 2, std::string("\x8a\x06\0\0\0\0\0\x01", 8));
+  refused(huge, "more than the file holds");
+}
+
 }  // namespace
 }  // namespace dedode::io

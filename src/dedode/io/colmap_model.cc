@@ -11,6 +11,8 @@
 #include <stdexcept>
 #include <string_view>
 
+#include "dedode/util/atomic_file.h"
+
 namespace dedode::io {
 namespace {
 
@@ -43,13 +45,7 @@ std::string ReadFile(const std::string& path) {
   return ss.str();
 }
 
-void WriteFile(const std::string& path, const std::string& bytes) {
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  if (!out) throw std::runtime_error(path + ": cannot open for writing");
-  out.write(bytes.data(), std::streamsize(bytes.size()));
-  out.close();
-  if (!out) throw std::runtime_error(path + ": write failed");
-}
+void WriteFile(const std::string& path, const std::string& bytes) { util::WriteFileAtomically(path, bytes); }
 
 const ColmapCameraModelInfo& ModelForWrite(const ColmapCamera& c) {
   const ColmapCameraModelInfo* m = FindColmapCameraModel(c.model);

@@ -12,6 +12,8 @@
 #include <vector>
 
 #include "dedode/eval/pose_pairs.h"
+#include "dedode/interop/features_h5.h"
+#include "dedode/io/depth_h5.h"
 #include "dedode/io/checkpoint.h"
 #include "dedode/io/image.h"
 #include "dedode/io/npy.h"
@@ -362,6 +364,94 @@ TEST(HostileInputs, Images) {
                   ReadImageRgb(dir + "/empty.jpg");
                 },
                 {"empty.jpg", "empty"});
+}
+
+// Allocation amplification (issue #17): a few bytes that make a reader allocate far more
+// than the file holds.
+TEST(HostileInputs, AmplificationIsRefused) {
+  const std::string dir = test::TempDir();
+  // 64 central-directory names over one 8 MiB record: reading each storage once would
+  // cost 64 x 8 MiB.
+  ExpectRefused("zip: 64 names over one record",
+                [&] {
+                  const uint32_t numel = 2u << 20;  // 8 MiB of floats
+                  std::string pkl = "\x80\x02}(";
+                  std::vector<std::pair<std::string, std::string>> records{{"0", std::string(numel * 4, '\1')}};
+                  for (int k = 0; k < 64; ++k) {
+                    pkl += BinUnicode("w" + std::to_string(k)) + "ctorch._utils\n_rebuild_tensor_v2\n((" +
+                           BinUnicode("storage") + "ctorch\nFloatStorage\n" + BinUnicode(std::to_string(k)) +
+                           BinUnicode("cpu") + "J" + U32(numel) + "tQK\x00J"s + U32(numel) + "\x85K\x01\x85\x89}tR";
+                    if (k > 0) records.emplace_back(std::to_string(k), "x");
+                  }
+                  pkl += "u.";
+                  WriteArchive(dir + "/shared.pth", pkl, records);
+                  // Point every other entry's central record at entry 0's local header and size.
+                  std::string z = test::ReadBytes(dir + "/shared.pth");
+                  std::vector<size_t> cds;
+                  for (size_t p = z.find("PK\x01\x02"); p != std::string::npos; p = z.find("PK\x01\x02", p + 4))
+                    cds.push_back(p);
+                  auto name_at = [&](size_t c) {
+                    const size_t len = uint8_t(z[c + 28]) | size_t(uint8_t(z[c + 29])) << 8;
+                    return z.substr(c + 46, len);
+                  };
+                  size_t first = 0;
+                  for (size_t c : cds)
+                    if (name_at(c) == "archive/data/0") first = c;
+                  ASSERT_NE(first, 0u);
+                  for (size_t c : cds)
+                    if (c != first && name_at(c).rfind("archive/data/", 0) == 0) {
+                      std::memcpy(&z[c + 16], &z[first + 16], 12);  // crc, sizes
+                      std::memcpy(&z[c + 42], &z[first + 42], 4);   // local header offset
+                    }
+                  WriteFile(dir + "/shared.pth", z);
+                  LoadStateDict(dir + "/shared.pth");
+                },
+                {"shared.pth", "share or overlap"});
+  // A memoised 1 MiB string fed to STACK_GLOBAL 500 times, each "module.name" kept.
+  ExpectRefused("pickle: STACK_GLOBAL of a memoised 1 MiB name",
+                [&] {
+                  std::string p = "\x80\x04]\x94" + BinUnicode(std::string(1 << 20, 'm')) + "\x94" "0";
+                  p += "(";
+                  for (int k = 0; k < 500; ++k) p += "h\x01h\x01\x93";
+                  p += "e.";
+                  UnpickleNumpy(p);
+                },
+                {"global name of 1048576 + 1048576 bytes"});
+  // The same string as the key of 400 dicts: each dict's key index would copy it.
+  ExpectRefused("pickle: a memoised 1 MiB string as the key of 400 dicts",
+                [&] {
+                  std::string p = "\x80\x04]\x94" + BinUnicode(std::string(1 << 20, 'k')) + "\x94" "0";
+                  p += "(";
+                  for (int k = 0; k < 400; ++k) p += "}h\x01Ns";
+                  p += "e.";
+                  UnpickleNumpy(p);
+                },
+                {"allocation-amplifying pickle"});
+  // HDF5 datasets declared huge but never written (chunked, gzip): a few KB of file.
+  const std::string h5 = dir + "/huge.h5";
+  ASSERT_EQ(test::RunCommand("/usr/bin/python3 -c \"import h5py; f = h5py.File('" + h5 +
+                             "', 'w'); f.create_dataset('depth', shape=(30000, 30000), dtype='f4', chunks=(500, 500), "
+                             "compression='gzip'); f.create_dataset('img/keypoints', shape=(1 << 24, 2), dtype='f4', "
+                             "chunks=(4096, 2), compression='gzip')\""),
+            0);
+  ASSERT_LT(std::filesystem::file_size(h5), 100000u);
+  ExpectRefused("HDF5 depth map of 30000 x 30000 declared in a tiny file", [&] { ReadDepthH5(h5); },
+                {"huge.h5", "allocation-amplifying"});
+  ExpectRefused("features.h5 with 2^24 declared keypoints",
+                [&] { interop::ReadFeatures(interop::H5File(h5, interop::H5File::Mode::kRead), "img"); },
+                {"huge.h5", "allocation-amplifying"});
+  // Storages recorded as big-endian are refused, never read as little-endian garbage.
+  ExpectRefused("checkpoint with byteorder 'big'",
+                [&] {
+                  ZipArchive in(test::Reference("descriptor_B_random.pth"));
+                  ZipWriter w(dir + "/big.pth");
+                  for (const ZipEntry& e : in.entries())
+                    if (e.name.find("/byteorder") == std::string::npos) w.Add(e.name, in.Read(e.name));
+                  w.Add(in.entries()[0].name.substr(0, in.entries()[0].name.find('/')) + "/byteorder", "big");
+                  w.Finish();
+                  LoadStateDict(dir + "/big.pth");
+                },
+                {"big.pth", "big-endian"});
 }
 
 }  // namespace

@@ -7,6 +7,8 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "dedode/util/atomic_file.h"
+
 namespace dedode::io {
 namespace {
 
@@ -176,11 +178,7 @@ std::string EncodeNpy(const at::Tensor& tensor) {
 }
 
 void WriteNpy(const at::Tensor& tensor, const std::string& path) {
-  const std::string bytes = EncodeNpy(tensor);
-  std::ofstream out(path, std::ios::binary);
-  if (!out) throw std::runtime_error(path + ": cannot open for writing");
-  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  if (!out) throw std::runtime_error(path + ": write failed");
+  util::WriteFileAtomically(path, EncodeNpy(tensor));
 }
 
 }  // namespace dedode::io

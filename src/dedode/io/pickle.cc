@@ -93,8 +93,10 @@ using Kind = PickleValue::Kind;
 
 class Unpickler {
  public:
-  Unpickler(const std::string& data, const PickleHooks& hooks, const std::string& source, const PickleLimits& limits)
-      : d_(data), hooks_(hooks), source_(source), lim_(limits) {}
+  Unpickler(const std::string& data, const PickleHooks& hooks, const std::string& source, const PickleLimits& limits,
+            size_t start = 0)
+      : d_(data), hooks_(hooks), source_(source), lim_(limits), pos_(start) {}
+  size_t position() const { return pos_; }
 
   ~Unpickler() {
     // On failure, break any reference cycle so nothing leaks, and take the graph apart
@@ -139,6 +141,7 @@ class Unpickler {
   const std::string& source_;
   const PickleLimits& lim_;
   size_t pos_ = 0, op_pos_ = 0, values_ = 0;
+  size_t bytes_ = 0;  // text copied so far (Charge)
   bool ok_ = false;
   std::vector<PickleValuePtr> stack_;
   std::vector<size_t> marks_;
@@ -174,8 +177,19 @@ class Unpickler {
     pos_ += n;
     return v;
   }
+  // Counts `n` bytes of text copied against the budget (PickleLimits::max_bytes): copies
+  // of memoised strings (names, dict keys) could otherwise make a small input allocate
+  // without bound.
+  void Charge(uint64_t n) {
+    const uint64_t budget = lim_.max_bytes ? lim_.max_bytes : 8 * uint64_t(d_.size()) + (uint64_t(64) << 20);
+    bytes_ += n;
+    if (bytes_ > budget)
+      Fail("reading would copy more than " + std::to_string(budget) +
+           " bytes of text (8 x the input + 64 MiB): an allocation-amplifying pickle");
+  }
   std::string Bytes(uint64_t n) {
     Need(n);
+    Charge(n);
     std::string s = d_.substr(pos_, n);
     pos_ += n;
     return s;
@@ -183,6 +197,7 @@ class Unpickler {
   std::string Line() {
     const size_t end = d_.find('\n', pos_);
     if (end == std::string::npos) Fail("unterminated text argument");
+    Charge(end - pos_);
     std::string s = d_.substr(pos_, end - pos_);
     pos_ = end + 1;
     return s;
@@ -240,7 +255,10 @@ class Unpickler {
     // Python dict semantics: an existing str/int key is overwritten in place. A hash index
     // per dict keeps this O(1) per key (a linear scan would let a file with millions of
     // keys run for hours).
-    auto key_of = [](const PickleValue& k) { return k.kind == Kind::kString ? "s" + k.s : "i" + std::to_string(k.i); };
+    auto key_of = [this](const PickleValue& k) {
+      Charge(k.s.size() + 24);
+      return k.kind == Kind::kString ? "s" + k.s : "i" + std::to_string(k.i);
+    };
     auto indexable = [](const PickleValue& k) { return k.kind == Kind::kString || k.kind == Kind::kInt; };
     DictIndex& index = dict_index_[&d];
     auto rebuild = [&] {
@@ -271,6 +289,15 @@ class Unpickler {
       d.dict.emplace_back(kv[k], kv[k + 1]);
       index.size = d.dict.size();
     }
+  }
+
+  // A global's value ("module.name"), its text charged and its parts bounded in length.
+  PickleValuePtr MakeGlobal(const std::string& module, const std::string& name) {
+    if (module.size() > lim_.max_global_name || name.size() > lim_.max_global_name)
+      Fail("global name of " + std::to_string(module.size()) + " + " + std::to_string(name.size()) +
+           " bytes (at most " + std::to_string(lim_.max_global_name) + " each)");
+    Charge(module.size() + name.size() + 1);
+    return PickleValue::Global(module, name);
   }
 
   void Append(PickleValue& list, std::vector<PickleValuePtr>& items) {
@@ -560,13 +587,13 @@ class Unpickler {
       case 'c': {  // GLOBAL "module\nname\n"
         const std::string module = Line();
         const std::string name = Line();
-        Push(New(PickleValue::Global(module, name)));
+        Push(New(MakeGlobal(module, name)));
         return;
       }
       case 0x93: {  // STACK_GLOBAL
         auto name = Pop(), module = Pop();
         if (module->kind != Kind::kString || name->kind != Kind::kString) Fail("STACK_GLOBAL needs two strings");
-        Push(New(PickleValue::Global(module->s, name->s)));
+        Push(New(MakeGlobal(module->s, name->s)));
         return;
       }
       case 'R': {
@@ -631,6 +658,15 @@ PickleValuePtr Unpickle(const std::string& data, const PickleHooks& hooks, const
                         const PickleLimits& limits) {
   Unpickler u(data, hooks, source, limits);
   return u.Run();
+}
+
+PickleValuePtr UnpickleAt(const std::string& data, size_t* offset, const PickleHooks& hooks, const std::string& source,
+                          const PickleLimits& limits) {
+  if (*offset > data.size()) throw std::invalid_argument(source + ": pickle offset past the end");
+  Unpickler u(data, hooks, source, limits, *offset);
+  PickleValuePtr v = u.Run();
+  *offset = u.position();
+  return v;
 }
 
 }  // namespace dedode::io

@@ -57,6 +57,9 @@ struct PickleLimits {
   size_t max_memo = 1 << 20;    // memo entries (~60 bytes each)
   int max_depth = 256;          // nesting of containers
   size_t max_values = 1 << 19;  // values created in total (~220 bytes each: <= ~120 MB)
+  size_t max_bytes = 0;         // bytes of text copied in total (strings, names, dict-key index);
+                                // 0: 8 x the input + 64 MiB (no amplification past that)
+  size_t max_global_name = 256;  // length of a global's module and of its name
 };
 
 // What the caller allows. Each hook gets the global's "module.name" and returns a value,
@@ -73,5 +76,9 @@ struct PickleHooks {
 // Unpickles `data`. `source` names the input in error messages (e.g. "x.pth:archive/data.pkl").
 PickleValuePtr Unpickle(const std::string& data, const PickleHooks& hooks, const std::string& source,
                         const PickleLimits& limits = {});
+// The pickle that starts at `*offset` of `data` (inputs holding several pickles in a row,
+// such as torch's legacy format); `*offset` is set past its STOP.
+PickleValuePtr UnpickleAt(const std::string& data, size_t* offset, const PickleHooks& hooks, const std::string& source,
+                          const PickleLimits& limits = {});
 
 }  // namespace dedode::io

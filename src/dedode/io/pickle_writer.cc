@@ -4,6 +4,8 @@
 #include <fstream>
 #include <stdexcept>
 
+#include "dedode/util/atomic_file.h"
+
 namespace dedode::io {
 namespace {
 
@@ -162,11 +164,7 @@ std::string Pickle(const PickleValue& value) {
 }
 
 void WritePickleFile(const PickleValue& value, const std::string& path) {
-  const std::string bytes = Pickle(value);
-  std::ofstream out(path, std::ios::binary);
-  if (!out) throw std::runtime_error(path + ": cannot open for writing");
-  out << bytes;
-  if (!out) throw std::runtime_error(path + ": write failed");
+  util::WriteFileAtomically(path, Pickle(value));
 }
 
 void WriteNpyObject(const PickleValue& value, const std::string& path) {
@@ -179,10 +177,7 @@ void WriteNpyObject(const PickleValue& value, const std::string& path) {
   bytes.push_back(char(header.size() & 0xFF));
   bytes.push_back(char(header.size() >> 8));
   bytes += header + Pickle(*arr);
-  std::ofstream out(path, std::ios::binary);
-  if (!out) throw std::runtime_error(path + ": cannot open for writing");
-  out << bytes;
-  if (!out) throw std::runtime_error(path + ": write failed");
+  util::WriteFileAtomically(path, bytes);
 }
 
 PickleValuePtr MakeDict(std::vector<std::pair<std::string, PickleValuePtr>> items) {

@@ -73,6 +73,12 @@ ZipArchive::ZipArchive(const std::string& path) : path_(path) {
   ReadAt(cd_offset, cd.data(), cd_size);
   uint64_t pos = 0;
   entries_.reserve(num_entries);
+  struct Record {
+    uint64_t start, end;  // local header offset, one past the last data byte
+    size_t entry;
+  };
+  std::vector<Record> records;
+  records.reserve(num_entries);
   for (uint64_t n = 0; n < num_entries; ++n) {
     if (pos + 46 > cd_size || U32(&cd[pos]) != kCentralSig) fail("corrupt central directory");
     const unsigned char* c = &cd[pos];
@@ -123,7 +129,22 @@ ZipArchive::ZipArchive(const std::string& path) : path_(path) {
     if (index_.count(name)) fail("duplicate entry '" + name + "'");
     index_[name] = entries_.size();
     entries_.push_back({name, data_offset, size, crc});
+    records.push_back({local_offset, data_offset + size, entries_.size() - 1});
     pos += 46 + name_len + extra_len + comment_len;
+  }
+  // Every entry owns its bytes: records (local header + data) may neither overlap nor be
+  // shared by several names, and all lie before the central directory. So reading every
+  // entry costs at most the file's size (many names over one large record would otherwise
+  // let a small file make the reader allocate that record once per name).
+  std::sort(records.begin(), records.end(), [](const Record& a, const Record& b) { return a.start < b.start; });
+  for (size_t k = 0; k < records.size(); ++k) {
+    const Record& r = records[k];
+    if (r.end > cd_offset)
+      fail("entry '" + entries_[r.entry].name + "' overlaps the central directory");
+    if (k + 1 < records.size() && r.end > records[k + 1].start)
+      fail("entries '" + entries_[r.entry].name + "' and '" + entries_[records[k + 1].entry].name +
+           "' share or overlap their data (bytes " + std::to_string(records[k + 1].start) + "-" +
+           std::to_string(r.end) + ")");
   }
 }
 

@@ -6,13 +6,13 @@
 #include <torch/nn/modules/batchnorm.h>
 #include <torch/nn/utils/clip_grad.h>
 #include <torch/optim/adamw.h>
-#include <torch/serialize.h>
 #include <torch/version.h>
 
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <iterator>
 #include <map>
 #include <iostream>
 #include <memory>
@@ -26,6 +26,8 @@
 #include "dedode/models/presets.h"
 #include "dedode/models/state_dict.h"
 #include "dedode/train/gt_warp.h"
+#include "dedode/train/training_state.h"
+#include "dedode/util/atomic_file.h"
 #include "dedode/util/device.h"
 #include "dedode/util/progress.h"
 #include "dedode/util/stopwatch.h"
@@ -107,7 +109,20 @@ void WriteJsonLine(const fs::path& path, const json& j) {
   f << j.dump() << "\n";
 }
 
-double Finite(double v) { return std::isfinite(v) ? v : -1.0; }
+// A metric as JSON: its value, or null when it is NaN or infinite (no pairs to measure on).
+json Finite(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
+
+// Drops a trailing partial line (a kill during a write) so that appending goes on cleanly.
+void TruncatePartialLine(const fs::path& path) {
+  if (!fs::exists(path)) return;
+  const std::string text = [&] {
+    std::ifstream f(path, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(f), {});
+  }();
+  if (text.empty() || text.back() == '\n') return;
+  const size_t keep = text.rfind('\n') == std::string::npos ? 0 : text.rfind('\n') + 1;
+  fs::resize_file(path, keep);
+}
 
 }  // namespace
 
@@ -408,17 +423,6 @@ class ChunkedItems {
   std::vector<int64_t> items_;
 };
 
-void SaveModule(torch::nn::Module& m, const fs::path& path) {
-  torch::serialize::OutputArchive a;
-  m.save(a);
-  a.save_to(path.string());
-}
-
-void LoadModule(torch::nn::Module& m, const fs::path& path, const at::Device& device) {
-  torch::serialize::InputArchive a;
-  a.load_from(path.string(), device);
-  m.load(a);
-}
 
 // One training run as named steps (data, model, optimiser, resume, then per step: schedule,
 // batch, forward/backward, update, log, checkpoint, evaluate), the same for both tasks;
@@ -556,8 +560,13 @@ class TrainingRun {
         throw std::runtime_error((ck_.dir / "state.json").string() + ": the checkpoint was made with options " +
                                  st.at("options").dump() + ", this run has " + OptionsFingerprint(o_).dump() +
                                  " (use another output_dir or resume = false)");
-      LoadModule(task_->module(), ck_.dir / "model.pt", device_);
-      torch::load(*optim_, (ck_.dir / "optimizer.pt").string(), device_);
+      if (!fs::exists(ck_.dir / "model.pth") && fs::exists(ck_.dir / "model.pt"))
+        throw std::runtime_error(ck_.dir.string() +
+                                 ": a checkpoint of an older dedode (TorchScript model.pt / optimizer.pt, which are not "
+                                 "loaded: a resume file is read through the restricted loader); start a new output_dir");
+      LoadModuleState(task_->module(), (ck_.dir / "model.pth").string());
+      LoadAdamWState(*optim_, (ck_.dir / "optimizer.pth").string());
+      TruncatePartialLine(metrics_);
       ck_.next_step = st.at("next_step").get<int64_t>();
       ck_.loss_scale = st.value("loss_scale", 65536.0);
       ck_.good_steps = st.value("good_steps", int64_t(0));
@@ -707,18 +716,18 @@ class TrainingRun {
     const fs::path dir = ckpt_root_ / name, tmp = ckpt_root_ / (std::string(name) + ".tmp");
     fs::remove_all(tmp);
     fs::create_directories(tmp);
-    SaveModule(task_->module(), tmp / "model.pt");
-    torch::save(*optim_, (tmp / "optimizer.pt").string());
+    SaveModuleState(task_->module(), (tmp / "model.pth").string());
+    SaveAdamWState(*optim_, (tmp / "optimizer.pth").string());
     json st = {{"next_step", next_step},
                {"options", OptionsFingerprint(o_)},
                {"loss_scale", ck_.loss_scale},
                {"good_steps", ck_.good_steps},
                {"empty_steps", res_.empty_steps}};
-    std::ofstream(tmp / "state.json") << st.dump(2) << "\n";
+    util::WriteFileAtomically((tmp / "state.json").string(), st.dump(2) + "\n");
     fs::remove_all(dir);
     fs::rename(tmp, dir);
     std::ofstream(ckpt_root_ / "latest.tmp") << name << "\n";
-    fs::rename(ckpt_root_ / "latest.tmp", ckpt_root_ / "latest");
+    util::CommitFile((ckpt_root_ / "latest.tmp").string(), (ckpt_root_ / "latest").string());
   }
 
   // The held-out metrics (rank 0), one metrics line.
