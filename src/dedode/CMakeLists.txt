@@ -7,6 +7,7 @@ set(DEDODE_CORE_SOURCES
   models/detector.cc models/descriptor.cc models/fused_net.cc models/dinov2.cc models/load_preset.cc
   kernels/depthwise.cc kernels/matmul.cc kernels/bilinear_taps.cc kernels/dual_softmax.cc kernels/onednn_vgg.cc
   feature/keypoints.cc feature/describe.cc feature/matcher.cc feature/extractor.cc feature/opencv_adapters.cc
+  feature/steerer.cc feature/steered_matcher.cc
   geometry/pose.cc
   util/weights.cc util/download.cc util/sha256.cc util/device.cc util/viz.cc util/allocator.cc util/progress.cc util/atomic_file.cc
 )
@@ -236,6 +237,7 @@ if(DEDODE_BUILD_TESTS)
     models/descriptor_test.cc
     feature/keypoints_test.cc
     feature/matcher_test.cc
+    feature/steered_matcher_test.cc
     util/weights_test.cc
     util/download_test.cc
     util/device_test.cc

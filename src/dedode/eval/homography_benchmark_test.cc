@@ -1,6 +1,8 @@
 #include "dedode/eval/homography_benchmark.h"
 
 #include <gtest/gtest.h>
+
+#include <cmath>
 #include <opencv2/imgcodecs.hpp>
 
 #include <iostream>
@@ -45,6 +47,31 @@ TEST(HomographyBenchmark, SyntheticPairsAreConsistentAndDeterministic) {
   const HomographyMethodResult r = RunHomographyBenchmark(a, *sift);
   EXPECT_GE(r.h_accuracy[2], 2.0 / 3) << FormatHomographyTable({r}, {});
   EXPECT_GT(r.mma[1], 0.5);
+}
+
+// #18 item 4: pairs rotated by 0-360 degrees (square crops) keep their homography exact.
+TEST(HomographyBenchmark, FullRotationPairsCoverTheCircle) {
+  const auto photos = io::ListImages(test::Shared("datasets/photos/heldout/kodak"));
+  SyntheticPairOptions o;
+  o.full_rotation = true;
+  o.max_side = 320;
+  const auto pairs = SyntheticHomographyPairs(photos, 6, 5, o);
+  double lo = 360, hi = 0;
+  for (const auto& p : pairs) {
+    EXPECT_EQ(p.image0.cols, p.image0.rows);
+    EXPECT_GE(p.rotation_deg, 0);
+    EXPECT_LT(p.rotation_deg, 360);
+    lo = std::min(lo, p.rotation_deg);
+    hi = std::max(hi, p.rotation_deg);
+    // H's in-plane angle (of its linear part, up to the perspective jitter) is the drawn one.
+    const double angle = std::atan2(-p.H(1, 0), p.H(0, 0)) * 180 / M_PI;
+    const double diff = std::remainder(angle - p.rotation_deg, 360.0);
+    EXPECT_LT(std::abs(diff), 35) << p.rotation_deg << " vs " << angle;
+  }
+  EXPECT_GT(hi - lo, 90);  // six draws spread over the circle
+  // SIFT is rotation invariant: it recovers them.
+  auto sift = MakeSiftMethod();
+  EXPECT_GE(RunHomographyBenchmark(pairs, *sift).h_accuracy[2], 0.5);
 }
 
 TEST(HomographyBenchmark, ReadsTextAndRejectsBadHomographies) {

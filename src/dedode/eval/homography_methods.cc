@@ -4,6 +4,7 @@
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <optional>
 #include <stdexcept>
 
 #include "dedode/eval/pixel_convention.h"
@@ -60,12 +61,17 @@ class DeDoDeMethod : public HomographyMethod {
  public:
   DeDoDeMethod(std::shared_ptr<feature::Extractor> ex, const feature::MatcherOptions& m, std::string label)
       : ex_(std::move(ex)), m_(m), label_(std::move(label)) {}
+  DeDoDeMethod(std::shared_ptr<feature::Extractor> ex, const feature::SteeredMatcherOptions& m,
+               const feature::Steerer& s, std::string label)
+      : ex_(std::move(ex)), m_(m.matcher), steered_(m), steerer_(s), label_(std::move(label)) {}
   std::string name() const override { return label_; }
   MatchedPoints Match(const cv::Mat& rgb0, const cv::Mat& rgb1) override {
     const auto& size = ex_->options().size;
     const feature::ImageFeatures f0 = ex_->Extract(io::PrepareImage(rgb0, size));
     const feature::ImageFeatures f1 = ex_->Extract(io::PrepareImage(rgb1, size));
-    const feature::Matches mt = feature::DualSoftmaxMatch(f0.descriptions, f1.descriptions, m_);
+    const feature::Matches mt =
+        steerer_ ? feature::SteeredMatch(f0.descriptions, f1.descriptions, *steerer_, steered_).matches
+                 : feature::DualSoftmaxMatch(f0.descriptions, f1.descriptions, m_);
     MatchedPoints m;
     auto a = f0.keypoints.accessor<float, 2>(), b = f1.keypoints.accessor<float, 2>();
     for (int64_t i = 0; i < a.size(0); ++i) m.kpts0.emplace_back(a[i][0], a[i][1]);
@@ -82,6 +88,8 @@ class DeDoDeMethod : public HomographyMethod {
  private:
   std::shared_ptr<feature::Extractor> ex_;
   feature::MatcherOptions m_;
+  feature::SteeredMatcherOptions steered_;
+  std::optional<feature::Steerer> steerer_;
   std::string label_;
 };
 
@@ -97,6 +105,15 @@ std::unique_ptr<HomographyMethod> MakeDeDoDeMethod(std::shared_ptr<feature::Extr
   if (!ex) throw std::invalid_argument("MakeDeDoDeMethod: no extractor");
   m.Check();
   return std::make_unique<DeDoDeMethod>(std::move(ex), m, label);
+}
+
+std::unique_ptr<HomographyMethod> MakeSteeredDeDoDeMethod(std::shared_ptr<feature::Extractor> extractor,
+                                                          const feature::SteeredMatcherOptions& matcher,
+                                                          const feature::Steerer& steerer, const std::string& label) {
+  if (!extractor || !extractor->has_descriptor())
+    throw std::invalid_argument("MakeSteeredDeDoDeMethod: needs an extractor with a descriptor");
+  matcher.Check();
+  return std::make_unique<DeDoDeMethod>(std::move(extractor), matcher, steerer, label);
 }
 
 }  // namespace dedode::eval

@@ -11,6 +11,7 @@
 
 #include "dedode/feature/extractor.h"
 #include "dedode/feature/matcher.h"
+#include "dedode/feature/steered_matcher.h"
 
 namespace dedode::eval {
 
@@ -39,5 +40,10 @@ std::unique_ptr<HomographyMethod> MakeSiftMethod(const SiftOptions& options = {}
 std::unique_ptr<HomographyMethod> MakeDeDoDeMethod(std::shared_ptr<feature::Extractor> extractor,
                                                    const feature::MatcherOptions& matcher,
                                                    const std::string& label = "DeDoDe");
+
+// The same with a rotation steerer (feature/steered_matcher.h) in the matching.
+std::unique_ptr<HomographyMethod> MakeSteeredDeDoDeMethod(std::shared_ptr<feature::Extractor> extractor,
+                                                          const feature::SteeredMatcherOptions& matcher,
+                                                          const feature::Steerer& steerer, const std::string& label);
 
 }  // namespace dedode::eval

@@ -73,9 +73,13 @@ std::vector<HomographyPair> SyntheticHomographyPairs(const std::vector<std::stri
     const double s = double(o.max_side) / std::max(rgb.cols, rgb.rows);
     cv::Mat im0;
     cv::resize(rgb, im0, cv::Size(), s, s, cv::INTER_AREA);
+    if (o.full_rotation) {  // a square keeps the inscribed disc in view at every angle
+      const int side = std::min(im0.cols, im0.rows);
+      im0 = im0(cv::Rect((im0.cols - side) / 2, (im0.rows - side) / 2, side, side)).clone();
+    }
     const double W = im0.cols, H = im0.rows;
     // Similarity about the centre, then a random perspective of the corners.
-    const double angle = o.max_rotation_deg * u(rng);
+    const double angle = o.full_rotation ? 360 * u01(rng) : o.max_rotation_deg * u(rng);
     const double scale = o.min_scale + (o.max_scale - o.min_scale) * u01(rng);
     cv::Mat S = cv::getRotationMatrix2D(cv::Point2f(float(W / 2), float(H / 2)), angle, scale);
     cv::Matx33d Hs(S.at<double>(0, 0), S.at<double>(0, 1), S.at<double>(0, 2), S.at<double>(1, 0), S.at<double>(1, 1),
@@ -88,6 +92,7 @@ std::vector<HomographyPair> SyntheticHomographyPairs(const std::vector<std::stri
     p.name = std::filesystem::path(path).filename().string() + "#" + std::to_string(n);
     p.image0 = im0;
     p.H = Hp * Hs;
+    p.rotation_deg = angle;
     cv::warpPerspective(im0, p.image1, cv::Mat(p.H), im0.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
     if (o.photometric) {
       cv::Mat f;

@@ -12,9 +12,10 @@
 namespace dedode::eval {
 
 struct HomographyPair {
-  std::string name;        // for reports
-  cv::Mat image0, image1;  // RGB 8-bit
-  cv::Matx33d H;           // image0 -> image1, OpenCV pixel convention
+  std::string name;         // for reports
+  cv::Mat image0, image1;   // RGB 8-bit
+  cv::Matx33d H;            // image0 -> image1, OpenCV pixel convention
+  double rotation_deg = 0;  // generated pairs: the in-plane rotation drawn (degrees, counter-clockwise)
 };
 
 // Reads a 3x3 homography: 9 whitespace-separated numbers (HPatches H_1_x files) or an
@@ -24,7 +25,8 @@ cv::Matx33d ReadHomography(const std::string& path);
 struct SyntheticPairOptions {
   int max_side = 640;                        // image0 is resized so its longest side is this
   double max_corner_shift = 0.15;            // random perspective: corner shift, fraction of size
-  double max_rotation_deg = 25;              // random in-plane rotation
+  double max_rotation_deg = 25;              // random in-plane rotation in [-max, max]
+  bool full_rotation = false;                // rotation benchmark: uniform in [0, 360) on a square centre crop
   double min_scale = 0.75, max_scale = 1.3;  // random zoom
   bool photometric = true;                   // brightness / contrast / gamma / noise on image1
   void Check() const;                        // throws std::invalid_argument naming the bad option

@@ -181,6 +181,32 @@ TEST(Cli, HomographyBenchmarkSiftOnGraf) {
   EXPECT_NE(out.find("no pairs"), std::string::npos) << out;
 }
 
+// The rotation benchmark end to end (#18 item 4): bins, the steered method, SIFT; and
+// `match --steerer`.
+TEST(Cli, RotationBenchmarkAndSteeredMatch) {
+  std::string out;
+  const std::string cmd = Cli() + " eval homography --synthetic-from " + test::Shared("datasets/photos/heldout/kodak") +
+                          " --num-pairs 4 --full-rotations --rotation-bins 2 --size 128x128 -n 300 --methods "
+                          "dedode,dedode-steered,sift --steerer C4";
+  ASSERT_EQ(test::RunCommand(cmd + " -o " + test::TempDir() + "/rot.json", &out), 0) << out;
+  EXPECT_NE(out.find("| rotation | pairs |"), std::string::npos) << out;
+  EXPECT_NE(out.find("+ C4 max-sim MMA@3 / H@3"), std::string::npos) << out;
+  EXPECT_NE(out.find("| 0-180 deg |"), std::string::npos) << out;
+  EXPECT_NE(out.find("| 180-360 deg |"), std::string::npos) << out;
+  EXPECT_NE(
+      test::RunCommand(Cli() + " eval homography --synthetic-from " + test::Shared("datasets/photos/heldout/kodak") +
+                           " --num-pairs 1 --methods dedode-steered --size 64x64",
+                       &out),
+      0);
+  EXPECT_NE(out.find("needs --steerer"), std::string::npos) << out;
+  const std::string m = Cli() + " match " + test::Reference("im_A.jpg") + " " + test::Reference("im_B.jpg") +
+                        " --size 128x128 -n 300 --steerer C4 --steer-mode max-matches";
+  ASSERT_EQ(test::RunCommand(m, &out), 0) << out;
+  EXPECT_NE(out.find("steerer: C4 (order 4), max-matches: A rotated by"), std::string::npos) << out;
+  EXPECT_NE(test::RunCommand(m + " --steer-mode best", &out), 0);
+  EXPECT_NE(out.find("--steer-mode"), std::string::npos) << out;
+}
+
 TEST(Cli, MatchWithDescriptorGFile) {
   // A G-architecture checkpoint with the tiny test ViT, combined into one file.
   const std::string dir = test::TempDir();

@@ -86,8 +86,7 @@ void RunTool(const std::vector<std::string>& argv, const std::string& log) {
     ::_exit(127);
   }
   int status = 0;
-  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
-  }
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
     const std::string how = WIFEXITED(status) ? "exited with " + std::to_string(WEXITSTATUS(status))
                                               : "was killed by signal " + std::to_string(WTERMSIG(status));
@@ -141,20 +140,20 @@ int RunSfm(SfmFlags& f) {
   f.import.overwrite = true;
   PrintImport(db, interop::ImportToColmap(f.images, features, matches, pairs, db, f.import));
   std::cerr << "[4/5] colmap matches_importer (geometric verification)\n";
-  RunTool({f.colmap, "matches_importer", "--database_path", db, "--match_list_path", f.pairs.pairs_out,
-           "--match_type", "pairs", "--SiftMatching.use_gpu", "0", "--SiftMatching.max_num_trials", "20000",
-           "--SiftMatching.min_inlier_ratio", "0.1", "--SiftMatching.min_num_inliers",
-           std::to_string(f.min_num_inliers)},
-          log);
+  RunTool(
+      {f.colmap, "matches_importer", "--database_path", db, "--match_list_path", f.pairs.pairs_out, "--match_type",
+       "pairs", "--SiftMatching.use_gpu", "0", "--SiftMatching.max_num_trials", "20000",
+       "--SiftMatching.min_inlier_ratio", "0.1", "--SiftMatching.min_num_inliers", std::to_string(f.min_num_inliers)},
+      log);
   const double t_verify = since();
   std::cerr << "[5/5] colmap mapper\n";
   fs::remove_all(sparse);
   fs::create_directories(sparse);
-  std::vector<std::string> mapper{f.colmap, "mapper", "--database_path", db, "--image_path", f.images, "--output_path",
-                                  sparse.string()};
+  std::vector<std::string> mapper{f.colmap,       "mapper", "--database_path", db,
+                                  "--image_path", f.images, "--output_path",   sparse.string()};
   if (!f.import.known_cameras.empty())  // calibrated: COLMAP keeps the intrinsics
-    for (const char* opt : {"--Mapper.ba_refine_focal_length", "--Mapper.ba_refine_principal_point",
-                            "--Mapper.ba_refine_extra_params"})
+    for (const char* opt :
+         {"--Mapper.ba_refine_focal_length", "--Mapper.ba_refine_principal_point", "--Mapper.ba_refine_extra_params"})
       mapper.insert(mapper.end(), {opt, "0"});
   try {
     RunTool(mapper, log);
@@ -194,13 +193,12 @@ int RunSfm(SfmFlags& f) {
     error += p.error;
   }
   const double np = std::max<double>(1, static_cast<double>(model.points3D.size()));
-  std::cout << "sfm: registered " << model.images.size() << " / " << er.listed << " images, "
-            << model.points3D.size() << " 3D points, mean track length " << track / np
-            << ", mean reprojection error " << error / np << " px\n";
+  std::cout << "sfm: registered " << model.images.size() << " / " << er.listed << " images, " << model.points3D.size()
+            << " 3D points, mean track length " << track / np << ", mean reprojection error " << error / np << " px\n";
   std::cout << "sfm: model " << best << " (binary), " << txt << " (text)\n";
   std::cout << "sfm: time " << util::FormatDuration(since()) << " (extract " << t_extract << " s, match "
-            << t_match - t_extract << " s, verify " << t_verify - t_match << " s, map " << t_map - t_verify
-            << " s; " << since() / std::max<double>(1, static_cast<double>(er.listed)) << " s/image), peak RSS "
+            << t_match - t_extract << " s, verify " << t_verify - t_match << " s, map " << t_map - t_verify << " s; "
+            << since() / std::max<double>(1, static_cast<double>(er.listed)) << " s/image), peak RSS "
             << PeakRssMiB(RUSAGE_SELF) << " MiB (dedode), " << PeakRssMiB(RUSAGE_CHILDREN) << " MiB (colmap)\n";
   return 0;
 }

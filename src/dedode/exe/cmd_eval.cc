@@ -1,12 +1,16 @@
 #include <ATen/ATen.h>
+#include <nlohmann/json.hpp>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <iostream>
 #include <memory>
 #include <sstream>
 
 #include "dedode/eval/homography_benchmark.h"
+#include "dedode/feature/steered_matcher.h"
 #include "dedode/io/image_list.h"
 #include "dedode/eval/pose_benchmark.h"
 #include "dedode/exe/common.h"
@@ -91,6 +95,10 @@ struct HomographyFlags {
   std::string methods = "dedode,sift";
   std::string estimator = "ransac";
   std::string output;
+  bool full_rotations = false;  // --full-rotations: generated pairs rotated by 0-360 degrees, reported per bin
+  int rotation_bins = 8;        // --rotation-bins
+  std::string steerer;          // --steerer for the dedode-steered method ("" = the descriptor's)
+  std::string steer_mode = "max-sim";
 };
 
 int RunHomography(HomographyFlags& f) {
@@ -126,12 +134,19 @@ int RunHomography(HomographyFlags& f) {
     }
   }
   if (!f.synthetic_from.empty()) {
-    auto synth = eval::SyntheticHomographyPairs(io::ListImages(f.synthetic_from), f.num_pairs, f.seed);
+    eval::SyntheticPairOptions so;
+    so.full_rotation = f.full_rotations;
+    auto synth = eval::SyntheticHomographyPairs(io::ListImages(f.synthetic_from), f.num_pairs, f.seed, so);
     pairs.insert(pairs.end(), synth.begin(), synth.end());
   }
   if (pairs.empty())
     throw std::invalid_argument("no pairs: give --image0/--image1/--homography, --pairs-list or --synthetic-from");
+  if (f.full_rotations && f.synthetic_from.empty())
+    throw std::invalid_argument("--full-rotations needs --synthetic-from (generated pairs)");
+  if (f.rotation_bins < 1 || f.rotation_bins > 72) throw std::invalid_argument("--rotation-bins must be in [1, 72]");
+  const std::string steerer_spec = f.steerer.empty() ? feature::DefaultSteererSpec(f.common.descriptor) : f.steerer;
   std::vector<eval::HomographyMethodResult> results;
+  std::vector<std::vector<eval::HomographyMethodResult>> per_bin(size_t(f.rotation_bins));
   std::stringstream ms(f.methods);
   std::string m;
   while (std::getline(ms, m, ',')) {
@@ -141,10 +156,63 @@ int RunHomography(HomographyFlags& f) {
     else if (m == "dedode") {
       auto ex = MakeExtractor(f.common, nullptr);  // resolves --detector / --descriptor auto
       method = eval::MakeDeDoDeMethod(ex, f.matcher, "DeDoDe " + ModelLabel(f.common));
-    } else
-      throw std::invalid_argument("--methods takes a comma list of dedode, sift; got '" + m + "'");
+    } else if (m == "dedode-steered") {
+      if (steerer_spec.empty())
+        throw std::invalid_argument("--methods dedode-steered needs --steerer (this descriptor has no default one)");
+      auto ex = MakeExtractor(f.common, nullptr);
+      feature::SteeredMatcherOptions so;
+      so.matcher = f.matcher;
+      so.mode = feature::ParseSteerMode(f.steer_mode);
+      const feature::Steerer st = feature::MakeSteerer(steerer_spec, ex->descriptor_dim());
+      method = eval::MakeSteeredDeDoDeMethod(ex, so, st,
+                                             "DeDoDe " + ModelLabel(f.common) + " + " + st.name + " " + f.steer_mode);
+    } else {
+      throw std::invalid_argument("--methods takes a comma list of dedode, dedode-steered, sift; got '" + m + "'");
+    }
     std::cerr << "running " << method->name() << " on " << pairs.size() << " pairs\n";
-    results.push_back(eval::RunHomographyBenchmark(pairs, *method, f.bench));
+    if (!f.full_rotations) {
+      results.push_back(eval::RunHomographyBenchmark(pairs, *method, f.bench));
+      continue;
+    }
+    // Per rotation bin (each pair runs once).
+    std::vector<std::vector<eval::HomographyPair>> bins(per_bin.size());
+    for (const auto& p : pairs)
+      bins[std::min(per_bin.size() - 1, size_t(p.rotation_deg / 360.0 * double(per_bin.size())))].push_back(p);
+    for (size_t b = 0; b < bins.size(); ++b) {
+      if (bins[b].empty()) continue;
+      per_bin[b].push_back(eval::RunHomographyBenchmark(bins[b], *method, f.bench));
+      per_bin[b].back().method = method->name();
+    }
+  }
+  if (f.full_rotations) {
+    // Rows: rotation bins; columns: MMA@3 / H accuracy@3 per method.
+    const size_t t3 = std::find(f.bench.thresholds.begin(), f.bench.thresholds.end(), 3.0) - f.bench.thresholds.begin();
+    const size_t t = t3 < f.bench.thresholds.size() ? t3 : 0;
+    const std::string px = std::to_string(int(f.bench.thresholds[t]));
+    std::ostringstream table;
+    table << "| rotation | pairs";
+    const size_t first = size_t(std::find_if(per_bin.begin(), per_bin.end(), [](const auto& v) { return !v.empty(); }) -
+                                per_bin.begin());
+    if (first < per_bin.size())
+      for (const auto& r : per_bin[first]) table << " | " << r.method << " MMA@" << px << " / H@" << px;
+    table << " |\n|---|---";
+    if (first < per_bin.size())
+      for (size_t k = 0; k < per_bin[first].size(); ++k) table << "|---";
+    table << "|\n" << std::fixed << std::setprecision(3);
+    nlohmann::json bins_json = nlohmann::json::array();
+    for (size_t b = 0; b < per_bin.size(); ++b) {
+      if (per_bin[b].empty()) continue;
+      const double lo = 360.0 * double(b) / double(per_bin.size()), hi = 360.0 * double(b + 1) / double(per_bin.size());
+      table << "| " << int(lo) << "-" << int(hi) << " deg | " << per_bin[b][0].corner_errors.size();
+      for (const auto& r : per_bin[b]) table << " | " << r.mma[t] << " / " << r.h_accuracy[t];
+      table << " |\n";
+      bins_json.push_back({{"from_deg", lo},
+                           {"to_deg", hi},
+                           {"results", nlohmann::json::parse(eval::HomographyResultsJson(per_bin[b], f.bench))}});
+    }
+    std::cout << table.str();
+    if (!f.output.empty()) WriteText(f.output, nlohmann::json({{"rotation_bins", bins_json}}).dump(1) + "\n");
+    return 0;
   }
   std::cout << eval::FormatHomographyTable(results, f.bench);
   if (!f.output.empty()) WriteText(f.output, eval::HomographyResultsJson(results, f.bench) + "\n");
@@ -190,7 +258,15 @@ void RegisterEval(CLI::App& app, Action* run) {
   ho->add_option("--synthetic-from", hf->synthetic_from, "Generate HPatches-like pairs from the photos in this folder");
   ho->add_option("--num-pairs", hf->num_pairs, "Number of generated pairs")->capture_default_str();
   ho->add_option("--seed", hf->seed, "Seed of the generated pairs")->capture_default_str();
-  ho->add_option("--methods", hf->methods, "Comma list: dedode, sift")->capture_default_str();
+  ho->add_option("--methods", hf->methods, "Comma list: dedode, dedode-steered (with --steerer), sift")
+      ->capture_default_str();
+  ho->add_flag("--full-rotations", hf->full_rotations,
+               "Rotation benchmark: generated pairs (square crops) rotated by 0-360 degrees, results per bin");
+  ho->add_option("--rotation-bins", hf->rotation_bins, "Rotation bins of --full-rotations")->capture_default_str();
+  ho->add_option("--steerer", hf->steerer,
+                 "dedode-steered: C4, SO2[:order] or a steerer file (default: the descriptor's)");
+  ho->add_option("--steer-mode", hf->steer_mode, "dedode-steered: max-sim | max-matches | subset")
+      ->capture_default_str();
   ho->add_option("--estimator", hf->estimator, "ransac or magsac")->capture_default_str();
   ho->add_option("--ransac-threshold", hf->bench.estimator.pixel_threshold, "Homography inlier threshold (px)")
       ->capture_default_str();

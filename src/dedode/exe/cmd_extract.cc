@@ -20,8 +20,8 @@ namespace {
 struct ExtractFlags {
   CommonFlags common;
   interop::FolderExtractionOptions folder;
-  std::string shard = "1/1";   // --shard k/n
-  std::string image_list;      // --image-list: names to extract, one per line
+  std::string shard = "1/1";  // --shard k/n
+  std::string image_list;     // --image-list: names to extract, one per line
 };
 
 void ParseShard(const std::string& text, int* k, int* n) {
@@ -47,13 +47,13 @@ interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop
   feature::Extractor ex(detector, descriptor, opts);
   std::cerr << "engine: " << ex.EngineSummary() << "\n";
   ProgressPrinter printer("extract");
-  const interop::FolderExtractionReport r = interop::ExtractFolder(ex, folder, [&](const interop::FolderExtractionProgress& p) {
-    printer.Update(p.done, p.total, p.elapsed_s, p.name + " (" + std::to_string(p.keypoints) + " kp)");
-  });
+  const interop::FolderExtractionReport r =
+      interop::ExtractFolder(ex, folder, [&](const interop::FolderExtractionProgress& p) {
+        printer.Update(p.done, p.total, p.elapsed_s, p.name + " (" + std::to_string(p.keypoints) + " kp)");
+      });
   printer.Finish();
-  std::cout << folder.output << ": " << r.extracted << " images extracted, " << r.skipped
-            << " already there (shard " << folder.shard_index << "/" << folder.shard_count << ": " << r.in_shard
-            << " of " << r.listed << " images";
+  std::cout << folder.output << ": " << r.extracted << " images extracted, " << r.skipped << " already there (shard "
+            << folder.shard_index << "/" << folder.shard_count << ": " << r.in_shard << " of " << r.listed << " images";
   if (r.resumed_parts) std::cout << "; resumed " << r.resumed_parts << " committed parts";
   std::cout << "), " << r.keypoints << " keypoints, " << r.seconds << " s";
   if (r.extracted) std::cout << " (" << 1000.0 * r.seconds / double(r.extracted) << " ms/image)";
@@ -104,7 +104,8 @@ void RegisterExtract(CLI::App& app, Action* run) {
       ->required();
   sub->add_option("-o,--output", f->folder.output, "features.h5 to write or complete")->required();
   AddCommonFlags(*sub, f->common, /*descriptor_default=*/true);
-  sub->add_option("--image-list", f->image_list, "Extract only the names in this file (one per line, relative to the folder)");
+  sub->add_option("--image-list", f->image_list,
+                  "Extract only the names in this file (one per line, relative to the folder)");
   sub->add_flag("--as-half", f->folder.h5.as_half, "Store descriptors and scores as float16 (keypoints stay float32)");
   sub->add_option("--shard", f->shard, "k/n: extract only shard k of n (1 + FNV-1a(name) mod n)")
       ->capture_default_str();
@@ -119,12 +120,14 @@ void RegisterExtract(CLI::App& app, Action* run) {
   auto* merge = app.add_subcommand("merge", "Join features.h5 shards (or matches.h5 files) into one file");
   merge->add_option("inputs", m->inputs, "Input .h5 files")->required();
   merge->add_option("-o,--output", m->output, "Merged .h5 (may be one of the inputs)")->required();
-  merge->add_flag("--keep-first", m->keep_first, "Keep the first copy of a group found in several inputs (default: refuse)");
+  merge->add_flag("--keep-first", m->keep_first,
+                  "Keep the first copy of a group found in several inputs (default: refuse)");
   merge->callback([run, m] {
     *run = [m] {
       util::FileLock lock(m->output);
       const interop::MergeReport r = interop::MergeH5Files(
-          m->inputs, m->output, m->keep_first ? interop::DuplicateGroups::kKeepFirst : interop::DuplicateGroups::kRefuse);
+          m->inputs, m->output,
+          m->keep_first ? interop::DuplicateGroups::kKeepFirst : interop::DuplicateGroups::kRefuse);
       std::cout << m->output << ": " << r.groups << " groups from " << m->inputs.size() << " files";
       if (r.duplicates) std::cout << " (" << r.duplicates << " duplicates dropped)";
       std::cout << "\n";

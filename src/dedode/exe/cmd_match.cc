@@ -7,8 +7,9 @@
 #include <memory>
 #include <sstream>
 
-#include "dedode/exe/common.h"
 #include "dedode/exe/commands.h"
+#include "dedode/exe/common.h"
+#include "dedode/feature/steered_matcher.h"
 #include "dedode/geometry/pose.h"
 #include "dedode/io/npy.h"
 #include "dedode/util/stopwatch.h"
@@ -25,12 +26,19 @@ struct MatchFlags {
   std::string output;                        // -o: .json, .npy or .txt
   std::string viz;                           // --viz: .png / .jpg
   geometry::FundamentalOptions fundamental;  // --fundamental-px: the geometric check (0 = off)
+  std::string steerer;                 // --steerer: C4 | SO2[:order] | FILE[:order] ("" = the descriptor's, or none)
+  std::string steer_mode = "max-sim";  // --steer-mode
+  feature::SteeredMatcherOptions steered;  // subset size and seed
 };
 
 int RunMatch(MatchFlags& f) {
   if (!(f.fundamental.pixel_threshold >= 0))
     throw std::invalid_argument("--fundamental-px must be >= 0 (0 = no geometric check)");
   f.matcher.Check();
+  if (f.steerer.empty()) f.steerer = feature::DefaultSteererSpec(f.common.descriptor);  // before aliases resolve
+  f.steered.mode = feature::ParseSteerMode(f.steer_mode);
+  f.steered.matcher = f.matcher;
+  f.steered.Check();
   const feature::ExtractorOptions opts = Finalize(f.common);
   const std::string ext = Extension(f.output);
   if (!f.output.empty() && ext != ".json" && ext != ".npy" && ext != ".txt")
@@ -48,8 +56,19 @@ int RunMatch(MatchFlags& f) {
   std::cout << "engine: " << ex.EngineSummary() << "\n";
   const feature::ImageFeatures fb = ex.Extract(ib, &pb_prof);
   t0 = util::Clock::now();
-  const feature::Matches m =
-      feature::DualSoftmaxMatch(fa.descriptions.to(ex.device()), fb.descriptions.to(ex.device()), f.matcher);
+  feature::Matches m;
+  if (f.steerer.empty() || f.steerer == "none") {
+    m = feature::DualSoftmaxMatch(fa.descriptions.to(ex.device()), fb.descriptions.to(ex.device()), f.matcher);
+  } else {
+    const feature::Steerer steerer = feature::MakeSteerer(f.steerer, ex.descriptor_dim());
+    const feature::SteeredMatches sm =
+        feature::SteeredMatch(fa.descriptions.to(ex.device()), fb.descriptions.to(ex.device()), steerer, f.steered);
+    m = sm.matches;
+    std::cout << "steerer: " << steerer.name << " (order " << steerer.order << "), "
+              << feature::SteerModeName(f.steered.mode);
+    if (sm.power >= 0) std::cout << ": A rotated by " << 360.0 * sm.power / steerer.order << " degrees";
+    std::cout << "\n";
+  }
   const double match_ms = util::MsSince(t0);
   const at::Tensor idx = m.indices.to(at::kCPU);
   const at::Tensor prob = m.probabilities.to(at::kCPU);
@@ -145,6 +164,13 @@ void RegisterMatch(CLI::App& app, Action* run) {
   sub->add_option("--fundamental-px", f->fundamental.pixel_threshold,
                   "Fundamental-matrix RANSAC threshold in pixels: counts (and --viz draws) the matches consistent "
                   "with one two-view geometry; 0 = off")
+      ->capture_default_str();
+  sub->add_option("--steerer", f->steerer,
+                  "Rotation steerer: C4, SO2[:order] (default order 8), a steerer file[:order], or none; default: the "
+                  "descriptor's (B-C4/G-C4: C4, B-SO2/G-SO2: SO2:8), else none");
+  sub->add_option("--steer-mode", f->steer_mode, "max-sim | max-matches | subset (rotation_steerers' matchers)")
+      ->capture_default_str();
+  sub->add_option("--steer-subset", f->steered.subset_size, "subset: keypoints per image for the rotation estimate")
       ->capture_default_str();
   sub->add_option("--viz", f->viz,
                   "Draw the matches side by side into this image (.png/.jpg); with the RANSAC check on, its inliers");

@@ -22,7 +22,8 @@ void AddPairFlags(CLI::App& app, PairFlags& f) {
 std::vector<interop::ImagePair> MakePairs(const PairFlags& f, const std::string& features_path) {
   std::vector<interop::ImagePair> pairs;
   if (f.pairs == "exhaustive" || f.pairs == "sequential") {
-    const std::vector<std::string> names = interop::ListFeatureNames(interop::H5File(features_path, interop::H5File::Mode::kRead));
+    const std::vector<std::string> names =
+        interop::ListFeatureNames(interop::H5File(features_path, interop::H5File::Mode::kRead));
     pairs = f.pairs == "exhaustive" ? interop::ExhaustivePairs(names) : interop::SequentialPairs(names, f.window);
   } else {
     pairs = interop::ReadPairsFile(f.pairs);
@@ -56,7 +57,8 @@ struct MatchPairsFlags {
 
 void RegisterMatchPairs(CLI::App& app, Action* run) {
   auto f = std::make_shared<MatchPairsFlags>();
-  auto* sub = app.add_subcommand("match-pairs", "Match image pairs of a features.h5 into an hloc matches.h5 (resumable)");
+  auto* sub =
+      app.add_subcommand("match-pairs", "Match image pairs of a features.h5 into an hloc matches.h5 (resumable)");
   sub->add_option("--features", f->features, "features.h5 (dedode extract)")->required();
   sub->add_option("-o,--output", f->output, "matches.h5 to write or complete")->required();
   AddPairFlags(*sub, f->pairs);

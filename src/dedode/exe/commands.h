@@ -18,8 +18,8 @@ void RegisterSynth(CLI::App& app, Action* run);
 void RegisterBench(CLI::App& app, Action* run);
 void RegisterPrepDetections(CLI::App& app, Action* run);
 void RegisterTrain(CLI::App& app, Action* run);
-void RegisterExtract(CLI::App& app, Action* run);     // extract + merge
+void RegisterExtract(CLI::App& app, Action* run);  // extract + merge
 void RegisterMatchPairs(CLI::App& app, Action* run);
-void RegisterColmap(CLI::App& app, Action* run);      // colmap + sfm
+void RegisterColmap(CLI::App& app, Action* run);  // colmap + sfm
 
 }  // namespace dedode::exe

@@ -63,9 +63,11 @@ TEST(CrashSafety, TrainingKilledMidRunResumesFromItsLastCheckpoint) {
   std::ofstream(dir + "/c.json") << R"({"preset": "tiny", "batch_size": 1, "num_pairs": 400, "eval_pairs": 0,
       "eval_every": 0, "checkpoint_every": 1, "log_every": 1, "progress": false,
       "loss": {"num_matches": 64, "inlier_samples": 256},
-      "data": {"data_root": ")" << dir << R"(/data", "test_scenes": ["synth0001"], "width": 64, "height": 64,
+      "data": {"data_root": ")" << dir
+                                 << R"(/data", "test_scenes": ["synth0001"], "width": 64, "height": 64,
       "shake": 4}})";
-  const std::string run = dir + "/run", train = test::CliPath() + " train detector --config " + dir + "/c.json --output " + run;
+  const std::string run = dir + "/run",
+                    train = test::CliPath() + " train detector --config " + dir + "/c.json --output " + run;
   const pid_t pid = Start(train, dir + "/first.log");
   // Kill -9 while it writes its checkpoints (one per step).
   const bool started = WaitFor([&] { return CountSteps(run + "/checkpoints") >= 3; }, 300);

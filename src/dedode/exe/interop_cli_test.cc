@@ -92,9 +92,9 @@ TEST_F(InteropCli, ExtractResumesAfterKill9) {
   EXPECT_LT(committed, 10);
   std::string log;
   ASSERT_EQ(test::RunCommand(cmd, &log), 0) << log;
-  EXPECT_NE(log.find(std::to_string(10 - committed) + " images extracted, " + std::to_string(committed) +
-                     " already there"),
-            std::string::npos)
+  EXPECT_NE(
+      log.find(std::to_string(10 - committed) + " images extracted, " + std::to_string(committed) + " already there"),
+      std::string::npos)
       << log;
   EXPECT_FALSE(fs::exists(out + ".parts"));
   const interop::H5File f(out, interop::H5File::Mode::kRead);
@@ -111,8 +111,8 @@ TEST_F(InteropCli, ShardsMergeToTheWholeFolder) {
   const std::string dir = test::TempDir();
   std::string log;
   for (int k = 1; k <= 2; ++k)
-    ASSERT_EQ(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/f" + std::to_string(k) + ".h5 --shard " +
-                                   std::to_string(k) + "/2" + kFast,
+    ASSERT_EQ(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/f" + std::to_string(k) +
+                                   ".h5 --shard " + std::to_string(k) + "/2" + kFast,
                                &log),
               0)
         << log;
@@ -185,23 +185,22 @@ TEST_F(InteropCli, ImageListAndMissingPairImages) {
   for (const auto& e : fs::recursive_directory_iterator(nested_))
     if (e.is_regular_file()) first = fs::relative(e.path(), nested_);
   test::WriteBytes(dir + "/list.txt", "# one image\n" + first.string() + "\n");
-  ASSERT_EQ(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/f.h5 --image-list " + dir + "/list.txt" +
-                                 kFast,
-                             &log),
+  ASSERT_EQ(test::RunCommand(
+                Cli() + " extract " + nested_ + " -o " + dir + "/f.h5 --image-list " + dir + "/list.txt" + kFast, &log),
             0)
       << log;
   EXPECT_EQ(interop::ListFeatureNames(interop::H5File(dir + "/f.h5", interop::H5File::Mode::kRead)),
             std::vector<std::string>{first.string()});
   test::WriteBytes(dir + "/empty.txt", "# nothing\n");
-  EXPECT_NE(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/g.h5 --image-list " + dir + "/empty.txt",
-                             &log),
-            0);
+  EXPECT_NE(
+      test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/g.h5 --image-list " + dir + "/empty.txt", &log),
+      0);
   EXPECT_NE(log.find("no image names"), std::string::npos) << log;
   test::WriteBytes(dir + "/pairs.txt", first.string() + " left/nope.jpg\n");
-  EXPECT_NE(test::RunCommand(Cli() + " match-pairs --features " + dir + "/f.h5 --pairs " + dir + "/pairs.txt -o " +
-                                 dir + "/m.h5",
-                             &log),
-            0);
+  EXPECT_NE(
+      test::RunCommand(
+          Cli() + " match-pairs --features " + dir + "/f.h5 --pairs " + dir + "/pairs.txt -o " + dir + "/m.h5", &log),
+      0);
   EXPECT_NE(log.find("no features for 'left/nope.jpg'"), std::string::npos) << log;
   EXPECT_FALSE(fs::exists(dir + "/m.h5"));
 }

@@ -37,13 +37,24 @@ at::Tensor Prepare(const at::Tensor& d, const char* name) {
 
 }  // namespace
 
-Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, const MatcherOptions& o) {
+namespace {
+
+// The blocked matcher on S[i, j] = max over the versions a_k of <a_k[i], b[j]> (one
+// version: the plain dual softmax).
+Matches MatchMaxOver(const std::vector<at::Tensor>& desc_as, const at::Tensor& desc_b, const MatcherOptions& o) {
   o.Check();
-  at::Tensor a = Prepare(desc_a, "descriptions A"), b = Prepare(desc_b, "descriptions B");
-  if (a.size(1) != b.size(1))
-    throw std::invalid_argument("DualSoftmaxMatch: description dimensions differ: " + std::to_string(a.size(1)) +
-                                " (A) vs " + std::to_string(b.size(1)) + " (B)");
-  if (a.device() != b.device()) throw std::invalid_argument("DualSoftmaxMatch: A and B on different devices");
+  if (desc_as.empty()) throw std::invalid_argument("DualSoftmaxMatch: no descriptions for A");
+  std::vector<at::Tensor> as;
+  for (const at::Tensor& d : desc_as) as.push_back(Prepare(d, "descriptions A"));
+  at::Tensor b = Prepare(desc_b, "descriptions B");
+  for (const at::Tensor& a : as) {
+    if (a.size(1) != b.size(1))
+      throw std::invalid_argument("DualSoftmaxMatch: description dimensions differ: " + std::to_string(a.size(1)) +
+                                  " (A) vs " + std::to_string(b.size(1)) + " (B)");
+    if (a.device() != b.device()) throw std::invalid_argument("DualSoftmaxMatch: A and B on different devices");
+    if (a.size(0) != as[0].size(0)) throw std::invalid_argument("DualSoftmaxMatch: versions of A differ in length");
+  }
+  const at::Tensor& a = as[0];
   const int64_t N = a.size(0), M = b.size(0);
   const auto lopt = a.options().dtype(at::kLong);
   Matches out;
@@ -52,11 +63,17 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
     out.probabilities = at::empty({0}, a.options());
     return out;
   }
-  if (o.normalize) {
-    a = a / a.norm(2, -1, true);
-    b = b / b.norm(2, -1, true);
+  for (at::Tensor& v : as) {
+    if (o.normalize) v = v / v.norm(2, -1, true);
+    v = v * o.inv_temperature;
   }
-  a = a * o.inv_temperature;
+  if (o.normalize) b = b / b.norm(2, -1, true);
+  // The similarities of a row strip: the maximum over the versions.
+  const auto strip_similarities = [&](int64_t r0, int64_t n) {
+    at::Tensor s = kernels::MatMulNT(as[0].narrow(0, r0, n), b);
+    for (size_t k = 1; k < as.size(); ++k) at::maximum_out(s, s, kernels::MatMulNT(as[k].narrow(0, r0, n), b));
+    return s;
+  };
   const int64_t budget = o.memory_budget_mb * (int64_t(1) << 20);
   // ~4 strip-sized temporaries live at once; they get half the budget.
   const int64_t rows = std::clamp<int64_t>(budget / 2 / (16 * M), 1, N);
@@ -75,7 +92,7 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
   at::Tensor col_sum = at::zeros({M}, a.options());
   for (int64_t r0 = 0; r0 < N; r0 += rows) {
     const int64_t n = std::min(rows, N - r0);
-    at::Tensor s = kernels::MatMulNT(a.narrow(0, r0, n), b);
+    at::Tensor s = strip_similarities(r0, n);
     if (keep) kept.push_back(s);
     const auto [smin, smax] = at::aminmax(s);
     at::Tensor shift, strip_col_sum;  // this strip's column sums of exp(s - shift)
@@ -113,7 +130,7 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
   at::Tensor col_arg = at::zeros({M}, lopt);
   for (int64_t r0 = 0, strip = 0; r0 < N; r0 += rows, ++strip) {
     const int64_t n = std::min(rows, N - r0);
-    at::Tensor s = keep ? std::move(kept[size_t(strip)]) : kernels::MatMulNT(a.narrow(0, r0, n), b);
+    at::Tensor s = keep ? std::move(kept[size_t(strip)]) : strip_similarities(r0, n);
     if (fused) {
       at::Tensor ra = row_arg.narrow(0, r0, n);
       kernels::StripArgmax(s.contiguous(), half_col, half_row.narrow(0, r0, n), r0, ra, col_best, col_arg);
@@ -126,7 +143,9 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
     col_arg = at::where(better, ci + r0, col_arg);
   }
   // Probabilities of each row's best entry, recomputed exactly from the descriptions.
-  const at::Tensor best_s = (a * b.index_select(0, row_arg)).sum(1);
+  const at::Tensor b_best = b.index_select(0, row_arg);
+  at::Tensor best_s = (as[0] * b_best).sum(1);
+  for (size_t k = 1; k < as.size(); ++k) best_s = at::maximum(best_s, (as[k] * b_best).sum(1));
   const at::Tensor row_best = (2 * best_s - row_lse - col_lse.index_select(0, row_arg)).exp();
   at::Tensor ia = at::arange(N, lopt);
   at::Tensor mutual = (col_arg.index_select(0, row_arg) == ia).logical_and_(row_best > o.threshold);
@@ -134,6 +153,17 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
   out.indices = at::stack({i, row_arg.masked_select(mutual)}, 1);
   out.probabilities = row_best.masked_select(mutual);
   return out;
+}
+
+}  // namespace
+
+Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, const MatcherOptions& o) {
+  return MatchMaxOver({desc_a}, desc_b, o);
+}
+
+Matches DualSoftmaxMatchMaxOver(const std::vector<at::Tensor>& desc_a_versions, const at::Tensor& desc_b,
+                                const MatcherOptions& o) {
+  return MatchMaxOver(desc_a_versions, desc_b, o);
 }
 
 }  // namespace dedode::feature

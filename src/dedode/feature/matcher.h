@@ -13,6 +13,7 @@
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
+#include <vector>
 
 namespace dedode::feature {
 
@@ -35,5 +36,11 @@ struct Matches {
 
 // desc_a: (N, D), desc_b: (M, D) (a leading batch dim of 1 is accepted).
 Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, const MatcherOptions& options = {});
+
+// The same match on S[i, j] = max_k <a_k[i], b[j]> over versions a_k of A's descriptions
+// (the steered copies of rotation_steerers' MaxSimilarityMatcher; `normalize` applies to
+// each version), with the same memory bound.
+Matches DualSoftmaxMatchMaxOver(const std::vector<at::Tensor>& desc_a_versions, const at::Tensor& desc_b,
+                                const MatcherOptions& options = {});
 
 }  // namespace dedode::feature

@@ -130,8 +130,8 @@ void ColmapDatabase::AddMatches(int64_t id1, int64_t id2, const at::Tensor& matc
   at::Tensor m = matches.cpu().to(at::kLong);
   if (m.numel() > 0 && ((m < 0).any().item<bool>() || (m > INT32_MAX).any().item<bool>()))
     throw std::invalid_argument(path_ + ": match indices out of range");
-  if (id1 > id2) m = m.flip({1});  // COLMAP stores (smaller id, larger id)
-  m = m.to(at::kInt).contiguous();   // uint32 in COLMAP; indices are < 2^31 here
+  if (id1 > id2) m = m.flip({1});   // COLMAP stores (smaller id, larger id)
+  m = m.to(at::kInt).contiguous();  // uint32 in COLMAP; indices are < 2^31 here
   Statement st(db_, "INSERT INTO matches(pair_id, rows, cols, data) VALUES(?, ?, 2, ?);", path_);
   sqlite3_bind_int64(st.s, 1, PairId(id1, id2));
   sqlite3_bind_int64(st.s, 2, m.size(0));

@@ -63,7 +63,8 @@ ColmapImportReport ImportToColmap(const std::string& images_dir, const std::stri
     }
     for (const std::string& g : matches.LeafGroups()) {
       const size_t slash = g.find('/');
-      const auto a = by_key.find(g.substr(0, slash)), b = by_key.find(slash == std::string::npos ? "" : g.substr(slash + 1));
+      const auto a = by_key.find(g.substr(0, slash)),
+                 b = by_key.find(slash == std::string::npos ? "" : g.substr(slash + 1));
       if (slash == std::string::npos || a == by_key.end() || b == by_key.end())
         throw std::runtime_error(matches_path + ": pair '" + g + "' does not name two images of " + features_path);
       pairs.emplace_back(a->second, b->second);
@@ -116,12 +117,12 @@ ColmapImportReport ImportToColmap(const std::string& images_dir, const std::stri
       int64_t camera = shared_camera;
       if (o.single_camera && camera >= 0 && (f.width != shared_w || f.height != shared_h))
         throw std::runtime_error("colmap: --single-camera, but '" + n + "' is " + std::to_string(f.width) + "x" +
-                                 std::to_string(f.height) + " and the first image " + std::to_string(shared_w) +
-                                 "x" + std::to_string(shared_h));
+                                 std::to_string(f.height) + " and the first image " + std::to_string(shared_w) + "x" +
+                                 std::to_string(shared_h));
       if (!o.single_camera || camera < 0) {
         const double fpx = focal ? *focal : o.default_focal_factor * std::max(f.width, f.height);
-        camera = db.AddCamera(model_id, f.width, f.height, CameraParams(o.camera_model, fpx, f.width / 2.0, f.height / 2.0),
-                              focal.has_value());
+        camera = db.AddCamera(model_id, f.width, f.height,
+                              CameraParams(o.camera_model, fpx, f.width / 2.0, f.height / 2.0), focal.has_value());
         ++report.cameras;
         shared_camera = camera;
         shared_w = f.width;

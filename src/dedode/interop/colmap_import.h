@@ -27,10 +27,10 @@ struct ColmapImportOptions {
 
 struct ColmapImportReport {
   int64_t images = 0, cameras = 0;
-  int64_t exif_focals = 0;  // images whose focal length came from EXIF
+  int64_t exif_focals = 0;    // images whose focal length came from EXIF
   int64_t known_cameras = 0;  // images whose camera came from ColmapImportOptions::known_cameras
-  int64_t pairs = 0;        // pairs with matches written
-  int64_t matches = 0;      // matches written
+  int64_t pairs = 0;          // pairs with matches written
+  int64_t matches = 0;        // matches written
 };
 
 // Writes `database` (a temporary file renamed at the end) with every image of

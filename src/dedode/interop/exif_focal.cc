@@ -151,11 +151,20 @@ std::optional<double> FocalLengthPixels(const ExifFocal& x, int64_t width, int64
   if (x.focal_35mm > 0 && x.focal_35mm < 10000) return x.focal_35mm / 36.0 * max_size;
   double unit_mm = 0;
   switch (x.plane_resolution_unit) {
-    case 2: unit_mm = 25.4; break;
-    case 3: unit_mm = 10; break;
-    case 4: unit_mm = 1; break;
-    case 5: unit_mm = 0.001; break;
-    default: return std::nullopt;
+    case 2:
+      unit_mm = 25.4;
+      break;
+    case 3:
+      unit_mm = 10;
+      break;
+    case 4:
+      unit_mm = 1;
+      break;
+    case 5:
+      unit_mm = 0.001;
+      break;
+    default:
+      return std::nullopt;
   }
   if (!(x.focal_mm > 0 && x.focal_mm < 10000 && x.plane_x_resolution > 0)) return std::nullopt;
   const double sensor_max = static_cast<double>(std::max(x.pixel_x, x.pixel_y));

@@ -12,10 +12,10 @@
 namespace dedode::interop {
 
 struct ExifFocal {
-  double focal_mm = 0;            // FocalLength (0x920A), 0 if absent
-  double focal_35mm = 0;          // FocalLengthIn35mmFilm (0xA405), 0 if absent
-  double plane_x_resolution = 0;  // FocalPlaneXResolution (0xA20E) in pixels per unit
-  int plane_resolution_unit = 2;  // FocalPlaneResolutionUnit (0xA210): 2 inch, 3 cm, 4 mm, 5 um
+  double focal_mm = 0;               // FocalLength (0x920A), 0 if absent
+  double focal_35mm = 0;             // FocalLengthIn35mmFilm (0xA405), 0 if absent
+  double plane_x_resolution = 0;     // FocalPlaneXResolution (0xA20E) in pixels per unit
+  int plane_resolution_unit = 2;     // FocalPlaneResolutionUnit (0xA210): 2 inch, 3 cm, 4 mm, 5 um
   int64_t pixel_x = 0, pixel_y = 0;  // PixelXDimension / PixelYDimension (0xA002 / 0xA003), 0 if absent
 };
 

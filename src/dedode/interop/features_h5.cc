@@ -24,8 +24,8 @@ void WriteFeatures(H5File& file, const std::string& name, const feature::ImageFe
   if (!f.scores.defined() || f.scores.dim() != 1 || f.scores.size(0) != n)
     throw std::invalid_argument(file.path() + ": '" + name + "': scores must be (N,) with N = " + std::to_string(n));
   if (f.descriptions.defined() && (f.descriptions.dim() != 2 || f.descriptions.size(0) != n))
-    throw std::invalid_argument(file.path() + ": '" + name + "': descriptions must be (N, D) with N = " +
-                                std::to_string(n));
+    throw std::invalid_argument(file.path() + ": '" + name +
+                                "': descriptions must be (N, D) with N = " + std::to_string(n));
   if (f.width <= 0 || f.height <= 0 || inference_width <= 0 || inference_height <= 0)
     throw std::invalid_argument(file.path() + ": '" + name + "': image and inference sizes must be positive");
   if (file.Exists(name)) throw std::invalid_argument(file.path() + ": image '" + name + "' is already in the file");
@@ -45,7 +45,8 @@ feature::ImageFeatures ReadFeatures(const H5File& file, const std::string& name)
   feature::ImageFeatures f;
   f.keypoints = file.ReadDataset(name + "/keypoints", at::kFloat, 2, 2 * kMaxKeypoints);
   if (f.keypoints.size(1) != 2)
-    throw std::runtime_error(where + ": keypoints have " + std::to_string(f.keypoints.size(1)) + " columns, expected 2");
+    throw std::runtime_error(where + ": keypoints have " + std::to_string(f.keypoints.size(1)) +
+                             " columns, expected 2");
   f.keypoints += 0.5f;
   const int64_t n = f.keypoints.size(0);
   if (file.Exists(name + "/scores")) {
@@ -60,8 +61,8 @@ feature::ImageFeatures ReadFeatures(const H5File& file, const std::string& name)
     const at::Tensor d = file.ReadDataset(name + "/descriptors", at::kFloat, 2, kMaxDim * kMaxKeypoints);
     if (d.size(1) != n || d.size(0) > kMaxDim)
       throw std::runtime_error(where + ": descriptors are " + std::to_string(d.size(0)) + " x " +
-                               std::to_string(d.size(1)) + ", expected D x " + std::to_string(n) + " with D <= " +
-                               std::to_string(kMaxDim));
+                               std::to_string(d.size(1)) + ", expected D x " + std::to_string(n) +
+                               " with D <= " + std::to_string(kMaxDim));
     f.descriptions = d.t().contiguous();
   }
   const at::Tensor size = file.ReadDataset(name + "/image_size", at::kLong, 1, 2);

@@ -28,9 +28,8 @@ struct FeaturesH5Options {
 // Writes one image's features (dedode conventions, feature::ImageFeatures) as group `name`.
 // `detection_noise_px` is the keypoint uncertainty in inference pixels (hloc's model
 // detection_noise; 1 for dedode), scaled to the original image for the attribute.
-void WriteFeatures(H5File& file, const std::string& name, const feature::ImageFeatures& features,
-                   int inference_width, int inference_height, const FeaturesH5Options& options = {},
-                   double detection_noise_px = 1.0);
+void WriteFeatures(H5File& file, const std::string& name, const feature::ImageFeatures& features, int inference_width,
+                   int inference_height, const FeaturesH5Options& options = {}, double detection_noise_px = 1.0);
 
 // Reads group `name` back into dedode conventions (keypoints + 0.5, descriptions (N, D)
 // float32; undefined when the group has no descriptors). Checks every shape against the

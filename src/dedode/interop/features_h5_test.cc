@@ -29,9 +29,8 @@ feature::ImageFeatures RandomFeatures(int64_t n, int64_t d, int w, int h, uint64
 nlohmann::json ReadLikeHloc(const std::string& args) {
   std::string out;
   // Debian's python3 with python3-h5py (scripts/install_deps.sh), not a virtualenv's.
-  const int rc = test::RunCommand(std::string("/usr/bin/python3 ") + DEDODE_SOURCE_DIR + "/scripts/read_like_hloc.py " +
-                                      args + " 2>&1",
-                                  &out);
+  const int rc = test::RunCommand(
+      std::string("/usr/bin/python3 ") + DEDODE_SOURCE_DIR + "/scripts/read_like_hloc.py " + args + " 2>&1", &out);
   if (rc != 0 || out.find('{') == std::string::npos) throw std::runtime_error("read_like_hloc.py failed:\n" + out);
   return nlohmann::json::parse(out.substr(out.find('{')));
 }

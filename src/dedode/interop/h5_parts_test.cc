@@ -31,7 +31,7 @@ TEST(PartedH5Writer, UncommittedWorkIsLostCommittedPartsResume) {
     w.Commit();
     Put(w, "b.jpg", 3);  // never committed: the "kill" below loses it
     test::ExpectError([] { PartedH5Writer second(test::TempDir() + "/unused.h5"), again(second.output()); },
-                {"being written by another process"});
+                      {"being written by another process"});
   }
   EXPECT_FALSE(fs::exists(out));  // nothing was finished: the output is untouched
   {

@@ -74,8 +74,7 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
   std::vector<std::string> missing;
   for (const auto& [a, b] : pairs)
     for (const std::string* n : {&a, &b})
-      if (!have.count(*n) && missing.size() < 5 &&
-          std::find(missing.begin(), missing.end(), *n) == missing.end())
+      if (!have.count(*n) && missing.size() < 5 && std::find(missing.begin(), missing.end(), *n) == missing.end())
         missing.push_back(*n);
   if (!missing.empty()) {
     std::string list;

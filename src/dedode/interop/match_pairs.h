@@ -29,7 +29,7 @@ struct PairMatchingOptions {
 struct PairMatchingProgress {
   int64_t done = 0, total = 0;  // pairs matched in this run, and to do
   double elapsed_s = 0;
-  int64_t matches = 0;          // of the pair just finished
+  int64_t matches = 0;  // of the pair just finished
 };
 
 struct PairMatchingReport {

@@ -13,8 +13,8 @@ constexpr int64_t kMaxKeypoints = int64_t(1) << 24;
 
 }  // namespace
 
-void WritePairMatches(H5File& file, const std::string& name0, const std::string& name1,
-                      const feature::Matches& m, int64_t n0, int64_t n1, bool as_half) {
+void WritePairMatches(H5File& file, const std::string& name0, const std::string& name1, const feature::Matches& m,
+                      int64_t n0, int64_t n1, bool as_half) {
   const std::string key = NamesToPair(name0, name1);
   CheckH5Name(key, file.path() + ": pair");
   if (n0 < 0 || n1 < 0 || n0 > kMaxKeypoints || n1 > kMaxKeypoints)

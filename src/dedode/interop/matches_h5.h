@@ -19,9 +19,8 @@ namespace dedode::interop {
 
 // Writes the matches of (name0, name1): `matches.indices` (K, 2) into image 0's
 // `num_keypoints0` keypoints and image 1's `num_keypoints1`.
-void WritePairMatches(H5File& file, const std::string& name0, const std::string& name1,
-                      const feature::Matches& matches, int64_t num_keypoints0, int64_t num_keypoints1,
-                      bool as_half = false);
+void WritePairMatches(H5File& file, const std::string& name0, const std::string& name1, const feature::Matches& matches,
+                      int64_t num_keypoints0, int64_t num_keypoints1, bool as_half = false);
 
 struct PairMatchesRead {
   at::Tensor indices;  // (K, 2) int64: (index into name0's keypoints, index into name1's), as get_matches

@@ -12,8 +12,8 @@ TEST(Pairs, GeneratorsFilesAndHlocKeys) {
   EXPECT_EQ(ExhaustivePairs(names).size(), 10u);
   EXPECT_EQ(ExhaustivePairs({"x"}).size(), 0u);
   const auto seq = SequentialPairs(names, 2);
-  EXPECT_EQ(seq, (std::vector<ImagePair>{{"a", "b"}, {"a", "c"}, {"b", "c"}, {"b", "d"}, {"c", "d"}, {"c", "e"},
-                                          {"d", "e"}}));
+  EXPECT_EQ(seq, (std::vector<ImagePair>{
+                     {"a", "b"}, {"a", "c"}, {"b", "c"}, {"b", "d"}, {"c", "d"}, {"c", "e"}, {"d", "e"}}));
   EXPECT_EQ(SequentialPairs(names, 100).size(), 10u);
   test::ExpectError([&] { SequentialPairs(names, 0); }, {"--window"});
 

@@ -247,7 +247,8 @@ PickleValuePtr LoadLegacyTorchPickle(const std::string& path, const PickleLimits
                              std::to_string(pending.size()) + " storages the object uses");
   for (const PickleValuePtr& k : keys->items) {
     const auto it = k->kind == Kind::kString ? pending.find(k->s) : pending.end();
-    if (it == pending.end()) throw std::runtime_error(src + ": storage key " + k->Describe() + " is not used or repeated");
+    if (it == pending.end())
+      throw std::runtime_error(src + ": storage key " + k->Describe() + " is not used or repeated");
     if (data.size() - off < 8) throw std::runtime_error(src + ": truncated before storage '" + k->s + "'");
     int64_t numel = 0;
     std::memcpy(&numel, data.data() + off, 8);
@@ -260,7 +261,7 @@ PickleValuePtr LoadLegacyTorchPickle(const std::string& path, const PickleLimits
     if (data.size() - off < bytes)
       throw std::runtime_error(src + ": storage '" + k->s + "' is truncated (" + std::to_string(bytes) + " bytes, " +
                                std::to_string(data.size() - off) + " left)");
-    std::memcpy(t.data_ptr(), data.data() + off, bytes);
+    if (bytes > 0) std::memcpy(t.data_ptr(), data.data() + off, bytes);  // an empty storage has no data pointer
     off += bytes;
     pending.erase(it);
   }

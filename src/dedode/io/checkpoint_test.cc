@@ -168,7 +168,6 @@ TEST(Checkpoint, SaveStateDictRoundTripAndPythonTorchLoad) {
   }
 }
 
-
 // #17 item 6: torch.save's legacy (pre-1.6) format, as torchvision's vgg19_bn-c79401a0.pth,
 // written by Debian's python3-torch (scripts/make_legacy_checkpoint_fixture.py) next to
 // the same state_dict in the zip format.
@@ -186,8 +185,8 @@ TEST(LegacyFormat, LoadsLikeTheZipFormat) {
     EXPECT_TRUE(at::equal(a, b));
   }
   // Views of one storage at offsets: base = arange(12).reshape(4, 3), b = base[1:4, 1:].
-  EXPECT_TRUE(at::equal(*legacy.Find("shared.b"),
-                        at::arange(12, at::kFloat).reshape({4, 3}).slice(0, 1, 4).slice(1, 1, 3)));
+  EXPECT_TRUE(
+      at::equal(*legacy.Find("shared.b"), at::arange(12, at::kFloat).reshape({4, 3}).slice(0, 1, 4).slice(1, 1, 3)));
   EXPECT_EQ(legacy.Find("1.num_batches_tracked")->item<int64_t>(), 7);
   const StateDict nested = LoadStateDict(test::TestData("io/testdata/legacy/nested_legacy.pth"));
   EXPECT_EQ(nested.size(), zip.size());

@@ -52,7 +52,8 @@ cv::Mat ReadDepthH5(const std::string& path, const std::string& dataset) {
   const uint64_t bound = 16 * std::filesystem::file_size(path) + (uint64_t(64) << 20);
   if (bytes > bound)
     throw std::runtime_error(path + ": depth " + std::to_string(dims[1]) + "x" + std::to_string(dims[0]) + " needs " +
-                             std::to_string(bytes) + " bytes, more than 16 x the file + 64 MiB: refused as an "
+                             std::to_string(bytes) +
+                             " bytes, more than 16 x the file + 64 MiB: refused as an "
                              "allocation-amplifying file");
   H5Handle type{H5Dget_type(ds.id), H5Tclose};
   if (H5Tget_class(type.id) != H5T_FLOAT && H5Tget_class(type.id) != H5T_INTEGER)

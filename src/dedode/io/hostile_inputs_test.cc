@@ -410,7 +410,9 @@ TEST(HostileInputs, AmplificationIsRefused) {
   // A memoised 1 MiB string fed to STACK_GLOBAL 500 times, each "module.name" kept.
   ExpectRefused("pickle: STACK_GLOBAL of a memoised 1 MiB name",
                 [&] {
-                  std::string p = "\x80\x04]\x94" + BinUnicode(std::string(1 << 20, 'm')) + "\x94" "0";
+                  std::string p = "\x80\x04]\x94" + BinUnicode(std::string(1 << 20, 'm')) +
+                                  "\x94"
+                                  "0";
                   p += "(";
                   for (int k = 0; k < 500; ++k) p += "h\x01h\x01\x93";
                   p += "e.";
@@ -420,7 +422,9 @@ TEST(HostileInputs, AmplificationIsRefused) {
   // The same string as the key of 400 dicts: each dict's key index would copy it.
   ExpectRefused("pickle: a memoised 1 MiB string as the key of 400 dicts",
                 [&] {
-                  std::string p = "\x80\x04]\x94" + BinUnicode(std::string(1 << 20, 'k')) + "\x94" "0";
+                  std::string p = "\x80\x04]\x94" + BinUnicode(std::string(1 << 20, 'k')) +
+                                  "\x94"
+                                  "0";
                   p += "(";
                   for (int k = 0; k < 400; ++k) p += "}h\x01Ns";
                   p += "e.";

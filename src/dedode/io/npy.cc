@@ -144,7 +144,7 @@ at::Tensor ParseNpy(const std::string& b, const std::string& src) {
   if (fortran == "True") {
     std::vector<int64_t> rev(shape.rbegin(), shape.rend());
     t = at::empty(rev, at::TensorOptions().dtype(dtype));
-    std::memcpy(t.data_ptr(), b.data() + data_start, numel * elem);
+    if (numel) std::memcpy(t.data_ptr(), b.data() + data_start, numel * elem);
     std::vector<int64_t> perm;
     for (int64_t d = int64_t(shape.size()) - 1; d >= 0; --d) perm.push_back(d);
     t = t.permute(perm).contiguous();
@@ -177,8 +177,6 @@ std::string EncodeNpy(const at::Tensor& tensor) {
   return out;
 }
 
-void WriteNpy(const at::Tensor& tensor, const std::string& path) {
-  util::WriteFileAtomically(path, EncodeNpy(tensor));
-}
+void WriteNpy(const at::Tensor& tensor, const std::string& path) { util::WriteFileAtomically(path, EncodeNpy(tensor)); }
 
 }  // namespace dedode::io

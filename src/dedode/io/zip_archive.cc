@@ -139,8 +139,7 @@ ZipArchive::ZipArchive(const std::string& path) : path_(path) {
   std::sort(records.begin(), records.end(), [](const Record& a, const Record& b) { return a.start < b.start; });
   for (size_t k = 0; k < records.size(); ++k) {
     const Record& r = records[k];
-    if (r.end > cd_offset)
-      fail("entry '" + entries_[r.entry].name + "' overlaps the central directory");
+    if (r.end > cd_offset) fail("entry '" + entries_[r.entry].name + "' overlaps the central directory");
     if (k + 1 < records.size() && r.end > records[k + 1].start)
       fail("entries '" + entries_[r.entry].name + "' and '" + entries_[records[k + 1].entry].name +
            "' share or overlap their data (bytes " + std::to_string(records[k + 1].start) + "-" +

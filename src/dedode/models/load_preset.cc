@@ -39,14 +39,22 @@ std::string Locate(const std::string& file, bool download) {
 std::string ModelFileForAlias(const std::string& n, NetworkKind kind) {
   if (n == "S") return BundledModel(kind);
   if (kind == NetworkKind::kDetector) {
-    if (n == "L" || n == "L-v2") return "dedode_detector_L_v2.pth";
-    if (n == "L-v1") return "dedode_detector_L.pth";
-    if (n == "B" || n == "G")
+    if (n == "L" || n == "L-v2" || n == "L-C4-v2") return "dedode_detector_L_v2.pth";
+    if (n == "L-v1" || n == "L-upright") return "dedode_detector_L.pth";
+    // Rotation-steerer detectors (kornia's names; georg-bn/rotation-steerers release-2).
+    if (n == "L-C4") return "dedode_detector_C4.pth";
+    if (n == "L-SO2") return "dedode_detector_SO2.pth";
+    if (n == "B" || n == "G" || n == "B-C4" || n == "B-SO2" || n == "G-C4" || n == "G-SO2")
       throw std::invalid_argument("--detector " + n + ": " + n + " is a descriptor (use --descriptor)");
   } else {
-    if (n == "B") return "dedode_descriptor_B.pth";
-    if (n == "G") return "dedode_descriptor_G.pth";
-    if (n == "L" || n == "L-v2" || n == "L-v1")
+    if (n == "B" || n == "B-upright") return "dedode_descriptor_B.pth";
+    if (n == "G" || n == "G-upright") return "dedode_descriptor_G.pth";
+    // Steerer-trained descriptors (setting C; feature/steerer.h DefaultSteererSpec).
+    if (n == "B-C4") return "B_C4_Perm_descriptor_setting_C.pth";
+    if (n == "B-SO2") return "B_SO2_Spread_descriptor_setting_C.pth";
+    if (n == "G-C4") return "G_C4_Perm_descriptor_setting_C.pth";
+    if (n == "G-SO2") return "G_SO2_Spread_descriptor_setting_C.pth";
+    if (n == "L" || n == "L-v2" || n == "L-v1" || n == "L-upright" || n == "L-C4" || n == "L-SO2" || n == "L-C4-v2")
       throw std::invalid_argument("--descriptor " + n + ": " + n + " is a detector (use --detector)");
   }
   return n;

@@ -423,7 +423,6 @@ class ChunkedItems {
   std::vector<int64_t> items_;
 };
 
-
 // One training run as named steps (data, model, optimiser, resume, then per step: schedule,
 // batch, forward/backward, update, log, checkpoint, evaluate), the same for both tasks;
 // RunTraining is the loop over them.
@@ -561,9 +560,10 @@ class TrainingRun {
                                  st.at("options").dump() + ", this run has " + OptionsFingerprint(o_).dump() +
                                  " (use another output_dir or resume = false)");
       if (!fs::exists(ck_.dir / "model.pth") && fs::exists(ck_.dir / "model.pt"))
-        throw std::runtime_error(ck_.dir.string() +
-                                 ": a checkpoint of an older dedode (TorchScript model.pt / optimizer.pt, which are not "
-                                 "loaded: a resume file is read through the restricted loader); start a new output_dir");
+        throw std::runtime_error(
+            ck_.dir.string() +
+            ": a checkpoint of an older dedode (TorchScript model.pt / optimizer.pt, which are not "
+            "loaded: a resume file is read through the restricted loader); start a new output_dir");
       LoadModuleState(task_->module(), (ck_.dir / "model.pth").string());
       LoadAdamWState(*optim_, (ck_.dir / "optimizer.pth").string());
       TruncatePartialLine(metrics_);

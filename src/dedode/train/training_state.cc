@@ -18,8 +18,8 @@ const at::Tensor& Expect(const io::StateDict& sd, const std::string& key, at::In
   const at::Tensor* t = sd.Find(key);
   if (!t) throw std::runtime_error(sd.source + ": optimizer state has no '" + key + "'");
   if (t->sizes() != shape || t->scalar_type() != dtype)
-    throw std::runtime_error(sd.source + ": optimizer state '" + key + "' is " + models::ShapeString(t->sizes()) +
-                             " " + c10::toString(t->scalar_type()) + ", expected " + models::ShapeString(shape) + " " +
+    throw std::runtime_error(sd.source + ": optimizer state '" + key + "' is " + models::ShapeString(t->sizes()) + " " +
+                             c10::toString(t->scalar_type()) + ", expected " + models::ShapeString(shape) + " " +
                              c10::toString(dtype));
   return *t;
 }

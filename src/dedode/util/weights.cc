@@ -11,6 +11,8 @@
 
 namespace dedode::util {
 
+#define DEDODE_STEERERS_URL "https://github.com/georg-bn/rotation-steerers/releases/download/release-2/"
+
 const std::vector<OfficialWeights>& OfficialWeightsList() {
   static const std::vector<OfficialWeights> kList = {
       {"dedode_detector_L_v2.pth", "DeDoDe v2 detector L",
@@ -25,9 +27,29 @@ const std::vector<OfficialWeights>& OfficialWeightsList() {
        "https://dl.fbaipublicfiles.com/dinov2/dinov2_vitl14/dinov2_vitl14_pretrain.pth"},
       {"vgg19_bn-c79401a0.pth", "torchvision ImageNet VGG19-BN",
        "https://download.pytorch.org/models/vgg19_bn-c79401a0.pth"},
+      // Rotation steerers (Bokman et al., CVPR 2024), release-2 of georg-bn/rotation-steerers.
+      {"dedode_detector_C4.pth", "C4-steerer DeDoDe detector L (kornia L-C4)",
+       DEDODE_STEERERS_URL "dedode_detector_C4.pth"},
+      {"dedode_detector_SO2.pth", "SO2-steerer DeDoDe detector L (kornia L-SO2)",
+       DEDODE_STEERERS_URL "dedode_detector_SO2.pth"},
+      {"B_C4_Perm_descriptor_setting_C.pth", "C4 Perm descriptor B (kornia B-C4)",
+       DEDODE_STEERERS_URL "B_C4_Perm_descriptor_setting_C.pth"},
+      {"B_SO2_Spread_descriptor_setting_C.pth", "SO2 Spread descriptor B (kornia B-SO2)",
+       DEDODE_STEERERS_URL "B_SO2_Spread_descriptor_setting_C.pth"},
+      {"G_C4_Perm_descriptor_setting_C.pth", "C4 Perm descriptor G (kornia G-C4)",
+       DEDODE_STEERERS_URL "G_C4_Perm_descriptor_setting_C.pth"},
+      {"G_SO2_Spread_descriptor_setting_C.pth", "SO2 Spread descriptor G (kornia G-SO2)",
+       DEDODE_STEERERS_URL "G_SO2_Spread_descriptor_setting_C.pth"},
+      {"B_C4_Perm_steerer_setting_C.pth", "C4 Perm steerer (256 x 256)",
+       DEDODE_STEERERS_URL "B_C4_Perm_steerer_setting_C.pth"},
+      {"B_SO2_Spread_steerer_setting_B.pth", "SO2 Spread steerer, Lie generator (256 x 256)",
+       DEDODE_STEERERS_URL "B_SO2_Spread_steerer_setting_B.pth"},
+      {"B_C4_steerer_setting_A.pth", "C4 steerer of setting A (256 x 256)",
+       DEDODE_STEERERS_URL "B_C4_steerer_setting_A.pth"},
   };
   return kList;
 }
+#undef DEDODE_STEERERS_URL
 
 std::vector<std::string> BundledModelDirs() {
   namespace fs = std::filesystem;
