@@ -45,19 +45,14 @@ std::vector<ImagePair> ReadPairsFile(const std::string& path) {
 }
 
 void WritePairsFile(const std::vector<ImagePair>& pairs, const std::string& path) {
-  const std::string tmp = util::TemporaryPathFor(path);
-  {
-    std::ofstream out(tmp);
-    if (!out) throw std::runtime_error(path + ": cannot write pairs file");
-    for (const auto& [a, b] : pairs) {
-      for (const std::string* n : {&a, &b})
-        if (n->empty() || n->find_first_of(" \t\r\n") != std::string::npos)
-          throw std::invalid_argument(path + ": image name '" + *n + "' is empty or contains blanks");
-      out << a << ' ' << b << '\n';
-    }
-    if (!out.flush()) throw std::runtime_error(path + ": writing the pairs file failed");
+  std::ostringstream out;
+  for (const auto& [a, b] : pairs) {
+    for (const std::string* n : {&a, &b})
+      if (n->empty() || n->find_first_of(" \t\r\n") != std::string::npos)
+        throw std::invalid_argument(path + ": image name '" + *n + "' is empty or contains blanks");
+    out << a << ' ' << b << '\n';
   }
-  util::CommitFile(tmp, path);
+  util::WriteFileAtomically(path, out.str());
 }
 
 std::string NamesToPair(const std::string& name0, const std::string& name1) {

@@ -6,7 +6,6 @@
 
 #include "dedode/io/checkpoint.h"
 #include "dedode/models/state_dict.h"
-#include "dedode/util/atomic_file.h"
 
 namespace dedode::train {
 namespace {
@@ -24,16 +23,10 @@ const at::Tensor& Expect(const io::StateDict& sd, const std::string& key, at::In
   return *t;
 }
 
-void SaveAtomically(const io::StateDict& sd, const std::string& path) {
-  const std::string tmp = util::TemporaryPathFor(path);
-  io::SaveStateDict(sd, tmp);
-  util::CommitFile(tmp, path);
-}
-
 }  // namespace
 
 void SaveModuleState(const torch::nn::Module& module, const std::string& path) {
-  SaveAtomically(models::ModuleStateDict(module), path);
+  io::SaveStateDict(models::ModuleStateDict(module), path);  // written to a temporary file and renamed
 }
 
 void LoadModuleState(torch::nn::Module& module, const std::string& path) {
@@ -58,7 +51,7 @@ void SaveAdamWState(torch::optim::AdamW& optimizer, const std::string& path) {
         sd.entries.emplace_back(k + ".max_exp_avg_sq", s.max_exp_avg_sq().detach().cpu().contiguous());
     }
   }
-  SaveAtomically(sd, path);
+  io::SaveStateDict(sd, path);
 }
 
 void LoadAdamWState(torch::optim::AdamW& optimizer, const std::string& path) {
