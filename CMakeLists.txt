@@ -10,6 +10,7 @@ endif()
 
 option(DEDODE_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(DEDODE_USE_PCH "Precompile the libtorch headers" ON)
+option(DEDODE_BUILD_BENCHMARKS "Build the Google Benchmark micro-benchmarks (src/dedode/kernels/*_bench.cc)" OFF)
 option(DEDODE_BUILD_FUZZERS "Build the libFuzzer targets (clang; see scripts/fuzz.sh)" OFF)
 option(DEDODE_WITH_NCCL "Data-parallel training with NCCL (needs a CUDA libtorch built with NCCL)" OFF)
 set(DEDODE_SHARED_DIR "${CMAKE_SOURCE_DIR}/../shared" CACHE PATH
@@ -23,6 +24,19 @@ endif()
 # Debian's libtorch-dev ships TorchConfig.cmake; an official libtorch (CUDA) zip works the
 # same way through -DCMAKE_PREFIX_PATH=/path/to/libtorch.
 find_package(Torch REQUIRED)
+# ATen's at::parallel_for is an inline template that runs in parallel only in translation
+# units compiled with OpenMP (Debian's libtorch uses the OpenMP backend): without -fopenmp
+# every kernel of ours that splits work with it ran on one thread.
+if(DEDODE_BUILD_FUZZERS)
+  # The clang fuzz build compiles only the readers (no kernels); clang may lack libomp.
+  find_package(OpenMP COMPONENTS CXX)
+  if(NOT TARGET OpenMP::OpenMP_CXX)
+    message(STATUS "OpenMP not found: fine for the fuzz targets, the kernels would run on one thread")
+    add_library(OpenMP::OpenMP_CXX INTERFACE IMPORTED)
+  endif()
+else()
+  find_package(OpenMP REQUIRED COMPONENTS CXX)
+endif()
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs calib3d features2d)
 find_package(CLI11 QUIET)
 find_package(nlohmann_json REQUIRED)

@@ -37,7 +37,7 @@ include(GNUInstallDirs)
 add_library(dedode_core ${_dedode_lib_type} ${DEDODE_CORE_SOURCES})
 target_include_directories(dedode_core PUBLIC $<BUILD_INTERFACE:${PROJECT_SOURCE_DIR}/src>
                                               $<INSTALL_INTERFACE:${CMAKE_INSTALL_INCLUDEDIR}>)
-target_link_libraries(dedode_core PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS}
+target_link_libraries(dedode_core PUBLIC ${TORCH_LIBRARIES} ${OpenCV_LIBS} OpenMP::OpenMP_CXX
                       PRIVATE nlohmann_json::nlohmann_json ZLIB::ZLIB ${CMAKE_DL_LIBS})
 # HDF5 files (MegaDepth depth maps): training and the scene generator only.
 add_library(dedode_hdf5 ${_dedode_lib_type} io/depth_h5.cc)
@@ -305,6 +305,16 @@ if(DEDODE_BUILD_TESTS)
   include(GoogleTest)
   gtest_discover_tests(dedode_core_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600 LABELS core)
   gtest_discover_tests(dedode_tests DISCOVERY_TIMEOUT 120 PROPERTIES TIMEOUT 600 LABELS app)
+endif()
+
+# Micro-benchmarks (Google Benchmark, Debian libbenchmark-dev), separate from the tests.
+if(DEDODE_BUILD_BENCHMARKS)
+  find_package(benchmark REQUIRED)
+  add_executable(dedode_decoder_bench kernels/decoder_block_bench.cc)
+  target_link_libraries(dedode_decoder_bench PRIVATE dedode_core benchmark::benchmark)
+  if(DEDODE_USE_PCH)
+    target_precompile_headers(dedode_decoder_bench REUSE_FROM dedode_core)
+  endif()
 endif()
 
 # libFuzzer targets (scripts/fuzz.sh builds them with clang and ASan/UBSan). The readers

@@ -67,8 +67,9 @@ int RunBench(BenchFlags& f) {
   auto sync = [&] {
     if (dev.is_cuda()) at::zeros({1}, at::TensorOptions().device(dev)).cpu();  // waits for the stream
   };
-  at::Tensor last_keypoints;           // of the last timed run, for the accuracy comparison
-  for (int r = 0; r <= f.runs; ++r) {  // run 0 is a warm-up
+  at::Tensor last_keypoints;               // of the last timed run, for the accuracy comparison
+  util::CachingAllocatorStats alloc_warm;  // after the warm-up run
+  for (int r = 0; r <= f.runs; ++r) {      // run 0 is a warm-up
     models::StageTimes s;
     sync();
     t0 = Clock::now();
@@ -85,7 +86,13 @@ int RunBench(BenchFlags& f) {
     sync();
     const double desc_ms = Ms(t0);
     last_keypoints = k.normalized;
-    if (r == 0) continue;
+    if (r == 0) {  // the cold run: first touch of the activations, oneDNN primitive creation
+      t["first run: detector"].push_back(det_ms);
+      t["first run: descriptor"].push_back(desc_ms);
+      t["first run: detect+describe"].push_back(det_ms + samp_ms + desc_ms);
+      alloc_warm = util::GetCachingAllocatorStats();
+      continue;
+    }
     t["detector encoder"].push_back(s.encoder_ms);
     t["detector decoder"].push_back(s.decoder_ms);
     t["detector total"].push_back(det_ms);
@@ -97,8 +104,10 @@ int RunBench(BenchFlags& f) {
     t["detect+describe"].push_back(det_ms + samp_ms + desc_ms);
   }
   const double rss_pipeline = util::PeakRssMiB();  // networks loaded + detect + describe
+  const util::CachingAllocatorStats alloc_end = util::GetCachingAllocatorStats();
   nlohmann::json accuracy;
-  if (prec != models::Precision::kFloat32 || enc == models::EncoderConv::kWinograd) {
+  if (prec != models::Precision::kFloat32 ||
+      models::ResolveEncoderConv(prec, enc, dev) == models::EncoderConv::kWinograd) {
     // Reduced precision (or Winograd) vs the fp32 direct engine on the same image: share of
     // the fp32 top-k keypoints found at the same pixel, and the cosine similarity of
     // descriptions at the fp32 keypoints.
@@ -174,6 +183,7 @@ int RunBench(BenchFlags& f) {
   j["device"] = util::DeviceName(opts.device);
   j["precision"] = models::PrecisionName(opts.precision);
   j["threads"] = at::get_num_threads();
+  j["kernel_threads"] = util::CpuKernelThreads();  // what our own kernels' parallel_for uses
   j["encoder_conv"] = models::EncoderConvName(opts.encoder_conv);
   const std::string det_engine = fdet.EngineSummary(H, W), desc_engine = fdesc.EngineSummary(H, W);
   j["engine"]["detector"] = det_engine;
@@ -182,7 +192,8 @@ int RunBench(BenchFlags& f) {
   j["descriptor_gflop"] = desc_flops / 1e9;
   std::cout << "dedode bench: " << W << "x" << H << ", " << opts.keypoints.num_keypoints << " keypoints, "
             << util::DeviceName(opts.device) << ", " << models::PrecisionName(opts.precision) << ", "
-            << at::get_num_threads() << " threads, median of " << f.runs << " runs\n"
+            << at::get_num_threads() << " threads (own kernels: " << util::CpuKernelThreads() << "), median of "
+            << f.runs << " runs\n"
             << "detector: " << det_engine << "\ndescriptor: " << desc_engine << "\n";
   std::cout << "| stage | median ms | GFLOP/s |\n|---|---|---|\n";
   for (const auto& [name, v] : t) {
@@ -198,6 +209,13 @@ int RunBench(BenchFlags& f) {
   if (!accuracy.empty()) j["accuracy"] = accuracy;
   j["rss_after_load_mib"] = rss_loaded;
   j["peak_rss_detect_describe_mib"] = rss_pipeline;
+  // Large blocks the timed runs had to map anew (each is page-faulted and zeroed again).
+  j["allocator_misses_timed_runs"] = alloc_end.misses - alloc_warm.misses;
+  j["allocator_hits_timed_runs"] = alloc_end.hits - alloc_warm.hits;
+  j["allocator_mapped_mib_until_warm"] = double(alloc_warm.mapped_bytes) / (1 << 20);  // load + first run
+  std::cout << "caching allocator, timed runs: " << alloc_end.hits - alloc_warm.hits << " hits, "
+            << alloc_end.misses - alloc_warm.misses << " misses (blocks mapped anew); loading + warm-up mapped "
+            << alloc_warm.mapped_bytes / (1 << 20) << " MiB in " << alloc_warm.mapped_blocks << " blocks\n";
   const double det_gflops = det_flops / Median(t["detector total"]) / 1e6;
   std::cout << "convolutions: detector " << std::setprecision(1) << det_flops / 1e9 << " GFLOP, descriptor "
             << desc_flops / 1e9 << " GFLOP\n";

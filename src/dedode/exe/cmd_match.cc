@@ -2,6 +2,7 @@
 #include <nlohmann/json.hpp>
 
 #include <chrono>
+#include <future>
 #include <iomanip>
 #include <iostream>
 #include <memory>
@@ -45,12 +46,19 @@ int RunMatch(MatchFlags& f) {
     throw std::invalid_argument("-o must end in .json, .npy or .txt, got '" + f.output + "'");
   if (f.common.descriptor.empty()) throw std::invalid_argument("match needs --descriptor");
   auto t0 = util::Clock::now();
+  // Cold start: reading and parsing the two checkpoints and decoding the two images run
+  // at once (each mostly on one core), not one after the other.
+  auto descriptor_load = std::async(std::launch::async, [&] { return LoadDescriptorFromFlags(f.common); });
+  auto image_a = std::async(std::launch::async, [&] { return io::PrepareImage(f.image_a, opts.size); });
+  auto image_b = std::async(std::launch::async, [&] { return io::PrepareImage(f.image_b, opts.size); });
   auto detector = LoadDetectorFromFlags(f.common);
-  auto descriptor = LoadDescriptorFromFlags(f.common);
+  auto descriptor = descriptor_load.get();
+  const io::PreparedImage ia = image_a.get();
+  const io::PreparedImage ib = image_b.get();
   const double load_ms = util::MsSince(t0);
+  t0 = util::Clock::now();
   feature::Extractor ex(detector, descriptor, opts);
-  const io::PreparedImage ia = io::PrepareImage(f.image_a, opts.size);
-  const io::PreparedImage ib = io::PrepareImage(f.image_b, opts.size);
+  const double engine_ms = util::MsSince(t0);
   feature::ExtractionProfile pa_prof, pb_prof;
   const feature::ImageFeatures fa = ex.Extract(ia, &pa_prof);
   std::cout << "engine: " << ex.EngineSummary() << "\n";
@@ -76,9 +84,9 @@ int RunMatch(MatchFlags& f) {
   const at::Tensor pb = fb.keypoints.index_select(0, idx.select(1, 1));
   std::cout << "keypoints: " << fa.keypoints.size(0) << " (A), " << fb.keypoints.size(0) << " (B)\n"
             << "matches: " << idx.size(0) << "\n"
-            << std::fixed << std::setprecision(1) << "time [ms]: load " << load_ms << ", detect "
-            << pa_prof.detect_ms + pb_prof.detect_ms << ", describe " << pa_prof.describe_ms + pb_prof.describe_ms
-            << ", match " << match_ms << "\n";
+            << std::fixed << std::setprecision(1) << "time [ms]: load (networks + images) " << load_ms << ", engine "
+            << engine_ms << ", detect " << pa_prof.detect_ms + pb_prof.detect_ms << ", describe "
+            << pa_prof.describe_ms + pb_prof.describe_ms << ", match " << match_ms << "\n";
   // The uncalibrated two-view check: matches consistent with one fundamental matrix.
   at::Tensor va = pa, vb = pb;
   geometry::FundamentalResult fr;

@@ -40,42 +40,70 @@ inline void Store(uint16_t* p, float v) {
   *p = uint16_t(u >> 16);
 }
 
-// Interior pixels of one row of one full 16-channel slice: every tap is inside the image,
-// all loop bounds are compile-time constants, so the 16 lanes become one vector register.
+// Layout of the work: one item is one 16-channel slice over a tile of kTileW columns and
+// kTileH rows, walked row by row. The k input rows a row reads are first copied
+// (widened to fp32, zero outside the image) into a small ring of packed rows
+// [row][x][16], so the FMA loop reads contiguous 64-byte vectors and has no border cases.
+// Why packing: in NHWC the 16 channels of neighbouring pixels are C x 4 bytes apart
+// (2 KB for C = 512), so the k-row window of a slice fell into a few L1 sets (a 4 KB
+// period) and was evicted before its k reuses; the packed ring (k x (kTileW + k - 1) x 64
+// bytes, 21 KB for k = 5) stays in L1 and each input vector is read from memory once.
+constexpr int kTileW = 64, kTileH = 32;
+constexpr int kMaxK = 7;
+
+// Copies pixels [xa, xb) of row yy (zero outside the image) of one slice into `dst`
+// ([x][16], fp32).
+template <typename T>
+void PackRow(const T* img, float* dst, int H, int W, int C, int yy, int xa, int xb, int c0, int lanes) {
+  const int n = xb - xa;
+  if (yy < 0 || yy >= H) {
+    std::memset(dst, 0, sizeof(float) * size_t(n) * kLanes);
+    return;
+  }
+  for (int i = 0; i < n; ++i) {
+    const int xx = xa + i;
+    float* d = dst + size_t(i) * kLanes;
+    if (xx < 0 || xx >= W) {
+      for (int l = 0; l < kLanes; ++l) d[l] = 0.f;
+      continue;
+    }
+    const T* p = img + (size_t(yy) * W + xx) * C + c0;
+    if (lanes == kLanes) {
+      for (int l = 0; l < kLanes; ++l) d[l] = Load(p + l);
+    } else {
+      for (int l = 0; l < kLanes; ++l) d[l] = l < lanes ? Load(p + l) : 0.f;
+    }
+  }
+}
+
+// One output row segment of npx pixels from k packed rows (rows[dy] points at the
+// segment's first input column, i.e. output pixel 0 minus R): portable version, the 16
+// lanes written as fixed-length loops for the auto-vectoriser.
 template <typename T, int K>
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
-__attribute__((target_clones("avx512f", "avx2", "default")))
+__attribute__((target_clones("avx2", "default")))
 #endif
-void InteriorRow(const T* __restrict in, T* __restrict out, const float* __restrict w, const float* __restrict b,
-                 int W, int C, int y, int xbegin, int xend, bool relu) {
-  constexpr int R = K / 2;
-  for (int x = xbegin; x < xend; ++x) {
+void PackedRow(const float* const* rows, T* out, int C, int npx, const float* __restrict w, const float* __restrict b,
+               int lanes, bool relu) {
+  for (int x = 0; x < npx; ++x) {
     float acc[kLanes];
     for (int l = 0; l < kLanes; ++l) acc[l] = b[l];
-    for (int dy = 0; dy < K; ++dy) {
-      const T* row = in + (size_t(y + dy - R) * W + (x - R)) * C;
+    for (int dy = 0; dy < K; ++dy)
       for (int dx = 0; dx < K; ++dx) {
-        const T* p = row + size_t(dx) * C;
+        const float* p = rows[dy] + size_t(x + dx) * kLanes;
         const float* wk = w + (dy * K + dx) * kLanes;
-        for (int l = 0; l < kLanes; ++l) acc[l] += Load(p + l) * wk[l];
+        for (int l = 0; l < kLanes; ++l) acc[l] += p[l] * wk[l];
       }
-    }
-    T* o = out + (size_t(y) * W + x) * C;
-    for (int l = 0; l < kLanes; ++l) Store(o + l, relu ? (acc[l] > 0 ? acc[l] : 0.f) : acc[l]);
+    T* o = out + size_t(x) * C;
+    for (int l = 0; l < lanes; ++l) Store(o + l, relu ? (acc[l] > 0 ? acc[l] : 0.f) : acc[l]);
   }
 }
 
 #if defined(__GNUC__) && defined(__x86_64__)
 #define DEDODE_DEPTHWISE_AVX512 1
-// AVX-512 interior row, register-blocked: 8 adjacent output pixels of one 16-channel
-// slice accumulate at once, so each input vector loaded for a kernel row serves up to k
-// outputs (12 loads per 40 FMAs for k = 5 instead of 2 loads per FMA); the k weights of
-// that kernel row stay in registers. 8 + k + 1 vector registers.
-__attribute__((target("avx512f"))) inline __m512 LoadVec(const float* p) { return _mm512_loadu_ps(p); }
-__attribute__((target("avx512f"))) inline __m512 LoadVec(const uint16_t* p) {
-  const __m512i u = _mm512_cvtepu16_epi32(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(p)));
-  return _mm512_castsi512_ps(_mm512_slli_epi32(u, 16));
-}
+// AVX-512 row segment, register-blocked: 16 adjacent output pixels accumulate at once, so
+// each input vector loaded for a kernel row serves up to k outputs (20 loads per 80 FMAs
+// for k = 5); the k weights of that kernel row stay in registers. 16 + k + 1 registers.
 __attribute__((target("avx512f"))) inline void StoreVec(float* p, __m512 v) { _mm512_storeu_ps(p, v); }
 __attribute__((target("avx512f"))) inline void StoreVec(uint16_t* p, __m512 v) {
   // Round to nearest even, as Store(uint16_t*, float) above.
@@ -86,133 +114,105 @@ __attribute__((target("avx512f"))) inline void StoreVec(uint16_t* p, __m512 v) {
 }
 
 template <typename T, int K>
-__attribute__((target("avx512f"))) void InteriorRowAvx512(const T* __restrict in, T* __restrict out,
-                                                          const float* __restrict w, const float* __restrict b, int W,
-                                                          int C, int y, int xbegin, int xend, bool relu) {
-  constexpr int R = K / 2, XB = 8;
+__attribute__((target("avx512f"))) void PackedRowAvx512(const float* const* rows, T* out, int C, int npx,
+                                                        const float* __restrict w, const float* __restrict b, int lanes,
+                                                        bool relu) {
+  constexpr int XB = 16;
   const __m512 bias = _mm512_loadu_ps(b), zero = _mm512_setzero_ps();
-  int x = xbegin;
-  for (; x + XB <= xend; x += XB) {
-    __m512 acc[XB];
-#pragma GCC unroll 8
-    for (int i = 0; i < XB; ++i) acc[i] = bias;
-    for (int dy = 0; dy < K; ++dy) {
-      const T* row = in + (size_t(y + dy - R) * W + (x - R)) * C;
-      __m512 wk[K];
-#pragma GCC unroll 7
-      for (int dx = 0; dx < K; ++dx) wk[dx] = _mm512_loadu_ps(w + (dy * K + dx) * kLanes);
+  int x = 0;
+  if (lanes == kLanes) {
+    for (; x + XB <= npx; x += XB) {
+      __m512 acc[XB];
 #pragma GCC unroll 16
-      for (int j = 0; j < XB + K - 1; ++j) {  // input column x - R + j feeds outputs j - dx
-        const __m512 v = LoadVec(row + size_t(j) * C);
+      for (int i = 0; i < XB; ++i) acc[i] = bias;
+      for (int dy = 0; dy < K; ++dy) {
+        const float* row = rows[dy] + size_t(x) * kLanes;
+        __m512 wk[K];
 #pragma GCC unroll 7
-        for (int dx = 0; dx < K; ++dx) {
-          const int i = j - dx;
-          if (i >= 0 && i < XB) acc[i] = _mm512_fmadd_ps(v, wk[dx], acc[i]);
+        for (int dx = 0; dx < K; ++dx) wk[dx] = _mm512_loadu_ps(w + (dy * K + dx) * kLanes);
+#pragma GCC unroll 24
+        for (int j = 0; j < XB + K - 1; ++j) {  // input column x + j feeds outputs j - dx
+          const __m512 v = _mm512_loadu_ps(row + size_t(j) * kLanes);
+#pragma GCC unroll 7
+          for (int dx = 0; dx < K; ++dx) {
+            const int i = j - dx;
+            if (i >= 0 && i < XB) acc[i] = _mm512_fmadd_ps(v, wk[dx], acc[i]);
+          }
         }
       }
+      T* o = out + size_t(x) * C;
+#pragma GCC unroll 16
+      for (int i = 0; i < XB; ++i) StoreVec(o + size_t(i) * C, relu ? _mm512_max_ps(acc[i], zero) : acc[i]);
     }
-    T* o = out + (size_t(y) * W + x) * C;
-#pragma GCC unroll 8
-    for (int i = 0; i < XB; ++i) StoreVec(o + size_t(i) * C, relu ? _mm512_max_ps(acc[i], zero) : acc[i]);
   }
-  if (x < xend) InteriorRow<T, K>(in, out, w, b, W, C, y, x, xend, relu);
+  for (; x < npx; ++x) {  // the last < 8 pixels, and slices of fewer than 16 channels
+    __m512 acc = bias;
+    for (int dy = 0; dy < K; ++dy)
+      for (int dx = 0; dx < K; ++dx)
+        acc = _mm512_fmadd_ps(_mm512_loadu_ps(rows[dy] + size_t(x + dx) * kLanes),
+                              _mm512_loadu_ps(w + (dy * K + dx) * kLanes), acc);
+    if (relu) acc = _mm512_max_ps(acc, zero);
+    T* o = out + size_t(x) * C;
+    if (lanes == kLanes) {
+      StoreVec(o, acc);
+    } else {
+      alignas(64) float tmp[kLanes];
+      _mm512_store_ps(tmp, acc);
+      for (int l = 0; l < lanes; ++l) Store(o + l, tmp[l]);
+    }
+  }
 }
-
 #endif
-
-// Any pixel range of a row, any slice width (borders and the channel tail): bounds-checked.
-template <typename T, int K>
-void GenericRow(const T* in, T* out, const float* w, const float* b, int H, int W, int C, int y, int xbegin, int xend,
-                int lanes, bool relu) {
-  constexpr int R = K / 2;
-  const int y0 = std::max(0, y - R), y1 = std::min(H - 1, y + R);
-  for (int x = xbegin; x < xend; ++x) {
-    float acc[kLanes];
-    for (int l = 0; l < kLanes; ++l) acc[l] = b[l];
-    const int x0 = std::max(0, x - R), x1 = std::min(W - 1, x + R);
-    for (int yy = y0; yy <= y1; ++yy)
-      for (int xx = x0; xx <= x1; ++xx) {
-        const float* wk = w + ((yy - y + R) * K + (xx - x + R)) * kLanes;
-        const T* p = in + (size_t(yy) * W + xx) * C;
-        for (int l = 0; l < lanes; ++l) acc[l] += Load(p + l) * wk[l];
-      }
-    T* o = out + (size_t(y) * W + x) * C;
-    for (int l = 0; l < lanes; ++l) Store(o + l, relu ? (acc[l] > 0 ? acc[l] : 0.f) : acc[l]);
-  }
-}
-
-// One output row of one 16-channel slice. w: [k*k][16] weights of the slice, b: [16].
-template <typename T, int K>
-void RowSlice(const T* in, T* out, const float* w, const float* b, int H, int W, int C, int y, int c0, int lanes,
-              bool relu) {
-  constexpr int R = K / 2;
-  const bool interior_row = y >= R && y < H - R && W > 2 * R;
-  if (lanes == kLanes && interior_row) {
-    GenericRow<T, K>(in + c0, out + c0, w, b, H, W, C, y, 0, R, lanes, relu);
-#ifdef DEDODE_DEPTHWISE_AVX512
-    if (CpuHasAvx512F())
-      InteriorRowAvx512<T, K>(in + c0, out + c0, w, b, W, C, y, R, W - R, relu);
-    else
-#endif
-      InteriorRow<T, K>(in + c0, out + c0, w, b, W, C, y, R, W - R, relu);
-    GenericRow<T, K>(in + c0, out + c0, w, b, H, W, C, y, W - R, W, lanes, relu);
-  } else {
-    GenericRow<T, K>(in + c0, out + c0, w, b, H, W, C, y, 0, W, lanes, relu);
-  }
-}
 
 template <typename T, int K>
 void Run(const at::Tensor& x, at::Tensor& out, const std::vector<float>& w, const std::vector<float>& b, bool relu) {
-  const int B = int(x.size(0)), C = int(x.size(1)), H = int(x.size(2)), W = int(x.size(3));
-  const int slices = (C + kLanes - 1) / kLanes;
-  const T* in = static_cast<const T*>(x.data_ptr());
-  T* o = static_cast<T*>(out.data_ptr());
-  // Work items: (image, row); each does every slice of its row (weights stay hot in L1).
-  at::parallel_for(0, int64_t(B) * H, 1, [&](int64_t begin, int64_t end) {
-    for (int64_t item = begin; item < end; ++item) {
-      const int n = int(item / H), y = int(item % H);
-      const T* img = in + size_t(n) * H * W * C;
-      T* dst = o + size_t(n) * H * W * C;
-      for (int s = 0; s < slices; ++s) {
-        const int c0 = s * kLanes;
-        RowSlice<T, K>(img, dst, &w[size_t(s) * K * K * kLanes], &b[size_t(s) * kLanes], H, W, C, y, c0,
-                       std::min(kLanes, C - c0), relu);
-      }
-    }
-  });
-}
-
-// bfloat16: each (row, slice) first widens the k input rows it needs into an fp32 scratch
-// laid out [row][x][16], runs the fp32 row kernel on it, and narrows the result; the
-// conversions then vectorise separately from the FMA loop.
-template <int K>
-void RunBf16(const at::Tensor& x, at::Tensor& out, const std::vector<float>& w, const std::vector<float>& b,
-             bool relu) {
   constexpr int R = K / 2;
   const int B = int(x.size(0)), C = int(x.size(1)), H = int(x.size(2)), W = int(x.size(3));
   const int slices = (C + kLanes - 1) / kLanes;
-  const uint16_t* in = static_cast<const uint16_t*>(x.data_ptr());
-  uint16_t* o = static_cast<uint16_t*>(out.data_ptr());
-  at::parallel_for(0, int64_t(B) * H, 1, [&](int64_t begin, int64_t end) {
-    std::vector<float> scratch(static_cast<size_t>(K * W * kLanes)), row(static_cast<size_t>(W * kLanes));
+  const int tiles_x = (W + kTileW - 1) / kTileW, tiles_y = (H + kTileH - 1) / kTileH;
+  const T* in = static_cast<const T*>(x.data_ptr());
+  T* o = static_cast<T*>(out.data_ptr());
+#ifdef DEDODE_DEPTHWISE_AVX512
+  const bool avx512 = CpuHasAvx512F();
+#endif
+  // Item order: image, row strip, column strip, slice: consecutive items read and write the
+  // same pixels' cache lines (one per slice), which keeps the memory streams local.
+  const int64_t per_image = int64_t(tiles_y) * slices * tiles_x;
+  at::parallel_for(0, B * per_image, 1, [&](int64_t begin, int64_t end) {
+    constexpr int kRowFloats = (kTileW + kMaxK - 1) * kLanes;
+    alignas(64) float ring[K][kRowFloats];
     for (int64_t item = begin; item < end; ++item) {
-      const int n = int(item / H), y = int(item % H);
-      const int y0 = std::max(0, y - R), y1 = std::min(H - 1, y + R);
-      const uint16_t* img = in + size_t(n) * H * W * C;
-      uint16_t* dst = o + (size_t(n) * H * W + size_t(y) * W) * C;
-      for (int s = 0; s < slices; ++s) {
-        const int c0 = s * kLanes, lanes = std::min(kLanes, C - c0);
-        for (int yy = y0; yy <= y1; ++yy) {
-          const uint16_t* src = img + size_t(yy) * W * C + c0;
-          float* sp = &scratch[size_t(yy - y0) * W * kLanes];
-          for (int xx = 0; xx < W; ++xx)
-            for (int l = 0; l < kLanes; ++l) sp[xx * kLanes + l] = l < lanes ? Load(src + size_t(xx) * C + l) : 0.f;
+      const int n = int(item / per_image);
+      int64_t r = item % per_image;
+      const int ty = int(r / (int64_t(slices) * tiles_x));
+      r %= int64_t(slices) * tiles_x;
+      const int tx = int(r / slices), s = int(r % slices);
+      const T* img = in + size_t(n) * H * W * C;
+      T* dst = o + size_t(n) * H * W * C;
+      const int c0 = s * kLanes, lanes = std::min(kLanes, C - c0);
+      const int x0 = tx * kTileW, x1 = std::min(W, x0 + kTileW), npx = x1 - x0;
+      const int ybegin = ty * kTileH, yend = std::min(H, ybegin + kTileH);
+      const float* ws = &w[size_t(s) * K * K * kLanes];
+      const float* bs = &b[size_t(s) * kLanes];
+      // ring[(yy mod K)] holds input row yy of the tile, columns x0 - R .. x1 + R.
+      auto slot = [&](int yy) { return ring[((yy % K) + K) % K]; };
+      for (int yy = ybegin - R; yy < ybegin + R; ++yy) PackRow(img, slot(yy), H, W, C, yy, x0 - R, x1 + R, c0, lanes);
+      for (int y = ybegin; y < yend; ++y) {
+        // The strided gather is latency bound: ask for the row after next while this one runs.
+        if (const int yp = y + R + 2; yp < H)
+          for (int xx = std::max(0, x0 - R); xx < std::min(W, x1 + R); ++xx)
+            __builtin_prefetch(img + (size_t(yp) * W + xx) * C + c0);
+        PackRow(img, slot(y + R), H, W, C, y + R, x0 - R, x1 + R, c0, lanes);
+        const float* rows[K];
+        for (int dy = 0; dy < K; ++dy) rows[dy] = slot(y - R + dy);
+        T* orow = dst + (size_t(y) * W + x0) * C + c0;
+#ifdef DEDODE_DEPTHWISE_AVX512
+        if (avx512) {
+          PackedRowAvx512<T, K>(rows, orow, C, npx, ws, bs, lanes, relu);
+          continue;
         }
-        // Row y of the scratch "image" (rows y0..y1, 16 channels) into `row`.
-        RowSlice<float, K>(scratch.data(), row.data() - size_t(y - y0) * W * kLanes, &w[size_t(s) * K * K * kLanes],
-                           &b[size_t(s) * kLanes], y1 - y0 + 1, W, kLanes, y - y0, 0, kLanes, relu);
-        for (int xx = 0; xx < W; ++xx)
-          for (int l = 0; l < lanes; ++l) Store(dst + size_t(xx) * C + c0 + l, row[size_t(xx) * kLanes + l]);
+#endif
+        PackedRow<T, K>(rows, orow, C, npx, ws, bs, lanes, relu);
       }
     }
   });
@@ -247,29 +247,18 @@ at::Tensor DepthwiseConvNhwc(const at::Tensor& x, const at::Tensor& weight, cons
   }
   at::Tensor out = at::empty(x.sizes(), x.options().memory_format(at::MemoryFormat::ChannelsLast));
   const bool bf16 = x.scalar_type() == at::kBFloat16;
-  // bfloat16 with AVX-512: converted in registers by the vector kernel; otherwise through
-  // an fp32 scratch (RunBf16).
-  const bool direct = !bf16 || CpuHasAvx512F();
   switch (k) {
     case 1:
-      !direct ? RunBf16<1>(x, out, w, b, relu)
-      : bf16  ? Run<uint16_t, 1>(x, out, w, b, relu)
-              : Run<float, 1>(x, out, w, b, relu);
+      bf16 ? Run<uint16_t, 1>(x, out, w, b, relu) : Run<float, 1>(x, out, w, b, relu);
       break;
     case 3:
-      !direct ? RunBf16<3>(x, out, w, b, relu)
-      : bf16  ? Run<uint16_t, 3>(x, out, w, b, relu)
-              : Run<float, 3>(x, out, w, b, relu);
+      bf16 ? Run<uint16_t, 3>(x, out, w, b, relu) : Run<float, 3>(x, out, w, b, relu);
       break;
     case 5:
-      !direct ? RunBf16<5>(x, out, w, b, relu)
-      : bf16  ? Run<uint16_t, 5>(x, out, w, b, relu)
-              : Run<float, 5>(x, out, w, b, relu);
+      bf16 ? Run<uint16_t, 5>(x, out, w, b, relu) : Run<float, 5>(x, out, w, b, relu);
       break;
     case 7:
-      !direct ? RunBf16<7>(x, out, w, b, relu)
-      : bf16  ? Run<uint16_t, 7>(x, out, w, b, relu)
-              : Run<float, 7>(x, out, w, b, relu);
+      bf16 ? Run<uint16_t, 7>(x, out, w, b, relu) : Run<float, 7>(x, out, w, b, relu);
       break;
   }
   return out;

@@ -3,6 +3,7 @@
 #include "dedode/build_config.h"
 
 #include <ATen/ATen.h>
+#include <ATen/Parallel.h>
 
 #include <map>
 #include <mutex>
@@ -28,6 +29,7 @@ void OneDnnVggOptions::Check() const {
 bool OneDnnAvailable() { return false; }
 bool OneDnnHasWinograd() { return false; }
 void ReleaseOneDnnScratch() {}
+double internal::WinogradWeightTransformError(int64_t, int64_t, int64_t) { return -1; }
 struct OneDnnVgg::Impl {};
 namespace {
 [[noreturn]] void NoOneDnn() {
@@ -83,6 +85,63 @@ std::pair<dnnl::convolution_forward::primitive_desc, bool> ChooseConv(int64_t b,
 
 at::Tensor Buffer(const memory::desc& md) { return at::empty({int64_t(md.get_size())}, at::kByte); }
 
+// Winograd F(4x4, 3x3) weights, U = G g G^T per (output, input) channel pair, written
+// straight into the blocked layout oneDNN's avx512 Winograd convolution reads
+// (dnnl_wino_wei_OBaaIBOIio, its parameters from the memory descriptor). oneDNN's own
+// reorder does the same on one thread with strided reads and two full-size passes: 180 ms
+// for each 512 x 512 layer, 1.3 s of the first detect + describe of detector L and
+// descriptor B (DNNL_VERBOSE=2). Returns false for any other layout (the caller then
+// uses oneDNN's reorder). The G rows are the ones that kernel's input and output
+// transforms are paired with (its interpolation points with their scaling folded in);
+// test OneDnnVgg.OwnWinogradWeightTransformEqualsOneDnns compares with oneDNN's reorder.
+bool WinogradWeightsOBaaIBOIio(const at::Tensor& oihw, const memory::desc& md, at::Tensor& out) {
+  const dnnl_memory_desc_t& d = md.data;
+  if (d.format_kind != dnnl_format_kind_wino) return false;
+  const dnnl_wino_desc_t& wd = d.format_desc.wino_desc;
+  if (wd.wino_format != dnnl_wino_wei_OBaaIBOIio || wd.r != 3 || wd.alpha != 6) return false;
+  const int64_t oc = wd.oc, ic = wd.ic, ocb = wd.oc_block, icb = wd.ic_block, oc2 = wd.oc2_block, ic2 = wd.ic2_block;
+  if (ocb <= 0 || icb <= 0 || oc2 <= 0 || ic2 <= 0 || oc % (ocb * oc2) != 0 || ic % (icb * ic2) != 0) return false;
+  const int64_t real_oc = oihw.size(0), real_ic = oihw.size(1);
+  if (real_oc > oc || real_ic > ic) return false;
+  static const float G[6][3] = {{1.13777777777778f, 0.f, 0.f},
+                                {-0.688403361344538f, -0.430252100840336f, -0.26890756302521f},
+                                {-0.688403361344538f, 0.430252100840336f, -0.26890756302521f},
+                                {0.119514472455649f, 0.179271708683473f, 0.26890756302521f},
+                                {0.119514472455649f, -0.179271708683473f, 0.26890756302521f},
+                                {0.f, 0.f, 1.f}};
+  out.zero_();  // padded channels and any tail of the buffer
+  float* dst = reinterpret_cast<float*>(out.data_ptr());
+  const at::Tensor w = oihw.contiguous();
+  const float* src = w.data_ptr<float>();
+  const int64_t ic_chunks = ic / (icb * ic2);
+  // Destination of (u_h, u_w, output channel p, input channel q).
+  auto offset = [&](int64_t uh, int64_t uw, int64_t p, int64_t q) {
+    const int64_t o = p % ocb, ob = (p / ocb) % oc2, occ = p / (ocb * oc2);
+    const int64_t i = q % icb, ib = (q / icb) % ic2, icc = q / (icb * ic2);
+    return ((((((occ * 6 + uh) * 6 + uw) * ic_chunks + icc) * oc2 + ob) * ic2 + ib) * icb + i) * ocb + o;
+  };
+  at::parallel_for(0, real_oc, 1, [&](int64_t begin, int64_t end) {
+    for (int64_t p = begin; p < end; ++p)
+      for (int64_t q = 0; q < real_ic; ++q) {
+        const float* g = src + (p * real_ic + q) * 9;
+        float t[3][6];  // t[row][j] = sum_x g[row][x] G[j][x]
+        for (int r = 0; r < 3; ++r)
+          for (int j = 0; j < 6; ++j) {
+            float a = 0.f;
+            for (int x = 0; x < 3; ++x) a += g[r * 3 + x] * G[j][x];
+            t[r][j] = a;
+          }
+        for (int uh = 0; uh < 6; ++uh)
+          for (int uw = 0; uw < 6; ++uw) {
+            float u = 0.f;
+            for (int k = 0; k < 3; ++k) u += G[uh][k] * t[k][uw];
+            dst[offset(uh, uw, p, q)] = u;
+          }
+      }
+  });
+  return true;
+}
+
 struct LayerPlan {
   dnnl::convolution_forward conv;
   memory::desc src_md, dst_md;
@@ -132,6 +191,27 @@ void ReleaseOneDnnScratch() {
 }
 
 bool OneDnnAvailable() { return true; }
+
+double internal::WinogradWeightTransformError(int64_t out_channels, int64_t in_channels, int64_t side) {
+  dnnl::convolution_forward::primitive_desc pd;
+  try {
+    pd = ConvPd(1, in_channels, out_channels, side, side, true);
+  } catch (const dnnl::error&) {
+    return -1;
+  }
+  const memory::desc md = pd.weights_desc();
+  const at::Tensor w = at::randn({out_channels, in_channels, 3, 3});
+  at::Tensor ours = Buffer(md), theirs = Buffer(md);
+  if (!WinogradWeightsOBaaIBOIio(w, md, ours)) return -2;
+  memory user(memory::desc({out_channels, in_channels, 3, 3}, Dt::f32, Tag::oihw), Engine(), w.data_ptr());
+  memory dst = Mem(md, theirs);
+  dnnl::stream stream(Engine());
+  dnnl::reorder(user, dst).execute(stream, user, dst);
+  stream.wait();
+  const int64_t n = int64_t(md.get_size() / sizeof(float));
+  const at::Tensor a = ours.view(at::kFloat).narrow(0, 0, n), b = theirs.view(at::kFloat).narrow(0, 0, n);
+  return (a - b).abs().max().item<double>() / std::max(1e-30, b.abs().max().item<double>());
+}
 
 bool OneDnnHasWinograd() {
   static const bool has = [] {
@@ -208,11 +288,13 @@ struct OneDnnVgg::Impl {
       if (m == md) return t;
     const OneDnnVggLayer& L = layers[i];
     at::Tensor t = Buffer(md);
-    memory user(memory::desc({L.weight.size(0), L.weight.size(1), 3, 3}, Dt::f32, Tag::oihw), Engine(),
-                L.weight.data_ptr());
-    memory dst = Mem(md, t);
-    dnnl::reorder(user, dst).execute(stream, user, dst);
-    stream.wait();
+    if (!WinogradWeightsOBaaIBOIio(L.weight, md, t)) {  // any other layout: oneDNN's reorder
+      memory user(memory::desc({L.weight.size(0), L.weight.size(1), 3, 3}, Dt::f32, Tag::oihw), Engine(),
+                  L.weight.data_ptr());
+      memory dst = Mem(md, t);
+      dnnl::reorder(user, dst).execute(stream, user, dst);
+      stream.wait();
+    }
     if (weights[i].size() >= kMaxPlans) weights[i].erase(weights[i].begin());
     weights[i].emplace_back(md, t);
     return t;

@@ -63,4 +63,13 @@ class OneDnnVgg {
   std::shared_ptr<Impl> impl_;
 };
 
+namespace internal {
+// For tests: the largest |difference| between dedode's Winograd weight transform and
+// oneDNN's own reorder for random (out, in, 3, 3) weights of a layer run on a side x side
+// map, relative to the largest transformed weight. Negative when not comparable here: -1
+// no Winograd kernel (or no oneDNN), -2 oneDNN picked a layout dedode does not write itself
+// (e.g. its F(2x2, 3x3) kernel on small maps).
+double WinogradWeightTransformError(int64_t out_channels, int64_t in_channels, int64_t side);
+}  // namespace internal
+
 }  // namespace dedode::kernels

@@ -159,5 +159,35 @@ TEST(OneDnnVgg, RefusesBadChainsAndInputs) {
   EXPECT_THROW(OneDnnVgg({}, {}), std::invalid_argument);
 }
 
+TEST(OneDnnVgg, OwnWinogradWeightTransformEqualsOneDnns) {
+  // dedode writes the Winograd-domain weights itself (oneDNN's reorder took 1.3 s of a cold
+  // detect + describe); it must give what oneDNN's reorder gives: the VGG's layer shapes at
+  // 784x784 (the first one with 3 inputs, padded) and channel counts that are not
+  // multiples of the blocks.
+  struct Layer {
+    int64_t co, ci, side;
+  };
+  int compared = 0;
+  for (const Layer& l : std::vector<Layer>{{64, 3, 784},
+                                           {64, 64, 784},
+                                           {128, 64, 392},
+                                           {256, 128, 196},
+                                           {512, 256, 98},
+                                           {512, 512, 98},
+                                           {40, 24, 196}}) {
+    const double err = internal::WinogradWeightTransformError(l.co, l.ci, l.side);
+    if (err == -1) GTEST_SKIP() << "no oneDNN Winograd kernel here";
+    if (err == -2) {
+      std::cout << "[winograd] " << l.co << "x" << l.ci << " at " << l.side << ": another layout, oneDNN's reorder\n";
+      continue;
+    }
+    ++compared;
+    std::cout << "[winograd] weights " << l.co << "x" << l.ci << "x3x3 at " << l.side
+              << ": max relative difference to oneDNN's reorder " << err << "\n";
+    EXPECT_LE(err, 1e-6) << l.co << "x" << l.ci;
+  }
+  EXPECT_GE(compared, 5);  // the F(4x4, 3x3) layout of every VGG layer at 784x784
+}
+
 }  // namespace
 }  // namespace dedode::kernels

@@ -19,8 +19,9 @@
 
 namespace dedode::models {
 
-// What kAuto becomes for this precision and device (kDirect or kWinograd; others unchanged):
-// the one rule FusedNet builds by, also part of the eval feature-cache key.
+// What kAuto becomes on this device (kWinograd on CPUs where oneDNN has fp32 Winograd
+// kernels, else kDirect; others unchanged), for every precision: the one rule FusedNet
+// builds by, also part of the eval feature-cache key.
 EncoderConv ResolveEncoderConv(Precision precision, EncoderConv encoder, const c10::Device& device);
 
 struct StageTimes {

@@ -9,6 +9,7 @@
 #include "dedode/feature/describe.h"
 #include "dedode/feature/keypoints.h"
 #include "dedode/io/npy.h"
+#include "dedode/kernels/cpu_features.h"
 #include "dedode/kernels/depthwise.h"
 #include "dedode/kernels/onednn_vgg.h"
 #include "dedode/util/test_util.h"
@@ -160,11 +161,24 @@ TEST(FusedNet, WinogradEncoderKeepsFp32Parity) {
 
 TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
   c10::InferenceMode guard;
-  // Widths 9 (only scalar interior pixels), 29 (three 8-pixel AVX-512 blocks + a tail for
-  // k = 5) and channel counts with and without a partial 16-channel slice.
-  for (const auto& [C, Wd] : std::vector<std::pair<int, int>>{{20, 9}, {64, 9}, {32, 29}, {48, 29}, {20, 29}}) {
-    for (int k : {3, 5}) {
-      const at::Tensor x = at::randn({2, C, 13, Wd}).contiguous(at::MemoryFormat::ChannelsLast);
+  // Widths 9 (no 16-pixel AVX-512 block), 29 (one block + a 13-pixel tail), channel counts
+  // with and without a partial 16-channel slice, and a 70 x 150 map that spans 3 x 3 tiles
+  // (32 rows x 64 columns each, the last ones partial) for every kernel size.
+  struct Case {
+    int C, H, W;
+    std::vector<int> ks;
+  };
+  for (const Case& c : std::vector<Case>{{20, 13, 9, {3, 5}},
+                                         {64, 13, 9, {3, 5}},
+                                         {32, 13, 29, {3, 5}},
+                                         {48, 13, 29, {3, 5}},
+                                         {20, 13, 29, {3, 5}},
+                                         {32, 70, 150, {1, 3, 5, 7}}}) {
+    const int C = c.C;
+    for (int k : c.ks) {
+      SCOPED_TRACE("C " + std::to_string(C) + " H " + std::to_string(c.H) + " W " + std::to_string(c.W) + " k " +
+                   std::to_string(k));
+      const at::Tensor x = at::randn({2, C, c.H, c.W}).contiguous(at::MemoryFormat::ChannelsLast);
       const at::Tensor w = at::randn({C, 1, k, k}), b = at::randn({C});
       const at::Tensor ref = at::conv2d(x.contiguous(), w, b, 1, k / 2, 1, C);
       EXPECT_LT(test::MaxAbsDiff(kernels::DepthwiseConvNhwc(x, w, b, false), ref), 1e-4);
@@ -179,6 +193,24 @@ TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
   }
   EXPECT_THROW(kernels::DepthwiseConvNhwc(at::zeros({1, 4, 5, 5}), at::zeros({4, 1, 5, 5}), at::zeros({4}), false),
                std::invalid_argument);  // not channels-last
+}
+
+TEST(DepthwiseKernel, PortablePathMatchesTheAvx512One) {
+  c10::InferenceMode guard;
+  // Machines without AVX-512 run the portable row kernel: the same tiles and packing, the
+  // 16 lanes as plain loops. Compared here on one map spanning several tiles.
+  const at::Tensor x = at::randn({1, 40, 37, 70}).contiguous(at::MemoryFormat::ChannelsLast);
+  const at::Tensor w = at::randn({40, 1, 5, 5}), b = at::randn({40});
+  const at::Tensor ref = at::conv2d(x.contiguous(), w, b, 1, 2, 1, 40).relu();
+  const at::Tensor fast = kernels::DepthwiseConvNhwc(x, w, b, true);
+  kernels::internal::Avx512Allowed() = false;
+  const at::Tensor portable = kernels::DepthwiseConvNhwc(x, w, b, true);
+  const at::Tensor portable_bf16 = kernels::DepthwiseConvNhwc(x.to(at::kBFloat16), w, b, true).to(at::kFloat);
+  kernels::internal::Avx512Allowed() = true;
+  EXPECT_LT(test::MaxAbsDiff(fast, ref), 1e-4);
+  EXPECT_LT(test::MaxAbsDiff(portable, ref), 1e-4);
+  const at::Tensor rb = at::conv2d(x.to(at::kBFloat16).to(at::kFloat).contiguous(), w, b, 1, 2, 1, 40).relu();
+  EXPECT_LT(test::MaxAbsDiff(portable_bf16, rb), 0.01 * rb.abs().max().item<double>());
 }
 
 }  // namespace

@@ -106,12 +106,20 @@ class CachingCpuAllocator final : public c10::Allocator {
     const size_t want = RoundUp(n);
     {
       std::lock_guard<std::mutex> lock(mutex_);
+      // Best fit: the smallest free block that holds the request. Taken whole when it is at
+      // most (1 + max_slack) x the request, else split: the request gets its start, the
+      // rest stays free. Splitting (with the merging in Free) lets the first image reuse the
+      // memory its earlier stages freed instead of mapping, faulting in and zeroing fresh
+      // pages: the first 784x784 detect + describe mapped 1.8x its peak live bytes before.
       auto it = free_.lower_bound(want);
-      if (it != free_.end() && double(it->first) <= double(want) * (1.0 + options_.max_slack)) {
-        const size_t size = it->first;
-        void* p = it->second;
-        free_.erase(it);
-        stats_.cached_bytes -= size;
+      if (it != free_.end()) {
+        size_t size = it->first;
+        char* p = it->second;
+        EraseFreeLocked(it);
+        if (double(size) > double(want) * (1.0 + options_.max_slack)) {
+          InsertFreeLocked(p + want, size - want);
+          size = want;
+        }
         stats_.live_bytes += size;
         stats_.peak_live_bytes = std::max(stats_.peak_live_bytes, stats_.live_bytes);
         ++stats_.hits;
@@ -134,7 +142,9 @@ class CachingCpuAllocator final : public c10::Allocator {
     std::lock_guard<std::mutex> lock(mutex_);
     stats_.live_bytes += want;
     stats_.peak_live_bytes = std::max(stats_.peak_live_bytes, stats_.live_bytes);
-    live_.emplace(p, want);
+    ++stats_.mapped_blocks;
+    stats_.mapped_bytes += want;
+    live_.emplace(static_cast<char*>(p), want);
     return p;
   }
 
@@ -143,13 +153,12 @@ class CachingCpuAllocator final : public c10::Allocator {
     CachingCpuAllocator* self = g_allocator;
     {
       std::lock_guard<std::mutex> lock(self->mutex_);
-      auto it = self->live_.find(p);
+      auto it = self->live_.find(static_cast<char*>(p));
       if (it != self->live_.end()) {
         const size_t size = it->second;
         self->live_.erase(it);
         self->stats_.live_bytes -= size;
-        self->free_.emplace(size, p);
-        self->stats_.cached_bytes += size;
+        self->InsertFreeLocked(static_cast<char*>(p), size);
         self->TrimLocked(self->options_.max_cached_bytes);
         return;
       }
@@ -157,21 +166,55 @@ class CachingCpuAllocator final : public c10::Allocator {
     self->fallback_->raw_deleter()(p);  // a small block of the default allocator
   }
 
+  // Adds [p, p + size) to the free blocks, merged with free neighbours that touch it (parts
+  // of one split block, or adjacent mappings: munmap takes any page-aligned range).
+  void InsertFreeLocked(char* p, size_t size) {
+    auto next = free_by_addr_.lower_bound(p);
+    if (next != free_by_addr_.end() && p + size == next->first) {
+      size += next->second;
+      EraseFreeLocked(next->first, next->second);
+      next = free_by_addr_.lower_bound(p);
+    }
+    if (next != free_by_addr_.begin()) {
+      auto prev = std::prev(next);
+      if (prev->first + prev->second == p) {
+        p = prev->first;
+        size += prev->second;
+        EraseFreeLocked(prev->first, prev->second);
+      }
+    }
+    free_.emplace(size, p);
+    free_by_addr_.emplace(p, size);
+    stats_.cached_bytes += size;
+  }
+
+  void EraseFreeLocked(std::multimap<size_t, char*>::iterator it) {
+    stats_.cached_bytes -= it->first;
+    free_by_addr_.erase(it->second);
+    free_.erase(it);
+  }
+  void EraseFreeLocked(char* p, size_t size) {
+    auto [lo, hi] = free_.equal_range(size);
+    for (auto it = lo; it != hi; ++it)
+      if (it->second == p) return EraseFreeLocked(it);
+    throw std::logic_error("caching allocator: free block index out of sync");
+  }
+
   // Unmaps free blocks, largest first, until at most `limit` bytes stay cached.
   void TrimLocked(size_t limit) {
     while (stats_.cached_bytes > limit && !free_.empty()) {
       auto it = std::prev(free_.end());
-      stats_.cached_bytes -= it->first;
       munmap(it->second, it->first);
-      free_.erase(it);
+      EraseFreeLocked(it);
     }
   }
 
   c10::Allocator* fallback_;
   CachingAllocatorOptions options_;
   std::mutex mutex_;
-  std::multimap<size_t, void*> free_;
-  std::unordered_map<void*, size_t> live_;
+  std::multimap<size_t, char*> free_;     // free blocks by size
+  std::map<char*, size_t> free_by_addr_;  // the same blocks by address (merging)
+  std::unordered_map<char*, size_t> live_;
   CachingAllocatorStats stats_;
 };
 

@@ -5,8 +5,9 @@
 //
 // InstallCachingAllocator() replaces libtorch's CPU allocator with a caching one: blocks
 // of at least `min_block_bytes` are mapped once (transparent huge pages requested), kept
-// when freed and handed out again to requests of about the same size; the free blocks it
-// keeps are bounded by `max_cached_bytes`. Smaller requests go to libtorch's default
+// when freed (merged with free neighbours) and handed out again: whole to requests of
+// about the same size, split for smaller ones (best fit); the free blocks it keeps are
+// bounded by `max_cached_bytes`. Smaller requests go to libtorch's default
 // allocator. (PyTorch's CUDA caching allocator follows the same idea on the GPU.)
 #pragma once
 
@@ -15,8 +16,8 @@
 namespace dedode::util {
 
 struct CachingAllocatorOptions {
-  size_t min_block_bytes = size_t(1) << 20;   // smaller requests use libtorch's default allocator
-  double max_slack = 0.25;                    // a free block serves requests >= its size / (1 + slack)
+  size_t min_block_bytes = size_t(1) << 20;  // smaller requests use libtorch's default allocator
+  double max_slack = 0.25;  // a free block is taken whole by requests >= its size / (1 + slack), else split
   size_t max_cached_bytes = size_t(2) << 30;  // free blocks kept at most, largest unmapped first (1 GiB refaulted the
                                               // bf16 pipeline: +0.4 s per 784x784 image)
   bool huge_pages = true;                     // madvise(MADV_HUGEPAGE) on new blocks (fewer page faults)
@@ -44,6 +45,7 @@ struct CachingAllocatorStats {
   size_t cached_bytes = 0;     // in free blocks kept for reuse
   size_t peak_live_bytes = 0;  // largest live_bytes since install or ResetPeakLiveBytes()
   size_t hits = 0, misses = 0;
+  size_t mapped_blocks = 0, mapped_bytes = 0;  // mmap calls and their bytes since install (pages faulted in anew)
 };
 CachingAllocatorStats GetCachingAllocatorStats();
 

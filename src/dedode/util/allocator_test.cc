@@ -36,9 +36,23 @@ TEST(CachingAllocator, ReusesFreedBlocksAndBoundsTheCache) {
   const CachingAllocatorStats s1 = GetCachingAllocatorStats();
   EXPECT_GE(s1.hits, s0.hits + 1);
   {
-    // Much smaller: not served from the 16 MiB block (slack 25%).
-    at::Tensor t = at::empty({int64_t(1) << 20});
-    EXPECT_NE(t.data_ptr(), first);
+    // Much smaller (beyond the 25% slack): carved from the start of the 16 MiB block, the
+    // rest stays free and serves a second request without mapping anything.
+    const size_t mapped = GetCachingAllocatorStats().mapped_blocks;
+    at::Tensor t = at::ones({int64_t(1) << 20});  // 4 MiB
+    EXPECT_EQ(t.data_ptr(), first);
+    at::Tensor u = at::full({int64_t(2) << 20}, 2.0f);  // 8 MiB from the remaining 12
+    EXPECT_EQ(static_cast<char*>(u.data_ptr()), static_cast<char*>(first) + (size_t(4) << 20));
+    EXPECT_EQ(t.sum().item<double>(), double(1 << 20));  // the two do not overlap
+    EXPECT_EQ(u.sum().item<double>(), 2.0 * (2 << 20));
+    EXPECT_EQ(GetCachingAllocatorStats().mapped_blocks, mapped);
+  }
+  {
+    // Freed, the pieces merge again: the whole 16 MiB comes back as one block.
+    const size_t mapped = GetCachingAllocatorStats().mapped_blocks;
+    at::Tensor t = at::empty({int64_t(4) << 20});
+    EXPECT_EQ(t.data_ptr(), first);
+    EXPECT_EQ(GetCachingAllocatorStats().mapped_blocks, mapped);
   }
   // Freeing more than the bound keeps at most max_cached_bytes.
   {

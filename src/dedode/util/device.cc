@@ -1,7 +1,10 @@
 #include "dedode/util/device.h"
 
 #include <ATen/Context.h>
+#include <ATen/Parallel.h>
 
+#include <mutex>
+#include <set>
 #include <stdexcept>
 
 namespace dedode::util {
@@ -31,6 +34,16 @@ void CheckDeviceAvailable(const c10::Device& d, const std::string& what) {
   if (d.has_index() && d.index() >= at::getNumGPUs())
     throw std::invalid_argument(what + ": device '" + d.str() + "' requested but only " +
                                 std::to_string(at::getNumGPUs()) + " GPU(s) are visible");
+}
+
+int CpuKernelThreads(int64_t items) {
+  std::mutex mutex;
+  std::set<int> seen;
+  at::parallel_for(0, items, 1, [&](int64_t, int64_t) {
+    std::lock_guard<std::mutex> lock(mutex);
+    seen.insert(at::get_thread_num());
+  });
+  return int(seen.size());
 }
 
 }  // namespace dedode::util

@@ -18,4 +18,10 @@ std::string DeviceName(const c10::Device& device);
 // CUDA, or CUDA without a CUDA-enabled libtorch and a visible GPU (or N past the GPU count).
 void CheckDeviceAvailable(const c10::Device& device, const std::string& what);
 
+// How many threads at::parallel_for really runs on inside dedode's CPU kernels (depthwise,
+// matcher, sampling) for `items` work items: at::get_num_threads() when the library was
+// compiled with OpenMP, 1 otherwise (ATen's OpenMP backend splits work only in translation
+// units compiled with -fopenmp; without it every such kernel ran on one thread).
+int CpuKernelThreads(int64_t items = 1024);
+
 }  // namespace dedode::util

@@ -1,6 +1,7 @@
 #include "dedode/util/device.h"
 
 #include <ATen/Context.h>
+#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
 
 #include <stdexcept>
@@ -29,6 +30,16 @@ TEST(Device, AvailabilityIsCheckedWithTheCallersName) {
     EXPECT_NE(std::string(e.what()).find("extractor"), std::string::npos) << e.what();
     EXPECT_NE(std::string(e.what()).find("no CUDA"), std::string::npos) << e.what();
   }
+}
+
+TEST(CpuKernelThreads, KernelsSplitTheirWorkOverTheThreads) {
+  // The library's kernels run at::parallel_for; built without OpenMP they silently ran on
+  // one thread (found in issue #19: the depthwise kernel and the matcher).
+  const int before = at::get_num_threads();
+  at::set_num_threads(2);
+  EXPECT_EQ(CpuKernelThreads(64), 2);
+  EXPECT_EQ(CpuKernelThreads(1), 1);
+  at::set_num_threads(before);
 }
 
 }  // namespace
