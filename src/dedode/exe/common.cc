@@ -41,7 +41,7 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_option("--precision", f.precision, "Network precision: fp32, bf16 (CPU with oneDNN or CUDA), fp16 (CUDA)")
       ->capture_default_str();
   app.add_option("--encoder-conv", f.encoder_conv,
-                 "VGG 3x3 convolutions: auto (fp32: direct; bf16 on AVX-512 CPUs: fp32 Winograd), direct, "
+                 "VGG 3x3 convolutions: auto (CPUs where oneDNN has it, any precision: fp32 Winograd; else direct), direct, "
                  "winograd (CPU, oneDNN fp32 Winograd F(4x4,3x3))")
       ->capture_default_str();
   app.add_option("--dinov2", f.dinov2, "DINOv2 weights for descriptor G (path or file name)")->capture_default_str();

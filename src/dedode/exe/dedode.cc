@@ -4,10 +4,12 @@
 #include <iostream>
 
 #include "dedode/exe/commands.h"
+#include "dedode/io/image.h"
 #include "dedode/util/allocator.h"
 
 int main(int argc, char** argv) {
   dedode::util::InstallCachingAllocator();
+  dedode::io::InitImageDecoding();  // before any thread (image prefetch, parallel loading) starts
   CLI::App app{"dedode: DeDoDe v2 keypoints, descriptions and matching (C++/libtorch)"};
   app.require_subcommand(1);
   app.option_defaults()->always_capture_default()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);

@@ -157,6 +157,15 @@ cv::Mat DecodedToRgb(const cv::Mat& img, const std::string& where) {
   return rgb;
 }
 
+void InitImageDecoding() {
+  static const bool env_set = [] {
+    if (!std::getenv("OPENCV_IO_MAX_IMAGE_PIXELS"))
+      setenv("OPENCV_IO_MAX_IMAGE_PIXELS", std::to_string(ImageReadOptions().max_pixels).c_str(), 0);
+    return true;
+  }();
+  (void)env_set;
+}
+
 cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   options.Check();
   std::ifstream f(path, std::ios::binary | std::ios::ate);
@@ -184,12 +193,7 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
                                ", smaller than the minimum side of " + std::to_string(options.min_side) + " pixels");
   }
   // Other formats: OpenCV's own bound, set to our default limit unless the user chose one.
-  static const bool env_set = [] {
-    if (!std::getenv("OPENCV_IO_MAX_IMAGE_PIXELS"))
-      setenv("OPENCV_IO_MAX_IMAGE_PIXELS", std::to_string(ImageReadOptions().max_pixels).c_str(), 0);
-    return true;
-  }();
-  (void)env_set;
+  InitImageDecoding();
   cv::Mat img = cv::imread(path, cv::IMREAD_UNCHANGED);
   if (img.empty()) throw std::runtime_error(path + ": not a decodable image (" + std::to_string(bytes) + " bytes)");
   if (int64_t(img.cols) * img.rows > options.max_pixels)

@@ -27,6 +27,11 @@ struct ImageReadOptions {
 // Grey is replicated to three channels; alpha is dropped. Throws naming the file.
 cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options = {});
 
+// Sets OpenCV's decoder pixel bound (OPENCV_IO_MAX_IMAGE_PIXELS, unless already set) to
+// ImageReadOptions' default. The first image read does it; a program that reads images
+// on several threads calls it once before starting them (setenv is not thread-safe).
+void InitImageDecoding();
+
 // PIL-compatible bicubic resampling (Pillow's Resample.c: separable, antialiased when
 // shrinking, horizontal pass then vertical). CV_8UC3 input reproduces PIL's 8-bit
 // fixed-point arithmetic bit for bit; CV_16UC3 / CV_32FC3 input is resampled in double

@@ -46,8 +46,9 @@ inline void Store(uint16_t* p, float v) {
 // [row][x][16], so the FMA loop reads contiguous 64-byte vectors and has no border cases.
 // Why packing: in NHWC the 16 channels of neighbouring pixels are C x 4 bytes apart
 // (2 KB for C = 512), so the k-row window of a slice fell into a few L1 sets (a 4 KB
-// period) and was evicted before its k reuses; the packed ring (k x (kTileW + k - 1) x 64
-// bytes, 21 KB for k = 5) stays in L1 and each input vector is read from memory once.
+// period) and was evicted before its k reuses; the packed ring (k rows of kTileW + 6 pixels
+// x 64 bytes: 22 KB for k = 5, 31 KB for k = 7) stays in L1 and each input vector is read
+// from memory about once.
 constexpr int kTileW = 64, kTileH = 32;
 constexpr int kMaxK = 7;
 
@@ -145,7 +146,7 @@ __attribute__((target("avx512f"))) void PackedRowAvx512(const float* const* rows
       for (int i = 0; i < XB; ++i) StoreVec(o + size_t(i) * C, relu ? _mm512_max_ps(acc[i], zero) : acc[i]);
     }
   }
-  for (; x < npx; ++x) {  // the last < 8 pixels, and slices of fewer than 16 channels
+  for (; x < npx; ++x) {  // the last < 16 pixels, and slices of fewer than 16 channels
     __m512 acc = bias;
     for (int dy = 0; dy < K; ++dy)
       for (int dx = 0; dx < K; ++dx)

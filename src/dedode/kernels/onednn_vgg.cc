@@ -96,13 +96,14 @@ at::Tensor Buffer(const memory::desc& md) { return at::empty({int64_t(md.get_siz
 // test OneDnnVgg.OwnWinogradWeightTransformEqualsOneDnns compares with oneDNN's reorder.
 bool WinogradWeightsOBaaIBOIio(const at::Tensor& oihw, const memory::desc& md, at::Tensor& out) {
   const dnnl_memory_desc_t& d = md.data;
-  if (d.format_kind != dnnl_format_kind_wino) return false;
+  if (d.format_kind != dnnl_format_kind_wino || d.data_type != dnnl_f32) return false;
   const dnnl_wino_desc_t& wd = d.format_desc.wino_desc;
   if (wd.wino_format != dnnl_wino_wei_OBaaIBOIio || wd.r != 3 || wd.alpha != 6) return false;
   const int64_t oc = wd.oc, ic = wd.ic, ocb = wd.oc_block, icb = wd.ic_block, oc2 = wd.oc2_block, ic2 = wd.ic2_block;
   if (ocb <= 0 || icb <= 0 || oc2 <= 0 || ic2 <= 0 || oc % (ocb * oc2) != 0 || ic % (icb * ic2) != 0) return false;
   const int64_t real_oc = oihw.size(0), real_ic = oihw.size(1);
   if (real_oc > oc || real_ic > ic) return false;
+  if (size_t(out.numel()) < size_t(36 * oc * ic) * sizeof(float)) return false;  // the layout's extent
   static const float G[6][3] = {{1.13777777777778f, 0.f, 0.f},
                                 {-0.688403361344538f, -0.430252100840336f, -0.26890756302521f},
                                 {-0.688403361344538f, 0.430252100840336f, -0.26890756302521f},

@@ -36,10 +36,11 @@ TEST(DescriptorG, TinyViTEndToEndShapesAndFusedAgreement) {
   for (size_t i = 0; i < 5; ++i) EXPECT_EQ(feats[i].sizes(), shapes[i]) << "level " << i;
   const at::Tensor grid = g->forward(x);
   EXPECT_EQ(grid.sizes(), (std::vector<int64_t>{1, 256, 224, 280}));
-  const at::Tensor fused = FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU).Forward(x);
+  const at::Tensor fused =
+      FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect).Forward(x);
   EXPECT_LT(test::MaxAbsDiff(fused, grid), 1e-3 * (1 + grid.abs().max().item<double>()));
   // The Winograd VGG encoder with the DINOv2 level appended after it (the default encoder
-  // under bf16 on AVX-512 CPUs).
+  // on AVX-512 CPUs).
   if (kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd()) {
     const at::Tensor wino =
         FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU, EncoderConv::kWinograd).Forward(x);
@@ -129,9 +130,14 @@ TEST(DescriptorG, MatchesOfficialAtNonSquareSize) {
   const double e_grid = test::MaxAbsDiff(grid, want_grid);
   const double e_ref = test::MaxAbsDiff(feature::SampleDescriptions(grid, kpts), want);
   // Fused engine: descriptions at the keypoints without the full grid, and its grid.
-  const FusedNet fused = FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU);
+  const FusedNet fused = FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect);
   const double e_fused = test::MaxAbsDiff(fused.Describe(x, kpts), want);
   const double e_fused_grid = test::MaxAbsDiff(fused.Forward(x), want_grid);
+  // The default engine (the Winograd encoder where oneDNN has it) within the same bound.
+  const double e_default =
+      test::MaxAbsDiff(FusedNet::FromDescriptor(*g, Precision::kFloat32, c10::kCPU).Describe(x, kpts), want);
+  std::cout << "[parity] descriptor G, default engine: descriptions " << e_default << "\n";
+  EXPECT_LE(e_default, 1e-4);
   std::cout << "[parity] descriptor G (tiny widths, 224x168): DINOv2 map " << e_dino << ", grid " << e_grid
             << ", descriptions reference " << e_ref << ", fused " << e_fused << " (fused grid " << e_fused_grid
             << "; descriptions up to " << want.abs().max().item<double>() << ")\n";

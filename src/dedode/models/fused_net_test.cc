@@ -21,9 +21,11 @@ at::Tensor InputBatch() {
   return at::cat({io::ReadNpy(test::Reference("input_A.npy")), io::ReadNpy(test::Reference("input_B.npy"))});
 }
 
+// The parity tests pin the direct fp32 engine (the default on AVX-512 CPUs is the Winograd
+// encoder since issue #19; WinogradEncoderKeepsFp32Parity checks that one).
 TEST(FusedNet, DetectorFp32MatchesOfficial) {
   DeDoDeDetector det = LoadDetector(test::Reference("detector_L_random.pth"));
-  const FusedNet net = FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU);
+  const FusedNet net = FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect);
   const at::Tensor logits = net.Forward(InputBatch());
   const at::Tensor ref = io::ReadNpy(test::Reference("detector_L_logits.npy"));
   const double err = test::MaxAbsDiff(logits, ref);
@@ -43,7 +45,7 @@ TEST(FusedNet, DetectorFp32MatchesOfficial) {
 
 TEST(FusedNet, DescriptorFp32MatchesOfficial) {
   DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
-  const FusedNet net = FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU);
+  const FusedNet net = FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect);
   const at::Tensor x = io::ReadNpy(test::Reference("input_A.npy"));
   const at::Tensor grid = net.Forward(x);
   const at::Tensor kp = io::ReadNpy(test::Reference("detector_L_keypoints_A.npy"));
@@ -58,7 +60,7 @@ TEST(FusedNet, DescribeWithoutGridEqualsSampledGrid) {
   // the level before; it must equal grid_sample of Forward's full grid, and the official
   // descriptions, including points near and past the border (zeros padding).
   DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
-  const FusedNet net = FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU);
+  const FusedNet net = FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect);
   const at::Tensor x = InputBatch();
   const at::Tensor kp = io::ReadNpy(test::Reference("detector_L_keypoints_A.npy"));
   const at::Tensor d = net.Describe(x.narrow(0, 0, 1), kp);
@@ -86,8 +88,8 @@ TEST(FusedNet, Bf16IsCloseToFp32) {
   DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
   const at::Tensor x = io::ReadNpy(test::Reference("input_A.npy"));
   const at::Tensor kp = io::ReadNpy(test::Reference("detector_L_keypoints_A.npy"));
-  const at::Tensor d32 =
-      feature::SampleDescriptions(FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU).Forward(x), kp);
+  const at::Tensor d32 = feature::SampleDescriptions(
+      FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect).Forward(x), kp);
   const at::Tensor d16 =
       feature::SampleDescriptions(FusedNet::FromDescriptor(*desc, Precision::kBFloat16, c10::kCPU).Forward(x), kp);
   const double cos = at::cosine_similarity(d32[0], d16[0], 1).mean().item<double>();
@@ -116,7 +118,7 @@ TEST(FusedNet, Bf16DetectorKeepsTopKeypoints) {
   if (!at::hasMKLDNN()) GTEST_SKIP() << "no oneDNN in this libtorch";
   DeDoDeDetector det = LoadDetector(test::Reference("detector_L_random.pth"));
   const at::Tensor x = InputBatch();
-  const FusedNet fp32 = FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU);
+  const FusedNet fp32 = FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect);
   const bool winograd = kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd();
   // The default bf16 engine: fp32 Winograd encoder + bf16 decoder where oneDNN has
   // Winograd (issue #5 asks >= 95% of the top keypoints; 97.7% / 98.0% measured), else bf16
@@ -147,7 +149,8 @@ TEST(FusedNet, WinogradEncoderKeepsFp32Parity) {
   const double err = test::MaxAbsDiff(logits, io::ReadNpy(test::Reference("detector_L_logits.npy")));
   std::cout << "[parity] fused fp32 Winograd detector L logits: max abs error " << err << "\n";
   EXPECT_LE(err, 1e-3);  // the foundation's tolerance
-  const auto same = SameTopKeypoints(FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU), net, InputBatch());
+  const auto same = SameTopKeypoints(FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect),
+                                     net, InputBatch());
   for (double v : same) EXPECT_GE(v, 0.99);
   DeDoDeDescriptor desc = LoadDescriptor(test::Reference("descriptor_B_random.pth"));
   const FusedNet dnet = FusedNet::FromDescriptor(*desc, Precision::kFloat32, c10::kCPU, EncoderConv::kWinograd);
@@ -203,10 +206,15 @@ TEST(DepthwiseKernel, PortablePathMatchesTheAvx512One) {
   const at::Tensor w = at::randn({40, 1, 5, 5}), b = at::randn({40});
   const at::Tensor ref = at::conv2d(x.contiguous(), w, b, 1, 2, 1, 40).relu();
   const at::Tensor fast = kernels::DepthwiseConvNhwc(x, w, b, true);
-  kernels::internal::Avx512Allowed() = false;
-  const at::Tensor portable = kernels::DepthwiseConvNhwc(x, w, b, true);
-  const at::Tensor portable_bf16 = kernels::DepthwiseConvNhwc(x.to(at::kBFloat16), w, b, true).to(at::kFloat);
-  kernels::internal::Avx512Allowed() = true;
+  at::Tensor portable, portable_bf16;
+  {
+    struct NoAvx512 {  // restored even if a call throws
+      NoAvx512() { kernels::internal::Avx512Allowed() = false; }
+      ~NoAvx512() { kernels::internal::Avx512Allowed() = true; }
+    } no_avx512;
+    portable = kernels::DepthwiseConvNhwc(x, w, b, true);
+    portable_bf16 = kernels::DepthwiseConvNhwc(x.to(at::kBFloat16), w, b, true).to(at::kFloat);
+  }
   EXPECT_LT(test::MaxAbsDiff(fast, ref), 1e-4);
   EXPECT_LT(test::MaxAbsDiff(portable, ref), 1e-4);
   const at::Tensor rb = at::conv2d(x.to(at::kBFloat16).to(at::kFloat).contiguous(), w, b, 1, 2, 1, 40).relu();

@@ -20,7 +20,7 @@ c10::ScalarType PrecisionDtype(Precision p);  // kFloat / kBFloat16 / kHalf
 
 // How the VGG encoder's 3x3 convolutions run.
 enum class EncoderConv {
-  kAuto,      // fp32: kDirect (the parity path); bf16 on a CPU with oneDNN Winograd: kWinograd; else kDirect
+  kAuto,      // a CPU where oneDNN has fp32 Winograd kernels, any precision: kWinograd; else kDirect
   kDirect,    // ATen convolutions (oneDNN direct / cuDNN) in the precision's dtype; under bf16 the first conv is fp32
   kWinograd,  // CPU: fp32 Winograd F(4x4,3x3) through oneDNN (kernels/onednn_vgg.h), features handed over in the
               // decoder's dtype

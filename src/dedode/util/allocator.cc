@@ -200,12 +200,19 @@ class CachingCpuAllocator final : public c10::Allocator {
     throw std::logic_error("caching allocator: free block index out of sync");
   }
 
-  // Unmaps free blocks, largest first, until at most `limit` bytes stay cached.
+  // Unmaps free memory, largest blocks first, until at most `limit` bytes stay cached. A
+  // block larger than the excess loses only its tail: merged blocks can hold most of the
+  // cache, and unmapping one whole would make the next image fault it all in again.
   void TrimLocked(size_t limit) {
+    constexpr size_t kUnit = size_t(64) << 10;  // every block size and split is a multiple of it
     while (stats_.cached_bytes > limit && !free_.empty()) {
       auto it = std::prev(free_.end());
-      munmap(it->second, it->first);
+      char* p = it->second;
+      const size_t size = it->first;
+      const size_t cut = std::min(size, (stats_.cached_bytes - limit + kUnit - 1) / kUnit * kUnit);
       EraseFreeLocked(it);
+      munmap(p + (size - cut), cut);
+      if (cut < size) InsertFreeLocked(p, size - cut);
     }
   }
 

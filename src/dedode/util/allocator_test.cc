@@ -60,6 +60,8 @@ TEST(CachingAllocator, ReusesFreedBlocksAndBoundsTheCache) {
     for (int i = 0; i < 8; ++i) many.push_back(at::ones({int64_t(4) << 20}));
   }
   EXPECT_LE(GetCachingAllocatorStats().cached_bytes, o.max_cached_bytes);
+  // ... and only the excess goes: the freed blocks merge into one, which must not be unmapped whole.
+  EXPECT_GE(GetCachingAllocatorStats().cached_bytes, o.max_cached_bytes - (size_t(64) << 10));
   // Small tensors and oneDNN-style raw allocations go through the same allocator.
   c10::Allocator* a = c10::GetCPUAllocator();
   for (size_t n : {size_t(100), size_t(8) << 20}) {
