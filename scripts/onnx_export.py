@@ -125,25 +125,17 @@ def main():
     det = dedode_detector_L(device="cpu", weights=torch.load(det_w, map_location="cpu")).eval()
     desc = dedode_descriptor_B(device="cpu", weights=torch.load(desc_w, map_location="cpu")).eval()
 
-    class DetectorNet(torch.nn.Module):
-        """The official detector forward on batch["image"]: image -> keypoint_logits."""
+    class OutputOf(torch.nn.Module):
+        """An official network's forward on batch["image"], returning one entry of its output
+        dict (the detector's "keypoint_logits", the descriptor's "description_grid")."""
 
-        def __init__(self, m):
+        def __init__(self, m, key):
             super().__init__()
             self.m = m
+            self.key = key
 
         def forward(self, image):
-            return self.m({"image": image})["keypoint_logits"]
-
-    class DescriptorNet(torch.nn.Module):
-        """The official descriptor forward on batch["image"]: image -> description_grid."""
-
-        def __init__(self, m):
-            super().__init__()
-            self.m = m
-
-        def forward(self, image):
-            return self.m({"image": image})["description_grid"]
+            return self.m({"image": image})[self.key]
 
     S = a.size
     os.makedirs(a.out, exist_ok=True)
@@ -170,8 +162,8 @@ def main():
         "networks": {},
     }
     nets = [
-        ("detector", f"detector_L_{S}", DetectorNet(det), "logits", None),
-        ("descriptor", f"descriptor_B_{S}", DescriptorNet(desc), "description_grid", DESC_STRIDE),
+        ("detector", f"detector_L_{S}", OutputOf(det, "keypoint_logits"), "logits", None),
+        ("descriptor", f"descriptor_B_{S}", OutputOf(desc, "description_grid"), "description_grid", DESC_STRIDE),
     ]
     for key, stem, net, out_name, stride in nets:
         net.eval()

@@ -85,6 +85,14 @@ std::pair<dnnl::convolution_forward::primitive_desc, bool> ChooseConv(int64_t b,
 
 at::Tensor Buffer(const memory::desc& md) { return at::empty({int64_t(md.get_size())}, at::kByte); }
 
+// oneDNN's own reorder of OIHW fp32 weights into the layout md (into dst, md.get_size() bytes).
+void OneDnnReorderWeights(const at::Tensor& oihw, const memory::desc& md, const at::Tensor& dst, dnnl::stream& stream) {
+  memory user(memory::desc({oihw.size(0), oihw.size(1), 3, 3}, Dt::f32, Tag::oihw), Engine(), oihw.data_ptr());
+  memory out(md, Engine(), dst.data_ptr());
+  dnnl::reorder(user, out).execute(stream, user, out);
+  stream.wait();
+}
+
 // Winograd F(4x4, 3x3) weights, U = G g G^T per (output, input) channel pair, written
 // straight into the blocked layout oneDNN's avx512 Winograd convolution reads
 // (dnnl_wino_wei_OBaaIBOIio, its parameters from the memory descriptor). oneDNN's own
@@ -204,11 +212,8 @@ double internal::WinogradWeightTransformError(int64_t out_channels, int64_t in_c
   const at::Tensor w = at::randn({out_channels, in_channels, 3, 3});
   at::Tensor ours = Buffer(md), theirs = Buffer(md);
   if (!WinogradWeightsOBaaIBOIio(w, md, ours)) return -2;
-  memory user(memory::desc({out_channels, in_channels, 3, 3}, Dt::f32, Tag::oihw), Engine(), w.data_ptr());
-  memory dst = Mem(md, theirs);
   dnnl::stream stream(Engine());
-  dnnl::reorder(user, dst).execute(stream, user, dst);
-  stream.wait();
+  OneDnnReorderWeights(w, md, theirs, stream);
   const int64_t n = int64_t(md.get_size() / sizeof(float));
   const at::Tensor a = ours.view(at::kFloat).narrow(0, 0, n), b = theirs.view(at::kFloat).narrow(0, 0, n);
   return (a - b).abs().max().item<double>() / std::max(1e-30, b.abs().max().item<double>());
@@ -289,13 +294,8 @@ struct OneDnnVgg::Impl {
       if (m == md) return t;
     const OneDnnVggLayer& L = layers[i];
     at::Tensor t = Buffer(md);
-    if (!WinogradWeightsOBaaIBOIio(L.weight, md, t)) {  // any other layout: oneDNN's reorder
-      memory user(memory::desc({L.weight.size(0), L.weight.size(1), 3, 3}, Dt::f32, Tag::oihw), Engine(),
-                  L.weight.data_ptr());
-      memory dst = Mem(md, t);
-      dnnl::reorder(user, dst).execute(stream, user, dst);
-      stream.wait();
-    }
+    if (!WinogradWeightsOBaaIBOIio(L.weight, md, t))
+      OneDnnReorderWeights(L.weight, md, t, stream);  // any other layout: oneDNN's reorder
     if (weights[i].size() >= kMaxPlans) weights[i].erase(weights[i].begin());
     weights[i].emplace_back(md, t);
     return t;
