@@ -12,7 +12,7 @@
 # out/onnx/official_<commit>. Environment: THREADS (2: ORT intraOpNumThreads, dedode
 # --threads, torch during the export), RUNS (3), SIZE (784), ORT_VERSION (1.31.1),
 # CONFIGS ("fp32 fp32-direct bf16": precision[-encoder conv], the encoder conv defaulting to
-# auto), COLD_RUNS (3: whole-process `dedode match` runs for the cold-start ratio, 0 = none),
+# auto), COLD_RUNS (5: whole-process `dedode match` runs for the cold-start ratio, their median; 0 = none),
 # PYTHON (/usr/bin/python3), FORCE_EXPORT=1 (re-export although the .onnx files exist). Needs the built binary build/src/dedode/dedode (bash scripts/build.sh) and
 # node >= 18 with npm. onnxruntime-node is installed with --ignore-scripts into
 # out/onnx/npm/node_modules (git-ignored): the package ships the CPU libonnxruntime.so for
@@ -27,7 +27,7 @@ RUNS=${RUNS:-3}
 SIZE=${SIZE:-784}
 ORT_VERSION=${ORT_VERSION:-1.31.1}
 CONFIGS=${CONFIGS:-fp32 fp32-direct bf16}
-COLD_RUNS=${COLD_RUNS:-3}
+COLD_RUNS=${COLD_RUNS:-5}
 PYTHON=${PYTHON:-/usr/bin/python3}
 OFFICIAL_COMMIT=${OFFICIAL_COMMIT:-6d15618}
 DEDODE_MIRROR=${DEDODE_MIRROR:-/work/.mirror/Parskatt+DeDoDe/repo}

@@ -3,6 +3,7 @@
 
 #include <iostream>
 #include <memory>
+#include <utility>
 
 #include "dedode/exe/common.h"
 #include "dedode/exe/commands.h"
@@ -52,13 +53,13 @@ int RunDetect(DetectFlags& f) {
   auto detector = LoadDetectorFromFlags(f.common);
   std::optional<models::DeDoDeDescriptor> descriptor;
   if (!f.common.descriptor.empty()) descriptor = LoadDescriptorFromFlags(f.common);
-  feature::Extractor ex(detector, descriptor, opts);
+  feature::Extractor ex(std::move(detector), std::move(descriptor), opts);  // moved: the engine keeps the only weights
   feature::ExtractionProfile prof;
   const feature::ImageFeatures feats = ex.ExtractFromPath(f.image, &prof);
   std::cout << "engine: " << ex.EngineSummary() << "\n";
   std::cout << f.image << ": " << feats.keypoints.size(0) << " keypoints (" << feats.width << "x" << feats.height
             << "), detect " << prof.detect_ms << " ms";
-  if (descriptor) std::cout << ", describe " << prof.describe_ms << " ms";
+  if (ex.has_descriptor()) std::cout << ", describe " << prof.describe_ms << " ms";
   std::cout << "\n";
   if (ext == ".json") {
     WriteText(f.output, FeaturesJson(f.image, feats, opts).dump() + "\n");

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <iostream>
 #include <memory>
+#include <utility>
 
 #include "dedode/exe/commands.h"
 #include "dedode/exe/common.h"
@@ -44,7 +45,7 @@ interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop
   const feature::ExtractorOptions opts = Finalize(common);
   auto detector = LoadDetectorFromFlags(common);
   auto descriptor = LoadDescriptorFromFlags(common);
-  feature::Extractor ex(detector, descriptor, opts);
+  feature::Extractor ex(std::move(detector), std::move(descriptor), opts);  // moved: the engine keeps the only weights
   std::cerr << "engine: " << ex.EngineSummary() << "\n";
   ProgressPrinter printer("extract");
   const interop::FolderExtractionReport r =

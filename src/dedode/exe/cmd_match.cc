@@ -7,6 +7,7 @@
 #include <iostream>
 #include <memory>
 #include <sstream>
+#include <utility>
 
 #include "dedode/exe/commands.h"
 #include "dedode/exe/common.h"
@@ -57,7 +58,7 @@ int RunMatch(MatchFlags& f) {
   const io::PreparedImage ib = image_b.get();
   const double load_ms = util::MsSince(t0);
   t0 = util::Clock::now();
-  feature::Extractor ex(detector, descriptor, opts);
+  feature::Extractor ex(std::move(detector), std::move(descriptor), opts);  // moved: the engine keeps the only weights
   const double engine_ms = util::MsSince(t0);
   feature::ExtractionProfile pa_prof, pb_prof;
   const feature::ImageFeatures fa = ex.Extract(ia, &pa_prof);

@@ -18,6 +18,14 @@ namespace {
 
 using util::MsSince;
 
+// Frees the parameters and buffers of `m` (and its children): set_data to empty tensors,
+// so anything else that shares their storage keeps it.
+void DropWeights(torch::nn::Module& m) {
+  c10::NoGradGuard no_grad;
+  for (at::Tensor& t : m.parameters()) t.set_data(at::empty({0}, t.options()));
+  for (at::Tensor& t : m.buffers()) t.set_data(at::empty({0}, t.options()));
+}
+
 }  // namespace
 
 void ExtractorOptions::Check() const {
@@ -58,6 +66,20 @@ Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDo
   } else {
     fused_detector_ = models::FusedNet::FromDetector(*detector_, precision, device_, encoder);
     if (descriptor_) fused_descriptor_ = models::FusedNet::FromDescriptor(**descriptor_, precision, device_, encoder);
+    // The fused engine holds its own (BN-folded, re-laid-out) copies of the VGG and decoder
+    // weights. A module this extractor alone holds can never run its module graph again, so
+    // those originals are freed (L + B: 112 MB that the first image's activations reuse
+    // instead of faulting in fresh pages). DINOv2 (descriptor G) stays: the engine runs it.
+    if (options_.release_module_weights) {
+      if (detector_.ptr().use_count() == 1) {
+        DropWeights(*detector_->encoder);
+        DropWeights(*detector_->decoder);
+      }
+      if (descriptor_ && descriptor_->ptr().use_count() == 1) {
+        DropWeights(*(*descriptor_)->vgg);
+        DropWeights(*(*descriptor_)->decoder);
+      }
+    }
   }
 }
 

@@ -30,6 +30,8 @@ struct ExtractorOptions {
   bool reference_engine = false;  // run the plain module graph (fp32) instead of the fused engine
   bool caching_allocator = true;  // install util::InstallCachingAllocator's defaults on first use (CPU
                                   // inference 3-12x faster per layer; off: libtorch's allocator; see util/allocator.h)
+  bool release_module_weights = true;  // fused engine: free the VGG + decoder weights of a module passed in that no
+                                       // one else holds (std::move it in; the engine keeps its own copies)
 
   // Throws std::invalid_argument naming the bad option (sizes, keypoints, the device's
   // availability, precision / engine combinations).
@@ -60,11 +62,13 @@ struct ExtractionProfile {
 // may come from several threads; they run one at a time (a mutex per Extractor), each
 // with libtorch's intra-op threads, and give the same results as calls from one thread.
 // For throughput on many cores, prefer one Extractor with all threads (the default) over
-// several concurrent ones: the process-wide pieces (caching allocator, oneDNN scratch)
-// are locked, not duplicated.
+// several concurrent ones: each running Extract holds its own activations and oneDNN
+// scratchpad, taken from one process-wide caching allocator.
 class Extractor {
  public:
-  // `descriptor` may be empty (detection only).
+  // `descriptor` may be empty (detection only). Modules moved in (held by no one else)
+  // lose their VGG + decoder weights to the fused engine's copies
+  // (ExtractorOptions::release_module_weights); pass copies to keep using them.
   Extractor(models::DeDoDeDetector detector, std::optional<models::DeDoDeDescriptor> descriptor,
             const ExtractorOptions& options);
   // `profile`, when given, receives the timings.

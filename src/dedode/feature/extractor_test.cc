@@ -69,9 +69,46 @@ TEST(Extractor, ResultsAndProfileAreSeparateAndTheFastAllocatorIsTheDefault) {
   EXPECT_TRUE(at::all(n.abs() <= 1).item<bool>());
 }
 
+// Modules moved in lose their VGG + decoder weights to the fused engine's copies; modules
+// someone else still holds (or with the option off) keep them; the features are the same.
+TEST(Extractor, FreesTheWeightsOfModulesItAloneHolds) {
+  models::PresetOptions p;
+  p.announce_fallback = false;
+  ExtractorOptions o;
+  o.size.width = o.size.height = 64;
+  o.keypoints.num_keypoints = 50;
+  auto numel = [](torch::nn::Module& m) {
+    int64_t n = 0;
+    for (const at::Tensor& t : m.parameters()) n += t.numel();
+    return n;
+  };
+  const io::PreparedImage im = io::PrepareImage(test::Reference("im_A.jpg"), o.size);
+  models::DeDoDeDetector kept = models::LoadDetectorPreset("S", p);
+  models::DeDoDeDescriptor kept_desc = models::LoadDescriptorPreset("S", p);
+  const int64_t det_numel = numel(*kept), desc_numel = numel(*kept_desc);
+  ASSERT_GT(det_numel, 0);
+  Extractor shared(kept, kept_desc, o);  // copies: the caller still holds the modules
+  EXPECT_EQ(numel(*kept), det_numel);
+  EXPECT_EQ(numel(*kept_desc), desc_numel);
+  ExtractorOptions keep_opt = o;
+  keep_opt.release_module_weights = false;
+  models::DeDoDeDetector moved = models::LoadDetectorPreset("S", p);
+  models::VGG19 watch_encoder = moved->encoder;  // a handle on a submodule sees the release
+  Extractor released(std::move(moved), models::LoadDescriptorPreset("S", p), o);
+  EXPECT_EQ(numel(*watch_encoder), 0);
+  models::DeDoDeDetector moved_kept = models::LoadDetectorPreset("S", p);
+  models::VGG19 watch_kept = moved_kept->encoder;
+  Extractor unreleased(std::move(moved_kept), models::LoadDescriptorPreset("S", p), keep_opt);
+  EXPECT_GT(numel(*watch_kept), 0);
+  const ImageFeatures a = shared.Extract(im), b = released.Extract(im), c = unreleased.Extract(im);
+  EXPECT_TRUE(at::equal(a.keypoints, b.keypoints));
+  EXPECT_TRUE(at::equal(a.descriptions, b.descriptions));
+  EXPECT_TRUE(at::equal(a.descriptions, c.descriptions));
+}
+
 // #17 item 5: one Extractor (and a copy of it) used from four threads at once gives
 // exactly what one thread gets, and so does a second, independent Extractor running
-// concurrently (the process-wide allocator and oneDNN scratch are shared).
+// concurrently (the process-wide caching allocator is shared).
 TEST(Extractor, ConcurrentCallsGiveTheSingleThreadResults) {
   Extractor ex = SmallExtractor(true);
   Extractor other = SmallExtractor(true);

@@ -1,10 +1,12 @@
 #include "dedode/kernels/onednn_vgg.h"
 
 #include "dedode/build_config.h"
+#include "dedode/util/allocator.h"
 
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
 
+#include <cstring>
 #include <map>
 #include <mutex>
 #include <sstream>
@@ -118,35 +120,43 @@ bool WinogradWeightsOBaaIBOIio(const at::Tensor& oihw, const memory::desc& md, a
                                 {0.119514472455649f, 0.179271708683473f, 0.26890756302521f},
                                 {0.119514472455649f, -0.179271708683473f, 0.26890756302521f},
                                 {0.f, 0.f, 1.f}};
-  out.zero_();  // padded channels and any tail of the buffer
   float* dst = reinterpret_cast<float*>(out.data_ptr());
+  const size_t extent = size_t(36 * oc * ic);
+  if (size_t(out.numel()) > extent * sizeof(float))  // any tail of the buffer past the layout's extent
+    std::memset(dst + extent, 0, size_t(out.numel()) - extent * sizeof(float));
   const at::Tensor w = oihw.contiguous();
   const float* src = w.data_ptr<float>();
   const int64_t ic_chunks = ic / (icb * ic2);
-  // Destination of (u_h, u_w, output channel p, input channel q).
-  auto offset = [&](int64_t uh, int64_t uw, int64_t p, int64_t q) {
-    const int64_t o = p % ocb, ob = (p / ocb) % oc2, occ = p / (ocb * oc2);
-    const int64_t i = q % icb, ib = (q / icb) % ic2, icc = q / (icb * ic2);
-    return ((((((occ * 6 + uh) * 6 + uw) * ic_chunks + icc) * oc2 + ob) * ic2 + ib) * icb + i) * ocb + o;
-  };
-  at::parallel_for(0, real_oc, 1, [&](int64_t begin, int64_t end) {
-    for (int64_t p = begin; p < end; ++p)
-      for (int64_t q = 0; q < real_ic; ++q) {
-        const float* g = src + (p * real_ic + q) * 9;
-        float t[3][6];  // t[row][j] = sum_x g[row][x] G[j][x]
-        for (int r = 0; r < 3; ++r)
-          for (int j = 0; j < 6; ++j) {
-            float a = 0.f;
-            for (int x = 0; x < 3; ++x) a += g[r * 3 + x] * G[j][x];
-            t[r][j] = a;
+  // One task per (ocb output channels) x (icb input channels) block: for each of the 36
+  // (u_h, u_w) it owns one contiguous run of icb * ocb floats of the layout, written once and
+  // in order (padded channels as zeros), so every destination line is filled by one thread.
+  const int64_t p_blocks = oc / ocb, q_blocks = ic / icb;
+  at::parallel_for(0, p_blocks * q_blocks, 1, [&](int64_t begin, int64_t end) {
+    std::vector<float> u(size_t(36 * icb * ocb));  // u[k][i][o], k = u_h * 6 + u_w
+    for (int64_t task = begin; task < end; ++task) {
+      const int64_t pb = task / q_blocks, qb = task % q_blocks;
+      for (int64_t o = 0; o < ocb; ++o)
+        for (int64_t i = 0; i < icb; ++i) {
+          const int64_t p = pb * ocb + o, q = qb * icb + i;
+          float* uk = u.data() + i * ocb + o;  // stride icb * ocb over k
+          if (p >= real_oc || q >= real_ic) {
+            for (int k = 0; k < 36; ++k) uk[k * icb * ocb] = 0.f;
+            continue;
           }
-        for (int uh = 0; uh < 6; ++uh)
-          for (int uw = 0; uw < 6; ++uw) {
-            float u = 0.f;
-            for (int k = 0; k < 3; ++k) u += G[uh][k] * t[k][uw];
-            dst[offset(uh, uw, p, q)] = u;
-          }
+          const float* g = src + (p * real_ic + q) * 9;
+          float t[3][6];  // t[row][j] = sum_x g[row][x] G[j][x]
+          for (int r = 0; r < 3; ++r)
+            for (int j = 0; j < 6; ++j) t[r][j] = g[r * 3] * G[j][0] + g[r * 3 + 1] * G[j][1] + g[r * 3 + 2] * G[j][2];
+          for (int uh = 0; uh < 6; ++uh)
+            for (int uw = 0; uw < 6; ++uw)
+              uk[(uh * 6 + uw) * icb * ocb] = G[uh][0] * t[0][uw] + G[uh][1] * t[1][uw] + G[uh][2] * t[2][uw];
+        }
+      const int64_t occ = pb / oc2, ob = pb % oc2, icc = qb / ic2, ib = qb % ic2;
+      for (int64_t k = 0; k < 36; ++k) {
+        const int64_t base = ((((occ * 36 + k) * ic_chunks + icc) * oc2 + ob) * ic2 + ib) * icb * ocb;
+        std::memcpy(dst + base, u.data() + k * icb * ocb, size_t(icb * ocb) * sizeof(float));
       }
+    }
   });
   return true;
 }
@@ -178,11 +188,16 @@ struct ShapePlan {
 
 memory Mem(const memory::desc& md, const at::Tensor& t) { return memory(md, Engine(), t.data_ptr()); }
 
-// One scratchpad shared by every chain of the process (the detector and the descriptor run
-// one after the other) and kept between runs: Winograd's scratch (up to ~360 MiB at
-// 784x784) freed after each run would be the first block the caching allocator unmaps,
-// and faulting it in again made the 392x392 layers 7x slower (measured). A Run that finds
-// it in use by another thread takes a buffer of its own.
+// The scratchpad (Winograd's is up to ~360 MiB at 784x784). With the caching allocator
+// (util/allocator.h) each Run takes it from the cache and gives it back when it ends, so
+// the decoder that runs next reuses those pages: keeping it for the next encoder run
+// instead held it idle through the decoder, and the first detect + describe of a process
+// faulted in ~210 MiB more (peak RSS 1892 -> 1627 MiB, `dedode bench`), ~1 s of a cold
+// `dedode match` on our VM. Without the caching allocator (DEDODE_DEFAULT_MALLOC=1,
+// sanitizers) a block that size goes back to the kernel when freed and faulting it in
+// again made the 392x392 layers 7x slower (measured), so there one scratchpad is shared by
+// every chain of the process and kept between runs; a Run that finds it in use by another
+// thread takes a buffer of its own.
 struct ScratchArena {
   std::mutex mutex;
   at::Tensor buffer;
@@ -405,7 +420,8 @@ std::vector<at::Tensor> OneDnnVgg::Run(const at::Tensor& images) const {
   const at::Tensor x = images.contiguous();
   auto plan = impl_->Get(x.size(0), x.size(2), x.size(3));
   const int64_t scratch_bytes = int64_t(std::max<size_t>(plan->scratch_bytes, 1));
-  std::unique_lock<std::mutex> arena_lock(Arena().mutex, std::try_to_lock);
+  std::unique_lock<std::mutex> arena_lock(Arena().mutex, std::defer_lock);
+  if (!util::CachingAllocatorInstalled()) arena_lock.try_lock();
   at::Tensor scratch;
   if (arena_lock.owns_lock()) {
     if (!Arena().buffer.defined() || Arena().buffer.numel() < scratch_bytes) {
@@ -414,7 +430,7 @@ std::vector<at::Tensor> OneDnnVgg::Run(const at::Tensor& images) const {
     }
     scratch = Arena().buffer;
   } else {
-    scratch = at::empty({scratch_bytes}, at::kByte);
+    scratch = at::empty({scratch_bytes}, at::kByte);  // freed (back to the cache) when Run returns
   }
   const memory scratch_mem(memory::desc({scratch_bytes}, Dt::u8, Tag::x), Engine(), scratch.data_ptr());
   std::vector<at::Tensor> features;

@@ -27,8 +27,9 @@ bool OneDnnAvailable();
 // oneDNN has a float32 Winograd 3x3 kernel for this CPU (needs AVX-512; probed once).
 bool OneDnnHasWinograd();
 
-// Frees the scratchpad the chains share and keep between runs (Winograd needs up to
-// ~360 MiB at 784x784); the next Run allocates it again.
+// Frees the scratchpad the chains share and keep between runs when the caching allocator
+// is not installed (Winograd needs up to ~360 MiB at 784x784); the next Run allocates it
+// again. With the caching allocator every Run takes its scratchpad from the cache.
 void ReleaseOneDnnScratch();
 
 struct OneDnnVggLayer {

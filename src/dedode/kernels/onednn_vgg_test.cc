@@ -7,6 +7,7 @@
 #include <iostream>
 #include <thread>
 
+#include "dedode/util/allocator.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::kernels {
@@ -73,6 +74,36 @@ TEST(OneDnnVgg, MatchesAtenChainDirectAndWinograd) {
       EXPECT_EQ(plan.rfind("conv 0", 0), 0u) << plan;
     }
   }
+}
+
+// With the caching allocator a Run gives its scratchpad back when it ends (the decoder
+// after it reuses those pages): the live bytes return to what they were, and the next Run
+// takes the scratchpad from the cache (no new mapping).
+TEST(OneDnnVgg, ScratchpadGoesBackToTheCachingAllocator) {
+  if (!OneDnnAvailable() || !OneDnnHasWinograd()) GTEST_SKIP() << "no oneDNN Winograd on this build / CPU";
+  if (!util::EnsureCachingAllocator()) GTEST_SKIP() << "caching allocator not installed here (sanitizer build)";
+  c10::InferenceMode guard;
+  at::manual_seed(3);
+  std::vector<OneDnnVggLayer> layers(2);
+  for (auto& L : layers) {  // 64 -> 64 at 128x128: a Winograd scratchpad of several MiB
+    L.weight = at::randn({64, 64, 3, 3}) * 0.05;
+    L.bias = at::zeros({64});
+  }
+  layers[1].feature = true;
+  OneDnnVggOptions o;
+  o.winograd = true;
+  const OneDnnVgg chain(layers, o);
+  const at::Tensor x = at::randn({1, 64, 128, 128});
+  const util::CachingAllocatorStats s0 = util::GetCachingAllocatorStats();
+  util::ResetPeakLiveBytes();
+  chain.Run(x);
+  const util::CachingAllocatorStats s1 = util::GetCachingAllocatorStats();
+  // Nothing of 1 MiB or more stays live: the chain keeps only its plan and the transformed
+  // weights (0.6 MB per layer, below the allocator's 1 MiB blocks); the scratchpad went back.
+  EXPECT_EQ(s1.live_bytes, s0.live_bytes);
+  EXPECT_GE(s1.peak_live_bytes - s0.live_bytes, size_t(4) << 20);  // it was live during the run
+  chain.Run(x);
+  EXPECT_EQ(util::GetCachingAllocatorStats().mapped_blocks, s1.mapped_blocks);  // taken from the cache
 }
 
 TEST(OneDnnVgg, CachedPlansEvictionAndConcurrentRunsGiveTheSameFeatures) {
