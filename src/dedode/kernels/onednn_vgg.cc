@@ -190,14 +190,14 @@ memory Mem(const memory::desc& md, const at::Tensor& t) { return memory(md, Engi
 
 // The scratchpad (Winograd's is up to ~360 MiB at 784x784). With the caching allocator
 // (util/allocator.h) each Run takes it from the cache and gives it back when it ends, so
-// the decoder that runs next reuses those pages: keeping it for the next encoder run
-// instead held it idle through the decoder, and the first detect + describe of a process
-// faulted in ~210 MiB more (peak RSS 1892 -> 1627 MiB, `dedode bench`), ~1 s of a cold
-// `dedode match` on our VM. Without the caching allocator (DEDODE_DEFAULT_MALLOC=1,
-// sanitizers) a block that size goes back to the kernel when freed and faulting it in
-// again made the 392x392 layers 7x slower (measured), so there one scratchpad is shared by
-// every chain of the process and kept between runs; a Run that finds it in use by another
-// thread takes a buffer of its own.
+// the decoder that runs next reuses those pages. Keeping it for the next encoder run held
+// it idle through the decoder: the first detect + describe of a process mapped 1662
+// instead of 1394 MiB (peak RSS 1892 vs 1627 MiB, `dedode bench`, 784x784), and first
+// touch is most of what a cold `dedode match` spends over a warm one. Without the caching
+// allocator (DEDODE_DEFAULT_MALLOC=1, sanitizers) a block that size goes back to the kernel
+// when freed, and faulting it in again made the 392x392 layers 7x slower (measured), so
+// there one scratchpad is shared by every chain of the process and kept between runs; a
+// Run that finds it in use by another thread takes a buffer of its own.
 struct ScratchArena {
   std::mutex mutex;
   at::Tensor buffer;

@@ -98,10 +98,10 @@ TEST(OneDnnVgg, ScratchpadGoesBackToTheCachingAllocator) {
   util::ResetPeakLiveBytes();
   chain.Run(x);
   const util::CachingAllocatorStats s1 = util::GetCachingAllocatorStats();
-  // Nothing of 1 MiB or more stays live: the chain keeps only its plan and the transformed
-  // weights (0.6 MB per layer, below the allocator's 1 MiB blocks); the scratchpad went back.
-  EXPECT_EQ(s1.live_bytes, s0.live_bytes);
-  EXPECT_GE(s1.peak_live_bytes - s0.live_bytes, size_t(4) << 20);  // it was live during the run
+  // What stays live is the chain's transformed weights (2 x 0.6 MB); the scratchpad (several
+  // MiB, live during the run) went back to the cache.
+  EXPECT_LT(s1.live_bytes - s0.live_bytes, size_t(2) << 20);
+  EXPECT_GE(s1.peak_live_bytes - s0.live_bytes, size_t(4) << 20);
   chain.Run(x);
   EXPECT_EQ(util::GetCachingAllocatorStats().mapped_blocks, s1.mapped_blocks);  // taken from the cache
 }

@@ -104,6 +104,7 @@ class CachingCpuAllocator final : public c10::Allocator {
 
   void* AllocateBlock(size_t n) {
     const size_t want = RoundUp(n);
+    size_t map = want;  // bytes to map on a miss
     {
       std::lock_guard<std::mutex> lock(mutex_);
       // Best fit: the smallest free block that holds the request. Taken whole when it is at
@@ -127,24 +128,32 @@ class CachingCpuAllocator final : public c10::Allocator {
         return p;
       }
       ++stats_.misses;
+      // Small requests get a slab: one huge-page mapping that later small ones are carved
+      // from (per-tensor mappings under 2 MiB could only be faulted in 4 KiB pages).
+      if (options_.slab_bytes > 0 && want < options_.slab_bytes / 8) map = RoundUp(options_.slab_bytes);
       // Keep cached + new within the bound before mapping more.
-      TrimLocked(options_.max_cached_bytes > want ? options_.max_cached_bytes - want : 0);
+      TrimLocked(options_.max_cached_bytes > map ? options_.max_cached_bytes - map : 0);
     }
-    void* p = mmap(nullptr, want, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    void* p = mmap(nullptr, map, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED && map > want) {  // no room for a slab: the request alone
+      map = want;
+      p = mmap(nullptr, map, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    }
     if (p == MAP_FAILED) {
       Release();  // give the cache back and try once more
-      p = mmap(nullptr, want, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+      p = mmap(nullptr, map, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
       if (p == MAP_FAILED) throw std::bad_alloc();
     }
 #ifdef MADV_HUGEPAGE
-    if (options_.huge_pages) madvise(p, want, MADV_HUGEPAGE);
+    if (options_.huge_pages) madvise(p, map, MADV_HUGEPAGE);
 #endif
     std::lock_guard<std::mutex> lock(mutex_);
     stats_.live_bytes += want;
     stats_.peak_live_bytes = std::max(stats_.peak_live_bytes, stats_.live_bytes);
     ++stats_.mapped_blocks;
-    stats_.mapped_bytes += want;
+    stats_.mapped_bytes += map;
     live_.emplace(static_cast<char*>(p), want);
+    if (map > want) InsertFreeLocked(static_cast<char*>(p) + want, map - want);  // the slab's rest
     return p;
   }
 

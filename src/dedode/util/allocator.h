@@ -4,7 +4,9 @@
 // time in the kernel (measured: 3-12x slower 1x1 convolutions).
 //
 // InstallCachingAllocator() replaces libtorch's CPU allocator with a caching one: blocks
-// of at least `min_block_bytes` are mapped once (transparent huge pages requested), kept
+// of at least `min_block_bytes` are mapped once (transparent huge pages requested; small
+// ones are carved from `slab_bytes` mappings, as a 4 KiB page fault costs ~12 us on our VM
+// and a 2 MiB one ~1 ms for 512x the memory), kept
 // when freed (merged with free neighbours) and handed out again: whole to requests of
 // about the same size, split for smaller ones (best fit); the free blocks it keeps are
 // bounded by `max_cached_bytes`. Smaller requests go to libtorch's default
@@ -16,11 +18,13 @@
 namespace dedode::util {
 
 struct CachingAllocatorOptions {
-  size_t min_block_bytes = size_t(1) << 20;  // smaller requests use libtorch's default allocator
+  size_t min_block_bytes = size_t(64) << 10;  // smaller requests use libtorch's default allocator
   double max_slack = 0.25;  // a free block is taken whole by requests >= its size / (1 + slack), else split
   size_t max_cached_bytes = size_t(2) << 30;  // free blocks kept at most, largest unmapped first (1 GiB refaulted the
                                               // bf16 pipeline: +0.4 s per 784x784 image)
   bool huge_pages = true;                     // madvise(MADV_HUGEPAGE) on new blocks (fewer page faults)
+  size_t slab_bytes = size_t(32) << 20;       // a request under slab_bytes / 8 that no free block holds maps this
+                                              // much and splits it (huge pages for the small weights too; 0 = off)
   void Check() const;                         // throws std::invalid_argument naming the bad option
 };
 

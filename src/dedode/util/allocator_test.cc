@@ -76,6 +76,33 @@ TEST(CachingAllocator, ReusesFreedBlocksAndBoundsTheCache) {
   InstallCachingAllocator();  // back to the defaults
 }
 
+// Requests under slab_bytes / 8 that no free block holds map one slab (huge pages) and
+// later small ones are carved from it, next to each other, without mapping again.
+TEST(CachingAllocator, SmallRequestsShareOneSlab) {
+  CachingAllocatorOptions o;
+  if (!InstallCachingAllocator(o)) GTEST_SKIP() << "caching allocator not installed here (sanitizer or opt-out)";
+  ReleaseCachedMemory();  // no free blocks: the first request below misses
+  const CachingAllocatorStats s0 = GetCachingAllocatorStats();
+  at::Tensor a = at::full({25600}, 1.0f);  // 100 KiB (64 KiB units: 128 KiB)
+  at::Tensor b = at::full({25600}, 2.0f);
+  const CachingAllocatorStats s1 = GetCachingAllocatorStats();
+  EXPECT_EQ(s1.mapped_blocks, s0.mapped_blocks + 1);
+  EXPECT_EQ(s1.mapped_bytes - s0.mapped_bytes, o.slab_bytes);
+  EXPECT_EQ(static_cast<char*>(b.data_ptr()), static_cast<char*>(a.data_ptr()) + (size_t(128) << 10));
+  EXPECT_EQ(a.sum().item<double>(), 25600.0);  // the two do not overlap
+  EXPECT_EQ(b.sum().item<double>(), 51200.0);
+  // Below min_block_bytes: libtorch's default allocator, nothing counted.
+  const at::Tensor tiny = at::ones({100});
+  EXPECT_EQ(GetCachingAllocatorStats().live_bytes, s1.live_bytes);
+  o.slab_bytes = 0;  // off: a small request alone is mapped
+  InstallCachingAllocator(o);
+  ReleaseCachedMemory();
+  const size_t mapped = GetCachingAllocatorStats().mapped_bytes;
+  const at::Tensor c = at::ones({25600});
+  EXPECT_EQ(GetCachingAllocatorStats().mapped_bytes - mapped, size_t(128) << 10);
+  InstallCachingAllocator();  // back to the defaults
+}
+
 TEST(CachingAllocator, PeakRssCanBeReset) {
   const bool caching = InstallCachingAllocator();
   EXPECT_GT(CurrentRssMiB(), 0);
