@@ -63,12 +63,14 @@ struct ExtractionProfile {
 // with libtorch's intra-op threads, and give the same results as calls from one thread.
 // For throughput on many cores, prefer one Extractor with all threads (the default) over
 // several concurrent ones: each running Extract holds its own activations and oneDNN
-// scratchpad, taken from one process-wide caching allocator.
+// scratchpad, taken from one process-wide caching allocator (without it the scratchpad is
+// one, shared and locked).
 class Extractor {
  public:
   // `descriptor` may be empty (detection only). Modules moved in (held by no one else)
   // lose their VGG + decoder weights to the fused engine's copies
-  // (ExtractorOptions::release_module_weights); pass copies to keep using them.
+  // (ExtractorOptions::release_module_weights), also as seen through handles to their
+  // submodules kept from before; pass copies to keep using them.
   Extractor(models::DeDoDeDetector detector, std::optional<models::DeDoDeDescriptor> descriptor,
             const ExtractorOptions& options);
   // `profile`, when given, receives the timings.

@@ -94,8 +94,11 @@ TEST(Extractor, FreesTheWeightsOfModulesItAloneHolds) {
   keep_opt.release_module_weights = false;
   models::DeDoDeDetector moved = models::LoadDetectorPreset("S", p);
   models::VGG19 watch_encoder = moved->encoder;  // a handle on a submodule sees the release
-  Extractor released(std::move(moved), models::LoadDescriptorPreset("S", p), o);
+  models::DeDoDeDescriptor moved_desc = models::LoadDescriptorPreset("S", p);
+  models::Decoder watch_decoder = moved_desc->decoder;
+  Extractor released(std::move(moved), std::move(moved_desc), o);
   EXPECT_EQ(numel(*watch_encoder), 0);
+  EXPECT_EQ(numel(*watch_decoder), 0);
   models::DeDoDeDetector moved_kept = models::LoadDetectorPreset("S", p);
   models::VGG19 watch_kept = moved_kept->encoder;
   Extractor unreleased(std::move(moved_kept), models::LoadDescriptorPreset("S", p), keep_opt);

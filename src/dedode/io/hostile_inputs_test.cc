@@ -331,6 +331,17 @@ TEST(HostileInputs, Images) {
                   ReadImageRgb(dir + "/huge.jpg");
                 },
                 {"huge.jpg", "jpeg"});
+  // Found by fuzz_image: bytes between two segments (libjpeg skips them and decodes on) made
+  // the header check give up, and 1.5 KB decoded into a 12096 x 14895 image (540 MB).
+  ExpectRefused("JPEG with extraneous bytes before a SOF declaring 12096 x 14895",
+                [&] {
+                  const std::string sof =  // 14895 rows, 12096 columns, 3 components
+                      "\xff\xc0\x00\x11\x08\x3a\x2f\x2f\x40\x03\x01\x22\x00\x02\x11\x01\x03\x11\x01"s;
+                  const std::string j = "\xff\xd8\xff\xe0\x00\x04" "ab"s + "xyz" + sof + std::string(1400, '\0');
+                  WriteFile(dir + "/sync.jpg", j);
+                  ReadImageRgb(dir + "/sync.jpg");
+                },
+                {"sync.jpg", "12096x14895", "only"});
   ExpectRefused("PNG with zero width",
                 [&] {
                   WriteFile(dir + "/zero.png", png_header(0, 10));

@@ -26,7 +26,13 @@ ImageHeader Checked(const char* format, int64_t w, int64_t h, const std::string&
 std::optional<ImageHeader> Jpeg(const std::string& b, const std::string& src) {
   size_t p = 2;
   while (p + 4 <= b.size()) {
-    if (uint8_t(b[p]) != 0xFF) return std::nullopt;  // lost sync: let the decoder judge
+    if (uint8_t(b[p]) != 0xFF) {
+      // Bytes between segments: libjpeg skips them to the next 0xFF (a "corrupt data"
+      // warning) and decodes on, so we do too. Giving up here let a 1.5 KB file found by
+      // fuzz_image declare 12096 x 14895 pixels past both checks (a 540 MB decode).
+      ++p;
+      continue;
+    }
     const uint8_t m = uint8_t(b[p + 1]);
     if (m == 0xFF) {  // fill byte
       ++p;

@@ -21,6 +21,9 @@ namespace dedode::util {
 void CachingAllocatorOptions::Check() const {
   if (!(max_slack >= 0)) throw std::invalid_argument("CachingAllocatorOptions::max_slack must be >= 0");
   if (min_block_bytes == 0) throw std::invalid_argument("CachingAllocatorOptions::min_block_bytes must be > 0");
+  if (slab_bytes > (size_t(1) << 40))
+    throw std::invalid_argument("CachingAllocatorOptions::slab_bytes must be at most 1 TiB, got " +
+                                std::to_string(slab_bytes));
 }
 namespace {
 
@@ -130,7 +133,10 @@ class CachingCpuAllocator final : public c10::Allocator {
       ++stats_.misses;
       // Small requests get a slab: one huge-page mapping that later small ones are carved
       // from (per-tensor mappings under 2 MiB could only be faulted in 4 KiB pages).
-      if (options_.slab_bytes > 0 && want < options_.slab_bytes / 8) map = RoundUp(options_.slab_bytes);
+      // Only where the cache may keep the rest (max_cached_bytes 0 = cache nothing).
+      if (options_.slab_bytes > 0 && want < options_.slab_bytes / 8 &&
+          options_.max_cached_bytes >= RoundUp(options_.slab_bytes) - want)
+        map = RoundUp(options_.slab_bytes);
       // Keep cached + new within the bound before mapping more.
       TrimLocked(options_.max_cached_bytes > map ? options_.max_cached_bytes - map : 0);
     }

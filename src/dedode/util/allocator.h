@@ -49,7 +49,8 @@ struct CachingAllocatorStats {
   size_t cached_bytes = 0;     // in free blocks kept for reuse
   size_t peak_live_bytes = 0;  // largest live_bytes since install or ResetPeakLiveBytes()
   size_t hits = 0, misses = 0;
-  size_t mapped_blocks = 0, mapped_bytes = 0;  // mmap calls and their bytes since install (pages faulted in anew)
+  size_t mapped_blocks = 0, mapped_bytes = 0;  // mmap calls and their bytes since install (new pages, faulted
+                                               // in when first used; a slab's unused rest is not)
 };
 CachingAllocatorStats GetCachingAllocatorStats();
 

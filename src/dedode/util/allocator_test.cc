@@ -100,6 +100,15 @@ TEST(CachingAllocator, SmallRequestsShareOneSlab) {
   const size_t mapped = GetCachingAllocatorStats().mapped_bytes;
   const at::Tensor c = at::ones({25600});
   EXPECT_EQ(GetCachingAllocatorStats().mapped_bytes - mapped, size_t(128) << 10);
+  o = CachingAllocatorOptions();
+  o.max_cached_bytes = size_t(1) << 20;  // a cache that could not keep a slab's rest: no slab
+  InstallCachingAllocator(o);
+  ReleaseCachedMemory();
+  const size_t mapped2 = GetCachingAllocatorStats().mapped_bytes;
+  const at::Tensor d = at::ones({25600});
+  EXPECT_EQ(GetCachingAllocatorStats().mapped_bytes - mapped2, size_t(128) << 10);
+  o.slab_bytes = ~size_t(0);
+  EXPECT_THROW(o.Check(), std::invalid_argument);
   InstallCachingAllocator();  // back to the defaults
 }
 
