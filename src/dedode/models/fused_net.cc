@@ -30,7 +30,8 @@ EncoderConv ResolveEncoderConv(Precision /*precision*/, EncoderConv e, const c10
   // FusedNet.WinogradEncoderKeepsFp32Parity), the encoder about 2x faster, for ~430 MB
   // more peak RSS (transformed weights, scratchpad: 1537 vs 1110 MiB in `dedode bench`).
   // Under reduced precision it also keeps the early layers, which amplify bf16 rounding (one
-  // layer in bf16 costs up to 4% of the top keypoints, docs/BENCHMARKS.md), in fp32. `direct` keeps ATen's convolutions.
+  // layer in bf16 costs up to 4% of the top keypoints, docs/BENCHMARKS.md), in fp32.
+  // `direct` keeps ATen's convolutions.
   const bool winograd = dev.is_cpu() && kernels::OneDnnAvailable() && kernels::OneDnnHasWinograd();
   return winograd ? EncoderConv::kWinograd : EncoderConv::kDirect;
 }

@@ -134,9 +134,9 @@ class CachingCpuAllocator final : public c10::Allocator {
       // Small requests get a slab: one huge-page mapping that later small ones are carved
       // from (per-tensor mappings under 2 MiB could only be faulted in 4 KiB pages).
       // Only where the cache may keep the rest (max_cached_bytes 0 = cache nothing).
-      if (options_.slab_bytes > 0 && want < options_.slab_bytes / 8 &&
-          options_.max_cached_bytes >= RoundUp(options_.slab_bytes) - want)
-        map = RoundUp(options_.slab_bytes);
+      const size_t slab = RoundUp(options_.slab_bytes);
+      if (options_.slab_bytes > 0 && want < options_.slab_bytes / 8 && options_.max_cached_bytes >= slab - want)
+        map = slab;
       // Keep cached + new within the bound before mapping more.
       TrimLocked(options_.max_cached_bytes > map ? options_.max_cached_bytes - map : 0);
     }
