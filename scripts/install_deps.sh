@@ -9,6 +9,7 @@ PKGS=(
   libcli11-dev nlohmann-json3-dev libspdlog-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   python3-numpy python3-torch python3-h5py colmap
+  python3-dev pybind11-dev python3-pytest python3-pip python3-setuptools python3-wheel
   clang-14 libclang-rt-14-dev
 )
 missing=()

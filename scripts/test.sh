@@ -4,6 +4,6 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install_deps.sh
-bash scripts/build.sh
+bash scripts/build.sh -DDEDODE_BUILD_PYTHON=ON
 cd "${BUILD_DIR:-build}"
 ctest --output-on-failure --no-tests=error -j "${CTEST_JOBS:-2}" --timeout 900

@@ -379,6 +379,29 @@ if(DEDODE_BUILD_TESTS)
   endforeach()
 endif()
 
+# The Python module dedode_cpp (pybind11, Debian pybind11-dev + python3-dev): AUTO builds it
+# when pybind11 is found, ON requires it (scripts/test.sh), OFF skips it.
+set(DEDODE_BUILD_PYTHON AUTO CACHE STRING "Build the Python package dedode_cpp: AUTO | ON | OFF")
+if(NOT DEDODE_BUILD_PYTHON STREQUAL "OFF" AND NOT DEDODE_BUILD_FUZZERS)
+  set(PYBIND11_FINDPYTHON ON)
+  # Debian's python3 (where python3-numpy, python3-torch and pybind11-dev are), not one found
+  # first on PATH (pyenv, conda); -DPython_EXECUTABLE=... picks another.
+  if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(Python_EXECUTABLE /usr/bin/python3 CACHE FILEPATH "The Python the dedode_cpp module is built for")
+  endif()
+  if(DEDODE_BUILD_PYTHON STREQUAL "ON")
+    find_package(pybind11 CONFIG REQUIRED)
+  else()
+    find_package(pybind11 CONFIG QUIET)
+  endif()
+  if(pybind11_FOUND)
+    add_subdirectory(python)
+    message(STATUS "dedode: Python package dedode_cpp (pybind11 ${pybind11_VERSION}, ${Python_EXECUTABLE})")
+  else()
+    message(STATUS "dedode: pybind11 not found, the Python package is not built (apt-get install pybind11-dev)")
+  endif()
+endif()
+
 # Micro-benchmarks (Google Benchmark, Debian libbenchmark-dev), separate from the tests.
 if(DEDODE_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)

@@ -62,6 +62,7 @@ struct Extractor::Impl {
 
 const ExtractorOptions& Extractor::options() const { return impl_->options; }
 c10::Device Extractor::device() const { return impl_->device; }
+bool Extractor::has_detector() const { return static_cast<bool>(impl_->detector); }
 bool Extractor::has_descriptor() const { return impl_->descriptor.has_value(); }
 int Extractor::descriptor_dim() const {
   return impl_->descriptor ? (*impl_->descriptor)->config().num_prototypes : 0;
@@ -72,27 +73,29 @@ Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDo
     : impl_(std::make_shared<Impl>(std::move(detector), std::move(descriptor), options)) {
   Impl& m = *impl_;
   m.options.Check();
-  if (!m.detector) throw std::invalid_argument("Extractor: no detector");
+  if (!m.detector && !m.descriptor) throw std::invalid_argument("Extractor: neither a detector nor a descriptor");
   if (m.descriptor && !*m.descriptor) throw std::invalid_argument("Extractor: empty descriptor module");
   if (m.options.caching_allocator && m.device.is_cpu()) util::EnsureCachingAllocator();
   const models::Precision precision = m.options.precision;
   const models::EncoderConv encoder = m.options.encoder_conv;
   if (m.options.reference_engine) {
-    m.detector->to(m.device);
-    m.detector->eval();
+    if (m.detector) {
+      m.detector->to(m.device);
+      m.detector->eval();
+    }
     if (m.descriptor) {
       (*m.descriptor)->to(m.device);
       (*m.descriptor)->eval();
     }
   } else {
-    m.fused_detector = models::FusedNet::FromDetector(*m.detector, precision, m.device, encoder);
+    if (m.detector) m.fused_detector = models::FusedNet::FromDetector(*m.detector, precision, m.device, encoder);
     if (m.descriptor) m.fused_descriptor = models::FusedNet::FromDescriptor(**m.descriptor, precision, m.device, encoder);
     // The fused engine holds its own (BN-folded, re-laid-out) copies of the VGG and decoder
     // weights. A module this extractor alone holds can never run its module graph again, so
     // those originals are freed (L + B: 112 MB that the first image's activations reuse
     // instead of faulting in fresh pages). DINOv2 (descriptor G) stays: the engine runs it.
     if (m.options.release_module_weights) {
-      if (m.detector.ptr().use_count() == 1) {
+      if (m.detector && m.detector.ptr().use_count() == 1) {
         DropWeights(*m.detector->encoder);
         DropWeights(*m.detector->decoder);
       }
@@ -108,13 +111,20 @@ std::string Extractor::EngineSummary() const {
   const Impl& m = *impl_;
   if (m.options.reference_engine) return "reference engine (module graph, fp32)";
   const int64_t h = m.options.size.height, w = m.options.size.width;
-  std::string s = "detector: " + m.fused_detector.EngineSummary(h, w);
+  std::string s = m.detector ? "detector: " + m.fused_detector.EngineSummary(h, w) : "no detector";
   if (m.descriptor) s += " | descriptor: " + m.fused_descriptor.EngineSummary(h, w);
   return s;
 }
 
 ImageFeatures Extractor::Extract(const io::PreparedImage& image, ExtractionProfile* profile) {
+  return Extract(image, impl_->options.keypoints, profile);
+}
+
+ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointOptions& keypoints,
+                                 ExtractionProfile* profile) {
   Impl& m = *impl_;
+  keypoints.Check();
+  if (!m.detector) throw std::invalid_argument("Extractor::Extract: this extractor has no detector (Describe only)");
   std::lock_guard<std::mutex> lock(m.mutex);
   c10::InferenceMode guard;
   if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.tensor.size(1) != 3)
@@ -130,15 +140,15 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, ExtractionProfi
   f.height = image.orig_height;
   at::Tensor x = image.tensor.to(m.device);
   const int64_t pixels = x.size(2) * x.size(3);
-  if (m.options.keypoints.num_keypoints > pixels)
-    throw std::invalid_argument("num_keypoints = " + std::to_string(m.options.keypoints.num_keypoints) +
+  if (keypoints.num_keypoints > pixels)
+    throw std::invalid_argument("num_keypoints = " + std::to_string(keypoints.num_keypoints) +
                                 " exceeds the " + std::to_string(pixels) + " pixels of the " +
                                 std::to_string(x.size(3)) + "x" + std::to_string(x.size(2)) + " inference image");
   auto t0 = util::Clock::now();
   at::Tensor logits =
       m.options.reference_engine ? m.detector->forward(x) : m.fused_detector.Forward(x, &p.detector_stages);
   const auto ts = util::Clock::now();
-  Keypoints k = SampleKeypoints(ScoreMap(logits), m.options.keypoints);
+  Keypoints k = SampleKeypoints(ScoreMap(logits), keypoints);
   p.sampling_ms = MsSince(ts);
   if (!at::isfinite(k.scores).all().item<bool>())
     throw std::runtime_error("detector produced non-finite scores (corrupt weights or input?)");

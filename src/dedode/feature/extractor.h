@@ -66,7 +66,9 @@ struct ExtractionProfile {
 // one, shared and locked).
 class Extractor {
  public:
-  // `descriptor` may be empty (detection only). Modules moved in (held by no one else)
+  // `descriptor` may be empty (detection only); `detector` may be an empty holder
+  // (models::DeDoDeDetector(nullptr)) for a description-only extractor (Describe only).
+  // Modules moved in (held by no one else)
   // lose their VGG + decoder weights to the fused engine's copies
   // (ExtractorOptions::release_module_weights), also as seen through handles to their
   // submodules kept from before; pass copies to keep using them.
@@ -74,6 +76,9 @@ class Extractor {
             const ExtractorOptions& options);
   // `profile`, when given, receives the timings.
   ImageFeatures Extract(const io::PreparedImage& image, ExtractionProfile* profile = nullptr);
+  // The same with other keypoint options for this call (e.g. another num_keypoints).
+  ImageFeatures Extract(const io::PreparedImage& image, const KeypointOptions& keypoints,
+                        ExtractionProfile* profile = nullptr);
   ImageFeatures ExtractFromPath(const std::string& path, ExtractionProfile* profile = nullptr);
   // Descriptions (K, D) float32 of given keypoints: (K, 2) pixels of the original image
   // (first pixel centre at (0.5, 0.5)), as Extract samples them. Needs a descriptor.
@@ -83,6 +88,7 @@ class Extractor {
   // e.g. "detector: encoder fp32 oneDNN (conv 0-11 winograd (...)); decoder bf16 | descriptor: ...".
   std::string EngineSummary() const;
   c10::Device device() const;
+  bool has_detector() const;
   bool has_descriptor() const;
   int descriptor_dim() const;  // 0 without a descriptor
 

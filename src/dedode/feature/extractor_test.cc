@@ -152,5 +152,37 @@ TEST(Extractor, RefusesInputsThatAreNotPreparedImages) {
   test::ExpectError<std::invalid_argument>([&] { ex.Extract(bad); }, {"[1, 1, 64, 64]"});
 }
 
+// Per-call keypoint options (the Python module's num_keypoints=...) and a description-only
+// extractor (an empty detector holder: the official package's separate descriptor object).
+TEST(Extractor, PerCallKeypointsAndDescriptionOnly) {
+  Extractor ex = SmallExtractor(true);
+  at::manual_seed(5);
+  io::PreparedImage im;
+  im.tensor = at::randn({1, 3, 64, 64});
+  im.orig_width = 128;
+  im.orig_height = 96;
+  const ImageFeatures a = ex.Extract(im);
+  KeypointOptions k = ex.options().keypoints;
+  k.num_keypoints = 20;
+  const ImageFeatures b = ex.Extract(im, k);
+  ASSERT_EQ(a.keypoints.size(0), 50);
+  ASSERT_EQ(b.keypoints.size(0), 20);
+  EXPECT_TRUE(at::equal(b.keypoints, a.keypoints.narrow(0, 0, 20)));  // top-20 of the top-50
+  k.num_keypoints = 0;
+  test::ExpectError<std::invalid_argument>([&] { ex.Extract(im, k); }, {"num_keypoints"});
+  models::PresetOptions p;
+  p.announce_fallback = false;
+  ExtractorOptions o = ex.options();
+  Extractor describe_only(models::DeDoDeDetector(nullptr), models::LoadDescriptorPreset("S", p), o);
+  EXPECT_FALSE(describe_only.has_detector());
+  EXPECT_TRUE(describe_only.has_descriptor());
+  EXPECT_TRUE(ex.has_detector());
+  const at::Tensor d = describe_only.Describe(im, a.keypoints);
+  EXPECT_LT(test::MaxAbsDiff(d, a.descriptions), 1e-4);
+  test::ExpectError<std::invalid_argument>([&] { describe_only.Extract(im); }, {"no detector"});
+  test::ExpectError<std::invalid_argument>(
+      [&] { Extractor(models::DeDoDeDetector(nullptr), std::nullopt, o); }, {"neither a detector nor a descriptor"});
+}
+
 }  // namespace
 }  // namespace dedode::feature

@@ -2,6 +2,7 @@
 
 #include "dedode/io/color.h"
 #include "dedode/io/image_header.h"
+#include "dedode/util/errors.h"
 
 #include <ATen/ATen.h>
 #include <opencv2/imgcodecs.hpp>
@@ -9,6 +10,7 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <stdexcept>
 #include <vector>
@@ -169,7 +171,11 @@ void InitImageDecoding() {
 cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   options.Check();
   std::ifstream f(path, std::ios::binary | std::ios::ate);
-  if (!f) throw std::runtime_error(path + ": image file not found or not readable");
+  if (!f) {
+    std::error_code ec;
+    if (!std::filesystem::exists(path, ec)) throw FileNotFound(path + ": image file not found");
+    throw std::runtime_error(path + ": image file not readable");
+  }
   const auto bytes = static_cast<int64_t>(f.tellg());
   if (bytes <= 0) throw std::runtime_error(path + ": image file is empty");
   // Declared size first: refuse absurd images before a decoder allocates their pixels.
@@ -285,8 +291,14 @@ PreparedImage PrepareImage(const std::string& path, const ImageSizeOptions& size
 }
 
 PreparedImage PrepareImage(const cv::Mat& rgb, const ImageSizeOptions& size) {
-  if (rgb.empty() || rgb.channels() != 3 || (rgb.depth() != CV_8U && rgb.depth() != CV_16U))
-    throw std::invalid_argument("PrepareImage: expected an 8- or 16-bit RGB image");
+  if (rgb.empty() || rgb.channels() != 3 || (rgb.depth() != CV_8U && rgb.depth() != CV_16U && rgb.depth() != CV_32F))
+    throw std::invalid_argument("PrepareImage: expected an 8-bit, 16-bit or float32 RGB image");
+  if (rgb.depth() == CV_32F) {
+    cv::Point at;
+    if (!cv::checkRange(rgb, true, &at, 0.0, 1.0 + 1e-6))
+      throw std::invalid_argument("PrepareImage: float images must hold values in [0, 1] (pixel / max); pixel (" +
+                                  std::to_string(at.x) + ", " + std::to_string(at.y) + ") is outside or not finite");
+  }
   PreparedImage p;
   p.rgb = rgb;
   p.orig_width = p.rgb.cols;

@@ -60,7 +60,8 @@ struct PreparedImage {
   cv::Mat rgb;  // the decoded original (for visualisation)
 };
 
-// Resizes an already decoded RGB image (8/16-bit) to InferenceSize and normalises.
+// Resizes an already decoded RGB image (8/16-bit, or float32 in [0, 1]) to InferenceSize
+// and normalises.
 PreparedImage PrepareImage(const cv::Mat& rgb, const ImageSizeOptions& size = {});
 
 // Reads, resizes to InferenceSize and normalises.

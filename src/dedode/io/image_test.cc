@@ -3,11 +3,13 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <iostream>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "dedode/io/npy.h"
+#include "dedode/util/errors.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::io {
@@ -62,6 +64,22 @@ TEST(Image, ChannelLayoutsAndDepths) {
             1.01 / 255 / 0.224);
 }
 
+// Float images in [0, 1] (the Python module's float arrays) resize like 16-bit ones;
+// values outside [0, 1] or not finite are refused with the pixel named.
+TEST(Image, FloatImagesInUnitRange) {
+  cv::Mat u16(40, 48, CV_16UC3);
+  cv::randu(u16, 0, 65536);
+  cv::Mat f;
+  u16.convertTo(f, CV_32FC3, 1.0 / 65535);
+  const PreparedImage a = PrepareImage(u16, {32, 24}), b = PrepareImage(f, {32, 24});
+  EXPECT_EQ(b.orig_width, 48);
+  EXPECT_LT((a.tensor - b.tensor).abs().max().item<double>(), 1e-5);
+  f.at<cv::Vec3f>(3, 5)[1] = 255.0f;
+  test::ExpectError<std::invalid_argument>([&] { PrepareImage(f, {32, 24}); }, {"[0, 1]", "(5, 3)"});
+  f.at<cv::Vec3f>(3, 5)[1] = std::nanf("");
+  test::ExpectError<std::invalid_argument>([&] { PrepareImage(f, {32, 24}); }, {"not finite"});
+}
+
 TEST(Image, ResizeIdentityAndConstant) {
   cv::Mat c(30, 50, CV_8UC3, cv::Scalar(10, 200, 77));
   const cv::Mat r = ResizeBicubicPil(c, 17, 64);
@@ -88,6 +106,7 @@ TEST(ImageShared, BadFilesGiveClearErrors) {
     test::ExpectError<std::runtime_error>([&] { ReadImageRgb(path); }, {needle.c_str(), path.c_str()});
   };
   expect(dir + "/missing.jpg", "not found");
+  EXPECT_THROW(ReadImageRgb(dir + "/missing.jpg"), FileNotFound);  // Python: FileNotFoundError
   test::WriteBytes(dir + "/empty.jpg", "");
   expect(dir + "/empty.jpg", "empty");
   test::WriteBytes(dir + "/text.jpg", "this is not an image");

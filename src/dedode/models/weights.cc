@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "dedode/model_dirs.h"
+#include "dedode/util/errors.h"
 
 namespace dedode::models {
 
@@ -149,7 +150,7 @@ std::string ResolveWeights(const std::string& name_or_path) {
       msg += std::string("\nThis is the official ") + w.what + " file; download it from\n  " + w.url +
              (w.mirror ? std::string("\n  (or ") + w.mirror + ")" : std::string()) +
              "\ninto $DEDODE_WEIGHTS_DIR or ~/.cache/dedode/ (or pass --download)";
-  throw std::runtime_error(msg);
+  throw FileNotFound(msg);
 }
 
 }  // namespace dedode::models

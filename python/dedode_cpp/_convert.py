@@ -1,0 +1,64 @@
+"""numpy / torch conversions. torch is never imported here unless the caller passed a
+torch tensor (so it is importable); dedode_cpp itself needs only numpy."""
+import numpy as np
+
+
+def is_torch(x):
+    """True for a torch.Tensor, without importing torch."""
+    t = type(x)
+    return t.__module__.split(".")[0] == "torch" and hasattr(x, "detach") and hasattr(x, "device")
+
+
+def to_numpy(x, dtype=None):
+    """A numpy array of x (a torch tensor is detached and moved to the CPU; bf16 / fp16 as float32)."""
+    if is_torch(x):
+        t = x.detach()
+        if str(t.dtype) in ("torch.bfloat16", "torch.float16"):
+            t = t.float()
+        x = t.cpu().numpy()
+    a = np.asarray(x)
+    return a if dtype is None else a.astype(dtype, copy=False)
+
+
+def like(array, ref):
+    """`array` as a torch tensor on ref's device when ref is a torch tensor, else as is."""
+    if ref is not None and is_torch(ref):
+        import torch  # importable: ref is a torch tensor
+
+        return torch.from_numpy(np.ascontiguousarray(array)).to(ref.device)
+    return array
+
+
+def image_to_numpy(image):
+    """A path stays a path; a torch image (3, H, W) / (1, 3, H, W) (torchvision's layout) or
+    (H, W[, C]) becomes an H x W [x C] numpy array (a view where the memory allows)."""
+    if not is_torch(image):
+        return image
+    a = to_numpy(image)
+    if a.ndim == 4 and a.shape[0] == 1:
+        a = a[0]
+    if a.ndim == 3 and a.shape[0] in (1, 3, 4) and a.shape[2] not in (1, 3, 4):
+        a = a.transpose(1, 2, 0)
+    return a
+
+
+def weights_arg(weights, default):
+    """A weights argument as a name or path: None -> default; an os.PathLike -> its path; a
+    state_dict (what torch.load returns) -> a temporary .pth file that the C++ loader reads
+    with its usual checks (strict keys and shapes)."""
+    import os
+
+    if weights is None:
+        return default, None
+    if isinstance(weights, (str, os.PathLike)):
+        return os.fspath(weights), None
+    if isinstance(weights, dict):
+        import tempfile
+
+        import torch  # a state_dict of tensors: torch is importable
+
+        fd, path = tempfile.mkstemp(suffix=".pth", prefix="dedode_cpp_")
+        os.close(fd)
+        torch.save(weights, path)
+        return path, path
+    raise TypeError("weights: expected None, a name or path, or a state_dict, got %s" % type(weights).__name__)

@@ -1,0 +1,41 @@
+"""dedode_cpp gives what the `dedode` CLI gives on the same image (bundled S)."""
+import subprocess
+
+import numpy as np
+
+import dedode_cpp
+
+
+def test_extract_equals_cli_detect(cli, image_a, s_extractor, tmp_path):
+    out, desc = tmp_path / "k.npy", tmp_path / "d.npy"
+    subprocess.run([cli, "detect", image_a, "--detector", "S", "--descriptor", "S", "-o", str(out),
+                    "--descriptions-out", str(desc)], check=True, capture_output=True)
+    want = np.load(out)
+    f = s_extractor.extract(image_a)
+    assert f.keypoints.shape == (10000, 2) and f.descriptions.shape == (10000, 128)
+    assert f.keypoints.dtype == np.float32 and f.descriptions.dtype == np.float32
+    np.testing.assert_array_equal(f.keypoints, want[:, :2])
+    np.testing.assert_array_equal(f.scores, want[:, 2])
+    np.testing.assert_array_equal(f.descriptions, np.load(desc))
+
+
+def test_match_equals_cli_match(cli, image_a, image_b, s_extractor, tmp_path):
+    for matcher in ("dual-softmax", "lightglue"):
+        out = tmp_path / ("m_%s.npy" % matcher)
+        subprocess.run([cli, "match", image_a, image_b, "--detector", "S", "--descriptor", "S", "--matcher", matcher,
+                        "-o", str(out)], check=True, capture_output=True)
+        want = np.load(out)  # K x 5: x_a, y_a, x_b, y_b, score
+        fa, fb = s_extractor.extract(image_a), s_extractor.extract(image_b)
+        r = s_extractor.matcher(matcher).match(fa, fb)
+        assert len(r) == len(want) > 0, matcher
+        np.testing.assert_array_equal(r.points_a, want[:, 0:2])
+        np.testing.assert_array_equal(r.points_b, want[:, 2:4])
+        np.testing.assert_allclose(r.scores, want[:, 4], rtol=1e-6)
+
+
+def test_match_images_runs_the_default_pipeline(image_a, image_b):
+    fa, fb, r = dedode_cpp.match_images(image_a, image_b, detector="S", descriptor="S", num_keypoints=2000)
+    assert len(fa) == len(fb) == 2000
+    assert r.indices.dtype == np.int64 and r.indices.shape[1] == 2 and len(r) > 50
+    assert (np.diff(r.indices[:, 0]) > 0).all()  # one match per keypoint of a, sorted
+    np.testing.assert_array_equal(r.points_a, fa.keypoints[r.indices[:, 0]])

@@ -1,0 +1,69 @@
+"""The official package's shape against the official code's outputs (fixtures/reference:
+random-weight L and B checkpoints, inputs, keypoints, descriptions, matches)."""
+import numpy as np
+
+import dedode_cpp
+
+
+def test_detector_l_detect_equals_official(reference):
+    det = dedode_cpp.dedode_detector_L(weights=str(reference / "detector_L_random.pth"))
+    for side in "AB":
+        x = np.load(reference / ("input_%s.npy" % side))
+        out = det.detect({"image": x}, num_keypoints=2048)
+        want_k = np.load(reference / ("detector_L_keypoints_%s.npy" % side))
+        want_c = np.load(reference / ("detector_L_confidence_%s.npy" % side))
+        assert out["keypoints"].shape == want_k.shape == (1, 2048, 2)
+        assert out["confidence"].shape == want_c.shape
+        # The same top-k pixels (>= 99%: the fp32 Winograd encoder reorders near-ties, as the
+        # C++ FusedNetShared tests accept) with the same confidence at each of them.
+        def pix(k):
+            p = np.floor(dedode_cpp.to_pixel_coords(k[0], 256, 320)).astype(np.int64)
+            return p[:, 1] * 320 + p[:, 0]
+        got_p, want_p = pix(out["keypoints"]), pix(want_k)
+        assert np.isin(want_p, got_p).mean() >= 0.99
+        common, gi, wi = np.intersect1d(got_p, want_p, return_indices=True)
+        np.testing.assert_allclose(out["confidence"][0][gi], want_c[0][wi], rtol=2e-3)
+        assert (np.diff(out["confidence"][0]) <= 0).all()  # descending, as top-k
+
+
+def test_descriptor_b_describe_equals_official(reference):
+    desc = dedode_cpp.dedode_descriptor_B(weights=str(reference / "descriptor_B_random.pth"))
+    for side in "AB":
+        x = np.load(reference / ("input_%s.npy" % side))
+        k = np.load(reference / ("detector_L_keypoints_%s.npy" % side))
+        d = desc.describe_keypoints({"image": x}, k)["descriptions"]
+        want = np.load(reference / ("descriptor_B_descriptions_%s.npy" % side))
+        assert d.shape == want.shape == (1, 2048, 256)
+        np.testing.assert_allclose(d, want, atol=2e-4, rtol=1e-3)
+
+
+def test_dual_softmax_matcher_equals_official(reference):
+    da, db = np.load(reference / "matcher_desc_A.npy"), np.load(reference / "matcher_desc_B.npy")
+    # Keypoints that encode their own index, so matches_A / matches_B give back (i, j).
+    ka = np.stack([np.arange(da.shape[1]), np.zeros(da.shape[1])], -1)[None].astype(np.float32)
+    kb = np.stack([np.arange(db.shape[1]), np.zeros(db.shape[1])], -1)[None].astype(np.float32)
+    m = dedode_cpp.DualSoftMaxMatcher()
+    for inv_temp, thr, name in [(20, 0.01, "invtemp20_thr0.01"), (20, 0.1, "invtemp20_thr0.1"),
+                                (5, 0.001, "invtemp5_thr0.001")]:
+        want = np.load(reference / ("matcher_matches_%s.npy" % name))
+        ma, mb, ids = m.match(ka, da, kb, db, normalize=True, inv_temp=inv_temp, threshold=thr)
+        got = np.stack([ma[:, 0], mb[:, 0]], -1).astype(np.int64)
+        np.testing.assert_array_equal(got.reshape(-1, 2), want.reshape(-1, 2))
+        assert (ids == 0).all()
+
+
+def test_to_pixel_coords_is_the_official_convention():
+    x = np.array([[-1.0, -1.0], [1.0, 1.0], [0.0, 0.0]], np.float32)
+    np.testing.assert_allclose(dedode_cpp.to_pixel_coords(x, 100, 200), [[0, 0], [200, 100], [100, 50]])
+    np.testing.assert_allclose(dedode_cpp.to_normalized_coords(dedode_cpp.to_pixel_coords(x, 100, 200), 100, 200), x)
+
+
+def test_read_image_and_detect_from_path_agree(reference, image_a):
+    det = dedode_cpp.dedode_detector_L(weights=str(reference / "detector_L_random.pth"))
+    x = det.read_image(image_a, H=256, W=320)
+    assert x.shape == (1, 3, 256, 320) and x.dtype == np.float32
+    # read_image is the official preprocessing: the fixture input is im_A at 320x256.
+    np.testing.assert_allclose(x, np.load(reference / "input_A.npy"), atol=1e-5)
+    a = det.detect_from_path(image_a, num_keypoints=512, H=256, W=320)
+    b = det.detect({"image": x}, num_keypoints=512)
+    np.testing.assert_array_equal(a["keypoints"], b["keypoints"])
