@@ -25,20 +25,6 @@ struct ExtractFlags {
   std::string image_list;     // --image-list: names to extract, one per line
 };
 
-void ParseShard(const std::string& text, int* k, int* n) {
-  const size_t slash = text.find('/');
-  try {
-    size_t used = 0;
-    if (slash == std::string::npos) throw std::invalid_argument("");
-    *k = std::stoi(text.substr(0, slash), &used);
-    if (used != slash) throw std::invalid_argument("");
-    *n = std::stoi(text.substr(slash + 1), &used);
-    if (used != text.size() - slash - 1) throw std::invalid_argument("");
-  } catch (const std::exception&) {
-    throw std::invalid_argument("--shard must be k/n (e.g. 2/4), got '" + text + "'");
-  }
-}
-
 }  // namespace
 
 interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop::FolderExtractionOptions folder) {
@@ -82,7 +68,7 @@ std::vector<std::string> ReadNameList(const std::string& path) {
 }
 
 int RunExtract(ExtractFlags& f) {
-  ParseShard(f.shard, &f.folder.shard_index, &f.folder.shard_count);
+  ParseShard(f.shard, &f.folder.shard_index, &f.folder.shard_count, "extract");
   if (!f.image_list.empty()) f.folder.names = ReadNameList(f.image_list);
   f.folder.Check();
   const interop::FolderExtractionReport r = RunFolderExtraction(f.common, f.folder);
@@ -108,7 +94,9 @@ void RegisterExtract(CLI::App& app, Action* run) {
   sub->add_option("--image-list", f->image_list,
                   "Extract only the names in this file (one per line, relative to the folder)");
   sub->add_flag("--as-half", f->folder.h5.as_half, "Store descriptors and scores as float16 (keypoints stay float32)");
-  sub->add_option("--shard", f->shard, "k/n: extract only shard k of n (1 + FNV-1a(name) mod n)")
+  sub->add_option("--shard", f->shard,
+                  "k/n: extract only shard k of n (1 + FNV-1a(name) mod n); auto: the array job's task (Slurm "
+                  "SLURM_ARRAY_TASK_ID, Kubernetes JOB_COMPLETION_INDEX + DEDODE_SHARD_COUNT)")
       ->capture_default_str();
   sub->add_option("--commit-every", f->folder.commit_every, "Images per committed part (lost to a kill at most)")
       ->capture_default_str();

@@ -8,6 +8,7 @@
 #include "dedode/exe/interop_steps.h"
 #include "dedode/exe/progress_printer.h"
 #include "dedode/interop/features_h5.h"
+#include "dedode/interop/pairs.h"
 #include "dedode/util/device.h"
 
 namespace dedode::exe {
@@ -55,6 +56,7 @@ struct MatchPairsFlags {
   std::string features, output, device = "cpu";
   int threads = 0;  // --threads (0 = all cores)
   bool download = false;
+  std::string shard = "1/1";  // --shard k/n | auto
   PairFlags pairs;
   MatchingFlags matching;
   interop::PairMatchingOptions options;
@@ -73,6 +75,10 @@ void RegisterMatchPairs(CLI::App& app, Action* run) {
   sub->add_option("--device", f->device, "cpu, cuda or cuda:N")->capture_default_str();
   sub->add_option("--threads", f->threads, "CPU threads (0 = all cores)")->capture_default_str();
   sub->add_flag("--download", f->download, "Download missing official LightGlue weights (dedodeb, dedodeg)");
+  sub->add_option("--shard", f->shard,
+                  "k/n: match only shard k of n of the pair list (contiguous blocks, sizes within one pair; each shard "
+                  "its own -o, joined by `dedode merge`); auto: the array job's task (as extract --shard auto)")
+      ->capture_default_str();
   sub->add_flag("--as-half", f->options.as_half, "Store matching_scores0 as float16 (hloc's dtype)");
   sub->add_option("--commit-every", f->options.commit_every, "Pairs per committed part (lost to a kill at most)")
       ->capture_default_str();
@@ -83,8 +89,16 @@ void RegisterMatchPairs(CLI::App& app, Action* run) {
       if (f->threads < 0) throw std::invalid_argument("--threads must be >= 0");
       if (f->threads > 0) at::set_num_threads(f->threads);
       f->options.Check();
+      int k = 1, n = 1;
+      ParseShard(f->shard, &k, &n, "match-pairs");
       const auto matcher = MakeMatcherFromFlags(f->matching, "", util::ParseDevice(f->device), f->download);
-      RunPairMatching(f->features, MakePairs(f->pairs, f->features), f->output, *matcher, f->options);
+      std::vector<interop::ImagePair> pairs = MakePairs(f->pairs, f->features);
+      if (n > 1) {
+        const size_t all = pairs.size();
+        pairs = interop::PairsOfShard(pairs, k, n);
+        std::cerr << "match-pairs: shard " << k << "/" << n << ": " << pairs.size() << " of " << all << " pairs\n";
+      }
+      RunPairMatching(f->features, pairs, f->output, *matcher, f->options);
       return 0;
     };
   });

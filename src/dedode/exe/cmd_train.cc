@@ -5,6 +5,7 @@
 #include "dedode/exe/common.h"
 #include "dedode/train/trainer.h"
 #include "dedode/util/device.h"
+#include "dedode/util/launcher_env.h"
 
 namespace dedode::exe {
 namespace {
@@ -18,8 +19,33 @@ struct TrainFlags {
   bool no_resume = false;
   bool print_config = false;
   train::DistributedOptions dist;
-  bool dist_given = false;
+  // Which of --rank / --world-size / --master-addr / --master-port / --backend were given:
+  // each wins over the config file and the launcher's environment.
+  bool rank_given = false, world_given = false, addr_given = false, port_given = false, backend_given = false;
 };
+
+// The data-parallel setup: the config file's, then what a launcher set in the environment
+// (torchrun, srun; util/launcher_env.h), then each flag given. Under a launcher, LOCAL_RANK
+// picks cuda:LOCAL_RANK for a CUDA device without an index.
+void ApplyDistributed(const TrainFlags& f, train::TrainerOptions& o) {
+  const util::LauncherRank env = util::ReadLauncherRank(util::ProcessEnv());
+  if (env.present()) {
+    o.dist.rank = env.rank;
+    o.dist.world_size = env.world_size;
+    o.dist.master_addr = env.master_addr;
+    o.dist.master_port = env.master_port;
+    o.device = util::DeviceForLocalRank(o.device, env.local_rank);
+  }
+  if (f.rank_given) o.dist.rank = f.dist.rank;
+  if (f.world_given) o.dist.world_size = f.dist.world_size;
+  if (f.addr_given) o.dist.master_addr = f.dist.master_addr;
+  if (f.port_given) o.dist.master_port = f.dist.master_port;
+  if (f.backend_given) o.dist.backend = f.dist.backend;
+  if (env.present())
+    std::cerr << "train: rank " << o.dist.rank << " of " << o.dist.world_size << " (local rank " << env.local_rank
+              << ") from the " << env.launcher << " environment, rendezvous " << o.dist.master_addr << ":"
+              << o.dist.master_port << ", device " << util::DeviceName(o.device) << "\n";
+}
 
 int RunTrain(const TrainFlags& f, const train::TrainerOptions& defaults) {
   train::TrainerOptions o = f.config.empty() ? defaults : train::ReadTrainerConfig(f.config, defaults);
@@ -37,7 +63,7 @@ int RunTrain(const TrainFlags& f, const train::TrainerOptions& defaults) {
   if (f.threads >= 0) o.threads = f.threads;
   if (f.steps >= 0) o.stop_after_steps = f.steps;
   if (f.no_resume) o.resume = false;
-  if (f.dist_given) o.dist = f.dist;
+  ApplyDistributed(f, o);
   if (f.print_config) {
     std::cout << train::TrainerConfigJson(o) << "\n";
     return 0;
@@ -81,15 +107,26 @@ CLI::App* AddTrainSubcommand(CLI::App* parent, const char* name, const char* wha
   sub->add_option("--steps", f->steps, "Stop this run after N steps (the schedule still spans num_pairs)");
   sub->add_flag("--no-resume", f->no_resume, "Start fresh even if a checkpoint exists");
   sub->add_flag("--print-config", f->print_config, "Print the resolved configuration (every key) as JSON and exit");
-  sub->add_option("--rank", f->dist.rank, "Data-parallel rank (with --world-size)")->capture_default_str();
-  sub->add_option("--world-size", f->dist.world_size, "Number of data-parallel processes")->capture_default_str();
-  sub->add_option("--master-addr", f->dist.master_addr, "Address of rank 0 (rendezvous)")->capture_default_str();
-  sub->add_option("--master-port", f->dist.master_port, "TCP port of the rendezvous")->capture_default_str();
+  sub->add_option("--rank", f->dist.rank,
+                  "Data-parallel rank (with --world-size); default: RANK (torchrun) or SLURM_PROCID (srun), else 0")
+      ->capture_default_str();
+  sub->add_option("--world-size", f->dist.world_size,
+                  "Number of data-parallel processes; default: WORLD_SIZE or SLURM_STEP_NUM_TASKS, else 1")
+      ->capture_default_str();
+  sub->add_option("--master-addr", f->dist.master_addr,
+                  "Address of rank 0 (rendezvous); default: MASTER_ADDR, else the first host of the Slurm node list")
+      ->capture_default_str();
+  sub->add_option("--master-port", f->dist.master_port,
+                  "TCP port of the rendezvous; default: MASTER_PORT, else 20000 + SLURM_JOB_ID mod 20000 under srun")
+      ->capture_default_str();
   sub->add_option("--backend", f->dist.backend, "auto, gloo or nccl")->capture_default_str();
   sub->footer("Config keys and their defaults (--config FILE overrides any of them):\n" + train::TrainerConfigJson(d));
   sub->callback([run, f, sub, d] {
-    f->dist_given = sub->count("--rank") || sub->count("--world-size") || sub->count("--master-addr") ||
-                    sub->count("--master-port") || sub->count("--backend");
+    f->rank_given = sub->count("--rank") > 0;
+    f->world_given = sub->count("--world-size") > 0;
+    f->addr_given = sub->count("--master-addr") > 0;
+    f->port_given = sub->count("--master-port") > 0;
+    f->backend_given = sub->count("--backend") > 0;
     *run = [f, d] { return RunTrain(*f, d); };
   });
   return sub;

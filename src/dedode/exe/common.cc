@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "dedode/util/device.h"
+#include "dedode/util/launcher_env.h"
 #include "dedode/util/atomic_file.h"
 
 namespace dedode::exe {
@@ -158,6 +159,30 @@ void ParseSize(const std::string& text, int* w, int* h) {
   *w = num(text.substr(0, x));
   *h = num(text.substr(x + 1));
   if (*w < 8 || *h < 8) throw std::invalid_argument("--size sides must be at least 8, got '" + text + "'");
+}
+
+void ParseShard(const std::string& text, int* k, int* n, const char* command) {
+  if (text == "auto") {
+    const util::LauncherShard s = util::ReadLauncherShard(util::ProcessEnv());
+    *k = s.index;
+    *n = s.count;
+    std::cerr << command << ": shard " << s.index << "/" << s.count << " from the " << s.launcher
+              << " environment\n";
+    return;
+  }
+  const size_t slash = text.find('/');
+  try {
+    size_t used = 0;
+    if (slash == std::string::npos) throw std::invalid_argument("");
+    *k = std::stoi(text.substr(0, slash), &used);
+    if (used != slash) throw std::invalid_argument("");
+    *n = std::stoi(text.substr(slash + 1), &used);
+    if (used != text.size() - slash - 1) throw std::invalid_argument("");
+  } catch (const std::exception&) {
+    throw std::invalid_argument("--shard must be k/n (e.g. 2/4) or auto, got '" + text + "'");
+  }
+  if (*n < 1 || *k < 1 || *k > *n)
+    throw std::invalid_argument("--shard k/n needs 1 <= k <= n, got '" + text + "'");
 }
 
 feature::ExtractorOptions Finalize(CommonFlags& f) {

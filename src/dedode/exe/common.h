@@ -62,6 +62,10 @@ void ResolveModelFlags(CommonFlags& flags);
 // (ResolveModelFlags), validates (ExtractorOptions::Check), returns the extractor options.
 feature::ExtractorOptions Finalize(CommonFlags& flags);
 
+// --shard: "k/n" (1 <= k <= n), or "auto": this array job task's shard (Slurm arrays,
+// Kubernetes Indexed Jobs; util/launcher_env.h), announced on stderr by `command`.
+void ParseShard(const std::string& text, int* k, int* n, const char* command);
+
 // "784x784" -> (784, 784); throws std::invalid_argument with the offending text.
 void ParseSize(const std::string& text, int* width, int* height);
 

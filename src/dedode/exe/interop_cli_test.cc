@@ -132,6 +132,67 @@ TEST_F(InteropCliShared, ShardsMergeToTheWholeFolder) {
   EXPECT_NE(log.find("--shard"), std::string::npos) << log;
 }
 
+// --shard auto as array jobs run it: extract shards from Slurm array tasks, match-pairs
+// shards from Kubernetes Indexed Job indices, each its own file, then `dedode merge`; the
+// merged datasets equal one process's, value for value (float32: byte for byte).
+TEST_F(InteropCliShared, ShardAutoFromArrayJobsEqualsOneProcess) {
+  const std::string dir = test::TempDir();
+  std::string log;
+  const std::string clean = "env -u SLURM_ARRAY_TASK_ID -u JOB_COMPLETION_INDEX ";
+  ASSERT_EQ(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/all.h5" + kFast, &log), 0) << log;
+  for (int t = 0; t < 2; ++t)
+    ASSERT_EQ(test::RunCommand("SLURM_ARRAY_TASK_ID=" + std::to_string(t + 4) +
+                                   " SLURM_ARRAY_TASK_MIN=4 SLURM_ARRAY_TASK_MAX=5 SLURM_ARRAY_TASK_COUNT=2 " + Cli() +
+                                   " extract " + nested_ + " -o " + dir + "/f" + std::to_string(t) +
+                                   ".h5 --shard auto" + kFast,
+                               &log),
+              0)
+        << log;
+  EXPECT_NE(log.find("shard 2/2 from the slurm-array environment"), std::string::npos) << log;
+  ASSERT_EQ(test::RunCommand(Cli() + " merge " + dir + "/f0.h5 " + dir + "/f1.h5 -o " + dir + "/f.h5", &log), 0)
+      << log;
+  const io::H5File all(dir + "/all.h5", io::H5File::Mode::kRead), merged(dir + "/f.h5", io::H5File::Mode::kRead);
+  const std::vector<std::string> names = interop::ListFeatureNames(all);
+  ASSERT_EQ(names.size(), 10u);
+  ASSERT_EQ(interop::ListFeatureNames(merged).size(), names.size());
+  for (const std::string& n : names) {
+    const feature::ImageFeatures a = interop::ReadFeatures(all, n), b = interop::ReadFeatures(merged, n);
+    EXPECT_TRUE(at::equal(a.keypoints, b.keypoints)) << n;
+    EXPECT_TRUE(at::equal(a.descriptions, b.descriptions)) << n;
+    EXPECT_TRUE(at::equal(a.scores, b.scores)) << n;
+  }
+  const std::string mp = Cli() + " match-pairs --features " + dir + "/all.h5 --pairs exhaustive --matcher dual-softmax";
+  ASSERT_EQ(test::RunCommand(clean + mp + " -o " + dir + "/m_all.h5", &log), 0) << log;
+  std::string parts;
+  for (int t = 0; t < 3; ++t) {
+    ASSERT_EQ(test::RunCommand("JOB_COMPLETION_INDEX=" + std::to_string(t) + " DEDODE_SHARD_COUNT=3 " + mp + " -o " +
+                                   dir + "/m" + std::to_string(t) + ".h5 --shard auto",
+                               &log),
+              0)
+        << log;
+    EXPECT_NE(log.find("shard " + std::to_string(t + 1) + "/3: 15 of 45 pairs"), std::string::npos) << log;
+    parts += " " + dir + "/m" + std::to_string(t) + ".h5";
+  }
+  ASSERT_EQ(test::RunCommand(Cli() + " merge" + parts + " -o " + dir + "/m.h5", &log), 0) << log;
+  const io::H5File m_all(dir + "/m_all.h5", io::H5File::Mode::kRead), m(dir + "/m.h5", io::H5File::Mode::kRead);
+  int pairs = 0;
+  for (size_t i = 0; i < names.size(); ++i)
+    for (size_t j = i + 1; j < names.size(); ++j) {
+      const interop::PairMatchesRead a = interop::ReadPairMatches(m_all, names[i], names[j]);
+      const interop::PairMatchesRead b = interop::ReadPairMatches(m, names[i], names[j]);
+      ASSERT_TRUE(a.found && b.found) << names[i] << " " << names[j];
+      EXPECT_TRUE(at::equal(a.indices, b.indices));
+      EXPECT_TRUE(at::equal(a.scores, b.scores));
+      ++pairs;
+    }
+  EXPECT_EQ(pairs, 45);
+  // No array job in the environment, or half of one: one clear error each.
+  EXPECT_NE(test::RunCommand(clean + mp + " -o " + dir + "/x.h5 --shard auto", &log), 0);
+  EXPECT_NE(log.find("no array job"), std::string::npos) << log;
+  EXPECT_NE(test::RunCommand("JOB_COMPLETION_INDEX=1 " + mp + " -o " + dir + "/x.h5 --shard auto", &log), 0);
+  EXPECT_NE(log.find("DEDODE_SHARD_COUNT"), std::string::npos) << log;
+}
+
 TEST_F(InteropCliShared, SfmRegistersTheSceneWithTrueRotations) {
   const std::string out = test::TempDir() + "/sfm";
   std::string log;

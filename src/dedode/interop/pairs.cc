@@ -62,4 +62,13 @@ std::string NamesToPair(const std::string& name0, const std::string& name1) {
   return a + "/" + b;
 }
 
+std::vector<ImagePair> PairsOfShard(const std::vector<ImagePair>& pairs, int k, int n) {
+  if (n < 1 || k < 1 || k > n)
+    throw std::invalid_argument("PairsOfShard: shard " + std::to_string(k) + "/" + std::to_string(n) +
+                                " needs 1 <= k <= n");
+  const size_t total = pairs.size();
+  const size_t lo = total * size_t(k - 1) / size_t(n), hi = total * size_t(k) / size_t(n);
+  return std::vector<ImagePair>(pairs.begin() + std::ptrdiff_t(lo), pairs.begin() + std::ptrdiff_t(hi));
+}
+
 }  // namespace dedode::interop

@@ -20,6 +20,11 @@ std::vector<ImagePair> SequentialPairs(const std::vector<std::string>& names, in
 // as hloc does; blank lines and lines starting with '#' are skipped). Throws naming the
 // file and line for a line with one name or a pair of an image with itself.
 std::vector<ImagePair> ReadPairsFile(const std::string& path);
+
+// Shard k of n (1 <= k <= n) of a pair list: the contiguous block
+// [floor((k-1) N / n), floor(k N / n)), so the n shards together are the list, each within
+// one pair of N / n (contiguous: an image's pairs stay together for the description cache).
+std::vector<ImagePair> PairsOfShard(const std::vector<ImagePair>& pairs, int k, int n);
 // Writes "name0 name1" lines (names may not contain blanks or newlines: refused).
 void WritePairsFile(const std::vector<ImagePair>& pairs, const std::string& path);
 

@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include "dedode/util/test_util.h"
 
 namespace dedode::interop {
@@ -34,6 +36,27 @@ TEST(Pairs, GeneratorsFilesAndHlocKeys) {
   test::ExpectError<std::runtime_error>([&] { ReadPairsFile(dir + "/none.txt"); }, {"cannot open"});
 
   EXPECT_EQ(NamesToPair("dir/a.jpg", "b.jpg"), "dir-a.jpg/b.jpg");
+}
+
+TEST(Pairs, ShardsSplitTheListEvenlyAndCompletely) {
+  std::vector<std::string> names;
+  for (int i = 0; i < 11; ++i) names.push_back("im" + std::to_string(i) + ".jpg");
+  const std::vector<ImagePair> all = ExhaustivePairs(names);  // 55 pairs
+  for (int n : {1, 2, 3, 7, 55, 60}) {
+    std::vector<ImagePair> joined;
+    size_t smallest = all.size(), largest = 0;
+    for (int k = 1; k <= n; ++k) {
+      const std::vector<ImagePair> s = PairsOfShard(all, k, n);
+      smallest = std::min(smallest, s.size());
+      largest = std::max(largest, s.size());
+      joined.insert(joined.end(), s.begin(), s.end());
+    }
+    ASSERT_EQ(joined.size(), all.size()) << n;
+    for (size_t i = 0; i < all.size(); ++i) EXPECT_TRUE(joined[i] == all[i]) << n << " " << i;
+    EXPECT_LE(largest - smallest, 1u) << n;
+  }
+  EXPECT_THROW(PairsOfShard(all, 0, 2), std::invalid_argument);
+  EXPECT_THROW(PairsOfShard(all, 3, 2), std::invalid_argument);
 }
 
 }  // namespace

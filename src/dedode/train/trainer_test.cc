@@ -181,22 +181,24 @@ TEST(TrainerShared, ResumeReproducesTheUninterruptedRun) {
   EXPECT_THROW(TrainDetector(c), std::runtime_error);
 }
 
-// Two Gloo processes (loopback) with one pair each end with the weights of one process
-// with both pairs per step.
-TEST(TrainerShared, TwoProcessGlooEqualsCombinedBatch) {
-  DEDODE_REQUIRE_SHARED("datasets/photos/train");
+// The tiny detector's training options for data-parallel runs (no BatchNorm batch
+// statistics, which would differ per rank without SyncBN; no clipping: the official clip
+// (norm 0.01) leaves per-element gradients of ~1e-8, the size of Adam's eps, where the
+// different float summation order of 1 x N pairs and N x 1 pair is amplified: 3e-5 weight
+// difference after 4 steps, vs 2.5e-6 unclipped).
+TrainerOptions DdpOptions(int batch_size) {
   TrainerOptions o = TinyOptions(test::TempDir(), 64);
-  o.num_pairs = 2 * 4;
-  o.batchnorm_train = false;  // batch statistics would differ per rank (no SyncBN)
-  // No clipping here: the official clip (norm 0.01) leaves per-element gradients of ~1e-8,
-  // the size of Adam's eps, where the different float summation order of 1 x 2 pairs and
-  // 2 x 1 pair is amplified (3e-5 weight difference after 4 steps, vs 2.5e-6 unclipped).
+  o.batch_size = batch_size;
+  o.num_pairs = batch_size * 4;
+  o.batchnorm_train = false;
   o.grad_clip = 1e6;
-  const TrainResult single = TrainDetector(o);
-  // Same options as a config file for the CLI, run as two processes.
-  const std::string dir = test::TempDir();
+  return o;
+}
+
+// The same options as a config file for the CLI.
+std::string WriteDdpConfig(const TrainerOptions& o, const std::string& dir) {
   nlohmann::json cfg = {{"preset", "tiny"},
-                        {"batch_size", 2},
+                        {"batch_size", o.batch_size},
                         {"num_pairs", o.num_pairs},
                         {"encoder_lr", o.encoder_lr},
                         {"decoder_lr", o.decoder_lr},
@@ -216,18 +218,17 @@ TEST(TrainerShared, TwoProcessGlooEqualsCombinedBatch) {
                           {"shake", 4},
                           {"max_detections", 300}}}};
   std::ofstream(dir + "/train.json") << cfg.dump(2);
-  const int port = 20000 + int(getpid() % 20000);
-  const std::string cmd = test::CliPath() + " train detector --config " + dir + "/train.json --output " + dir +
-                          "/ddp --threads 1 --world-size 2 --master-port " + std::to_string(port);
-  std::string out;
-  ASSERT_EQ(test::RunCommand("(" + cmd + " --rank 1 > " + dir + "/rank1.log 2>&1 &) ; " + cmd + " --rank 0", &out), 0)
-      << out;
-  std::cout << out;
-  const io::StateDict a = io::LoadStateDict(single.exported);
-  const io::StateDict b = io::LoadStateDict(dir + "/ddp/dedode_detector_tiny.pth");
+  return dir + "/train.json";
+}
+
+// Largest weight difference between a single-process run and a data-parallel one, after
+// checking that training moved the weights at all.
+void ExpectSameWeights(const TrainerOptions& o, const std::string& single, const std::string& parallel,
+                       const char* what) {
+  const io::StateDict a = io::LoadStateDict(single);
+  const io::StateDict b = io::LoadStateDict(parallel);
   ASSERT_EQ(a.size(), b.size());
-  // The trainer's initial weights (same seed), to show that training moved them.
-  torch::manual_seed(o.seed);
+  torch::manual_seed(o.seed);  // the trainer's initial weights (same seed)
   models::DeDoDeDetector fresh(models::DetectorTinyConfig());
   const io::StateDict init = models::ModuleStateDict(*fresh);
   double worst = 0, moved = 0;
@@ -237,10 +238,70 @@ TEST(TrainerShared, TwoProcessGlooEqualsCombinedBatch) {
     worst = std::max(worst, test::MaxAbsDiff(a.entries[k].second, b.entries[k].second));
     moved = std::max(moved, test::MaxAbsDiff(a.entries[k].second, init.entries[k].second));
   }
-  std::cout << "[ddp] 2 x Gloo vs combined batch: max abs weight difference " << worst
+  std::cout << "[ddp] " << what << " vs combined batch: max abs weight difference " << worst
             << " (training moved weights by up to " << moved << ")\n";
   EXPECT_GT(moved, 1e-3);
   EXPECT_LE(worst, 1e-5);
+}
+
+// Two Gloo processes (loopback) with one pair each end with the weights of one process
+// with both pairs per step.
+TEST(TrainerShared, TwoProcessGlooEqualsCombinedBatch) {
+  DEDODE_REQUIRE_SHARED("datasets/photos/train");
+  const TrainerOptions o = DdpOptions(2);
+  const TrainResult single = TrainDetector(o);
+  const std::string dir = test::TempDir();
+  const int port = 20000 + int(getpid() % 20000);
+  const std::string cmd = test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " +
+                          dir + "/ddp --threads 1 --world-size 2 --master-port " + std::to_string(port);
+  std::string out;
+  ASSERT_EQ(test::RunCommand("(" + cmd + " --rank 1 > " + dir + "/rank1.log 2>&1 &) ; " + cmd + " --rank 0", &out), 0)
+      << out;
+  std::cout << out;
+  ExpectSameWeights(o, single.exported, dir + "/ddp/dedode_detector_tiny.pth", "2 x Gloo");
+}
+
+// Two "nodes" x two ranks started as launchers start them, with no rank flags: node 1's
+// ranks get torchrun's variables (RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, MASTER_PORT),
+// node 2's those of an srun step (SLURM_PROCID, SLURM_STEP_NUM_TASKS, SLURM_LOCALID, the
+// rendezvous host from SLURM_STEP_NODELIST and the port from SLURM_JOB_ID). Four processes
+// with one pair each end with the weights of one process with four pairs per step.
+TEST(TrainerShared, LauncherEnvironmentsStartTheDataParallelJob) {
+  DEDODE_REQUIRE_SHARED("datasets/photos/train");
+  const TrainerOptions o = DdpOptions(4);
+  const TrainResult single = TrainDetector(o);
+  const std::string dir = test::TempDir();
+  const int port = 20000 + int((getpid() + 7919) % 20000);
+  const std::string cmd = test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " +
+                          dir + "/ddp --threads 1";
+  const std::string clean = "env -u RANK -u WORLD_SIZE -u LOCAL_RANK -u MASTER_ADDR -u MASTER_PORT -u SLURM_STEP_ID ";
+  auto torchrun = [&](int rank, int local) {
+    return clean + "RANK=" + std::to_string(rank) + " WORLD_SIZE=4 LOCAL_RANK=" + std::to_string(local) +
+           " MASTER_ADDR=127.0.0.1 MASTER_PORT=" + std::to_string(port) + " " + cmd;
+  };
+  auto srun = [&](int rank, int local) {
+    return clean + "SLURM_STEP_ID=0 SLURM_PROCID=" + std::to_string(rank) +
+           " SLURM_NTASKS=4 SLURM_STEP_NUM_TASKS=4 SLURM_LOCALID=" + std::to_string(local) +
+           " SLURM_STEP_NODELIST='127.0.0.[1-2]' SLURM_JOB_ID=" + std::to_string(port - 20000) + " " + cmd;
+  };
+  std::string out;
+  const std::string job = "(" + torchrun(1, 1) + " > " + dir + "/r1.log 2>&1 &) ; (" + srun(2, 0) + " > " + dir +
+                          "/r2.log 2>&1 &) ; (" + srun(3, 1) + " > " + dir + "/r3.log 2>&1 &) ; " + torchrun(0, 0);
+  ASSERT_EQ(test::RunCommand(job, &out), 0) << out;
+  std::cout << out;
+  EXPECT_NE(out.find("rank 0 of 4 (local rank 0) from the torchrun environment, rendezvous 127.0.0.1:" +
+                     std::to_string(port)),
+            std::string::npos)
+      << out;
+  ExpectSameWeights(o, single.exported, dir + "/ddp/dedode_detector_tiny.pth", "2 nodes x 2 ranks from launchers");
+  const std::string r2 = test::ReadBytes(dir + "/r2.log");
+  EXPECT_NE(r2.find("rank 2 of 4 (local rank 0) from the slurm environment, rendezvous 127.0.0.1:" +
+                    std::to_string(port)),
+            std::string::npos)
+      << r2;
+  // Half of torchrun's variables: one clear error, before any rendezvous.
+  EXPECT_NE(test::RunCommand(clean + "RANK=0 " + cmd, &out), 0);
+  EXPECT_NE(out.find("WORLD_SIZE is missing"), std::string::npos) << out;
 }
 
 // ---------------------------------------------------------------------------------------
