@@ -11,7 +11,7 @@ set(DEDODE_CORE_SOURCES
   feature/keypoints.cc feature/describe.cc feature/matcher.cc feature/extractor.cc feature/opencv_adapters.cc
   feature/steerer.cc feature/steered_matcher.cc feature/steered_lightglue.cc feature/lightglue_matcher.cc feature/feature_matcher.cc feature/draw_matches.cc
   geometry/pose.cc geometry/rotation.cc geometry/pixel_convention.cc
-  models/weights.cc models/download.cc util/sha256.cc util/device.cc util/allocator.cc util/progress.cc util/atomic_file.cc util/process_stats.cc util/launcher_env.cc
+  models/weights.cc models/download.cc util/sha256.cc util/device.cc util/allocator.cc util/progress.cc util/atomic_file.cc util/process_stats.cc util/launcher_env.cc util/interrupt.cc
 )
 set(DEDODE_EVAL_SOURCES
   eval/pose_pairs.cc eval/feature_cache.cc eval/pose_benchmark.cc
@@ -282,7 +282,7 @@ if(DEDODE_BUILD_TESTS)
     feature/steered_matcher_test.cc
     models/weights_test.cc
     models/download_test.cc
-    util/device_test.cc util/launcher_env_test.cc
+    util/device_test.cc util/launcher_env_test.cc util/interrupt_test.cc
     models/load_preset_test.cc
     feature/extractor_test.cc
     feature/opencv_adapters_test.cc

@@ -16,6 +16,7 @@
 #include "dedode/interop/colmap_import.h"
 #include "dedode/io/colmap_model.h"
 #include "dedode/util/device.h"
+#include "dedode/util/interrupt.h"
 #include "dedode/util/progress.h"
 #include "dedode/util/process_stats.h"
 
@@ -127,13 +128,15 @@ int RunSfm(SfmFlags& f) {
   Finalize(f.common);
   const auto matcher =
       MakeMatcherFromFlags(f.matcher, f.common.descriptor, f.common.extractor.device, f.common.download);
+  util::StopSignals stop("sfm");  // extraction and matching stop cleanly; COLMAP's tools get the signal too
   std::cerr << "[1/5] extract\n";
   const interop::FolderExtractionReport er = RunFolderExtraction(f.common, f.folder);
+  if (er.stopped) return util::StopExitCode();
   const double t_extract = since();
   std::cerr << "[2/5] match-pairs\n";
   if (f.pairs.pairs_out.empty()) f.pairs.pairs_out = pairs_txt;
   const std::vector<interop::ImagePair> pairs = MakePairs(f.pairs, features);
-  RunPairMatching(features, pairs, matches, *matcher, f.matching);
+  if (RunPairMatching(features, pairs, matches, *matcher, f.matching).stopped) return util::StopExitCode();
   const double t_match = since();
   std::cerr << "[3/5] COLMAP database\n";
   f.import.overwrite = true;

@@ -14,6 +14,7 @@
 #include "dedode/exe/progress_printer.h"
 #include "dedode/interop/extract_folder.h"
 #include "dedode/interop/h5_parts.h"
+#include "dedode/util/interrupt.h"
 
 namespace dedode::exe {
 namespace {
@@ -46,6 +47,10 @@ interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop
   if (r.extracted) std::cout << " (" << 1000.0 * r.seconds / double(r.extracted) << " ms/image)";
   std::cout << "\n";
   for (const std::string& f : r.failures) std::cerr << "dedode: extract: skipped unreadable image " << f << "\n";
+  if (r.stopped)
+    std::cerr << "extract: stopped by " << util::StopSignalName() << ": the " << r.extracted
+              << " images of this run are committed in " << folder.output
+              << ".parts (no temporary file left); run the same command again to resume\n";
   return r;
 }
 
@@ -71,7 +76,9 @@ int RunExtract(ExtractFlags& f) {
   ParseShard(f.shard, &f.folder.shard_index, &f.folder.shard_count, "extract");
   if (!f.image_list.empty()) f.folder.names = ReadNameList(f.image_list);
   f.folder.Check();
+  util::StopSignals stop("extract");
   const interop::FolderExtractionReport r = RunFolderExtraction(f.common, f.folder);
+  if (r.stopped) return util::StopExitCode();
   return r.failures.empty() ? 0 : 1;
 }
 

@@ -10,6 +10,7 @@
 #include "dedode/interop/features_h5.h"
 #include "dedode/interop/pairs.h"
 #include "dedode/util/device.h"
+#include "dedode/util/interrupt.h"
 
 namespace dedode::exe {
 
@@ -47,6 +48,10 @@ interop::PairMatchingReport RunPairMatching(const std::string& features, const s
   printer.Finish();
   std::cout << output << ": " << r.matched << " pairs matched, " << r.skipped << " already there (" << r.pairs
             << " pairs), " << r.total_matches << " matches, " << r.seconds << " s\n";
+  if (r.stopped)
+    std::cerr << "match-pairs: stopped by " << util::StopSignalName() << ": the " << r.matched
+              << " pairs of this run are committed in " << output
+              << ".parts (no temporary file left); run the same command again to resume\n";
   return r;
 }
 
@@ -98,8 +103,8 @@ void RegisterMatchPairs(CLI::App& app, Action* run) {
         pairs = interop::PairsOfShard(pairs, k, n);
         std::cerr << "match-pairs: shard " << k << "/" << n << ": " << pairs.size() << " of " << all << " pairs\n";
       }
-      RunPairMatching(f->features, pairs, f->output, *matcher, f->options);
-      return 0;
+      util::StopSignals stop("match-pairs");
+      return RunPairMatching(f->features, pairs, f->output, *matcher, f->options).stopped ? util::StopExitCode() : 0;
     };
   });
 }

@@ -5,6 +5,7 @@
 #include "dedode/exe/common.h"
 #include "dedode/train/trainer.h"
 #include "dedode/util/device.h"
+#include "dedode/util/interrupt.h"
 #include "dedode/util/launcher_env.h"
 
 namespace dedode::exe {
@@ -68,7 +69,14 @@ int RunTrain(const TrainFlags& f, const train::TrainerOptions& defaults) {
     std::cout << train::TrainerConfigJson(o) << "\n";
     return 0;
   }
+  util::StopSignals stop("train");
   const train::TrainResult r = train::Train(o);
+  if (r.stopped) {
+    std::cerr << "train: stopped by " << util::StopSignalName() << " after step " << r.last_step << " of "
+              << o.TotalSteps() << "; checkpoint saved in " << o.output_dir
+              << "/checkpoints; run the same command again to resume from step " << r.last_step << "\n";
+    return util::StopExitCode();
+  }
   if (o.dist.rank == 0) {
     std::cout << "trained steps " << r.first_step << " .. " << r.last_step << " of " << o.TotalSteps();
     if (!r.losses.empty()) std::cout << ", last loss " << r.losses.back();

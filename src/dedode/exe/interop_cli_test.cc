@@ -8,6 +8,7 @@
 #include <chrono>
 #include <cmath>
 #include <filesystem>
+#include <functional>
 #include <thread>
 
 #include "dedode/feature/lightglue_matcher.h"
@@ -113,6 +114,99 @@ TEST_F(InteropCliShared, ExtractResumesAfterKill9) {
   // A run with nothing left to do changes nothing.
   ASSERT_EQ(test::RunCommand(cmd, &log), 0) << log;
   EXPECT_NE(log.find("0 images extracted, 10 already there"), std::string::npos) << log;
+}
+
+// Runs `cmd` in a child process of its own (not a shell background job, which would ignore
+// SIGINT), sends `sig` once `ready` holds for the log so far, and returns the wait status.
+int SignalWhen(const std::string& cmd, const std::string& log, int sig,
+               const std::function<bool(const std::string&)>& ready) {
+  const pid_t pid = fork();
+  if (pid == 0) {
+    signal(SIGINT, SIG_DFL);
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd + " > " + log + " 2>&1").c_str(), nullptr);
+    _exit(127);
+  }
+  int status = 0;
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(180);
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (waitpid(pid, &status, WNOHANG) == pid) return status;  // finished before the signal
+    if (fs::exists(log) && ready(test::ReadBytes(log))) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  kill(pid, sig);
+  waitpid(pid, &status, 0);
+  return status;
+}
+
+// Files a stopped run must not leave behind: uncommitted parts (*.tmp-PID).
+int Temporaries(const std::string& dir) {
+  int n = 0;
+  if (fs::is_directory(dir))
+    for (const auto& e : fs::recursive_directory_iterator(dir)) n += e.path().filename().string().find(".tmp") != std::string::npos;
+  return n;
+}
+
+// SIGTERM mid-extract: the image in flight is finished, the open part (nothing was
+// committed yet with --commit-every 100) is committed, exit 143; the rerun extracts
+// exactly the rest. SIGINT mid-match-pairs the same, exit 130.
+TEST_F(InteropCliShared, SignalsStopCleanlyAndTheRerunResumes) {
+  const std::string dir = test::TempDir(), out = dir + "/features.h5";
+  const std::string cmd = Cli() + " extract " + images_ + " -o " + out + " -n 1500 --commit-every 100 --prefetch 1";
+  const auto started = [](const std::string& log) { return log.find("engine:") != std::string::npos; };
+  auto t_engine = std::chrono::steady_clock::time_point::max();
+  int status = SignalWhen(cmd, dir + "/first.log", SIGTERM, [&](const std::string& log) {
+    if (!started(log)) return false;
+    if (t_engine == std::chrono::steady_clock::time_point::max()) t_engine = std::chrono::steady_clock::now();
+    return std::chrono::steady_clock::now() - t_engine > std::chrono::milliseconds(900);
+  });
+  const std::string first = test::ReadBytes(dir + "/first.log");
+  ASSERT_TRUE(WIFEXITED(status)) << first;
+  ASSERT_EQ(WEXITSTATUS(status), 143) << first;
+  EXPECT_NE(first.find("stopped by SIGTERM"), std::string::npos) << first;
+  EXPECT_NE(first.find("run the same command again to resume"), std::string::npos) << first;
+  EXPECT_EQ(Temporaries(out + ".parts"), 0);
+  EXPECT_FALSE(fs::exists(out));
+  int committed = 0;
+  {
+    interop::PartedH5Writer probe(out);
+    committed = static_cast<int>(probe.done().size());
+  }
+  ASSERT_GE(committed, 1);
+  ASSERT_LT(committed, 10) << first;
+  EXPECT_NE(first.find(std::to_string(committed) + " images extracted, 0 already there"), std::string::npos) << first;
+  std::string log;
+  ASSERT_EQ(test::RunCommand(cmd, &log), 0) << log;
+  EXPECT_NE(
+      log.find(std::to_string(10 - committed) + " images extracted, " + std::to_string(committed) + " already there"),
+      std::string::npos)
+      << log;
+
+  const std::string m = dir + "/matches.h5";
+  const std::string mp = Cli() + " match-pairs --features " + out + " --pairs exhaustive -o " + m +
+                         " --matcher lightglue --lightglue S --commit-every 1000";
+  auto t_match = std::chrono::steady_clock::time_point::max();
+  status = SignalWhen(mp, dir + "/match.log", SIGINT, [&](const std::string& l) {
+    if (l.find("match-pairs: LightGlue") == std::string::npos) return false;
+    if (t_match == std::chrono::steady_clock::time_point::max()) t_match = std::chrono::steady_clock::now();
+    return std::chrono::steady_clock::now() - t_match > std::chrono::milliseconds(1500);
+  });
+  const std::string mlog = test::ReadBytes(dir + "/match.log");
+  ASSERT_TRUE(WIFEXITED(status)) << mlog;
+  ASSERT_EQ(WEXITSTATUS(status), 130) << mlog;
+  EXPECT_NE(mlog.find("stopped by SIGINT"), std::string::npos) << mlog;
+  EXPECT_EQ(Temporaries(m + ".parts"), 0);
+  int pairs_done = 0;
+  {
+    interop::PartedH5Writer probe(m);
+    pairs_done = static_cast<int>(probe.done().size());
+  }
+  ASSERT_GE(pairs_done, 1);
+  ASSERT_LT(pairs_done, 45) << mlog;
+  ASSERT_EQ(test::RunCommand(mp, &log), 0) << log;
+  EXPECT_NE(log.find(std::to_string(45 - pairs_done) + " pairs matched, " + std::to_string(pairs_done) +
+                     " already there"),
+            std::string::npos)
+      << log;
 }
 
 TEST_F(InteropCliShared, ShardsMergeToTheWholeFolder) {

@@ -11,6 +11,7 @@
 #include "dedode/interop/h5_parts.h"
 #include "dedode/io/image.h"
 #include "dedode/io/image_list.h"
+#include "dedode/util/interrupt.h"
 #include "dedode/util/process_stats.h"
 
 namespace dedode::interop {
@@ -157,8 +158,15 @@ FolderExtractionReport ExtractFolder(feature::Extractor& extractor, const Folder
     p.name = d.name;
     p.elapsed_s = util::SecondsSince(t0);
     if (progress) progress(p);
+    if (util::StopRequested()) {
+      report.stopped = true;
+      break;
+    }
   }
-  writer.Finish();
+  if (report.stopped)
+    writer.Commit();  // the parts stay for the next run; the merge into OUTPUT waits for the end
+  else
+    writer.Finish();
   report.seconds = util::SecondsSince(t0);
   return report;
 }

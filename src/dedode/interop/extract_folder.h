@@ -43,6 +43,8 @@ struct FolderExtractionReport {
   int resumed_parts = 0;              // parts of an interrupted run found and kept
   double seconds = 0;                 // wall time of the run
   int64_t keypoints = 0;              // total keypoints written
+  bool stopped = false;  // a stop signal (util/interrupt.h) ended the run early: what was extracted is
+                         // committed in OUTPUT.parts, and the next run with the same OUTPUT resumes it
 };
 
 // The shard (1..count) an image name belongs to: 1 + FNV-1a-64(name) mod count. Stable

@@ -12,6 +12,7 @@
 #include "dedode/interop/h5_parts.h"
 #include "dedode/interop/matches_h5.h"
 #include "dedode/util/device.h"
+#include "dedode/util/interrupt.h"
 #include "dedode/util/process_stats.h"
 
 namespace dedode::interop {
@@ -117,8 +118,15 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
     ++p.done;
     p.elapsed_s = util::SecondsSince(t0);
     if (progress) progress(p);
+    if (util::StopRequested()) {
+      report.stopped = true;
+      break;
+    }
   }
-  writer.Finish();
+  if (report.stopped)
+    writer.Commit();  // the parts stay for the next run; the merge into OUTPUT waits for the end
+  else
+    writer.Finish();
   report.seconds = util::SecondsSince(t0);
   return report;
 }

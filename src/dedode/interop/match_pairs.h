@@ -35,6 +35,8 @@ struct PairMatchingReport {
   int64_t matched = 0;        // matched in this run
   int64_t total_matches = 0;  // matches written in this run
   double seconds = 0;
+  bool stopped = false;  // a stop signal (util/interrupt.h) ended the run early: what was matched is
+                         // committed in OUTPUT.parts, and the next run with the same OUTPUT resumes it
 };
 
 // Throws before matching anything when an image of `pairs` is not in `features_path`

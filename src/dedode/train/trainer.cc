@@ -31,6 +31,7 @@
 #include "dedode/train/training_state.h"
 #include "dedode/util/atomic_file.h"
 #include "dedode/util/device.h"
+#include "dedode/util/interrupt.h"
 #include "dedode/util/progress.h"
 #include "dedode/util/process_stats.h"
 #include "dedode/models/weights.h"
@@ -190,6 +191,11 @@ class TrainingRun {
       if (o_.checkpoint_every > 0 && (step + 1) % o_.checkpoint_every == 0 && step + 1 < total)
         SaveCheckpoint(step + 1);
       if (o_.eval_every > 0 && (step + 1) % o_.eval_every == 0 && step + 1 < total) Evaluate(step + 1);
+      if (StopAgreed()) {  // a stop signal on any rank: every rank stops after this same step
+        res_.stopped = true;
+        ++step;
+        break;
+      }
     }
     res_.last_step = step;
     if (step != res_.first_step) SaveCheckpoint(step);
@@ -432,6 +438,14 @@ class TrainingRun {
 
   // checkpoints/step_N (model, optimiser, state.json) written to a temporary folder and
   // renamed; then checkpoints/latest points at it.
+  // util::StopRequested() on any rank (one all-reduce of a flag per step, so the ranks
+  // leave the loop together and no collective is left waiting).
+  bool StopAgreed() {
+    at::Tensor flag = at::tensor({util::StopRequested() ? 1.0 : 0.0}, at::kDouble);
+    pg_.AllReduceSum({flag});
+    return flag.item<double>() > 0;
+  }
+
   void SaveCheckpoint(int64_t next_step) {
     if (!lead_) return;
     char name[32];

@@ -145,6 +145,8 @@ struct TrainResult {
   std::vector<std::pair<int64_t, double>> eval_nll;     // descriptor: (step, held-out NLL)
   int64_t empty_steps = 0;                              // descriptor: steps skipped without a ground-truth pair
   std::string exported;                                 // final .pth (when the schedule completed)
+  bool stopped = false;  // a stop signal (util/interrupt.h) ended the run after step last_step - 1, with a
+                         // checkpoint at last_step: the next run with the same output resumes there
 };
 
 // Runs (or resumes) training of options.task. Writes <output_dir>/metrics.jsonl (one JSON

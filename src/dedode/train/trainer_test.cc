@@ -3,13 +3,17 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
+#include <chrono>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <numeric>
 #include <set>
-#include <unistd.h>
+#include <thread>
 
 #include "dedode/io/checkpoint.h"
 #include "dedode/models/descriptor.h"
@@ -302,6 +306,55 @@ TEST(TrainerShared, LauncherEnvironmentsStartTheDataParallelJob) {
   // Half of torchrun's variables: one clear error, before any rendezvous.
   EXPECT_NE(test::RunCommand(clean + "RANK=0 " + cmd, &out), 0);
   EXPECT_NE(out.find("WORLD_SIZE is missing"), std::string::npos) << out;
+}
+
+// SIGTERM mid-training: the step in flight finishes, a checkpoint at the next step is
+// saved, exit 143; the rerun resumes there and completes the schedule.
+TEST(TrainerShared, SigtermSavesACheckpointAndTheRerunResumes) {
+  DEDODE_REQUIRE_SHARED("datasets/photos/train");
+  TrainerOptions o = DdpOptions(2);
+  o.num_pairs = 2 * 60;
+  const std::string dir = test::TempDir();
+  const std::string cmd = test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " +
+                          dir + "/run --threads 1";
+  const pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    execl("/bin/sh", "sh", "-c", ("exec " + cmd + " > " + dir + "/first.log 2>&1").c_str(), nullptr);
+    _exit(127);
+  }
+  // Signal once a few steps are logged (metrics.jsonl: one line per step).
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  int status = 0;
+  bool exited = false;
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (waitpid(pid, &status, WNOHANG) == pid) {
+      exited = true;
+      break;
+    }
+    std::ifstream metrics(dir + "/run/metrics.jsonl");
+    int lines = 0;
+    for (std::string l; std::getline(metrics, l);) lines += l.find("\"loss\"") != std::string::npos;
+    if (lines >= 3) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  ASSERT_FALSE(exited) << "finished before the signal: " << test::ReadBytes(dir + "/first.log");
+  kill(pid, SIGTERM);
+  waitpid(pid, &status, 0);
+  const std::string first = test::ReadBytes(dir + "/first.log");
+  ASSERT_TRUE(WIFEXITED(status)) << first;
+  ASSERT_EQ(WEXITSTATUS(status), 143) << first;
+  const size_t at = first.find("resume from step ");
+  ASSERT_NE(at, std::string::npos) << first;
+  const int resume_step = std::stoi(first.substr(at + 17));
+  EXPECT_GE(resume_step, 3);
+  EXPECT_LT(resume_step, 60);
+  EXPECT_TRUE(fs::exists(dir + "/run/checkpoints/latest"));
+  EXPECT_FALSE(fs::exists(dir + "/run/dedode_detector_tiny.pth"));  // not exported: the schedule is not done
+  std::string out;
+  ASSERT_EQ(test::RunCommand(cmd, &out), 0) << out;
+  EXPECT_NE(out.find("trained steps " + std::to_string(resume_step) + " .. 60"), std::string::npos) << out;
+  EXPECT_TRUE(fs::exists(dir + "/run/dedode_detector_tiny.pth"));
 }
 
 // ---------------------------------------------------------------------------------------
