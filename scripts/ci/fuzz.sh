@@ -2,7 +2,7 @@
 # Builds the libFuzzer targets (src/dedode/fuzz) with clang-14 + ASan + UBSan and runs each
 # for SECONDS (default 30), seeded from the real fixtures in ../shared. Prints, per target:
 # executions, executions/s, corpus size, crashes/leaks/timeouts; exits non-zero on any.
-#   bash scripts/ci/fuzz.sh [SECONDS] [TARGET...]      TARGET in pickle checkpoint npy scene image
+#   bash scripts/ci/fuzz.sh [SECONDS] [TARGET...]      TARGET in pickle checkpoint npy scene image interop
 # Corpora persist in build-fuzz/corpus/<target>; crash inputs go to build-fuzz/artifacts/<target>.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -10,7 +10,7 @@ source scripts/ccache_env.sh
 SECONDS_PER_TARGET=${1:-30}
 shift || true
 TARGETS=("$@")
-[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(pickle checkpoint npy scene image)
+[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(pickle checkpoint npy scene image interop)
 SHARED=${DEDODE_SHARED_DIR:-$(cd .. && pwd)/shared}
 B=${FUZZ_BUILD_DIR:-build-fuzz}
 bash scripts/install_deps.sh >/dev/null
@@ -25,7 +25,7 @@ cmake --build "$B" -j "$(nproc)" --target $(printf 'fuzz_%s ' "${TARGETS[@]}")
 # Seeds from the fixtures (small files only; libFuzzer mutates them).
 SEEDS="$B/seeds"
 if [ ! -d "$SEEDS" ]; then
-  mkdir -p "$SEEDS"/{pickle,checkpoint,npy,scene,image}
+  mkdir -p "$SEEDS"/{pickle,checkpoint,npy,scene,image,interop}
   REF="$SHARED/fixtures/reference"
   /usr/bin/python3 - "$REF" "$SHARED" "$SEEDS" <<'PY'
 import glob, io, os, sys, zipfile
@@ -46,6 +46,10 @@ try:
     for i, sd in enumerate([{"w": torch.zeros(3)}, {"a.weight": torch.arange(6.).view(2, 3), "a.b": torch.ones(2, dtype=torch.int64)},
                             {"model": {"x": torch.ones(1, dtype=torch.float16)}}]):
         torch.save(sd, os.path.join(seeds, "checkpoint", f"small{i}.pth"))
+    torch.save(torch.eye(8), os.path.join(seeds, "checkpoint", "steerer8.pth"))
+    torch.save(torch.eye(8), "/tmp/dedode_fuzz_steerer8.pth")
+    open(os.path.join(seeds, "interop", "steerer.pth"), "wb").write(b"\x03" + open("/tmp/dedode_fuzz_steerer8.pth", "rb").read())
+    os.remove("/tmp/dedode_fuzz_steerer8.pth")
 except Exception as e:
     print("no python3-torch for checkpoint seeds:", e)
 os.system(f"cp '{ref}/dinov2_tiny_random.pth' '{seeds}/checkpoint/'")
@@ -65,6 +69,15 @@ if [ ! -f "$SEEDS/.made" ]; then
       --size 64x48 --supersample 1 --seed 1 >/dev/null
     img=$(ls "$T"/Undistorted_SfM/*/images/*.jpg | head -1)
     cp "$img" "$SEEDS/image/synth.jpg"
+    # Small hloc files for the interop target: features.h5, matches.h5, a pairs file.
+    build/src/dedode/dedode extract "$(dirname "$img")" -o "$T/f.h5" --detector S --descriptor S --size 64x48 -n 40 \
+      --as-half >/dev/null 2>&1
+    build/src/dedode/dedode match-pairs --features "$T/f.h5" --pairs exhaustive -o "$T/m.h5" --matcher dual-softmax \
+      --pairs-out "$T/pairs.txt" >/dev/null 2>&1
+    for x in "0 pairs.txt" "1 f.h5" "2 m.h5"; do
+      set -- $x
+      [ -f "$T/$2" ] && { printf "\\x0$1"; cat "$T/$2"; } > "$SEEDS/interop/seed_$2"
+    done
     /usr/bin/python3 - "$T" "$SEEDS" <<'PY'
 import glob, os, struct, sys
 t, seeds = sys.argv[1:3]
@@ -106,6 +119,9 @@ for t in "${TARGETS[@]}"; do
   maxlen=262144
   [ "$t" = pickle ] && maxlen=65536  # whole-file pickles: smaller inputs, many more executions
   set +e
+  # Leaks inside libhdf5 on corrupt files (its own error paths; our handles are RAII) are
+  # suppressed as in the sanitizer run (lsan.supp); leaks in our code still count.
+  LSAN_OPTIONS="suppressions=$PWD/scripts/ci/lsan.supp:print_suppressions=0" \
   ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:allocator_may_return_null=1} UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
     "$B/src/dedode/fuzz_$t" "$C" "$SEEDS/$t" -max_total_time="$SECONDS_PER_TARGET" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=256 \
     -max_len=$maxlen -print_final_stats=1 -artifact_prefix="$A/" >"$log" 2>&1

@@ -430,4 +430,17 @@ if(DEDODE_BUILD_FUZZERS)
     target_compile_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)
     target_link_options(fuzz_${t} PRIVATE -fsanitize=fuzzer)
   endforeach()
+  # The interop readers (hloc h5 files, pairs files) and steerer files: their sources and
+  # what they call, nothing more (training configs would pull in the whole trainer).
+  add_library(dedode_interop_readers STATIC
+    interop/pairs.cc interop/features_h5.cc interop/matches_h5.cc io/h5_file.cc geometry/pixel_convention.cc
+    feature/steerer.cc models/weights.cc)
+  target_include_directories(dedode_interop_readers PUBLIC ${CMAKE_SOURCE_DIR}/src PRIVATE ${HDF5_INCLUDE_DIRS}
+                             ${CMAKE_BINARY_DIR}/generated)
+  target_link_libraries(dedode_interop_readers PUBLIC dedode_readers ${HDF5_C_LIBRARIES} ${CMAKE_DL_LIBS})
+  target_compile_options(dedode_interop_readers PRIVATE -fsanitize=fuzzer-no-link)
+  add_executable(fuzz_interop fuzz/fuzz_interop.cc)
+  target_link_libraries(fuzz_interop PRIVATE dedode_interop_readers)
+  target_compile_options(fuzz_interop PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_interop PRIVATE -fsanitize=fuzzer)
 endif()

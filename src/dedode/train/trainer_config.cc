@@ -124,13 +124,16 @@ void Visit(V& v, TrainerOptions& o) {
       g.Field("descriptor_dim", &o.lightglue.descriptor_dim);
       g.Field("num_heads", &o.lightglue.num_heads);
       g.Field("filter_threshold", &o.lightglue.filter_threshold);
-      for (auto [key, gt] : {std::pair<const char*, LightGlueGtOptions*>{"homography_gt", &o.lightglue.homography_gt},
-                             {"depth_gt", &o.lightglue.depth_gt}})
-        g.Object(key, [&](V& t) {
+      for (const auto& entry :
+           {std::pair<const char*, LightGlueGtOptions*>{"homography_gt", &o.lightglue.homography_gt},
+            {"depth_gt", &o.lightglue.depth_gt}}) {
+        LightGlueGtOptions* gt = entry.second;  // a plain variable: C++17 lambdas cannot capture structured bindings
+        g.Object(entry.first, [&](V& t) {
           t.Field("positive_px", &gt->positive_px);
           t.Field("negative_px", &gt->negative_px);
           t.Field("epipolar", &gt->epipolar);
         });
+      }
       g.Object("loss", [&](V& l) {
         l.Field("nll_balancing", &o.lightglue.loss.nll_balancing);
         l.Field("gamma", &o.lightglue.loss.gamma);

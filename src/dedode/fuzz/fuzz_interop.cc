@@ -1,0 +1,70 @@
+// libFuzzer target: the readers of the interop layer and the steerer files users hand to
+// `match`. The first byte picks the reader: 0 hloc pairs file (interop/pairs.h), 1 hloc
+// features.h5 (every leaf group read as an image's features), 2 hloc matches.h5 (every
+// leaf group "name0/name1" read as a pair's matches), 3 steerer file (feature/steerer.h, the
+// official torch-saved (D, D) tensors).
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+
+#include "dedode/feature/steerer.h"
+#include "dedode/fuzz/fuzz_input.h"
+#include "dedode/interop/features_h5.h"
+#include "dedode/interop/matches_h5.h"
+#include "dedode/interop/pairs.h"
+#include "dedode/io/h5_file.h"
+
+namespace {
+
+void Features(const std::string& path) {
+  const dedode::io::H5File f(path, dedode::io::H5File::Mode::kRead);
+  int n = 0;
+  for (const std::string& name : dedode::interop::ListFeatureNames(f)) {
+    try {
+      (void)dedode::interop::ReadFeatures(f, name).keypoints.numel();
+    } catch (const std::exception&) {
+    }
+    if (++n == 16) break;
+  }
+}
+
+void Matches(const std::string& path) {
+  const dedode::io::H5File f(path, dedode::io::H5File::Mode::kRead);
+  int n = 0;
+  for (const std::string& group : f.LeafGroups()) {
+    const size_t slash = group.rfind('/');
+    if (slash == std::string::npos) continue;
+    try {
+      (void)dedode::interop::ReadPairMatches(f, group.substr(0, slash), group.substr(slash + 1)).found;
+    } catch (const std::exception&) {
+    }
+    if (++n == 16) break;
+  }
+}
+
+}  // namespace
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
+  if (size < 1) return 0;
+  const uint8_t which = data[0] % 4;
+  const uint8_t* d = data + 1;
+  const size_t n = size - 1;
+  try {
+    switch (which) {
+      case 0:
+        (void)dedode::interop::ReadPairsFile(dedode::fuzz::WriteInput(d, n, "pairs.txt")).size();
+        break;
+      case 1:
+        Features(dedode::fuzz::WriteInput(d, n, "features.h5"));
+        break;
+      case 2:
+        Matches(dedode::fuzz::WriteInput(d, n, "matches.h5"));
+        break;
+      case 3:
+        (void)dedode::feature::MakeSteerer(dedode::fuzz::WriteInput(d, n, "steerer.pth"), 8).order;
+        break;
+    }
+  } catch (const std::exception&) {
+  }
+  return 0;
+}
