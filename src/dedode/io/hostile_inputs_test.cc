@@ -12,7 +12,10 @@
 #include <vector>
 
 #include "dedode/eval/pose_pairs.h"
+#include "dedode/feature/steerer.h"
 #include "dedode/interop/features_h5.h"
+#include "dedode/interop/matches_h5.h"
+#include "dedode/interop/pairs.h"
 #include "dedode/io/depth_h5.h"
 #include "dedode/io/checkpoint.h"
 #include "dedode/io/image.h"
@@ -463,7 +466,8 @@ TEST(HostileInputsShared, AmplificationIsRefused) {
   ASSERT_EQ(test::RunCommand("/usr/bin/python3 -c \"import h5py; f = h5py.File('" + h5 +
                              "', 'w'); f.create_dataset('depth', shape=(30000, 30000), dtype='f4', chunks=(500, 500), "
                              "compression='gzip'); f.create_dataset('img/keypoints', shape=(1 << 24, 2), dtype='f4', "
-                             "chunks=(4096, 2), compression='gzip')\""),
+                             "chunks=(4096, 2), compression='gzip'); f.create_dataset('a.jpg/b.jpg/matches0', "
+                             "shape=(1 << 28,), dtype='i4', chunks=(65536,), compression='gzip')\""),
             0);
   ASSERT_LT(std::filesystem::file_size(h5), 100000u);
   ExpectRefused("HDF5 depth map of 30000 x 30000 declared in a tiny file", [&] { ReadDepthH5(h5); },
@@ -471,6 +475,35 @@ TEST(HostileInputsShared, AmplificationIsRefused) {
   ExpectRefused("features.h5 with 2^24 declared keypoints",
                 [&] { interop::ReadFeatures(io::H5File(h5, io::H5File::Mode::kRead), "img"); },
                 {"huge.h5", "allocation-amplifying"});
+  ExpectRefused("matches.h5 with 2^28 declared matches",
+                [&] { interop::ReadPairMatches(io::H5File(h5, io::H5File::Mode::kRead), "a.jpg", "b.jpg"); },
+                {"huge.h5"});
+}
+
+// The readers added since: hloc pairs files and steerer files (round 3).
+TEST(HostileInputs, PairsFilesAndSteerers) {
+  const std::string dir = test::TempDir();
+  WriteFile(dir + "/one.txt", "a.jpg b.jpg\nc.jpg\n");
+  ExpectRefused("pairs file with one name on a line", [&] { interop::ReadPairsFile(dir + "/one.txt"); },
+                {"one.txt:2", "expected two image names"});
+  WriteFile(dir + "/binary.txt", std::string("\x7f" "ELF\x00\x01", 6) + std::string(1 << 20, '\xff'));
+  ExpectRefused("binary file as a pairs file", [&] { interop::ReadPairsFile(dir + "/binary.txt"); }, {"binary.txt"});
+  // 50 MB on one line without a separator: refused as it is read, memory within the file's size.
+  {
+    std::ofstream f(dir + "/long.txt", std::ios::binary);
+    const std::string chunk(1 << 20, 'x');
+    for (int i = 0; i < 50; ++i) f << chunk;
+  }
+  ExpectRefused("pairs file with a 50 MB line", [&] { interop::ReadPairsFile(dir + "/long.txt"); }, {"long.txt"});
+  // A steerer file (torch.save of one tensor) whose storage declares 1e9 floats over 16 bytes.
+  const std::string pkl = std::string("\x80\x02") + "ctorch._utils\n_rebuild_tensor_v2\n((" + BinUnicode("storage") +
+                          "ctorch\nFloatStorage\n" + BinUnicode("0") + BinUnicode("cpu") + "J" + U32(1000000000u) +
+                          "tQK\x00J"s + U32(4) + "\x85K\x01\x85\x89}tR.";
+  WriteArchive(dir + "/steerer.pth", pkl, {{"0", std::string(16, '\0')}});
+  ExpectRefused("steerer file declaring 1e9 floats over 16 bytes",
+                [&] { feature::MakeSteerer(dir + "/steerer.pth", 256); }, {"steerer.pth"});
+  WriteFile(dir + "/junk.pth", "not a zip");
+  ExpectRefused("junk steerer file", [&] { feature::MakeSteerer(dir + "/junk.pth:4", 256); }, {"junk.pth"});
 }
 
 }  // namespace
