@@ -328,7 +328,7 @@ if(DEDODE_BUILD_TESTS)
     train/small_parity_loss_test.cc
     train/lightglue_loss_test.cc
     exe/interop_cli_test.cc
-    exe/crash_safety_test.cc
+    exe/crash_safety_test.cc exe/full_disk_test.cc
   )
   add_library(dedode_test_util STATIC util/test_util.cc)
   target_link_libraries(dedode_test_util PUBLIC dedode_core GTest::gtest)

@@ -4,12 +4,14 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <filesystem>
 #include <stdexcept>
 #include <string>
 #include <utility>
 #include <vector>
 
 #include "dedode/geometry/pixel_convention.h"
+#include "dedode/util/atomic_file.h"
 
 namespace dedode::feature {
 
@@ -88,13 +90,18 @@ cv::Mat DrawMatches(const cv::Mat& rgb_a, const at::Tensor& kpts_a, const cv::Ma
 }
 
 void WriteImage(const std::string& path, const cv::Mat& bgr) {
+  // Encoded in memory, then written atomically: a full disk gives one clear error and
+  // leaves the previous file as it was (util/atomic_file.h).
+  const std::string ext = std::filesystem::path(path).extension().string();
+  std::vector<uchar> bytes;
   bool ok = false;
   try {
-    ok = cv::imwrite(path, bgr);
+    ok = !ext.empty() && cv::imencode(ext, bgr, bytes);
   } catch (const cv::Exception& e) {
-    throw std::runtime_error(path + ": cannot write image: " + e.what());
+    throw std::runtime_error(path + ": cannot encode image: " + e.what());
   }
-  if (!ok) throw std::runtime_error(path + ": cannot write image (unknown extension or unwritable path)");
+  if (!ok) throw std::runtime_error(path + ": cannot encode an image as '" + ext + "' (use .png or .jpg)");
+  util::WriteFileAtomically(path, std::string(bytes.begin(), bytes.end()));
 }
 
 }  // namespace dedode::feature

@@ -424,13 +424,19 @@ void SaveStateDict(const StateDict& sd, const std::string& path, const std::stri
   }
   p.out += "u.";
   const std::string tmp = util::TemporaryPathFor(path);
-  ZipWriter w(tmp);
-  w.Add(archive_name + "/data.pkl", p.out);
-  w.Add(archive_name + "/byteorder", std::string("little"));
-  for (size_t i = 0; i < storages.size(); ++i)
-    w.Add(archive_name + "/data/" + std::to_string(i), storages[i].data_ptr(), storages[i].nbytes());
-  w.Add(archive_name + "/version", std::string("3\n"));
-  w.Finish();
+  try {
+    ZipWriter w(tmp);
+    w.Add(archive_name + "/data.pkl", p.out);
+    w.Add(archive_name + "/byteorder", std::string("little"));
+    for (size_t i = 0; i < storages.size(); ++i)
+      w.Add(archive_name + "/data/" + std::to_string(i), storages[i].data_ptr(), storages[i].nbytes());
+    w.Add(archive_name + "/version", std::string("3\n"));
+    w.Finish();
+  } catch (const std::exception& e) {  // a full disk: no temporary left, the previous file untouched
+    std::error_code ec;
+    std::filesystem::remove(tmp, ec);
+    throw std::runtime_error(path + ": not saved (" + e.what() + "); the previous file (if any) is unchanged");
+  }
   util::CommitFile(tmp, path);  // a crash never leaves a half-written .pth
 }
 

@@ -4,9 +4,12 @@
 #include <hdf5.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <filesystem>
 #include <set>
 #include <stdexcept>
+
+#include "dedode/util/atomic_file.h"
 
 namespace dedode::io {
 namespace {
@@ -107,8 +110,14 @@ H5File::H5File(const std::string& path, Mode mode) : path_(path) {
     // groups); HDF5 >= 1.8, i.e. every h5py, reads it.
     Handle fapl{H5Pcreate(H5P_FILE_ACCESS), H5Pclose};
     H5Pset_libver_bounds(fapl.id, H5F_LIBVER_V18, H5F_LIBVER_LATEST);
+    errno = 0;
     id_ = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl.id);
-    if (id_ < 0) throw std::runtime_error(path + ": cannot create HDF5 file");
+    if (id_ < 0) {
+      const int err = errno;
+      std::error_code ec;
+      std::filesystem::remove(path, ec);  // a full disk can leave an empty file behind
+      throw std::runtime_error(path + ": cannot create HDF5 file" + (err ? ": " + util::WriteErrorText(err) : ""));
+    }
     return;
   }
   if (!std::filesystem::is_regular_file(path)) throw std::runtime_error(path + ": file not found");

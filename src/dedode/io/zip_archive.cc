@@ -1,10 +1,13 @@
 #include "dedode/io/zip_archive.h"
 
 #include <algorithm>
+#include <cerrno>
 #include <cstring>
 #include <stdexcept>
 
 #include <zlib.h>
+
+#include "dedode/util/atomic_file.h"
 
 namespace dedode::io {
 namespace {
@@ -210,8 +213,9 @@ ZipWriter::~ZipWriter() {
 }
 
 void ZipWriter::Write(const void* p, size_t n) {
+  errno = 0;
   out_.write(static_cast<const char*>(p), static_cast<std::streamsize>(n));
-  if (!out_) throw std::runtime_error(path_ + ": write failed");
+  if (!out_) throw std::runtime_error(path_ + ": " + util::WriteErrorText(errno ? errno : EIO));
   pos_ += n;
 }
 

@@ -9,6 +9,7 @@
 #include <torch/version.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -102,7 +103,10 @@ json OptionsFingerprint(const TrainerOptions& o) {
 
 void WriteJsonLine(const fs::path& path, const json& j) {
   std::ofstream f(path, std::ios::app);
+  errno = 0;
   f << j.dump() << "\n";
+  f.flush();
+  if (!f) throw std::runtime_error(path.string() + ": " + util::WriteErrorText(errno ? errno : EIO));
 }
 
 // Drops a trailing partial line (a kill during a write) so that appending goes on cleanly.
@@ -452,19 +456,26 @@ class TrainingRun {
     std::snprintf(name, sizeof name, "step_%08lld", static_cast<long long>(next_step));
     const fs::path dir = ckpt_root_ / name, tmp = ckpt_root_ / (std::string(name) + ".tmp");
     fs::remove_all(tmp);
-    fs::create_directories(tmp);
-    SaveModuleState(task_->module(), (tmp / "model.pth").string());
-    SaveAdamWState(*optim_, (tmp / "optimizer.pth").string());
-    json st = {{"next_step", next_step},
-               {"options", OptionsFingerprint(o_)},
-               {"loss_scale", ck_.loss_scale},
-               {"good_steps", ck_.good_steps},
-               {"empty_steps", res_.empty_steps}};
-    util::WriteFileAtomically((tmp / "state.json").string(), st.dump(2) + "\n");
+    try {
+      fs::create_directories(tmp);
+      SaveModuleState(task_->module(), (tmp / "model.pth").string());
+      SaveAdamWState(*optim_, (tmp / "optimizer.pth").string());
+      json st = {{"next_step", next_step},
+                 {"options", OptionsFingerprint(o_)},
+                 {"loss_scale", ck_.loss_scale},
+                 {"good_steps", ck_.good_steps},
+                 {"empty_steps", res_.empty_steps}};
+      util::WriteFileAtomically((tmp / "state.json").string(), st.dump(2) + "\n");
+    } catch (const std::exception& e) {  // a full disk: no half checkpoint; "latest" still names the last good one
+      std::error_code ec;
+      fs::remove_all(tmp, ec);
+      throw std::runtime_error("checkpoint at step " + std::to_string(next_step) + " not saved: " + e.what() +
+                               "; the previous checkpoint (" + ckpt_root_.string() +
+                               "/latest) is unchanged and a rerun resumes from it");
+    }
     fs::remove_all(dir);
     fs::rename(tmp, dir);
-    std::ofstream(ckpt_root_ / "latest.tmp") << name << "\n";
-    util::CommitFile((ckpt_root_ / "latest.tmp").string(), (ckpt_root_ / "latest").string());
+    util::WriteFileAtomically((ckpt_root_ / "latest").string(), std::string(name) + "\n");
   }
 
   // The held-out metrics (rank 0), one metrics line.

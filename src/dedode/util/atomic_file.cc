@@ -47,18 +47,32 @@ void CommitFile(const std::string& tmp, const std::string& path) {
 
 void WriteFileAtomically(const std::string& path, const std::string& bytes) {
   const std::string tmp = TemporaryPathFor(path);
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error(path + ": cannot open '" + tmp + "' for writing");
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.close();
-    if (!out) {
-      std::error_code ec;
-      std::filesystem::remove(tmp, ec);
-      throw std::runtime_error(path + ": write failed (disk full?)");
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0666);
+  if (fd < 0) throw std::runtime_error(path + ": cannot open '" + tmp + "' for writing: " + std::strerror(errno));
+  size_t done = 0;
+  int err = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0) {
+      if (errno == EINTR) continue;
+      err = errno;
+      break;
     }
+    done += size_t(n);
+  }
+  if (::close(fd) != 0 && !err) err = errno;
+  if (err) {
+    std::error_code ec;
+    std::filesystem::remove(tmp, ec);
+    throw std::runtime_error(path + ": " + WriteErrorText(err) + "; the previous file (if any) is unchanged");
   }
   CommitFile(tmp, path);
+}
+
+std::string WriteErrorText(int err) {
+  std::string s = std::string("write failed: ") + std::strerror(err);
+  if (err == ENOSPC || err == EDQUOT) s += " (disk full: free space and run again)";
+  return s;
 }
 
 FileLock::FileLock(const std::string& path) : lock_path_(path + ".lock") {

@@ -20,6 +20,9 @@ void CommitFile(const std::string& tmp, const std::string& path);
 // either the previous file or the new one. Throws naming `path`.
 void WriteFileAtomically(const std::string& path, const std::string& bytes);
 
+// "write failed: <strerror(err)>", plus a hint for a full disk or quota (ENOSPC, EDQUOT).
+std::string WriteErrorText(int err);
+
 // An exclusive advisory lock (flock) on "<path>.lock", held while the object lives, so two
 // processes never write the same output. Throws std::runtime_error when another process
 // holds it (the message names the lock file). The (empty) lock file is left in place.
