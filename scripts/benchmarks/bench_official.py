@@ -9,6 +9,19 @@ import tempfile
 import time
 
 
+def use_official_checkout(repo):
+    """Makes `import DeDoDe` load the official checkout at `repo` (einops, used only by the
+    official training utilities, is stubbed when it is not installed)."""
+    sys.path.insert(0, repo)
+    try:
+        import einops  # noqa: F401
+    except ImportError:
+        stub = tempfile.mkdtemp()
+        with open(os.path.join(stub, "einops.py"), "w") as f:
+            f.write("def rearrange(*a, **k):\n    raise NotImplementedError('einops is not installed')\n")
+        sys.path.insert(0, stub)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--repo", required=True, help="checkout of Parskatt/DeDoDe")
@@ -19,14 +32,7 @@ def main():
     import torch
 
     torch.set_num_threads(a.threads)
-    sys.path.insert(0, a.repo)
-    try:
-        import einops  # noqa: F401  (only the official training utilities use it)
-    except ImportError:
-        stub = tempfile.mkdtemp()
-        with open(os.path.join(stub, "einops.py"), "w") as f:
-            f.write("def rearrange(*a, **k):\n    raise NotImplementedError('einops is not installed')\n")
-        sys.path.insert(0, stub)
+    use_official_checkout(a.repo)
     from DeDoDe import dedode_descriptor_B, dedode_detector_L
     from DeDoDe.matchers.dual_softmax_matcher import DualSoftMaxMatcher
 

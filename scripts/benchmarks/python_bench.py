@@ -15,21 +15,16 @@ import json
 import os
 import statistics
 import sys
-import tempfile
 import time
 
 
 def official(repo, ref, runs):
     import torch
 
-    sys.path.insert(0, repo)
-    try:
-        import einops  # noqa: F401  (only the official training utilities use it)
-    except ImportError:
-        stub = tempfile.mkdtemp()
-        with open(os.path.join(stub, "einops.py"), "w") as f:
-            f.write("def rearrange(*a, **k):\n    raise NotImplementedError('einops is not installed')\n")
-        sys.path.insert(0, stub)
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from bench_official import use_official_checkout
+
+    use_official_checkout(repo)
     from DeDoDe import dedode_descriptor_B, dedode_detector_L
 
     det = dedode_detector_L(device="cpu", weights=torch.load(ref + "detector_L_random.pth", map_location="cpu"))

@@ -74,6 +74,7 @@ void RunTool(const std::vector<std::string>& argv, const std::string& log) {
   const pid_t pid = ::fork();
   if (pid < 0) throw std::runtime_error("cannot start " + argv[0] + ": " + std::strerror(errno));
   if (pid == 0) {
+    util::UnblockStopSignals();  // the tool gets SIGINT / SIGTERM as usual
     const int fd = ::open(log.c_str(), O_WRONLY | O_APPEND | O_CREAT, 0644);
     if (fd >= 0) {
       ::dup2(fd, 1);

@@ -24,14 +24,7 @@ namespace {
 namespace fs = std::filesystem;
 
 // Starts `command` through /bin/sh (a fresh process: no fork of this one's threads).
-pid_t Start(const std::string& command, const std::string& log) {
-  const pid_t pid = fork();
-  if (pid == 0) {
-    execl("/bin/sh", "sh", "-c", ("exec " + command + " > " + log + " 2>&1").c_str(), nullptr);
-    _exit(127);
-  }
-  return pid;
-}
+pid_t Start(const std::string& command, const std::string& log) { return test::SpawnShell(command, log); }
 
 // Polls `ready` every 10 ms for up to `seconds`.
 bool WaitFor(const std::function<bool()>& ready, double seconds) {

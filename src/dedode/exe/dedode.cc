@@ -7,8 +7,10 @@
 #include "dedode/exe/commands.h"
 #include "dedode/io/image.h"
 #include "dedode/util/allocator.h"
+#include "dedode/util/interrupt.h"
 
 int main(int argc, char** argv) {
+  dedode::util::InitStopSignals();  // first: SIGINT / SIGTERM go to one watcher thread (util/interrupt.h)
   dedode::util::InstallCachingAllocator();
   dedode::io::InitImageDecoding();  // before any thread (image prefetch, parallel loading) starts
   CLI::App app{"dedode: DeDoDe v2 keypoints, descriptions and matching (C++/libtorch)"};

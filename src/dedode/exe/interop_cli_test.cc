@@ -69,12 +69,8 @@ double AngleDeg(const cv::Matx33d& R) {
 TEST_F(InteropCliShared, ExtractResumesAfterKill9) {
   const std::string dir = test::TempDir(), out = dir + "/features.h5";
   const std::string cmd = Cli() + " extract " + nested_ + " -o " + out + kFast + " --commit-every 1";
-  const pid_t pid = fork();
+  const pid_t pid = test::SpawnShell(cmd, dir + "/first.log");
   ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    execl("/bin/sh", "sh", "-c", ("exec " + cmd + " > " + dir + "/first.log 2>&1").c_str(), nullptr);
-    _exit(127);
-  }
   // Kill -9 as soon as two parts are committed (mid-run: 10 images, one part each).
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
   int parts = 0;
@@ -120,12 +116,7 @@ TEST_F(InteropCliShared, ExtractResumesAfterKill9) {
 // SIGINT), sends `sig` once `ready` holds for the log so far, and returns the wait status.
 int SignalWhen(const std::string& cmd, const std::string& log, int sig,
                const std::function<bool(const std::string&)>& ready) {
-  const pid_t pid = fork();
-  if (pid == 0) {
-    signal(SIGINT, SIG_DFL);
-    execl("/bin/sh", "sh", "-c", ("exec " + cmd + " > " + log + " 2>&1").c_str(), nullptr);
-    _exit(127);
-  }
+  const pid_t pid = test::SpawnShell(cmd, log);
   int status = 0;
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(180);
   while (std::chrono::steady_clock::now() < deadline) {

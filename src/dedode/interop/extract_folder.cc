@@ -163,10 +163,7 @@ FolderExtractionReport ExtractFolder(feature::Extractor& extractor, const Folder
       break;
     }
   }
-  if (report.stopped)
-    writer.Commit();  // the parts stay for the next run; the merge into OUTPUT waits for the end
-  else
-    writer.Finish();
+  writer.End(report.stopped);
   report.seconds = util::SecondsSince(t0);
   return report;
 }

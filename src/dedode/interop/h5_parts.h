@@ -45,6 +45,9 @@ class PartedH5Writer {
   void Commit();
   // Commit(), then joins OUTPUT and every part into OUTPUT and removes the parts folder.
   void Finish();
+  // The end of a run: Finish(), or for a run that was told to stop only Commit() (the parts
+  // stay for the next run, which resumes them; the merge waits for the end).
+  void End(bool stopped) { stopped ? Commit() : Finish(); }
 
  private:
   std::string output_, parts_dir_;

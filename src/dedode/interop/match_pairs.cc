@@ -123,10 +123,7 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
       break;
     }
   }
-  if (report.stopped)
-    writer.Commit();  // the parts stay for the next run; the merge into OUTPUT waits for the end
-  else
-    writer.Finish();
+  writer.End(report.stopped);
   report.seconds = util::SecondsSince(t0);
   return report;
 }

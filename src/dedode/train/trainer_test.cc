@@ -317,12 +317,8 @@ TEST(TrainerShared, SigtermSavesACheckpointAndTheRerunResumes) {
   const std::string dir = test::TempDir();
   const std::string cmd = test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " +
                           dir + "/run --threads 1";
-  const pid_t pid = fork();
+  const pid_t pid = test::SpawnShell(cmd, dir + "/first.log");
   ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    execl("/bin/sh", "sh", "-c", ("exec " + cmd + " > " + dir + "/first.log 2>&1").c_str(), nullptr);
-    _exit(127);
-  }
   // Signal once a few steps are logged (metrics.jsonl: one line per step).
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
   int status = 0;

@@ -1,5 +1,6 @@
 #include "dedode/util/test_util.h"
 
+#include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -66,6 +67,16 @@ std::string TempDir() {
 }
 
 std::string CliPath() { return DEDODE_CLI_PATH; }
+
+int SpawnShell(const std::string& command, const std::string& log) {
+  const pid_t pid = fork();
+  if (pid == 0) {
+    signal(SIGINT, SIG_DFL);
+    execl("/bin/sh", "sh", "-c", ("exec " + command + " > " + log + " 2>&1").c_str(), nullptr);
+    _exit(127);
+  }
+  return pid;
+}
 
 int RunCommand(const std::string& command, std::string* output) {
   const std::string full = command + " 2>&1";

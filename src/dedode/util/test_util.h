@@ -37,6 +37,10 @@ std::string TempDir();
 std::string CliPath();
 // Runs a shell command, returns its exit status; stdout+stderr go to *output if given.
 int RunCommand(const std::string& command, std::string* output = nullptr);
+// Starts `command` through /bin/sh in a process of its own (`exec`, so signals sent to the
+// pid reach the command; not a shell background job, which would ignore SIGINT), with
+// stdout and stderr in `log`. Returns the pid (reap it with waitpid).
+int SpawnShell(const std::string& command, const std::string& log);
 // Max |a - b| over all elements (after converting both to double).
 double MaxAbsDiff(const at::Tensor& a, const at::Tensor& b);
 // Whole file as bytes / write bytes.
