@@ -62,3 +62,17 @@ def weights_arg(weights, default):
         torch.save(weights, path)
         return path, path
     raise TypeError("weights: expected None, a name or path, or a state_dict, got %s" % type(weights).__name__)
+
+
+def to_pixel_coords(flow, h1, w1):
+    """Normalised [-1, 1] -> pixels: (w1 (x + 1) / 2, h1 (y + 1) / 2) (the official to_pixel_coords)."""
+    f = to_numpy(flow, np.float32)
+    out = np.stack((w1 * (f[..., 0] + 1) / 2, h1 * (f[..., 1] + 1) / 2), axis=-1).astype(np.float32)
+    return like(out, flow)
+
+
+def to_normalized_coords(flow, h1, w1):
+    """Pixels -> normalised: (2 x / w1 - 1, 2 y / h1 - 1) (the official to_normalized_coords)."""
+    f = to_numpy(flow, np.float32)
+    out = np.stack((2 * (f[..., 0] / w1) - 1, 2 * (f[..., 1] / h1) - 1), axis=-1).astype(np.float32)
+    return like(out, flow)

@@ -10,7 +10,7 @@ Outputs are torch tensors for torch inputs, numpy arrays otherwise."""
 import numpy as np
 
 from . import _core
-from ._convert import is_torch, like, to_numpy
+from ._convert import is_torch, like, to_normalized_coords, to_numpy, to_pixel_coords
 
 _MEAN = np.array([0.485, 0.456, 0.406], np.float32)[:, None, None]
 _STD = np.array([0.229, 0.224, 0.225], np.float32)[:, None, None]
@@ -54,8 +54,7 @@ class DeDoDe:
         x = _batch(images, apply_imagenet_normalization)
         k, s = self._detect(x, n)
         d = self._describe(x, k, pad_if_not_divisible)
-        h, w = x.shape[2], x.shape[3]
-        px = np.stack((w * (k[..., 0] + 1) / 2, h * (k[..., 1] + 1) / 2), -1).astype(np.float32)
+        px = to_pixel_coords(k, x.shape[2], x.shape[3])
         ref = images if is_torch(images) else None
         return like(px, ref), like(s, ref), like(d, ref)
 
@@ -86,8 +85,7 @@ class DeDoDe:
         ks, ss = [], []
         for b in range(x.shape[0]):
             r = self._detector.extract_tensor(x[b:b + 1], w, h, num_keypoints=int(n))
-            k = r["keypoints"]
-            ks.append(np.stack((2 * k[:, 0] / w - 1, 2 * k[:, 1] / h - 1), -1).astype(np.float32))
+            ks.append(to_normalized_coords(r["keypoints"], h, w))
             ss.append(r["scores"])
         return np.stack(ks), np.stack(ss)
 
@@ -96,7 +94,7 @@ class DeDoDe:
             raise ValueError("keypoints: expected (B, N, 2) with B = %d, got shape %s" % (x.shape[0], tuple(k.shape)))
         h, w = x.shape[2], x.shape[3]
         xp = _pad14(x) if (pad and self._pads_for_g) else x
-        px = np.stack((w * (k[..., 0] + 1) / 2, h * (k[..., 1] + 1) / 2), -1).astype(np.float32)
+        px = to_pixel_coords(k, h, w)
         # Padding on the right / bottom keeps pixel coordinates; the padded size is the frame.
         return np.stack([self._descriptor.describe_tensor(xp[b:b + 1], xp.shape[3], xp.shape[2], px[b])
                          for b in range(x.shape[0])])

@@ -50,12 +50,6 @@ class FullDiskShared : public ::testing::Test {
   // Fills what is left of the disk (so that the next write fails at once).
   void Fill() { test::RunCommand("dd if=/dev/zero of=" + mnt_ + "/fill bs=4k 2>/dev/null", nullptr); }
   void Unfill() { fs::remove(mnt_ + "/fill"); }
-  static int Temporaries(const std::string& dir) {
-    int n = 0;
-    for (const auto& e : fs::recursive_directory_iterator(dir))
-      n += e.path().filename().string().find(".tmp") != std::string::npos;
-    return n;
-  }
   static void ExpectDiskFullError(const std::string& log, const std::string& file) {
     EXPECT_NE(log.find(file), std::string::npos) << log;
     EXPECT_TRUE(log.find("disk full") != std::string::npos || log.find("No space") != std::string::npos) << log;
@@ -78,7 +72,7 @@ TEST_F(FullDiskShared, ExtractAndMatchPairsStopCleanlyAndResume) {
   EXPECT_NE(test::RunCommand(all, &log), 0) << log;
   ExpectDiskFullError(log, mnt_);
   EXPECT_EQ(test::ReadBytes(out), before);  // the previous good file untouched
-  EXPECT_EQ(Temporaries(mnt_), 0);
+  EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0);
   int committed = 0;
   {
     interop::PartedH5Writer probe(out);
@@ -100,7 +94,7 @@ TEST_F(FullDiskShared, ExtractAndMatchPairsStopCleanlyAndResume) {
   EXPECT_NE(test::RunCommand(mp, &log), 0) << log;
   ExpectDiskFullError(log, m);
   EXPECT_FALSE(fs::exists(m));
-  EXPECT_EQ(Temporaries(mnt_), 0);
+  EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0);
   Unfill();
   ASSERT_EQ(test::RunCommand(mp, &log), 0) << log;
   EXPECT_NE(log.find("28 pairs matched"), std::string::npos) << log;
@@ -119,7 +113,7 @@ TEST_F(FullDiskShared, MatchOutputsAndCheckpointsKeepThePreviousFile) {
     EXPECT_NE(test::RunCommand(match + " --threshold 0.001 -o " + file, &log), 0) << log;
     ExpectDiskFullError(log, file);
     EXPECT_EQ(test::ReadBytes(file), before) << ext;
-    EXPECT_EQ(Temporaries(mnt_), 0) << ext;
+    EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0) << ext;
     Unfill();
   }
   const std::string png = mnt_ + "/m.png";
@@ -129,7 +123,7 @@ TEST_F(FullDiskShared, MatchOutputsAndCheckpointsKeepThePreviousFile) {
   EXPECT_NE(test::RunCommand(match + " --viz " + png, &log), 0) << log;
   ExpectDiskFullError(log, png);
   EXPECT_EQ(test::ReadBytes(png), before);
-  EXPECT_EQ(Temporaries(mnt_), 0);
+  EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0);
   Unfill();
   // Checkpoints (.pth through the zip writer, as the trainer and exports write them).
   const std::string pth = mnt_ + "/w.pth";
@@ -147,7 +141,7 @@ TEST_F(FullDiskShared, MatchOutputsAndCheckpointsKeepThePreviousFile) {
     EXPECT_NE(std::string(e.what()).find("not saved"), std::string::npos) << e.what();
   }
   EXPECT_EQ(test::ReadBytes(pth), good);
-  EXPECT_EQ(Temporaries(mnt_), 0);
+  EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0);
 }
 
 }  // namespace

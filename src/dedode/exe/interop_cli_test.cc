@@ -129,12 +129,15 @@ int SignalWhen(const std::string& cmd, const std::string& log, int sig,
   return status;
 }
 
-// Files a stopped run must not leave behind: uncommitted parts (*.tmp-PID).
-int Temporaries(const std::string& dir) {
-  int n = 0;
-  if (fs::is_directory(dir))
-    for (const auto& e : fs::recursive_directory_iterator(dir)) n += e.path().filename().string().find(".tmp") != std::string::npos;
-  return n;
+// SignalWhen, ready `delay` after `marker` first appears in the log (the run is under way).
+int SignalAfter(const std::string& cmd, const std::string& log, int sig, const std::string& marker,
+                std::chrono::milliseconds delay) {
+  auto seen = std::chrono::steady_clock::time_point::max();
+  return SignalWhen(cmd, log, sig, [&](const std::string& text) {
+    if (text.find(marker) == std::string::npos) return false;
+    if (seen == std::chrono::steady_clock::time_point::max()) seen = std::chrono::steady_clock::now();
+    return std::chrono::steady_clock::now() - seen > delay;
+  });
 }
 
 // SIGTERM mid-extract: the image in flight is finished, the open part (nothing was
@@ -143,19 +146,13 @@ int Temporaries(const std::string& dir) {
 TEST_F(InteropCliShared, SignalsStopCleanlyAndTheRerunResumes) {
   const std::string dir = test::TempDir(), out = dir + "/features.h5";
   const std::string cmd = Cli() + " extract " + images_ + " -o " + out + " -n 1500 --commit-every 100 --prefetch 1";
-  const auto started = [](const std::string& log) { return log.find("engine:") != std::string::npos; };
-  auto t_engine = std::chrono::steady_clock::time_point::max();
-  int status = SignalWhen(cmd, dir + "/first.log", SIGTERM, [&](const std::string& log) {
-    if (!started(log)) return false;
-    if (t_engine == std::chrono::steady_clock::time_point::max()) t_engine = std::chrono::steady_clock::now();
-    return std::chrono::steady_clock::now() - t_engine > std::chrono::milliseconds(900);
-  });
+  int status = SignalAfter(cmd, dir + "/first.log", SIGTERM, "engine:", std::chrono::milliseconds(900));
   const std::string first = test::ReadBytes(dir + "/first.log");
   ASSERT_TRUE(WIFEXITED(status)) << first;
   ASSERT_EQ(WEXITSTATUS(status), 143) << first;
   EXPECT_NE(first.find("stopped by SIGTERM"), std::string::npos) << first;
   EXPECT_NE(first.find("run the same command again to resume"), std::string::npos) << first;
-  EXPECT_EQ(Temporaries(out + ".parts"), 0);
+  EXPECT_EQ(test::CountTemporaryFiles(out + ".parts"), 0);
   EXPECT_FALSE(fs::exists(out));
   int committed = 0;
   {
@@ -175,17 +172,12 @@ TEST_F(InteropCliShared, SignalsStopCleanlyAndTheRerunResumes) {
   const std::string m = dir + "/matches.h5";
   const std::string mp = Cli() + " match-pairs --features " + out + " --pairs exhaustive -o " + m +
                          " --matcher lightglue --lightglue S --commit-every 1000";
-  auto t_match = std::chrono::steady_clock::time_point::max();
-  status = SignalWhen(mp, dir + "/match.log", SIGINT, [&](const std::string& l) {
-    if (l.find("match-pairs: LightGlue") == std::string::npos) return false;
-    if (t_match == std::chrono::steady_clock::time_point::max()) t_match = std::chrono::steady_clock::now();
-    return std::chrono::steady_clock::now() - t_match > std::chrono::milliseconds(1500);
-  });
+  status = SignalAfter(mp, dir + "/match.log", SIGINT, "match-pairs: LightGlue", std::chrono::milliseconds(1500));
   const std::string mlog = test::ReadBytes(dir + "/match.log");
   ASSERT_TRUE(WIFEXITED(status)) << mlog;
   ASSERT_EQ(WEXITSTATUS(status), 130) << mlog;
   EXPECT_NE(mlog.find("stopped by SIGINT"), std::string::npos) << mlog;
-  EXPECT_EQ(Temporaries(m + ".parts"), 0);
+  EXPECT_EQ(test::CountTemporaryFiles(m + ".parts"), 0);
   int pairs_done = 0;
   {
     interop::PartedH5Writer probe(m);

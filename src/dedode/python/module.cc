@@ -13,7 +13,6 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
-#include <chrono>
 #include <cstring>
 #include <memory>
 #include <optional>
@@ -32,6 +31,7 @@
 #include "dedode/python/arrays.h"
 #include "dedode/util/device.h"
 #include "dedode/util/errors.h"
+#include "dedode/util/process_stats.h"
 
 namespace py = pybind11;
 using namespace pybind11::literals;
@@ -55,10 +55,6 @@ std::string NameOrEmpty(const py::object& o, const char* what) {
 
 // A path (decoded with the GIL released) or an array (copied with the GIL held, resized
 // without it).
-double MsSince(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count();
-}
-
 // `prepare_ms`, when given, receives the time of decoding / resizing / normalising (not
 // the copy out of numpy, which counts as the binding's own cost).
 io::PreparedImage Prepare(const py::handle& image, const io::ImageSizeOptions& size, bool bgr,
@@ -67,17 +63,23 @@ io::PreparedImage Prepare(const py::handle& image, const io::ImageSizeOptions& s
   if (IsPath(image)) {
     const std::string path = PathOf(image);
     py::gil_scoped_release release;
-    const auto t0 = std::chrono::steady_clock::now();
+    const auto t0 = util::Clock::now();
     p = io::PrepareImage(path, size);
-    if (prepare_ms) *prepare_ms = MsSince(t0);
+    if (prepare_ms) *prepare_ms = util::MsSince(t0);
     return p;
   }
   const cv::Mat rgb = NumpyToRgb(image, bgr);
   py::gil_scoped_release release;
-  const auto t0 = std::chrono::steady_clock::now();
+  const auto t0 = util::Clock::now();
   p = io::PrepareImage(rgb, size);
-  if (prepare_ms) *prepare_ms = MsSince(t0);
+  if (prepare_ms) *prepare_ms = util::MsSince(t0);
   return p;
+}
+
+// An RGB image for drawing or writing as 8-bit: float [0, 1] images scaled to 0-255.
+cv::Mat EightBitOrAsIs(cv::Mat rgb) {
+  if (rgb.depth() == CV_32F) rgb.convertTo(rgb, CV_8UC3, 255.0);
+  return rgb;
 }
 
 // An already normalised (1, 3, H, W) float array (the official read_image's output) as a
@@ -188,9 +190,9 @@ class PyExtractor {
     double ms = 0;
     {
       py::gil_scoped_release release;
-      const auto t0 = std::chrono::steady_clock::now();
+      const auto t0 = util::Clock::now();
       f = extractor_->Extract(p, k);
-      ms = MsSince(t0);
+      ms = util::MsSince(t0);
     }
     py::dict d = FeaturesDict(f);
     d["extract_ms"] = ms;  // the C++ call alone (networks + sampling), for the binding's overhead
@@ -445,9 +447,8 @@ PYBIND11_MODULE(_core, m) {
       [](const py::handle& image_a, const py::handle& kpts_a, const py::handle& image_b, const py::handle& kpts_b,
          int height, int max_lines, const std::string& caption) {
         auto rgb = [](const py::handle& im) {
-          cv::Mat m = python::IsPath(im) ? io::ReadImageRgb(python::PathOf(im)) : python::NumpyToRgb(im, false);
-          if (m.depth() == CV_32F) m.convertTo(m, CV_8UC3, 255.0);
-          return m;
+          return python::EightBitOrAsIs(python::IsPath(im) ? io::ReadImageRgb(python::PathOf(im))
+                                                           : python::NumpyToRgb(im, false));
         };
         const cv::Mat a = rgb(image_a), b = rgb(image_b);
         const at::Tensor ka = python::NumpyToMatrix(kpts_a, 2, "keypoints_a");
@@ -473,10 +474,8 @@ PYBIND11_MODULE(_core, m) {
   m.def(
       "write_image",
       [](const std::string& path, const py::handle& rgb) {
-        cv::Mat m = python::NumpyToRgb(rgb, false, 1);
-        if (m.depth() == CV_32F) m.convertTo(m, CV_8UC3, 255.0);
         cv::Mat bgr;
-        cv::cvtColor(m, bgr, cv::COLOR_RGB2BGR);
+        cv::cvtColor(python::EightBitOrAsIs(python::NumpyToRgb(rgb, false, 1)), bgr, cv::COLOR_RGB2BGR);
         feature::WriteImage(path, bgr);
       },
       "path"_a, "image"_a, "Write an RGB array (PNG / JPEG by the file's extension)");

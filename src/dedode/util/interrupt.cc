@@ -37,15 +37,25 @@ void Record(int sig) {
 
 void OnSignal(int sig) { Record(sig); }  // the fallback without a watcher thread
 
+// No command is polling: the signal's default action (terminate), as if it had never been
+// blocked or caught (the handler for pre-existing threads goes too).
+void TerminateAsDefault(int sig) {
+  signal(sig, SIG_DFL);
+  sigset_t one;
+  sigemptyset(&one);
+  sigaddset(&one, sig);
+  pthread_sigmask(SIG_UNBLOCK, &one, nullptr);
+  raise(sig);
+  _exit(128 + sig);
+}
+
 // After InitStopSignals, for threads that existed before it (OpenBLAS starts its workers
 // when the library loads) and so do not block the signals: the same decision as the watcher.
 void OnSignalOutsideTheWatcher(int sig) {
-  if (g_guards.load() > 0) {
+  if (g_guards.load() > 0)
     Record(sig);
-    return;
-  }
-  signal(sig, SIG_DFL);
-  raise(sig);  // pending until this handler returns, then the default action
+  else
+    TerminateAsDefault(sig);
 }
 
 sigset_t StopSet() {
@@ -61,18 +71,10 @@ void Watch() {
   for (;;) {
     int sig = 0;
     if (sigwait(&set, &sig) != 0) continue;
-    if (g_guards.load() > 0) {
+    if (g_guards.load() > 0)
       Record(sig);
-      continue;
-    }
-    // No command is polling: the signal's default action (terminate), as if never blocked.
-    signal(sig, SIG_DFL);  // (the handler for pre-existing threads goes too)
-    sigset_t one;
-    sigemptyset(&one);
-    sigaddset(&one, sig);
-    pthread_sigmask(SIG_UNBLOCK, &one, nullptr);
-    raise(sig);
-    _exit(128 + sig);
+    else
+      TerminateAsDefault(sig);
   }
 }
 

@@ -78,6 +78,16 @@ int SpawnShell(const std::string& command, const std::string& log) {
   return pid;
 }
 
+int CountTemporaryFiles(const std::string& dir) {
+  namespace fs = std::filesystem;
+  int n = 0;
+  std::error_code ec;
+  if (fs::is_directory(dir, ec))
+    for (const auto& e : fs::recursive_directory_iterator(dir))
+      n += e.path().filename().string().find(".tmp") != std::string::npos;
+  return n;
+}
+
 int RunCommand(const std::string& command, std::string* output) {
   const std::string full = command + " 2>&1";
   FILE* pipe = popen(full.c_str(), "r");

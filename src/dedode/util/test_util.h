@@ -41,6 +41,10 @@ int RunCommand(const std::string& command, std::string* output = nullptr);
 // pid reach the command; not a shell background job, which would ignore SIGINT), with
 // stdout and stderr in `log`. Returns the pid (reap it with waitpid).
 int SpawnShell(const std::string& command, const std::string& log);
+// Files under `dir` (recursively) whose name holds ".tmp": what an interrupted or failed
+// writer must not leave behind (util/atomic_file.h temporaries, uncommitted h5 parts).
+// 0 when `dir` does not exist.
+int CountTemporaryFiles(const std::string& dir);
 // Max |a - b| over all elements (after converting both to double).
 double MaxAbsDiff(const at::Tensor& a, const at::Tensor& b);
 // Whole file as bytes / write bytes.
