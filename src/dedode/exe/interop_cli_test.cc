@@ -66,6 +66,13 @@ double AngleDeg(const cv::Matx33d& R) {
   return std::acos(c) * 180 / M_PI;
 }
 
+// Groups an interrupted run left committed for `output` (its parts and the file itself),
+// as the next run will count them.
+int CommittedGroups(const std::string& output) {
+  interop::PartedH5Writer probe(output);
+  return static_cast<int>(probe.done().size());
+}
+
 TEST_F(InteropCliShared, ExtractResumesAfterKill9) {
   const std::string dir = test::TempDir(), out = dir + "/features.h5";
   const std::string cmd = Cli() + " extract " + nested_ + " -o " + out + kFast + " --commit-every 1";
@@ -87,12 +94,7 @@ TEST_F(InteropCliShared, ExtractResumesAfterKill9) {
   ASSERT_GE(parts, 2) << test::ReadBytes(dir + "/first.log");
   ASSERT_TRUE(WIFSIGNALED(status)) << "finished before the kill: " << test::ReadBytes(dir + "/first.log");
   EXPECT_FALSE(fs::exists(out));  // never half-written: it appears only at the end
-  int committed = 0;
-  {
-    // What the killed run committed is readable.
-    interop::PartedH5Writer probe(out);
-    committed = static_cast<int>(probe.done().size());
-  }
+  const int committed = CommittedGroups(out);  // what the killed run committed is readable
   EXPECT_GE(committed, 2);
   EXPECT_LT(committed, 10);
   std::string log;
@@ -154,11 +156,7 @@ TEST_F(InteropCliShared, SignalsStopCleanlyAndTheRerunResumes) {
   EXPECT_NE(first.find("run the same command again to resume"), std::string::npos) << first;
   EXPECT_EQ(test::CountTemporaryFiles(out + ".parts"), 0);
   EXPECT_FALSE(fs::exists(out));
-  int committed = 0;
-  {
-    interop::PartedH5Writer probe(out);
-    committed = static_cast<int>(probe.done().size());
-  }
+  const int committed = CommittedGroups(out);
   ASSERT_GE(committed, 1);
   ASSERT_LT(committed, 10) << first;
   EXPECT_NE(first.find(std::to_string(committed) + " images extracted, 0 already there"), std::string::npos) << first;
@@ -178,11 +176,7 @@ TEST_F(InteropCliShared, SignalsStopCleanlyAndTheRerunResumes) {
   ASSERT_EQ(WEXITSTATUS(status), 130) << mlog;
   EXPECT_NE(mlog.find("stopped by SIGINT"), std::string::npos) << mlog;
   EXPECT_EQ(test::CountTemporaryFiles(m + ".parts"), 0);
-  int pairs_done = 0;
-  {
-    interop::PartedH5Writer probe(m);
-    pairs_done = static_cast<int>(probe.done().size());
-  }
+  const int pairs_done = CommittedGroups(m);
   ASSERT_GE(pairs_done, 1);
   ASSERT_LT(pairs_done, 45) << mlog;
   ASSERT_EQ(test::RunCommand(mp, &log), 0) << log;
