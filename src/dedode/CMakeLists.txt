@@ -311,7 +311,8 @@ if(DEDODE_BUILD_TESTS)
   endif()
   if(DEDODE_BUILD_INTEROP)
     list(APPEND DEDODE_CORE_TESTS io/hostile_inputs_test.cc interop/features_h5_test.cc interop/h5_parts_test.cc
-         interop/pairs_test.cc interop/exif_focal_test.cc interop/colmap_database_test.cc)
+         interop/pairs_test.cc interop/exif_focal_test.cc interop/colmap_database_test.cc
+         interop/extract_folder_test.cc)
     list(APPEND DEDODE_CORE_TEST_LIBRARIES dedode_interop SQLite::SQLite3)
   endif()
   set(DEDODE_APP_TESTS

@@ -79,9 +79,11 @@ void PackRow(const T* img, float* dst, int H, int W, int C, int yy, int xa, int 
 
 // One output row segment of npx pixels from k packed rows (rows[dy] points at the
 // segment's first input column, i.e. output pixel 0 minus R): portable version, the 16
-// lanes written as fixed-length loops for the auto-vectoriser.
+// lanes written as fixed-length loops for the auto-vectoriser. Not cloned under
+// ThreadSanitizer: gcc instruments the clones' ifunc resolver, which the loader runs before
+// the TSan runtime is initialised (SIGSEGV in ld.so before main).
 template <typename T, int K>
-#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__)
+#if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && !defined(__SANITIZE_THREAD__)
 __attribute__((target_clones("avx2", "default")))
 #endif
 void PackedRow(const float* const* rows, T* out, int C, int npx, const float* __restrict w, const float* __restrict b,

@@ -17,7 +17,9 @@ TEST(StopSignals, FirstSignalIsRecordedSecondExitsAtOnce) {
     if (StopRequested()) _exit(10);
     raise(SIGTERM);
     if (!StopRequested() || StopSignal() != SIGTERM || StopExitCode() != 143) _exit(11);
-    raise(SIGINT);  // the second: _exit(128 + the first signal)
+    kill(getpid(), SIGINT);  // the second: _exit(128 + the first signal)
+    // ThreadSanitizer runs handlers at its next interceptor: give it a few.
+    for (int i = 0; i < 100; ++i) usleep(1000);
     _exit(12);
   }
   int status = 0;

@@ -1,0 +1,81 @@
+#include "dedode/interop/extract_folder.h"
+
+#include <ATen/ATen.h>
+#include <gtest/gtest.h>
+
+#include <future>
+#include <opencv2/imgcodecs.hpp>
+#include <string>
+#include <vector>
+
+#include "dedode/io/h5_file.h"
+#include "dedode/io/image.h"
+#include "dedode/models/load_preset.h"
+#include "dedode/util/test_util.h"
+
+namespace dedode::interop {
+namespace {
+
+// The bundled S at 64x64 (cheap enough for the sanitizer builds).
+feature::Extractor SmallExtractor() {
+  models::PresetOptions p;
+  p.announce_fallback = false;
+  feature::ExtractorOptions o;
+  o.size.width = o.size.height = 64;
+  o.keypoints.num_keypoints = 40;
+  return feature::Extractor(models::LoadDetectorPreset("S", p), models::LoadDescriptorPreset("S", p), o);
+}
+
+// ExtractFolder decodes on its own thread, `prefetch` images ahead of the networks: the
+// file it writes holds, for every image, exactly what one Extract call on that image gives
+// (also run under ThreadSanitizer by scripts/ci/tsan.sh).
+TEST(ExtractFolder, TheDecodeThreadGivesTheSingleCallResults) {
+  const std::string dir = test::TempDir();
+  cv::RNG rng(7);
+  std::vector<std::string> names;
+  for (int i = 0; i < 7; ++i) {
+    cv::Mat im(48 + 8 * i, 80, CV_8UC3);
+    rng.fill(im, cv::RNG::UNIFORM, 0, 255);
+    names.push_back("im" + std::to_string(i) + ".png");
+    ASSERT_TRUE(cv::imwrite(dir + "/" + names.back(), im));
+  }
+  feature::Extractor ex = SmallExtractor();
+  FolderExtractionOptions o;
+  o.images_dir = dir;
+  o.output = dir + "/features.h5";
+  o.prefetch = 3;
+  o.commit_every = 2;
+  int progress_calls = 0;
+  const FolderExtractionReport r = ExtractFolder(ex, o, [&](const FolderExtractionProgress&) { ++progress_calls; });
+  EXPECT_EQ(r.extracted, 7);
+  EXPECT_TRUE(r.failures.empty());
+  EXPECT_EQ(progress_calls, 7);
+  io::H5File file(o.output, io::H5File::Mode::kRead);
+  ASSERT_EQ(ListFeatureNames(file), names);
+  for (const std::string& name : names) {
+    const feature::ImageFeatures expected = ex.Extract(io::PrepareImage(dir + "/" + name, ex.options().size));
+    const feature::ImageFeatures got = ReadFeatures(file, name);
+    EXPECT_LT(test::MaxAbsDiff(got.keypoints, expected.keypoints), 1e-4) << name;
+    EXPECT_LT(test::MaxAbsDiff(got.descriptions, expected.descriptions), 1e-6) << name;
+  }
+}
+
+// Loading the networks on several threads at once (as `dedode match` does) gives the
+// weights one load gives.
+TEST(ExtractFolder, ConcurrentPresetLoadsGiveTheSameNetworks) {
+  models::PresetOptions p;
+  p.announce_fallback = false;
+  auto detector = std::async(std::launch::async, [&] { return models::LoadDetectorPreset("S", p); });
+  auto descriptor = std::async(std::launch::async, [&] { return models::LoadDescriptorPreset("S", p); });
+  auto detector2 = std::async(std::launch::async, [&] { return models::LoadDetectorPreset("S", p); });
+  const auto d1 = detector.get(), d2 = detector2.get();
+  const auto desc = descriptor.get();
+  const auto a = d1->named_parameters(), b = d2->named_parameters();
+  ASSERT_EQ(a.size(), b.size());
+  ASSERT_GT(a.size(), 0u);
+  for (const auto& kv : a) EXPECT_TRUE(at::equal(kv.value(), b[kv.key()])) << kv.key();
+  EXPECT_GT(desc->named_parameters().size(), 0u);
+}
+
+}  // namespace
+}  // namespace dedode::interop
