@@ -331,7 +331,7 @@ if(DEDODE_BUILD_TESTS)
     exe/interop_cli_test.cc
     exe/crash_safety_test.cc exe/full_disk_test.cc
   )
-  add_library(dedode_test_util STATIC util/test_util.cc)
+  add_library(dedode_test_util STATIC util/test_util.cc util/test_signals.cc)
   target_link_libraries(dedode_test_util PUBLIC dedode_core GTest::gtest)
   target_include_directories(dedode_test_util PRIVATE ${CMAKE_BINARY_DIR}/generated)
   add_executable(dedode_core_tests ${DEDODE_CORE_TESTS})

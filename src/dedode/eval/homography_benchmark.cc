@@ -9,6 +9,7 @@
 #include <stdexcept>
 
 #include "dedode/eval/pixel_convention.h"
+#include "dedode/util/interrupt.h"
 
 namespace dedode::eval {
 
@@ -83,8 +84,12 @@ HomographyMethodResult RunHomographyBenchmark(const std::vector<HomographyPair>&
     const double r10 =
         OneWayRepeatability(m.kpts1, m.kpts0, p.H.inv(), p.image0.cols, p.image0.rows, o.repeatability_px);
     r.repeatability += (r01 + r10) / 2;
+    if (util::StopRequested() && r.corner_errors.size() < pairs.size()) {
+      r.stopped = true;
+      break;
+    }
   }
-  const double n = double(pairs.size());
+  const double n = double(r.corner_errors.size());
   for (auto& v : r.mma) v /= n;
   for (auto& v : r.h_accuracy) v /= n;
   r.mean_corner_error /= n;

@@ -30,8 +30,11 @@ struct HomographyMethodResult {
   double repeatability = 0;        // mean over pairs
   double mean_matches = 0, mean_keypoints = 0;
   std::vector<double> corner_errors;  // per pair
+  bool stopped = false;  // a stop signal (util/interrupt.h) ended the run after corner_errors.size() pairs
 };
 
+// Under a util::StopSignals guard a SIGINT / SIGTERM ends the run after the pair in flight
+// (the means then cover the pairs done).
 HomographyMethodResult RunHomographyBenchmark(const std::vector<HomographyPair>& pairs, HomographyMethod& method,
                                               const HomographyBenchmarkOptions& options = {});
 

@@ -1,5 +1,6 @@
 #include "dedode/eval/pose_benchmark.h"
 
+#include "dedode/util/interrupt.h"
 #include "dedode/util/progress.h"
 #include "dedode/util/process_stats.h"
 
@@ -98,9 +99,14 @@ PoseBenchmarkResult RunPoseBenchmark(const std::vector<PosePair>& all_pairs, fea
       std::cerr << "\r" << util::ProgressLine(int64_t(p + 1), int64_t(pairs.size()), Seconds(t_start), extra)
                 << std::flush;
     }
+    if (util::StopRequested() && p + 1 < pairs.size()) {
+      r.stopped = true;
+      break;
+    }
   }
   if (o.progress && !pairs.empty()) std::cerr << "\n";
-  r.num_pairs = int64_t(pairs.size());
+  r.num_listed = int64_t(pairs.size());
+  r.num_pairs = int64_t(r.pairs.size());
   if (r.num_pairs) {
     r.mean_matches /= double(r.num_pairs);
     r.mean_match_ms = match_ms / double(r.num_pairs);
@@ -123,7 +129,10 @@ std::string FormatPoseTable(const PoseBenchmarkResult& r, const std::string& met
     row.push_back(num("%.1f", 100 * r.auc[i]));
   }
   head.insert(head.end(), {"pairs", "failed", "mean matches", "extract ms/img", "match ms/pair", "pose ms/pair"});
-  row.insert(row.end(), {std::to_string(r.num_pairs), std::to_string(r.num_failed), num("%.0f", r.mean_matches),
+  const std::string pairs_done =
+      r.stopped ? std::to_string(r.num_pairs) + " of " + std::to_string(r.num_listed) + " (stopped)"
+                : std::to_string(r.num_pairs);
+  row.insert(row.end(), {pairs_done, std::to_string(r.num_failed), num("%.0f", r.mean_matches),
                          num("%.0f", r.mean_extract_ms), num("%.1f", r.mean_match_ms), num("%.1f", r.mean_pose_ms)});
   std::string out = "|", sep = "|", body = "|";
   for (size_t i = 0; i < head.size(); ++i) {
@@ -137,6 +146,8 @@ std::string FormatPoseTable(const PoseBenchmarkResult& r, const std::string& met
 std::string PoseResultJson(const PoseBenchmarkResult& r, const std::string& method) {
   nlohmann::json j;
   j["method"] = method;
+  j["stopped"] = r.stopped;
+  j["num_listed"] = r.num_listed;
   j["thresholds_deg"] = r.thresholds;
   j["auc"] = r.auc;
   j["num_pairs"] = r.num_pairs;

@@ -43,9 +43,13 @@ struct PoseBenchmarkResult {
   double mean_match_ms = 0, mean_pose_ms = 0;  // per pair
   int64_t images_computed = 0, images_cached = 0;
   std::vector<PairResult> pairs;
+  int64_t num_listed = 0;  // pairs asked for (after max_pairs); num_pairs < num_listed when stopped
+  bool stopped = false;    // a stop signal (util/interrupt.h) ended the run after the pair in flight:
+                           // the numbers cover the first num_pairs pairs, the feature cache holds their images
 };
 
 // `matcher`: the official benchmark's is dual-softmax (normalised, inv_temp 20, threshold 0.01).
+// Under a util::StopSignals guard a SIGINT / SIGTERM ends the run after the pair in flight.
 PoseBenchmarkResult RunPoseBenchmark(const std::vector<PosePair>& pairs, feature::Extractor& extractor,
                                      const feature::FeatureMatcher& matcher, const FeatureCache& cache,
                                      const PoseBenchmarkOptions& options);

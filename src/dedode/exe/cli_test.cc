@@ -1,10 +1,14 @@
 // End-to-end tests of the `dedode` binary.
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include <cctype>
+#include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -20,6 +24,7 @@
 #include "dedode/io/prior_detections.h"
 #include "dedode/train/trainer.h"
 #include "dedode/test_paths.h"
+#include "dedode/util/test_signals.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode {
@@ -247,6 +252,58 @@ TEST(CliShared, MatcherAutoPicksTheBundledLightGlue) {
   EXPECT_EQ(out.find("steerer:"), std::string::npos) << out;
   ASSERT_EQ(test::RunCommand("DEDODE_MODELS_DIR=" + dir + " " + cmd + " --matcher dual-softmax", &out), 0) << out;
   EXPECT_NE(out.find("steerer: SO2:8"), std::string::npos) << out;
+}
+
+// SIGTERM mid `eval megadepth1500`: the pair in flight is finished, the partial table is
+// shown (not written to -o), exit 143; the rerun takes the stopped run's images from the
+// feature cache. SIGINT mid `eval homography`: exit 130, nothing written.
+TEST(CliShared, EvalStopsAfterThePairInFlightAndResumesFromTheCache) {
+  DEDODE_REQUIRE_SHARED("datasets/photos/train");
+  DEDODE_REQUIRE_SHARED("fixtures/reference");
+  const std::string dir = test::TempDir();
+  std::string out;
+  ASSERT_EQ(test::RunCommand(Cli() + " synth --out " + dir + "/md --textures " + test::Shared("datasets/photos/train") +
+                                 " --num-images 6 --size 320x240 --seed 4",
+                             &out),
+            0)
+      << out;
+  const std::string eval = Cli() + " eval megadepth1500 --data-root " + dir + "/md --pairs " + dir +
+                           "/md/pairs_calibrated.txt --detector " + test::Reference("detector_L_random.pth") +
+                           " --descriptor " + test::Reference("descriptor_B_random.pth") +
+                           " --size 320x240 -n 1000 --threshold 0 --cache-dir " + dir + "/cache -o " + dir + "/r.json";
+  const int status = test::SignalAfter(eval, dir + "/first.log", SIGTERM, "AUC@5", std::chrono::milliseconds(0));
+  const std::string first = test::ReadBytes(dir + "/first.log");
+  ASSERT_TRUE(WIFEXITED(status)) << first;
+  ASSERT_EQ(WEXITSTATUS(status), 143) << first;
+  const size_t at = first.find("eval: stopped by SIGTERM after ");
+  ASSERT_NE(at, std::string::npos) << first;
+  int done = 0, listed = 0;
+  ASSERT_EQ(std::sscanf(first.c_str() + at, "eval: stopped by SIGTERM after %d of %d pairs", &done, &listed), 2);
+  EXPECT_GE(done, 1);
+  EXPECT_LT(done, listed);
+  EXPECT_NE(first.find(std::to_string(done) + " of " + std::to_string(listed) + " (stopped)"), std::string::npos)
+      << first;  // the partial table says so
+  EXPECT_NE(first.find("run the same command again to resume"), std::string::npos) << first;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/r.json"));
+  EXPECT_EQ(test::CountTemporaryFiles(dir + "/cache"), 0);
+  ASSERT_EQ(test::RunCommand(eval, &out), 0) << out;
+  const nlohmann::json j = nlohmann::json::parse(test::ReadBytes(dir + "/r.json"));
+  EXPECT_EQ(j["num_pairs"].get<int>(), listed);
+  EXPECT_FALSE(j["stopped"].get<bool>());
+  EXPECT_GE(j["images_cached"].get<int>(), 2) << out;  // at least the first pair's two images
+
+  const std::string homography = Cli() + " eval homography --methods dedode --synthetic-from " +
+                                 test::Shared("datasets/photos/train") + " --num-pairs 40 --detector " +
+                                 test::Reference("detector_L_random.pth") + " --descriptor " +
+                                 test::Reference("descriptor_B_random.pth") + " --size 320x240 -n 1000 -o " + dir +
+                                 "/h.json";
+  const int hstatus =
+      test::SignalAfter(homography, dir + "/h.log", SIGINT, "running DeDoDe", std::chrono::milliseconds(1500));
+  const std::string hlog = test::ReadBytes(dir + "/h.log");
+  ASSERT_TRUE(WIFEXITED(hstatus)) << hlog;
+  EXPECT_EQ(WEXITSTATUS(hstatus), 130) << hlog;
+  EXPECT_NE(hlog.find("eval: stopped by SIGINT after "), std::string::npos) << hlog;
+  EXPECT_FALSE(std::filesystem::exists(dir + "/h.json"));
 }
 
 TEST(CliShared, SynthThenMegaDepthRunnerWritesTableAndResumes) {

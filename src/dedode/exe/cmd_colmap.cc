@@ -40,11 +40,19 @@ void AddImportFlags(CLI::App& app, interop::ColmapImportOptions& o) {
       ->capture_default_str();
 }
 
-void PrintImport(const std::string& db, const interop::ColmapImportReport& r) {
+// Prints the import's summary; false (after saying so) when a stop signal abandoned it.
+bool PrintImport(const std::string& db, const interop::ColmapImportReport& r) {
+  if (r.stopped) {
+    std::cerr << "colmap: stopped by " << util::StopSignalName() << ": " << db
+              << " not written (an existing one is untouched; nothing else to keep: the import reads "
+                 "features.h5 and matches.h5 only); run the same command again\n";
+    return false;
+  }
   std::cout << db << ": " << r.images << " images, " << r.cameras << " cameras (" << r.exif_focals
             << " focal lengths from EXIF";
   if (r.known_cameras) std::cout << ", " << r.known_cameras << " known";
   std::cout << "), " << r.pairs << " pairs, " << r.matches << " matches\n";
+  return true;
 }
 
 // The last `n` lines of a text file.
@@ -62,8 +70,10 @@ std::string Tail(const std::string& path, int n) {
 }
 
 // Runs argv (no shell) with stdout and stderr appended to `log`; throws with the log's
-// tail when it cannot start or exits non-zero.
-void RunTool(const std::vector<std::string>& argv, const std::string& log) {
+// tail when it cannot start or exits non-zero. A stop signal to this process is passed on
+// to the tool (a `kill` of dedode alone would not reach it): then returns false once the
+// tool has ended, whatever its exit status.
+bool RunTool(const std::vector<std::string>& argv, const std::string& log) {
   std::string shown;
   for (const std::string& a : argv) shown += (shown.empty() ? "" : " ") + a;
   {
@@ -88,7 +98,17 @@ void RunTool(const std::vector<std::string>& argv, const std::string& log) {
     ::_exit(127);
   }
   int status = 0;
-  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
+  bool forwarded = false;
+  for (;;) {
+    const pid_t r = ::waitpid(pid, &status, WNOHANG);
+    if (r == pid || (r < 0 && errno != EINTR)) break;
+    if (util::StopRequested() && !forwarded) {
+      ::kill(pid, util::StopSignal());
+      forwarded = true;
+    }
+    ::usleep(20000);
+  }
+  if (forwarded || util::StopRequested()) return false;
   if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
     const std::string how = WIFEXITED(status) ? "exited with " + std::to_string(WEXITSTATUS(status))
                                               : "was killed by signal " + std::to_string(WTERMSIG(status));
@@ -98,6 +118,15 @@ void RunTool(const std::vector<std::string>& argv, const std::string& log) {
                                   : "") +
                              "):\n" + Tail(log, 15));
   }
+  return true;
+}
+
+// sfm's message when a stop signal ended COLMAP's step `step`.
+int StoppedInColmap(const std::string& step, const std::string& out) {
+  std::cerr << "sfm: stopped by " << util::StopSignalName() << " during colmap " << step << ": " << out
+            << "/features.h5, matches.h5 and database.db are kept; run the same command again to resume "
+               "(extraction and matching are skipped, COLMAP's steps run again)\n";
+  return util::StopExitCode();
 }
 
 struct SfmFlags {
@@ -129,7 +158,7 @@ int RunSfm(SfmFlags& f) {
   Finalize(f.common);
   const auto matcher =
       MakeMatcherFromFlags(f.matcher, f.common.descriptor, f.common.extractor.device, f.common.download);
-  util::StopSignals stop("sfm");  // extraction and matching stop cleanly; COLMAP's tools get the signal too
+  util::StopSignals stop("sfm");  // each stage stops cleanly; COLMAP's tools get the signal passed on
   std::cerr << "[1/5] extract\n";
   const interop::FolderExtractionReport er = RunFolderExtraction(f.common, f.folder);
   if (er.stopped) return util::StopExitCode();
@@ -141,13 +170,15 @@ int RunSfm(SfmFlags& f) {
   const double t_match = since();
   std::cerr << "[3/5] COLMAP database\n";
   f.import.overwrite = true;
-  PrintImport(db, interop::ImportToColmap(f.images, features, matches, pairs, db, f.import));
+  if (!PrintImport(db, interop::ImportToColmap(f.images, features, matches, pairs, db, f.import)))
+    return util::StopExitCode();
   std::cerr << "[4/5] colmap matches_importer (geometric verification)\n";
-  RunTool(
+  const bool verified = RunTool(
       {f.colmap, "matches_importer", "--database_path", db, "--match_list_path", f.pairs.pairs_out, "--match_type",
        "pairs", "--SiftMatching.use_gpu", "0", "--SiftMatching.max_num_trials", "20000",
        "--SiftMatching.min_inlier_ratio", "0.1", "--SiftMatching.min_num_inliers", std::to_string(f.min_num_inliers)},
       log);
+  if (!verified) return StoppedInColmap("matches_importer", f.out);
   const double t_verify = since();
   std::cerr << "[5/5] colmap mapper\n";
   fs::remove_all(sparse);
@@ -159,7 +190,7 @@ int RunSfm(SfmFlags& f) {
          {"--Mapper.ba_refine_focal_length", "--Mapper.ba_refine_principal_point", "--Mapper.ba_refine_extra_params"})
       mapper.insert(mapper.end(), {opt, "0"});
   try {
-    RunTool(mapper, log);
+    if (!RunTool(mapper, log)) return StoppedInColmap("mapper", f.out);
   } catch (const std::runtime_error& e) {
     // COLMAP 3.8 exits with 1 when it finds no pair to start from; that is an answer about
     // the images, not a failure of the tools.
@@ -222,9 +253,11 @@ void RegisterColmap(CLI::App& app, Action* run) {
     *run = [f] {
       std::vector<interop::ImagePair> pairs;
       if (!f->pairs.empty()) pairs = interop::ReadPairsFile(f->pairs);
-      PrintImport(f->database,
-                  interop::ImportToColmap(f->images, f->features, f->matches, pairs, f->database, f->options));
-      return 0;
+      util::StopSignals stop("colmap");
+      return PrintImport(f->database, interop::ImportToColmap(f->images, f->features, f->matches, pairs,
+                                                              f->database, f->options))
+                 ? 0
+                 : util::StopExitCode();
     };
   });
 

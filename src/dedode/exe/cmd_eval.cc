@@ -17,6 +17,7 @@
 #include "dedode/exe/common.h"
 #include "dedode/exe/commands.h"
 #include "dedode/models/weights.h"
+#include "dedode/util/interrupt.h"
 
 namespace dedode::exe {
 namespace {
@@ -86,11 +87,23 @@ int RunMegaDepth(MegaDepthFlags& f) {
   const auto matcher = MakeMatcherFromFlags(f.matching, f.common.descriptor, ex->device(), f.common.download);
   std::cerr << "matcher: " << matcher->Summary() << "\n";
   eval::FeatureCache cache(f.cache_dir, key, ex->options());
+  util::StopSignals stop("eval");  // the pair in flight is finished, its images stay in the cache
   const eval::PoseBenchmarkResult r = eval::RunPoseBenchmark(pairs, *ex, *matcher, cache, f.bench);
   const std::string method = MethodLabel(f.common, f.matching);
   std::cout << eval::FormatPoseTable(r, method);
   std::cout << "features: " << r.images_computed << " images computed, " << r.images_cached << " from cache ("
             << (f.cache_dir.empty() ? "disabled" : f.cache_dir) << ")\n";
+  if (r.stopped) {
+    // A partial table is not the benchmark's answer: it is shown, not written to --output.
+    std::cerr << "eval: stopped by " << util::StopSignalName() << " after " << r.num_pairs << " of " << r.num_listed
+              << " pairs (the table above covers those only"
+              << (f.output.empty() ? "" : "; " + f.output + " not written") << "); "
+              << (cache.enabled() ? "the features of their images are kept in " + f.cache_dir +
+                                        ": run the same command again to resume"
+                                  : "no feature cache (--cache-dir ''): a rerun starts over")
+              << "\n";
+    return util::StopExitCode();
+  }
   if (!f.output.empty()) WriteText(f.output, eval::PoseResultJson(r, method) + "\n");
   return 0;
 }
@@ -161,6 +174,14 @@ int RunHomography(HomographyFlags& f) {
   const std::string steerer_spec = f.steerer.empty() ? feature::DefaultSteererSpec(f.common.descriptor) : f.steerer;
   std::vector<eval::HomographyMethodResult> results;
   std::vector<std::vector<eval::HomographyMethodResult>> per_bin(size_t(f.rotation_bins));
+  util::StopSignals stop("eval");  // the pair in flight is finished; nothing is cached (the run is short)
+  const auto stopped = [&](const eval::HomographyMethodResult& r) {
+    if (!r.stopped) return false;
+    std::cerr << "eval: stopped by " << util::StopSignalName() << " after " << r.corner_errors.size()
+              << " pairs of " << r.method
+              << ": homography results are not kept (nothing was written); run the command again for the table\n";
+    return true;
+  };
   std::stringstream ms(f.methods);
   std::string m;
   while (std::getline(ms, m, ',')) {
@@ -210,6 +231,7 @@ int RunHomography(HomographyFlags& f) {
     std::cerr << "running " << method->name() << " on " << pairs.size() << " pairs\n";
     if (!f.full_rotations) {
       results.push_back(eval::RunHomographyBenchmark(pairs, *method, f.bench));
+      if (stopped(results.back())) return util::StopExitCode();
       continue;
     }
     // Per rotation bin (each pair runs once).
@@ -220,6 +242,7 @@ int RunHomography(HomographyFlags& f) {
       if (bins[b].empty()) continue;
       per_bin[b].push_back(eval::RunHomographyBenchmark(bins[b], *method, f.bench));
       per_bin[b].back().method = method->name();
+      if (stopped(per_bin[b].back())) return util::StopExitCode();
     }
   }
   if (f.full_rotations) {

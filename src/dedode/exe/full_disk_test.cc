@@ -52,7 +52,9 @@ class FullDiskShared : public ::testing::Test {
   void Unfill() { fs::remove(mnt_ + "/fill"); }
   static void ExpectDiskFullError(const std::string& log, const std::string& file) {
     EXPECT_NE(log.find(file), std::string::npos) << log;
-    EXPECT_TRUE(log.find("disk full") != std::string::npos || log.find("No space") != std::string::npos) << log;
+    EXPECT_TRUE(log.find("disk full") != std::string::npos || log.find("disk is full") != std::string::npos ||
+                log.find("No space") != std::string::npos)
+        << log;
   }
   std::string root_, mnt_, images_;
   bool mounted_ = false;
@@ -142,6 +144,62 @@ TEST_F(FullDiskShared, MatchOutputsAndCheckpointsKeepThePreviousFile) {
   }
   EXPECT_EQ(test::ReadBytes(pth), good);
   EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0);
+}
+
+// `dedode merge` (shards joined into one features.h5) and `dedode colmap` (the COLMAP
+// database) on a full disk, part-way through and from the first write: one error naming
+// the output, the previous output unchanged, no temporary; with space again both succeed.
+TEST_F(FullDiskShared, MergeAndColmapDatabaseKeepThePreviousFile) {
+  const std::string cli = test::CliPath();
+  std::string log;
+  for (int k = 1; k <= 2; ++k)
+    ASSERT_EQ(test::RunCommand(cli + " extract " + images_ + " -o " + root_ + "/f" + std::to_string(k) +
+                                   ".h5 --shard " + std::to_string(k) + "/2" + kFast,
+                               &log),
+              0)
+        << log;
+  const std::string merged = mnt_ + "/features.h5";
+  const std::string merge = cli + " merge " + root_ + "/f1.h5 " + root_ + "/f2.h5 -o " + merged;
+  std::ofstream(root_ + "/one.txt") << "0.jpg\n";
+  ASSERT_EQ(test::RunCommand(cli + " extract " + images_ + " -o " + merged + " --image-list " + root_ + "/one.txt" +
+                                 kFast,
+                             &log),
+            0)
+      << log;
+  const std::string before = test::ReadBytes(merged);
+  // The 8 images (~6 MB) do not fit in 3 MB: the copy fails part-way; then a full disk
+  // refuses the first write.
+  for (const bool filled : {false, true}) {
+    if (filled) Fill();
+    EXPECT_NE(test::RunCommand(merge + " --keep-first", &log), 0) << log;
+    ExpectDiskFullError(log, merged);
+    EXPECT_EQ(test::ReadBytes(merged), before) << "filled " << filled;
+    EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0) << "filled " << filled;
+    if (filled) Unfill();
+  }
+  Resize("64m");
+  fs::remove(merged);
+  ASSERT_EQ(test::RunCommand(merge, &log), 0) << log;
+  EXPECT_NE(log.find("8 groups from 2 files"), std::string::npos) << log;
+
+  const std::string matches = root_ + "/matches.h5", db = mnt_ + "/database.db";
+  ASSERT_EQ(test::RunCommand(cli + " match-pairs --features " + merged + " --pairs exhaustive -o " + matches +
+                                 " --matcher dual-softmax",
+                             &log),
+            0)
+      << log;
+  const std::string colmap = cli + " colmap --features " + merged + " --matches " + matches + " --database " + db;
+  ASSERT_EQ(test::RunCommand(colmap, &log), 0) << log;
+  const std::string db_before = test::ReadBytes(db);
+  Fill();
+  EXPECT_NE(test::RunCommand(colmap + " --overwrite", &log), 0) << log;
+  ExpectDiskFullError(log, db);
+  EXPECT_EQ(test::ReadBytes(db), db_before);
+  EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0);
+  Unfill();
+  ASSERT_EQ(test::RunCommand(colmap + " --overwrite", &log), 0) << log;
+  EXPECT_NE(log.find("8 images, 8 cameras"), std::string::npos) << log;
+  EXPECT_NE(log.find("28 pairs"), std::string::npos) << log;
 }
 
 }  // namespace

@@ -12,6 +12,7 @@
 #include <thread>
 
 #include "dedode/feature/lightglue_matcher.h"
+#include "dedode/interop/colmap_import.h"
 #include "dedode/interop/features_h5.h"
 #include "dedode/interop/h5_parts.h"
 #include "dedode/interop/matches_h5.h"
@@ -20,6 +21,8 @@
 #include "dedode/io/colmap_model.h"
 #include "dedode/models/state_dict.h"
 #include "dedode/test_paths.h"
+#include "dedode/util/interrupt.h"
+#include "dedode/util/test_signals.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode {
@@ -114,41 +117,13 @@ TEST_F(InteropCliShared, ExtractResumesAfterKill9) {
   EXPECT_NE(log.find("0 images extracted, 10 already there"), std::string::npos) << log;
 }
 
-// Runs `cmd` in a child process of its own (not a shell background job, which would ignore
-// SIGINT), sends `sig` once `ready` holds for the log so far, and returns the wait status.
-int SignalWhen(const std::string& cmd, const std::string& log, int sig,
-               const std::function<bool(const std::string&)>& ready) {
-  const pid_t pid = test::SpawnShell(cmd, log);
-  int status = 0;
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(180);
-  while (std::chrono::steady_clock::now() < deadline) {
-    if (waitpid(pid, &status, WNOHANG) == pid) return status;  // finished before the signal
-    if (fs::exists(log) && ready(test::ReadBytes(log))) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(20));
-  }
-  kill(pid, sig);
-  waitpid(pid, &status, 0);
-  return status;
-}
-
-// SignalWhen, ready `delay` after `marker` first appears in the log (the run is under way).
-int SignalAfter(const std::string& cmd, const std::string& log, int sig, const std::string& marker,
-                std::chrono::milliseconds delay) {
-  auto seen = std::chrono::steady_clock::time_point::max();
-  return SignalWhen(cmd, log, sig, [&](const std::string& text) {
-    if (text.find(marker) == std::string::npos) return false;
-    if (seen == std::chrono::steady_clock::time_point::max()) seen = std::chrono::steady_clock::now();
-    return std::chrono::steady_clock::now() - seen > delay;
-  });
-}
-
 // SIGTERM mid-extract: the image in flight is finished, the open part (nothing was
 // committed yet with --commit-every 100) is committed, exit 143; the rerun extracts
 // exactly the rest. SIGINT mid-match-pairs the same, exit 130.
 TEST_F(InteropCliShared, SignalsStopCleanlyAndTheRerunResumes) {
   const std::string dir = test::TempDir(), out = dir + "/features.h5";
   const std::string cmd = Cli() + " extract " + images_ + " -o " + out + " -n 1500 --commit-every 100 --prefetch 1";
-  int status = SignalAfter(cmd, dir + "/first.log", SIGTERM, "engine:", std::chrono::milliseconds(900));
+  int status = test::SignalAfter(cmd, dir + "/first.log", SIGTERM, "engine:", std::chrono::milliseconds(900));
   const std::string first = test::ReadBytes(dir + "/first.log");
   ASSERT_TRUE(WIFEXITED(status)) << first;
   ASSERT_EQ(WEXITSTATUS(status), 143) << first;
@@ -170,7 +145,7 @@ TEST_F(InteropCliShared, SignalsStopCleanlyAndTheRerunResumes) {
   const std::string m = dir + "/matches.h5";
   const std::string mp = Cli() + " match-pairs --features " + out + " --pairs exhaustive -o " + m +
                          " --matcher lightglue --lightglue S --commit-every 1000";
-  status = SignalAfter(mp, dir + "/match.log", SIGINT, "match-pairs: LightGlue", std::chrono::milliseconds(1500));
+  status = test::SignalAfter(mp, dir + "/match.log", SIGINT, "match-pairs: LightGlue", std::chrono::milliseconds(1500));
   const std::string mlog = test::ReadBytes(dir + "/match.log");
   ASSERT_TRUE(WIFEXITED(status)) << mlog;
   ASSERT_EQ(WEXITSTATUS(status), 130) << mlog;
@@ -316,6 +291,50 @@ TEST_F(InteropCliShared, SfmRegistersTheSceneWithTrueRotations) {
   EXPECT_NE(log.find("10 images, 10 cameras (0 focal lengths from EXIF), 45 pairs"), std::string::npos) << log;
   EXPECT_NE(test::RunCommand(colmap + " --overwrite --cameras " + root_, &log), 0);  // not a model
   EXPECT_NE(log.find(root_), std::string::npos) << log;
+}
+
+// A stop during COLMAP's steps of `sfm` reaches the tool (a `kill` of dedode alone would
+// not): here a stand-in colmap that waits 60 s and notes the SIGTERM it gets; sfm exits 143
+// at once, keeps features.h5 / matches.h5 / database.db and says how to resume. The COLMAP
+// import itself, stopped, writes nothing and leaves an existing database as it was.
+TEST_F(InteropCliShared, SfmPassesAStopToColmapAndAStoppedImportWritesNothing) {
+  const std::string dir = test::TempDir(), out = dir + "/sfm", fake = dir + "/colmap.sh";
+  test::WriteBytes(fake, "#!/bin/sh\ntrap 'echo \"$1 got SIGTERM\" >> " + dir +
+                             "/fake.log; exit 143' TERM\necho \"$1 started\" >> " + dir +
+                             "/fake.log\nsleep 60 &\nwait\n");
+  fs::permissions(fake, fs::perms::owner_all);
+  const std::string cmd = Cli() + " sfm " + images_ + " --out " + out + kFast + " --matcher dual-softmax --colmap " + fake;
+  const auto t0 = std::chrono::steady_clock::now();
+  const int status = test::SignalWhen(cmd, dir + "/sfm.log", SIGTERM, [&](const std::string&) {
+    return fs::exists(dir + "/fake.log") && test::ReadBytes(dir + "/fake.log").find("started") != std::string::npos;
+  });
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const std::string log = test::ReadBytes(dir + "/sfm.log");
+  ASSERT_TRUE(WIFEXITED(status)) << log;
+  EXPECT_EQ(WEXITSTATUS(status), 143) << log;
+  EXPECT_LT(seconds, 50) << log;  // not the stand-in's 60 s
+  EXPECT_NE(log.find("stopped by SIGTERM during colmap matches_importer"), std::string::npos) << log;
+  EXPECT_NE(log.find("run the same command again to resume"), std::string::npos) << log;
+  EXPECT_NE(test::ReadBytes(dir + "/fake.log").find("matches_importer got SIGTERM"), std::string::npos);
+  const std::string db = out + "/database.db";
+  ASSERT_TRUE(fs::exists(db));
+  ASSERT_TRUE(fs::exists(out + "/matches.h5"));
+
+  const std::string before = test::ReadBytes(db);
+  interop::ColmapImportOptions o;
+  o.overwrite = true;
+  interop::ColmapImportReport r;
+  {
+    struct Reset {
+      ~Reset() { util::RequestStopForTest(0); }
+    } reset;
+    util::RequestStopForTest(SIGTERM);
+    r = interop::ImportToColmap("", out + "/features.h5", out + "/matches.h5", {}, db, o);
+  }
+  EXPECT_TRUE(r.stopped);
+  EXPECT_EQ(test::ReadBytes(db), before);
+  EXPECT_EQ(test::CountTemporaryFiles(out), 0);
+  EXPECT_FALSE(interop::ImportToColmap("", out + "/features.h5", out + "/matches.h5", {}, db, o).stopped);
 }
 
 TEST_F(InteropCliShared, ImageListAndMissingPairImages) {

@@ -14,6 +14,7 @@
 #include "dedode/interop/matches_h5.h"
 #include "dedode/io/colmap_model.h"
 #include "dedode/util/atomic_file.h"
+#include "dedode/util/interrupt.h"
 
 namespace dedode::interop {
 namespace fs = std::filesystem;
@@ -93,6 +94,7 @@ ColmapImportReport ImportToColmap(const std::string& images_dir, const std::stri
       }
     }
     for (const std::string& n : names) {
+      if (util::StopRequested()) break;
       const feature::ImageFeatures f = ReadFeatures(features, n);
       if (const auto k = known.find(n); k != known.end()) {
         const io::ColmapCamera& c = *k->second;
@@ -137,6 +139,7 @@ ColmapImportReport ImportToColmap(const std::string& images_dir, const std::stri
     }
     std::map<int64_t, std::string> written;  // pair_id -> pair, for repeated pairs
     for (const auto& [a, b] : pairs) {
+      if (util::StopRequested()) break;
       const auto ia = image_ids.find(a), ib = image_ids.find(b);
       if (ia == image_ids.end() || ib == image_ids.end())
         throw std::runtime_error("colmap: pair (" + a + ", " + b + "): " + (ia == image_ids.end() ? a : b) +
@@ -152,11 +155,20 @@ ColmapImportReport ImportToColmap(const std::string& images_dir, const std::stri
       ++report.pairs;
       report.matches += m.indices.size(0);
     }
-    db.CommitTransaction();
+    if (util::StopRequested()) {
+      report.stopped = true;  // the database is not complete: not committed, removed below
+    } else {
+      db.CommitTransaction();
+    }
   } catch (...) {
     std::error_code ec;
     fs::remove(tmp, ec);
     throw;
+  }
+  if (report.stopped) {
+    std::error_code ec;
+    fs::remove(tmp, ec);
+    return report;
   }
   util::CommitFile(tmp, database);
   return report;

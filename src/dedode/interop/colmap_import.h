@@ -31,6 +31,8 @@ struct ColmapImportReport {
   int64_t known_cameras = 0;  // images whose camera came from ColmapImportOptions::known_cameras
   int64_t pairs = 0;          // pairs with matches written
   int64_t matches = 0;        // matches written
+  bool stopped = false;  // a stop signal (util/interrupt.h) abandoned the import: nothing was written (an
+                         // existing database is untouched) and the counts are what was read so far
 };
 
 // Writes `database` (a temporary file renamed at the end) with every image of
@@ -38,6 +40,8 @@ struct ColmapImportReport {
 // every pair in the matches file (its keys mapped back to the image names; refused when
 // two names collide under hloc's '/' -> '-' rule). `images_dir` is read for EXIF only
 // (empty: no EXIF).
+// Under a util::StopSignals guard a SIGINT / SIGTERM abandons it (report.stopped): the
+// temporary database is removed and `database` is left as it was.
 ColmapImportReport ImportToColmap(const std::string& images_dir, const std::string& features_path,
                                   const std::string& matches_path, const std::vector<ImagePair>& pairs,
                                   const std::string& database, const ColmapImportOptions& options = {});

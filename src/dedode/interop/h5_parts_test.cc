@@ -5,6 +5,7 @@
 
 #include <filesystem>
 
+#include "dedode/test_paths.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::interop {
@@ -102,6 +103,60 @@ TEST(MergeH5Files, ShardsJoinDuplicatesRefusedOrKept) {
   }
   EXPECT_EQ(MergeH5Files({dir + "/n.h5"}, dir + "/n.h5").groups, 2);  // output may be an input
   EXPECT_EQ(Get(dir + "/n.h5", "a/b"), 1);
+}
+
+// The merge copies groups itself (not H5Ocopy, which crashes on a failed write): whatever
+// h5py writes comes through: nested groups, chunked + gzip datasets, scalars, empty
+// datasets, fixed and variable-length string attributes, soft links; checked by h5py.
+TEST(MergeH5Files, CopiesWhatH5pyWritesExactly) {
+  DEDODE_REQUIRE_PYTHON("h5py");
+  const std::string dir = test::TempDir();
+  test::WriteBytes(dir + "/make.py", R"PY(
+import sys, h5py, numpy as np
+mode, path = sys.argv[1], sys.argv[2]
+def fill(f):
+    g = f.create_group("scene/a.jpg")
+    g.attrs["note"] = "variable length"
+    g.attrs["fixed"] = np.bytes_("fixed")
+    g.attrs["vec"] = np.arange(3, dtype=np.int16)
+    d = g.create_dataset("descriptors", data=np.arange(6000, dtype=np.float32).reshape(60, 100),
+                         chunks=(7, 100), compression="gzip")
+    d.attrs["uncertainty"] = 0.5
+    g.create_dataset("scalar", data=np.float64(2.5))
+    g.create_dataset("empty", shape=(0, 3), dtype=np.int64)
+    g.create_dataset("half", data=np.linspace(0, 1, 11).astype(np.float16))
+    g.create_dataset("names", data=["x", "yy", "zzz"], dtype=h5py.string_dtype())
+    g["alias"] = h5py.SoftLink("/scene/a.jpg/scalar")
+    f.create_group("b.jpg").create_dataset("keypoints", data=np.ones((4, 2), np.float32))
+if mode == "make":
+    with h5py.File(path, "w") as f: fill(f)
+else:
+    import tempfile, os
+    ref = os.path.join(tempfile.mkdtemp(), "ref.h5")
+    with h5py.File(ref, "w") as f: fill(f)
+    a, b = h5py.File(ref, "r"), h5py.File(path, "r")
+    def same(x, y, name):
+        assert set(x.attrs) == set(y.attrs), name
+        for k in x.attrs:
+            assert np.array_equal(np.asarray(x.attrs[k]), np.asarray(y.attrs[k])), (name, k)
+            assert np.asarray(x.attrs[k]).dtype == np.asarray(y.attrs[k]).dtype, (name, k)
+        if isinstance(x, h5py.Dataset):
+            assert x.dtype == y.dtype and x.shape == y.shape and x.chunks == y.chunks, name
+            assert x.compression == y.compression, name
+            assert np.array_equal(x[()], y[()]), name
+        else:
+            assert set(x) == set(y), name
+            for k in x: same(x[k], y[k], name + "/" + k)
+    same(a, b, "")
+    assert b.get("scene/a.jpg/alias", getlink=True).path == "/scene/a.jpg/scalar"
+    print("same")
+)PY");
+  std::string out;
+  ASSERT_EQ(test::RunCommand("/usr/bin/python3 " + dir + "/make.py make " + dir + "/in.h5", &out), 0) << out;
+  const MergeReport r = MergeH5Files({dir + "/in.h5"}, dir + "/out.h5", DuplicateGroups::kRefuse);
+  EXPECT_EQ(r.groups, 2);
+  ASSERT_EQ(test::RunCommand("/usr/bin/python3 " + dir + "/make.py check " + dir + "/out.h5", &out), 0) << out;
+  EXPECT_NE(out.find("same"), std::string::npos) << out;
 }
 
 }  // namespace

@@ -241,11 +241,143 @@ std::vector<std::string> H5File::LeafGroups() const {
   return std::vector<std::string>(groups.begin(), groups.end());
 }
 
+namespace {
+
+// Our own recursive copy instead of H5Ocopy: libhdf5 1.10's H5Ocopy crashes (H5T_close_real)
+// when a write fails part-way, e.g. on a full disk; plain reads and writes return the error.
+struct GroupCopy {
+  std::string from, to;    // file paths, for messages
+  uint64_t block_bytes;    // most bytes read at once (datasets are copied in row blocks)
+
+  // `writing`: the destination refused a write (the usual cause: a full disk).
+  [[noreturn]] void Fail(const std::string& what, bool writing = true) const {
+    throw std::runtime_error("copying " + what + " from " + from + " to " + to + " failed" +
+                             (writing ? " (disk full?)" : ""));
+  }
+  static bool VariableLength(hid_t type) {
+    return H5Tdetect_class(type, H5T_VLEN) > 0 || H5Tis_variable_str(type) > 0;
+  }
+
+  void Attributes(hid_t src, hid_t dst, const std::string& where) const {
+    H5O_info_t info;
+    if (H5Oget_info2(src, &info, H5O_INFO_NUM_ATTRS) < 0) Fail("the attributes of '" + where + "'", false);
+    for (hsize_t i = 0; i < info.num_attrs; ++i) {
+      Handle a{H5Aopen_by_idx(src, ".", H5_INDEX_CRT_ORDER, H5_ITER_INC, i, H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
+      if (a.id < 0) a.id = H5Aopen_by_idx(src, ".", H5_INDEX_NAME, H5_ITER_INC, i, H5P_DEFAULT, H5P_DEFAULT);
+      if (a.id < 0) Fail("an attribute of '" + where + "'", false);
+      char name[256] = {0};
+      if (H5Aget_name(a.id, sizeof name, name) < 0) Fail("an attribute of '" + where + "'", false);
+      Handle type{H5Aget_type(a.id), H5Tclose};
+      Handle space{H5Aget_space(a.id), H5Sclose};
+      const hssize_t n = H5Sget_simple_extent_npoints(space.id);
+      const size_t size = H5Tget_size(type.id);
+      if (n < 0 || size == 0 || uint64_t(n) * size > block_bytes)
+        Fail("attribute '" + std::string(name) + "' of '" + where + "' (unreadable or too large)", false);
+      std::vector<char> buf(size_t(n) * size + 1);
+      if (H5Aread(a.id, type.id, buf.data()) < 0)
+        Fail("attribute '" + std::string(name) + "' of '" + where + "'", false);
+      Handle out{H5Acreate2(dst, name, type.id, space.id, H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
+      const bool ok = out.id >= 0 && H5Awrite(out.id, type.id, buf.data()) >= 0;
+      if (VariableLength(type.id)) H5Dvlen_reclaim(type.id, space.id, H5P_DEFAULT, buf.data());
+      if (!ok) Fail("attribute '" + std::string(name) + "' of '" + where + "'");
+    }
+  }
+
+  void Dataset(hid_t src_parent, const char* name, hid_t dst_parent, const std::string& where) const {
+    Handle src{H5Dopen2(src_parent, name, H5P_DEFAULT), H5Dclose};
+    if (src.id < 0) Fail("dataset '" + where + "'", false);
+    Handle type{H5Dget_type(src.id), H5Tclose};
+    Handle space{H5Dget_space(src.id), H5Sclose};
+    Handle dcpl{H5Dget_create_plist(src.id), H5Pclose};
+    const int rank = H5Sget_simple_extent_ndims(space.id);
+    const size_t size = H5Tget_size(type.id);
+    if (rank < 0 || rank > 32 || size == 0) Fail("dataset '" + where + "' (unreadable shape or type)", false);
+    std::vector<hsize_t> dims(static_cast<size_t>(rank));
+    H5Sget_simple_extent_dims(space.id, dims.data(), nullptr);
+    Handle dst{H5Dcreate2(dst_parent, name, type.id, space.id, H5P_DEFAULT, dcpl.id, H5P_DEFAULT), H5Dclose};
+    if (dst.id < 0) Fail("dataset '" + where + "'");
+    Attributes(src.id, dst.id, where);
+    // Rows (index 0) in blocks of at most block_bytes; a scalar is one block.
+    uint64_t row = size;
+    for (int d = 1; d < rank; ++d) {
+      if (dims[size_t(d)] && row > block_bytes / dims[size_t(d)]) Fail("dataset '" + where + "' (rows too large)", false);
+      row *= dims[size_t(d)];
+    }
+    const hsize_t rows = rank == 0 ? 1 : dims[0];
+    if (row == 0 || rows == 0) return;
+    const hsize_t step = std::max<hsize_t>(1, block_bytes / row);
+    if (row > block_bytes) Fail("dataset '" + where + "' (rows too large)", false);
+    std::vector<char> buf(size_t(std::min(step, rows) * row));
+    const bool vlen = VariableLength(type.id);
+    for (hsize_t r0 = 0; r0 < rows; r0 += step) {
+      const hsize_t nrows = std::min(step, rows - r0);
+      std::vector<hsize_t> start(size_t(rank), 0), count(dims);
+      Handle file_space{H5Scopy(space.id), H5Sclose};
+      Handle mem_space{rank == 0 ? H5Screate(H5S_SCALAR) : H5Screate_simple(rank, count.data(), nullptr), H5Sclose};
+      if (rank > 0) {
+        start[0] = r0;
+        count[0] = nrows;
+        H5Sselect_hyperslab(file_space.id, H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr);
+        H5Sset_extent_simple(mem_space.id, rank, count.data(), nullptr);
+      }
+      if (H5Dread(src.id, type.id, mem_space.id, file_space.id, H5P_DEFAULT, buf.data()) < 0)
+        Fail("dataset '" + where + "' (reading)", false);
+      const bool ok = H5Dwrite(dst.id, type.id, mem_space.id, file_space.id, H5P_DEFAULT, buf.data()) >= 0;
+      if (vlen) H5Dvlen_reclaim(type.id, mem_space.id, H5P_DEFAULT, buf.data());
+      if (!ok) Fail("dataset '" + where + "'");
+    }
+  }
+
+  void Group(hid_t src, hid_t dst, const std::string& where, int depth) const {
+    if (depth > 64) Fail("group '" + where + "' (nested more than 64 deep)", false);
+    Attributes(src, dst, where);
+    H5G_info_t info;
+    if (H5Gget_info(src, &info) < 0) Fail("group '" + where + "'", false);
+    for (hsize_t i = 0; i < info.nlinks; ++i) {
+      const ssize_t len = H5Lget_name_by_idx(src, ".", H5_INDEX_NAME, H5_ITER_INC, i, nullptr, 0, H5P_DEFAULT);
+      if (len <= 0 || len > 4096) Fail("a link of '" + where + "'", false);
+      std::string child(size_t(len) + 1, '\0');
+      H5Lget_name_by_idx(src, ".", H5_INDEX_NAME, H5_ITER_INC, i, child.data(), child.size(), H5P_DEFAULT);
+      child.resize(size_t(len));
+      const std::string path = where + "/" + child;
+      H5L_info_t link;
+      if (H5Lget_info(src, child.c_str(), &link, H5P_DEFAULT) < 0) Fail("link '" + path + "'", false);
+      if (link.type == H5L_TYPE_SOFT) {
+        std::vector<char> target(link.u.val_size + 1, 0);
+        if (H5Lget_val(src, child.c_str(), target.data(), target.size(), H5P_DEFAULT) < 0 ||
+            H5Lcreate_soft(target.data(), dst, child.c_str(), H5P_DEFAULT, H5P_DEFAULT) < 0)
+          Fail("soft link '" + path + "'");
+        continue;
+      }
+      if (link.type != H5L_TYPE_HARD)
+        throw std::runtime_error(from + ": '" + path + "' is an external or user-defined link: not copied");
+      H5O_info_t obj;
+      if (H5Oget_info_by_name2(src, child.c_str(), &obj, H5O_INFO_BASIC, H5P_DEFAULT) < 0) Fail("'" + path + "'", false);
+      if (obj.type == H5O_TYPE_GROUP) {
+        Handle s{H5Gopen2(src, child.c_str(), H5P_DEFAULT), H5Gclose};
+        Handle d{H5Gcreate2(dst, child.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose};
+        if (s.id < 0 || d.id < 0) Fail("group '" + path + "'");
+        Group(s.id, d.id, path, depth + 1);
+      } else if (obj.type == H5O_TYPE_DATASET) {
+        Dataset(src, child.c_str(), dst, path);
+      } else {
+        throw std::runtime_error(from + ": '" + path + "' is a named datatype: not copied");
+      }
+    }
+  }
+};
+
+}  // namespace
+
 void H5File::CopyGroupTo(const std::string& name, H5File& destination) const {
   if (destination.Exists(name)) throw std::runtime_error(destination.path() + ": '" + name + "' already exists");
+  Handle src{H5Gopen2(id_, name.c_str(), H5P_DEFAULT), H5Gclose};
+  if (src.id < 0) throw std::runtime_error(path_ + ": no group '" + name + "'");
   ParentsLcpl lcpl;
-  if (H5Ocopy(id_, name.c_str(), destination.id_, name.c_str(), H5P_DEFAULT, lcpl.h.id) < 0)
-    throw std::runtime_error("copying '" + name + "' from " + path_ + " to " + destination.path() + " failed");
+  Handle dst{H5Gcreate2(destination.id_, name.c_str(), lcpl.h.id, H5P_DEFAULT, H5P_DEFAULT), H5Gclose};
+  GroupCopy copy{path_, destination.path(), 16 * std::filesystem::file_size(path_) + (uint64_t(64) << 20)};
+  if (dst.id < 0) copy.Fail("group '" + name + "'");
+  copy.Group(src.id, dst.id, name, 0);
 }
 
 }  // namespace dedode::io
