@@ -82,7 +82,9 @@ class CachingCpuAllocator final : public c10::Allocator {
 
  private:
   static size_t RoundUp(size_t n) {
-    const size_t unit = n >= (size_t(4) << 20) ? (size_t(2) << 20) : (size_t(64) << 10);
+    const size_t unit = n >= (size_t(4) << 20)    ? (size_t(2) << 20)
+                        : n >= (size_t(64) << 10) ? (size_t(64) << 10)
+                                                  : (size_t(1) << 10);
     return (n + unit - 1) / unit * unit;
   }
 
