@@ -5,6 +5,8 @@
 # (pair) 100 vs RSS at that point and at the end, throughput per 10 s progress window (min /
 # median / max), total time. Not a CI test (~15-25 min on 2 cores).
 #   bash scripts/benchmarks/load_bench.sh [WORK_DIR]      (default out/load; JSON in WORK_DIR/load.json)
+#   ONLY=match bash scripts/benchmarks/load_bench.sh ...  (the two match-pairs runs on WORK_DIR/features.h5
+#                                                          of an earlier run; extract / sfm entries kept)
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 ROOT=$(pwd)
@@ -37,10 +39,15 @@ if [ ! -d "$W/data/Undistorted_SfM" ]; then
   "$D" synth --out "$W/data" --textures "$SHARED/datasets/photos/train" --num-scenes $((IMAGES / 8)) --num-images 8 \
     --size 320x240 --supersample 1 --seed 11 > "$W/synth.log"
 fi
-rm -rf "$W"/features.h5* "$W"/matches*.h5*
+ONLY=${ONLY:-all}
+rm -rf "$W"/matches*.h5*
+t_extract=0
+if [ "$ONLY" != match ]; then
+rm -rf "$W"/features.h5*
 start=$SECONDS
 sampled extract "$D" extract "$W/data/Undistorted_SfM" -o "$W/features.h5" --detector S --descriptor S --size 320x240 -n 1000
 t_extract=$((SECONDS - start))
+fi
 start=$SECONDS
 sampled match "$D" match-pairs --features "$W/features.h5" --pairs sequential --window "$PAIRS_WINDOW" \
   -o "$W/matches.h5" --matcher dual-softmax
@@ -49,6 +56,8 @@ t_match=$((SECONDS - start))
 # design as new images come in; with 64 MiB it is full after ~120 images.
 sampled match_small_cache "$D" match-pairs --features "$W/features.h5" --pairs sequential --window "$PAIRS_WINDOW" \
   -o "$W/matches_small_cache.h5" --matcher dual-softmax --cache-mb 64
+t_sfm=0
+if [ "$ONLY" != match ]; then
 if [ ! -d "$W/sfm_data/Undistorted_SfM" ]; then
   "$D" synth --out "$W/sfm_data" --textures "$SHARED/datasets/photos/train" --num-scenes 1 --num-images 200 \
     --size 480x360 --seed 5 > "$W/synth_sfm.log"
@@ -59,6 +68,7 @@ start=$SECONDS
 sampled sfm "$D" sfm "$sfm_images" --out "$W/sfm" --detector S --descriptor S --matcher dual-softmax \
   --pairs sequential --window 8 -n 3000
 t_sfm=$((SECONDS - start))
+fi
 
 /usr/bin/python3 - "$W" "$t_extract" "$t_match" "$t_sfm" <<'PY'
 import json, re, statistics, sys

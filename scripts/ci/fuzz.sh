@@ -2,7 +2,7 @@
 # Builds the libFuzzer targets (src/dedode/fuzz) with clang-14 + ASan + UBSan and runs each
 # for SECONDS (default 30), seeded from the real fixtures in ../shared. Prints, per target:
 # executions, executions/s, corpus size, crashes/leaks/timeouts; exits non-zero on any.
-#   bash scripts/ci/fuzz.sh [SECONDS] [TARGET...]      TARGET in pickle checkpoint npy scene image interop
+#   bash scripts/ci/fuzz.sh [SECONDS] [TARGET...]      TARGET in pickle checkpoint npy scene image interop model_files
 # Corpora persist in build-fuzz/corpus/<target>; crash inputs go to build-fuzz/artifacts/<target>.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
@@ -10,7 +10,7 @@ source scripts/ccache_env.sh
 SECONDS_PER_TARGET=${1:-30}
 shift || true
 TARGETS=("$@")
-[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(pickle checkpoint npy scene image interop)
+[ ${#TARGETS[@]} -gt 0 ] || TARGETS=(pickle checkpoint npy scene image interop model_files)
 SHARED=${DEDODE_SHARED_DIR:-$(cd .. && pwd)/shared}
 B=${FUZZ_BUILD_DIR:-build-fuzz}
 bash scripts/install_deps.sh >/dev/null
@@ -108,6 +108,30 @@ PY
   cp "$SHARED"/fixtures/homography/*.png "$SEEDS/image/" 2>/dev/null || true
   find "$SEEDS/image" -size +200k -delete
   touch "$SEEDS/.made"
+fi
+# Training configs and LightGlue weights (fuzz_model_files), and the merge mode of
+# fuzz_interop (byte 4 + a features.h5).
+if [ ! -f "$SEEDS/.made_model_files" ]; then
+  mkdir -p "$SEEDS/model_files"
+  for c in configs/train_detector_tiny_synthetic.json configs/train_descriptor_tiny_homography.json; do
+    { printf '\x00'; cat "$c"; } > "$SEEDS/model_files/$(basename "$c")"
+  done
+  [ -f "$SEEDS/interop/seed_f.h5" ] && { printf '\x04'; tail -c +2 "$SEEDS/interop/seed_f.h5"; } > "$SEEDS/interop/seed_merge.h5"
+  # A one-layer, width-32 LightGlue cut from the parity fixture (92 kB: under -max_len).
+  /usr/bin/python3 - "$SEEDS/model_files/lightglue.pth" <<'PY' || echo "no python3-torch for the LightGlue seed"
+import io, re, sys, torch
+sd = torch.load("src/dedode/models/testdata/lightglue/small_lightglue.pth")
+keep = {k: v for k, v in sd.items()
+        if not re.match(r"(self_attn|cross_attn|log_assignment|token_confidence)\.\d", k)
+        or re.match(r"(self_attn|cross_attn|log_assignment)\.0\.", k)}
+shrink = lambda t: t[tuple(slice(0, s // 2) if s >= 4 and s % 2 == 0 else slice(None) for s in t.shape)].clone()
+small = {k: shrink(v) for k, v in keep.items()}
+small["confidence_thresholds"] = sd["confidence_thresholds"][:1].clone()
+buf = io.BytesIO()
+torch.save(small, buf)
+open(sys.argv[1], "wb").write(b"\x01" + buf.getvalue())
+PY
+  touch "$SEEDS/.made_model_files"
 fi
 
 status=0

@@ -2,9 +2,8 @@
 # The concurrency tests of the core suite built with ThreadSanitizer (gcc), in build-tsan/:
 # one Extractor shared by threads, concurrent oneDNN encoder runs with plan eviction, our
 # kernels' thread split, the caching allocator, the signal guard, extract's decode thread
-# (ExtractFolder) and concurrent network loads. Not in CI (a cold TSan build of the core and
-# its tests is ~8-20 min on 2 cores); the last result is recorded in docs/BENCHMARKS.md
-# ("ThreadSanitizer").
+# (ExtractFolder) and concurrent network loads. Run by .ci/run (cold build + run ~6.5 min on
+# 2 cores); the result is recorded in docs/BENCHMARKS.md ("ThreadSanitizer").
 #   bash scripts/ci/tsan.sh [GTEST_FILTER ...]   (each filter runs in its own process)
 # libgomp, oneDNN, OpenBLAS and libtorch are not instrumented: interceptor calls from them
 # are ignored (ignore_noninstrumented_modules) and reports inside them alone suppressed

@@ -434,8 +434,8 @@ if(DEDODE_BUILD_FUZZERS)
   # The interop readers (hloc h5 files, pairs files) and steerer files: their sources and
   # what they call, nothing more (training configs would pull in the whole trainer).
   add_library(dedode_interop_readers STATIC
-    interop/pairs.cc interop/features_h5.cc interop/matches_h5.cc io/h5_file.cc geometry/pixel_convention.cc
-    feature/steerer.cc models/weights.cc)
+    interop/pairs.cc interop/features_h5.cc interop/matches_h5.cc interop/h5_parts.cc io/h5_file.cc
+    geometry/pixel_convention.cc feature/steerer.cc models/weights.cc)
   target_include_directories(dedode_interop_readers PUBLIC ${CMAKE_SOURCE_DIR}/src PRIVATE ${HDF5_INCLUDE_DIRS}
                              ${CMAKE_BINARY_DIR}/generated)
   target_link_libraries(dedode_interop_readers PUBLIC dedode_readers ${HDF5_C_LIBRARIES} ${CMAKE_DL_LIBS})
@@ -444,4 +444,20 @@ if(DEDODE_BUILD_FUZZERS)
   target_link_libraries(fuzz_interop PRIVATE dedode_interop_readers)
   target_compile_options(fuzz_interop PRIVATE -fsanitize=fuzzer)
   target_link_options(fuzz_interop PRIVATE -fsanitize=fuzzer)
+  # Training configs and LightGlue weight files: the config reader and the LightGlue module
+  # with what they call.
+  add_library(dedode_model_file_readers STATIC
+    train/trainer_config.cc train/trainer_options.cc train/descriptor_loss.cc train/distributed.cc
+    train/homography_dataset.cc train/keypoint_loss.cc train/lightglue_gt.cc train/lightglue_loss.cc
+    train/megadepth_dataset.cc train/steer_augment.cc train/augment.cc train/gt_warp.cc train/lightglue_forward.cc
+    feature/keypoints.cc io/image_list.cc io/depth_h5.cc models/precision.cc util/device.cc models/lightglue.cc
+    models/presets.cc models/state_dict.cc)
+  target_include_directories(dedode_model_file_readers PUBLIC ${CMAKE_SOURCE_DIR}/src PRIVATE
+                             ${CMAKE_BINARY_DIR}/generated)
+  target_link_libraries(dedode_model_file_readers PUBLIC dedode_interop_readers)
+  target_compile_options(dedode_model_file_readers PRIVATE -fsanitize=fuzzer-no-link)
+  add_executable(fuzz_model_files fuzz/fuzz_model_files.cc)
+  target_link_libraries(fuzz_model_files PRIVATE dedode_model_file_readers)
+  target_compile_options(fuzz_model_files PRIVATE -fsanitize=fuzzer)
+  target_link_options(fuzz_model_files PRIVATE -fsanitize=fuzzer)
 endif()

@@ -208,6 +208,16 @@ TEST(LightGlue, RefusesFilesThatAreNotLightGlue) {
   for (auto& [k, t] : sift.entries)
     if (k == "posenc.Wr.weight") t = at::zeros({16, 4});
   test::ExpectError<std::runtime_error>([&] { models::LoadLightGlue(sift); }, {"scale and orientation"});
+  // Amplification: 2000 layers named over layer 0's tensors (shared storage): refused before
+  // the ~600 MiB module is built.
+  io::StateDict many = sd;
+  for (int i = 3; i < 2000; ++i)
+    for (const auto& [k, t] : sd.entries)
+      for (const char* part : {"self_attn.", "cross_attn."})
+        if (k.rfind(std::string(part) + "0.", 0) == 0)
+          many.entries.emplace_back(std::string(part) + std::to_string(i) + k.substr(std::string(part).size() + 1), t);
+  test::ExpectError<std::runtime_error>([&] { models::LoadLightGlue(many); },
+                                        {"2000 layers", "allocation-amplifying"});
   // Hostile bytes: the restricted loader's error, not a crash.
   const std::string dir = test::TempDir();
   std::string bytes = test::ReadBytes(Fixture("small_lightglue.pth"));

@@ -2,14 +2,17 @@
 // `match`. The first byte picks the reader: 0 hloc pairs file (interop/pairs.h), 1 hloc
 // features.h5 (every leaf group read as an image's features), 2 hloc matches.h5 (every
 // leaf group "name0/name1" read as a pair's matches), 3 steerer file (feature/steerer.h, the
-// official torch-saved (D, D) tensors).
+// official torch-saved (D, D) tensors), 4 any .h5 given to `dedode merge` (interop/h5_parts.h
+// MergeH5Files: every group copied by io::H5File::CopyGroupTo into a scratch output).
 #include <cstdint>
+#include <cstdio>
 #include <stdexcept>
 #include <string>
 
 #include "dedode/feature/steerer.h"
 #include "dedode/fuzz/fuzz_input.h"
 #include "dedode/interop/features_h5.h"
+#include "dedode/interop/h5_parts.h"
 #include "dedode/interop/matches_h5.h"
 #include "dedode/interop/pairs.h"
 #include "dedode/io/h5_file.h"
@@ -46,7 +49,7 @@ void Matches(const std::string& path) {
 
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (size < 1) return 0;
-  const uint8_t which = data[0] % 4;
+  const uint8_t which = data[0] % 5;
   const uint8_t* d = data + 1;
   const size_t n = size - 1;
   try {
@@ -63,6 +66,16 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       case 3:
         (void)dedode::feature::MakeSteerer(dedode::fuzz::WriteInput(d, n, "steerer.pth"), 8).order;
         break;
+      case 4: {
+        const std::string in = dedode::fuzz::WriteInput(d, n, "merge_in.h5");
+        const std::string out = in.substr(0, in.rfind('/')) + "/merge_out.h5";
+        try {
+          (void)dedode::interop::MergeH5Files({in}, out, dedode::interop::DuplicateGroups::kKeepFirst).groups;
+        } catch (const std::exception&) {
+        }
+        std::remove(out.c_str());
+        break;
+      }
     }
   } catch (const std::exception&) {
   }

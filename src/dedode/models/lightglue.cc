@@ -195,6 +195,21 @@ LightGlueConfig InferCanonical(const io::StateDict& sd) {
     c.input_dim = ip->size(1);
   }
   c.Check();
+  // The keys and tensors declare the network's size; a real checkpoint stores every
+  // parameter. A module far larger than the distinct tensor data the file holds (a small file
+  // naming thousands of layers over one shared tensor) is refused before it is built.
+  std::set<const void*> storages;
+  int64_t stored = 0;
+  for (const auto& [k, t] : sd.entries)
+    if (t.defined() && storages.insert(t.storage().unsafeGetStorageImpl()).second)
+      stored += int64_t(t.storage().nbytes());
+  const int64_t d = c.descriptor_dim;
+  const int64_t module_bytes = c.n_layers * 19 * d * d * 4;  // per layer: self 4 d^2 + cross 3 d^2 + two MLPs 12 d^2
+  if (module_bytes > 4 * stored + (int64_t(64) << 20))
+    throw std::runtime_error(sd.source + ": declares a LightGlue of " + std::to_string(c.n_layers) +
+                             " layers of width " + std::to_string(d) + " (~" + std::to_string(module_bytes >> 20) +
+                             " MiB of parameters) but holds " + std::to_string(stored >> 20) +
+                             " MiB of tensors: refused as an allocation-amplifying file");
   return c;
 }
 

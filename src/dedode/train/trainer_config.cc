@@ -3,6 +3,10 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <type_traits>
+#include <limits>
+#include <cmath>
+#include <filesystem>
 #include <fstream>
 #include <stdexcept>
 #include <string>
@@ -181,8 +185,44 @@ class JsonReader {
   void Field(const char* key, T* v) {
     if (!j_.contains(key)) return;
     seen_.push_back(key);
+    const json& x = j_.at(key);
+    if constexpr (std::is_arithmetic_v<T> && !std::is_same_v<T, bool>) {
+      // Numbers are range-checked before conversion (a value outside T's range would be
+      // undefined behaviour in the conversion, not an error).
+      if (!x.is_number())
+        throw std::invalid_argument(where_ + ": bad value for '" + key + "': expected a number, got " + x.dump());
+      const auto refuse = [&] {
+        throw std::invalid_argument(where_ + ": bad value for '" + key + "': " + x.dump() + " is not " +
+                                    (std::is_integral_v<T> ? "an integer in [" : "a number in [") +
+                                    std::to_string(std::numeric_limits<T>::lowest()) + ", " +
+                                    std::to_string(std::numeric_limits<T>::max()) + "]");
+      };
+      if constexpr (std::is_integral_v<T>) {
+        // Exact comparisons in 64-bit integers (a double bound rounds 2^63 - 1 up).
+        if (x.is_number_unsigned()) {
+          if (x.get<uint64_t>() > uint64_t(std::numeric_limits<T>::max())) refuse();
+          *v = T(x.get<uint64_t>());
+        } else if (x.is_number_integer()) {
+          const int64_t i = x.get<int64_t>();
+          if (i < int64_t(std::numeric_limits<T>::lowest()) ||
+              (i > 0 && uint64_t(i) > uint64_t(std::numeric_limits<T>::max())))
+            refuse();
+          *v = T(i);
+        } else {
+          const double d = x.get<double>();  // 2.0e3: an integer written as a float, within 2^53
+          if (!(std::abs(d) <= 9007199254740992.0) || d != std::floor(d)) refuse();
+          if (d < double(std::numeric_limits<T>::lowest()) || d > double(std::numeric_limits<T>::max())) refuse();
+          *v = T(d);
+        }
+      } else {
+        const double d = x.get<double>();
+        if (!(d >= double(std::numeric_limits<T>::lowest()) && d <= double(std::numeric_limits<T>::max()))) refuse();
+        *v = T(d);
+      }
+      return;
+    }
     try {
-      *v = j_.at(key).get<T>();
+      *v = x.get<T>();
     } catch (const json::exception& e) {
       throw std::invalid_argument(where_ + ": bad value for '" + key + "': " + e.what());
     }
@@ -247,11 +287,20 @@ class JsonWriter {
   json* j_;
 };
 
+constexpr uintmax_t kMaxConfigBytes = uintmax_t(1) << 20;
+
 }  // namespace
 
 TrainerOptions ReadTrainerConfig(const std::string& path, const TrainerOptions& defaults) {
   std::ifstream f(path);
   if (!f) throw std::runtime_error(path + ": cannot open the training config");
+  // A config is a few KB; the bound keeps the parsed document (tens of bytes per input byte)
+  // small whatever the file holds.
+  std::error_code ec;
+  const auto bytes = std::filesystem::file_size(path, ec);
+  if (!ec && bytes > kMaxConfigBytes)
+    throw std::runtime_error(path + ": " + std::to_string(bytes) + " bytes is not a training config (at most " +
+                             std::to_string(kMaxConfigBytes) + ")");
   json j;
   try {
     j = json::parse(f);

@@ -478,6 +478,45 @@ TEST(TrainerShared, MixesSceneAndHomographyPairs) {
   EXPECT_EQ(sources, (std::set<std::string>{"homography", "megadepth"}));
 }
 
+// Hostile training configs (forked, as the readers' hostile-input tests): a file too big to
+// be a config, 1 MiB of nesting, 60,000 keys, binary junk, numbers out of their field's
+// range: one clear error each, no crash, peak memory growth under 200 MiB; an integer
+// written as 4.0 is read as 4.
+TEST(TrainerConfig, HostileFilesAreRefusedWithBoundedMemory) {
+  const std::string dir = test::TempDir();
+  const std::vector<std::pair<std::string, std::string>> cases{
+      {std::string(3 << 20, ' ') + "{}", "is not a training config"},
+      {std::string((1 << 20) - 16, '['), "not valid JSON"},
+      {[] {
+         std::string o = "{";
+         for (int i = 0; i < 60000; ++i) o += "\"k" + std::to_string(i) + "\":1,";
+         return o + "\"end\":0}";
+       }(),
+       "unknown option"},
+      {std::string("\x89PNG\r\n\x1a\n\0\0\0", 12), "not valid JSON"},
+      // Found by fuzz_model_files: a number beyond the field's type (was undefined behaviour).
+      {"{\"batch_size\": 51222222222222222222}", "is not an integer in"},
+      {"{\"batch_size\": 2.5}", "is not an integer in"},
+      {"{\"batch_size\": -3000000000}", "is not an integer in"},
+  };
+  for (size_t i = 0; i < cases.size(); ++i) {
+    const std::string path = dir + "/c" + std::to_string(i) + ".json";
+    test::WriteBytes(path, cases[i].first);
+    const test::IsolatedRun r = test::RunIsolated([&] { (void)ReadTrainerConfig(path); });
+    SCOPED_TRACE("case " + std::to_string(i));
+    EXPECT_EQ(r.signal, 0);
+    EXPECT_TRUE(r.threw);
+    EXPECT_NE(r.message.find(cases[i].second), std::string::npos) << r.message;
+    EXPECT_NE(r.message.find(path), std::string::npos) << r.message;
+    EXPECT_LT(r.rss_growth_mib, 200);
+    EXPECT_LT(r.seconds, 20);
+  }
+  test::WriteBytes(dir + "/ok.json", "{\"batch_size\": 4.0, \"encoder_lr\": 0.5}");
+  const TrainerOptions o = ReadTrainerConfig(dir + "/ok.json");
+  EXPECT_EQ(o.batch_size, 4);
+  EXPECT_FLOAT_EQ(float(o.encoder_lr), 0.5f);
+}
+
 // Descriptor training with the config `cfg` (written to <dir>/c.json) fails with an E
 // whose message contains every needle.
 template <typename E>
