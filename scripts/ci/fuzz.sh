@@ -117,6 +117,12 @@ if [ ! -f "$SEEDS/.made_model_files" ]; then
     { printf '\x00'; cat "$c"; } > "$SEEDS/model_files/$(basename "$c")"
   done
   [ -f "$SEEDS/interop/seed_f.h5" ] && { printf '\x04'; tail -c +2 "$SEEDS/interop/seed_f.h5"; } > "$SEEDS/interop/seed_merge.h5"
+  # A small depth map as MegaDepth stores them (dataset "depth", float32).
+  /usr/bin/python3 -c "
+import io, sys, h5py, numpy as np
+b = io.BytesIO()
+with h5py.File(b, 'w') as f: f['depth'] = np.linspace(0, 5, 24 * 32, dtype=np.float32).reshape(24, 32)
+open(sys.argv[1], 'wb').write(b'\x02' + b.getvalue())" "$SEEDS/model_files/depth.h5" || echo "no python3-h5py for the depth seed"
   # A one-layer, width-32 LightGlue cut from the parity fixture (92 kB: under -max_len).
   /usr/bin/python3 - "$SEEDS/model_files/lightglue.pth" <<'PY' || echo "no python3-torch for the LightGlue seed"
 import io, re, sys, torch
@@ -142,12 +148,17 @@ for t in "${TARGETS[@]}"; do
   log="$B/fuzz_$t.log"
   maxlen=262144
   [ "$t" = pickle ] && maxlen=65536  # whole-file pickles: smaller inputs, many more executions
+  # libhdf5 1.10 mallocs what a corrupt header declares (a 4 KB file: a 1 GiB local heap)
+  # and fails with "addr overflow" before touching it (RSS +1 MiB, checked with h5py): the
+  # targets that open .h5 files are held to the RSS limit instead of a per-malloc one.
+  malloc_limit=256
+  case "$t" in interop | model_files) malloc_limit=2048 ;; esac
   set +e
   # Leaks inside libhdf5 on corrupt files (its own error paths; our handles are RAII) are
   # suppressed as in the sanitizer run (lsan.supp); leaks in our code still count.
   LSAN_OPTIONS="suppressions=$PWD/scripts/ci/lsan.supp:print_suppressions=0" \
   ASAN_OPTIONS=${ASAN_OPTIONS:-detect_leaks=1:allocator_may_return_null=1} UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-    "$B/src/dedode/fuzz_$t" "$C" "$SEEDS/$t" -max_total_time="$SECONDS_PER_TARGET" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=256 \
+    "$B/src/dedode/fuzz_$t" "$C" "$SEEDS/$t" -max_total_time="$SECONDS_PER_TARGET" -timeout=10 -rss_limit_mb=2048 -malloc_limit_mb=$malloc_limit \
     -max_len=$maxlen -print_final_stats=1 -artifact_prefix="$A/" >"$log" 2>&1
   rc=$?
   set -e
