@@ -267,6 +267,12 @@ TEST(CliShared, EvalStopsAfterThePairInFlightAndResumesFromTheCache) {
                              &out),
             0)
       << out;
+  {
+    std::ifstream pairs(dir + "/md/pairs_calibrated.txt");
+    int lines = 0;
+    for (std::string l; std::getline(pairs, l);) lines += !l.empty();
+    ASSERT_GE(lines, 3) << "the stop must land before the last pair";
+  }
   const std::string eval = Cli() + " eval megadepth1500 --data-root " + dir + "/md --pairs " + dir +
                            "/md/pairs_calibrated.txt --detector " + test::Reference("detector_L_random.pth") +
                            " --descriptor " + test::Reference("descriptor_B_random.pth") +

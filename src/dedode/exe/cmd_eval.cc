@@ -184,7 +184,14 @@ int RunHomography(HomographyFlags& f) {
   };
   std::stringstream ms(f.methods);
   std::string m;
+  const auto stopped_between = [&] {
+    std::cerr << "eval: stopped by " << util::StopSignalName()
+              << " between methods: homography results are not kept (nothing was written); run the command again "
+                 "for the table\n";
+    return util::StopExitCode();
+  };
   while (std::getline(ms, m, ',')) {
+    if (util::StopRequested()) return stopped_between();
     std::unique_ptr<eval::HomographyMethod> method;
     if (m == "sift")
       method = eval::MakeSiftMethod(f.sift);
@@ -240,6 +247,7 @@ int RunHomography(HomographyFlags& f) {
       bins[std::min(per_bin.size() - 1, size_t(p.rotation_deg / 360.0 * double(per_bin.size())))].push_back(p);
     for (size_t b = 0; b < bins.size(); ++b) {
       if (bins[b].empty()) continue;
+      if (util::StopRequested()) return stopped_between();
       per_bin[b].push_back(eval::RunHomographyBenchmark(bins[b], *method, f.bench));
       per_bin[b].back().method = method->name();
       if (stopped(per_bin[b].back())) return util::StopExitCode();

@@ -299,9 +299,9 @@ TEST_F(InteropCliShared, SfmRegistersTheSceneWithTrueRotations) {
 // import itself, stopped, writes nothing and leaves an existing database as it was.
 TEST_F(InteropCliShared, SfmPassesAStopToColmapAndAStoppedImportWritesNothing) {
   const std::string dir = test::TempDir(), out = dir + "/sfm", fake = dir + "/colmap.sh";
-  test::WriteBytes(fake, "#!/bin/sh\ntrap 'echo \"$1 got SIGTERM\" >> " + dir +
-                             "/fake.log; exit 143' TERM\necho \"$1 started\" >> " + dir +
-                             "/fake.log\nsleep 60 &\nwait\n");
+  test::WriteBytes(fake, "#!/bin/sh\ntrap 'kill $pid; echo \"$1 got SIGTERM\" >> " + dir +
+                             "/fake.log; exit 143' TERM\nsleep 60 &\npid=$!\necho \"$1 started\" >> " + dir +
+                             "/fake.log\nwait\n");
   fs::permissions(fake, fs::perms::owner_all);
   const std::string cmd = Cli() + " sfm " + images_ + " --out " + out + kFast + " --matcher dual-softmax --colmap " + fake;
   const auto t0 = std::chrono::steady_clock::now();
@@ -320,6 +320,7 @@ TEST_F(InteropCliShared, SfmPassesAStopToColmapAndAStoppedImportWritesNothing) {
   ASSERT_TRUE(fs::exists(db));
   ASSERT_TRUE(fs::exists(out + "/matches.h5"));
 
+  test::WriteBytes(db, "not a database: must stay as it is");  // differs from any import's output
   const std::string before = test::ReadBytes(db);
   interop::ColmapImportOptions o;
   o.overwrite = true;

@@ -115,6 +115,7 @@ MergeReport MergeH5Files(const std::vector<std::string>& inputs, const std::stri
     std::map<std::string, std::string> origin;  // group -> input it came from
     for (const std::string& in_path : inputs) {
       io::H5File in(in_path, io::H5File::Mode::kRead);
+      uint64_t budget = in.CopyBudget();  // for all of this input's groups together
       for (const std::string& g : in.LeafGroups()) {
         // A leaf group below another leaf group came along with it (CopyGroupTo copies
         // everything below); from another input it is a duplicate.
@@ -135,7 +136,7 @@ MergeReport MergeH5Files(const std::vector<std::string>& inputs, const std::stri
           ++report.duplicates;
           continue;
         }
-        in.CopyGroupTo(g, out);
+        in.CopyGroupTo(g, out, &budget);
         origin[g] = in_path;
         ++report.groups;
       }

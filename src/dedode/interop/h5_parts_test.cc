@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <filesystem>
 
 #include "dedode/test_paths.h"
@@ -106,8 +107,10 @@ TEST(MergeH5Files, ShardsJoinDuplicatesRefusedOrKept) {
 }
 
 // The merge copies groups itself (not H5Ocopy, which crashes on a failed write): whatever
-// h5py writes comes through: nested groups, chunked + gzip datasets, scalars, empty
-// datasets, fixed and variable-length string attributes, soft links; checked by h5py.
+// h5py writes comes through: nested groups, chunked + gzip datasets, scalars, empty and
+// null-space datasets, fixed and variable-length string attributes, soft links, objects
+// under two hard links (copied once, linked again; 40 doubly linked levels take 41 copies,
+// not 2^40); checked by h5py.
 TEST(MergeH5Files, CopiesWhatH5pyWritesExactly) {
   DEDODE_REQUIRE_PYTHON("h5py");
   const std::string dir = test::TempDir();
@@ -127,7 +130,19 @@ def fill(f):
     g.create_dataset("half", data=np.linspace(0, 1, 11).astype(np.float16))
     g.create_dataset("names", data=["x", "yy", "zzz"], dtype=h5py.string_dtype())
     g["alias"] = h5py.SoftLink("/scene/a.jpg/scalar")
+    g["again"] = d  # a second hard link to the same dataset
+    g.create_dataset("null", data=h5py.Empty("f"))
     f.create_group("b.jpg").create_dataset("keypoints", data=np.ones((4, 2), np.float32))
+    # 40 levels of groups, each linked twice from the one above: 2^40 paths, 41 objects.
+    top = f.create_group("bomb.jpg")
+    top.create_dataset("v", data=np.ones(2, np.int32))
+    level = top
+    for i in range(40):
+        nxt = f.create_group("levels/%d" % i)
+        level["a"] = nxt
+        level["b"] = nxt
+        level = nxt
+    level.create_dataset("bottom", data=np.zeros(3, np.float32))
 if mode == "make":
     with h5py.File(path, "w") as f: fill(f)
 else:
@@ -140,21 +155,32 @@ else:
         for k in x.attrs:
             assert np.array_equal(np.asarray(x.attrs[k]), np.asarray(y.attrs[k])), (name, k)
             assert np.asarray(x.attrs[k]).dtype == np.asarray(y.attrs[k]).dtype, (name, k)
-        if isinstance(x, h5py.Dataset):
+        if isinstance(x, h5py.Dataset) and x.shape is None:
+            assert y.shape is None and x.dtype == y.dtype, name
+        elif isinstance(x, h5py.Dataset):
             assert x.dtype == y.dtype and x.shape == y.shape and x.chunks == y.chunks, name
             assert x.compression == y.compression, name
             assert np.array_equal(x[()], y[()]), name
         else:
             assert set(x) == set(y), name
             for k in x: same(x[k], y[k], name + "/" + k)
-    same(a, b, "")
+    same(a["scene"], b["scene"], "scene")
+    same(a["b.jpg"], b["b.jpg"], "b.jpg")
+    assert b["scene/a.jpg/again"].id == b["scene/a.jpg/descriptors"].id  # linked, not copied twice
+    g = b["bomb.jpg"]
+    for i in range(40):
+        assert g["a"].id == g["b"].id
+        g = g["a"]
+    assert np.array_equal(g["bottom"][()], np.zeros(3, np.float32))
     assert b.get("scene/a.jpg/alias", getlink=True).path == "/scene/a.jpg/scalar"
     print("same")
 )PY");
   std::string out;
   ASSERT_EQ(test::RunCommand("/usr/bin/python3 " + dir + "/make.py make " + dir + "/in.h5", &out), 0) << out;
-  const MergeReport r = MergeH5Files({dir + "/in.h5"}, dir + "/out.h5", DuplicateGroups::kRefuse);
-  EXPECT_EQ(r.groups, 2);
+  const auto t0 = std::chrono::steady_clock::now();
+  const MergeReport r = MergeH5Files({dir + "/in.h5"}, dir + "/out.h5", DuplicateGroups::kKeepFirst);
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 10);
+  EXPECT_GE(r.groups, 3);
   ASSERT_EQ(test::RunCommand("/usr/bin/python3 " + dir + "/make.py check " + dir + "/out.h5", &out), 0) << out;
   EXPECT_NE(out.find("same"), std::string::npos) << out;
 }

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cerrno>
 #include <filesystem>
+#include <map>
 #include <set>
 #include <stdexcept>
 
@@ -246,8 +247,11 @@ namespace {
 // Our own recursive copy instead of H5Ocopy: libhdf5 1.10's H5Ocopy crashes (H5T_close_real)
 // when a write fails part-way, e.g. on a full disk; plain reads and writes return the error.
 struct GroupCopy {
-  std::string from, to;    // file paths, for messages
-  uint64_t block_bytes;    // most bytes read at once (datasets are copied in row blocks)
+  std::string from, to;  // file paths, for messages
+  uint64_t* budget;      // data bytes the copy may still write (hostile files declare sparse huge datasets)
+  uint64_t block_bytes;                     // most bytes read at once (datasets are copied in row blocks)
+  std::map<haddr_t, std::string>* copied;   // source object address -> its copy's absolute path: an object
+                                            // reached by several hard links is copied once, then linked
 
   // `writing`: the destination refused a write (the usual cause: a full disk).
   [[noreturn]] void Fail(const std::string& what, bool writing = true) const {
@@ -266,13 +270,16 @@ struct GroupCopy {
       if (a.id < 0) a.id = H5Aopen_by_idx(src, ".", H5_INDEX_NAME, H5_ITER_INC, i, H5P_DEFAULT, H5P_DEFAULT);
       if (a.id < 0) Fail("an attribute of '" + where + "'", false);
       char name[256] = {0};
-      if (H5Aget_name(a.id, sizeof name, name) < 0) Fail("an attribute of '" + where + "'", false);
+      const ssize_t name_len = H5Aget_name(a.id, sizeof name, name);
+      if (name_len < 0 || name_len >= ssize_t(sizeof name))
+        Fail("an attribute of '" + where + "' (unreadable, or a name over 255 bytes)", false);
       Handle type{H5Aget_type(a.id), H5Tclose};
       Handle space{H5Aget_space(a.id), H5Sclose};
       const hssize_t n = H5Sget_simple_extent_npoints(space.id);
       const size_t size = H5Tget_size(type.id);
-      if (n < 0 || size == 0 || uint64_t(n) * size > block_bytes)
+      if (n < 0 || size == 0 || uint64_t(n) > std::min(block_bytes, *budget) / size)
         Fail("attribute '" + std::string(name) + "' of '" + where + "' (unreadable or too large)", false);
+      *budget -= uint64_t(n) * size;
       std::vector<char> buf(size_t(n) * size + 1);
       if (H5Aread(a.id, type.id, buf.data()) < 0)
         Fail("attribute '" + std::string(name) + "' of '" + where + "'", false);
@@ -303,10 +310,16 @@ struct GroupCopy {
       if (dims[size_t(d)] && row > block_bytes / dims[size_t(d)]) Fail("dataset '" + where + "' (rows too large)", false);
       row *= dims[size_t(d)];
     }
+    if (H5Sget_simple_extent_type(space.id) == H5S_NULL) return;  // h5py.Empty: no data
     const hsize_t rows = rank == 0 ? 1 : dims[0];
     if (row == 0 || rows == 0) return;
-    const hsize_t step = std::max<hsize_t>(1, block_bytes / row);
     if (row > block_bytes) Fail("dataset '" + where + "' (rows too large)", false);
+    if (rows > *budget / row)
+      Fail("dataset '" + where + "' (" + std::to_string(rows) + " rows of " + std::to_string(row) +
+               " bytes: more than 16 x the file + 64 MiB in all; refused as an allocation-amplifying file)",
+           false);
+    *budget -= rows * row;
+    const hsize_t step = std::max<hsize_t>(1, block_bytes / row);
     std::vector<char> buf(size_t(std::min(step, rows) * row));
     const bool vlen = VariableLength(type.id);
     for (hsize_t r0 = 0; r0 < rows; r0 += step) {
@@ -344,8 +357,9 @@ struct GroupCopy {
       if (H5Lget_info(src, child.c_str(), &link, H5P_DEFAULT) < 0) Fail("link '" + path + "'", false);
       if (link.type == H5L_TYPE_SOFT) {
         std::vector<char> target(link.u.val_size + 1, 0);
-        if (H5Lget_val(src, child.c_str(), target.data(), target.size(), H5P_DEFAULT) < 0 ||
-            H5Lcreate_soft(target.data(), dst, child.c_str(), H5P_DEFAULT, H5P_DEFAULT) < 0)
+        if (H5Lget_val(src, child.c_str(), target.data(), target.size(), H5P_DEFAULT) < 0)
+          Fail("soft link '" + path + "'", false);
+        if (H5Lcreate_soft(target.data(), dst, child.c_str(), H5P_DEFAULT, H5P_DEFAULT) < 0)
           Fail("soft link '" + path + "'");
         continue;
       }
@@ -353,10 +367,17 @@ struct GroupCopy {
         throw std::runtime_error(from + ": '" + path + "' is an external or user-defined link: not copied");
       H5O_info_t obj;
       if (H5Oget_info_by_name2(src, child.c_str(), &obj, H5O_INFO_BASIC, H5P_DEFAULT) < 0) Fail("'" + path + "'", false);
+      if (const auto seen = copied->find(obj.addr); seen != copied->end()) {  // another link to it (or a cycle)
+        if (H5Lcreate_hard(dst, seen->second.c_str(), dst, child.c_str(), H5P_DEFAULT, H5P_DEFAULT) < 0)
+          Fail("hard link '" + path + "'");
+        continue;
+      }
+      (*copied)[obj.addr] = "/" + path;
       if (obj.type == H5O_TYPE_GROUP) {
         Handle s{H5Gopen2(src, child.c_str(), H5P_DEFAULT), H5Gclose};
+        if (s.id < 0) Fail("group '" + path + "'", false);
         Handle d{H5Gcreate2(dst, child.c_str(), H5P_DEFAULT, H5P_DEFAULT, H5P_DEFAULT), H5Gclose};
-        if (s.id < 0 || d.id < 0) Fail("group '" + path + "'");
+        if (d.id < 0) Fail("group '" + path + "'");
         Group(s.id, d.id, path, depth + 1);
       } else if (obj.type == H5O_TYPE_DATASET) {
         Dataset(src, child.c_str(), dst, path);
@@ -369,13 +390,19 @@ struct GroupCopy {
 
 }  // namespace
 
-void H5File::CopyGroupTo(const std::string& name, H5File& destination) const {
+uint64_t H5File::CopyBudget() const { return 16 * std::filesystem::file_size(path_) + (uint64_t(64) << 20); }
+
+void H5File::CopyGroupTo(const std::string& name, H5File& destination, uint64_t* budget) const {
   if (destination.Exists(name)) throw std::runtime_error(destination.path() + ": '" + name + "' already exists");
   Handle src{H5Gopen2(id_, name.c_str(), H5P_DEFAULT), H5Gclose};
   if (src.id < 0) throw std::runtime_error(path_ + ": no group '" + name + "'");
+  uint64_t own_budget = CopyBudget();
+  std::map<haddr_t, std::string> copied;
+  GroupCopy copy{path_, destination.path(), budget ? budget : &own_budget, uint64_t(64) << 20, &copied};
+  H5O_info_t top;
+  if (H5Oget_info2(src.id, &top, H5O_INFO_BASIC) >= 0) copied[top.addr] = "/" + name;
   ParentsLcpl lcpl;
   Handle dst{H5Gcreate2(destination.id_, name.c_str(), lcpl.h.id, H5P_DEFAULT, H5P_DEFAULT), H5Gclose};
-  GroupCopy copy{path_, destination.path(), 16 * std::filesystem::file_size(path_) + (uint64_t(64) << 20)};
   if (dst.id < 0) copy.Fail("group '" + name + "'");
   copy.Group(src.id, dst.id, name, 0);
 }

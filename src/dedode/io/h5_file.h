@@ -50,8 +50,13 @@ class H5File {
   // Full names (no leading '/') of every group that directly holds a dataset, sorted.
   std::vector<std::string> LeafGroups() const;
   // Copies the group `name` with everything under it into `destination` under the same
-  // name (parents created). Throws if the destination already has it.
-  void CopyGroupTo(const std::string& name, H5File& destination) const;
+  // name (parents created). Throws if the destination already has it. An object reached by
+  // several hard links is copied once and linked again. `budget`: data bytes the copy may
+  // write, decreased as it goes (shared by the calls of one merge; default CopyBudget()).
+  void CopyGroupTo(const std::string& name, H5File& destination, uint64_t* budget = nullptr) const;
+  // 16 x the file's size + 64 MiB: what copies of its groups may write in all (real
+  // features compress < 2x; a hostile file can declare huge unwritten datasets).
+  uint64_t CopyBudget() const;
 
   // Flushes and closes (also done by the destructor, which cannot report errors).
   void Close();

@@ -203,11 +203,14 @@ LightGlueConfig InferCanonical(const io::StateDict& sd) {
   for (const auto& [k, t] : sd.entries)
     if (t.defined() && storages.insert(t.storage().unsafeGetStorageImpl()).second)
       stored += int64_t(t.storage().nbytes());
-  const int64_t d = c.descriptor_dim;
-  const int64_t module_bytes = c.n_layers * 19 * d * d * 4;  // per layer: self 4 d^2 + cross 3 d^2 + two MLPs 12 d^2
-  if (module_bytes > 4 * stored + (int64_t(64) << 20))
+  // In double: the widths come from tensor shapes, which stride-0 views can make huge.
+  const double d = double(c.descriptor_dim);
+  const double module_bytes = 4 * (double(c.n_layers) * 19 * d * d  // per layer: self 4 d^2, cross 3 d^2, MLPs 12 d^2
+                                   + d * double(c.input_dim));      // input_proj
+  if (module_bytes > 4 * double(stored) + double(int64_t(64) << 20))
     throw std::runtime_error(sd.source + ": declares a LightGlue of " + std::to_string(c.n_layers) +
-                             " layers of width " + std::to_string(d) + " (~" + std::to_string(module_bytes >> 20) +
+                             " layers of width " + std::to_string(c.descriptor_dim) + ", input " +
+                             std::to_string(c.input_dim) + " (~" + std::to_string(int64_t(module_bytes / 1048576)) +
                              " MiB of parameters) but holds " + std::to_string(stored >> 20) +
                              " MiB of tensors: refused as an allocation-amplifying file");
   return c;

@@ -187,44 +187,61 @@ class JsonReader {
     seen_.push_back(key);
     const json& x = j_.at(key);
     if constexpr (std::is_arithmetic_v<T> && !std::is_same_v<T, bool>) {
-      // Numbers are range-checked before conversion (a value outside T's range would be
-      // undefined behaviour in the conversion, not an error).
-      if (!x.is_number())
-        throw std::invalid_argument(where_ + ": bad value for '" + key + "': expected a number, got " + x.dump());
-      const auto refuse = [&] {
-        throw std::invalid_argument(where_ + ": bad value for '" + key + "': " + x.dump() + " is not " +
-                                    (std::is_integral_v<T> ? "an integer in [" : "a number in [") +
-                                    std::to_string(std::numeric_limits<T>::lowest()) + ", " +
-                                    std::to_string(std::numeric_limits<T>::max()) + "]");
-      };
-      if constexpr (std::is_integral_v<T>) {
-        // Exact comparisons in 64-bit integers (a double bound rounds 2^63 - 1 up).
-        if (x.is_number_unsigned()) {
-          if (x.get<uint64_t>() > uint64_t(std::numeric_limits<T>::max())) refuse();
-          *v = T(x.get<uint64_t>());
-        } else if (x.is_number_integer()) {
-          const int64_t i = x.get<int64_t>();
-          if (i < int64_t(std::numeric_limits<T>::lowest()) ||
-              (i > 0 && uint64_t(i) > uint64_t(std::numeric_limits<T>::max())))
-            refuse();
-          *v = T(i);
-        } else {
-          const double d = x.get<double>();  // 2.0e3: an integer written as a float, within 2^53
-          if (!(std::abs(d) <= 9007199254740992.0) || d != std::floor(d)) refuse();
-          if (d < double(std::numeric_limits<T>::lowest()) || d > double(std::numeric_limits<T>::max())) refuse();
-          *v = T(d);
-        }
-      } else {
-        const double d = x.get<double>();
-        if (!(d >= double(std::numeric_limits<T>::lowest()) && d <= double(std::numeric_limits<T>::max()))) refuse();
-        *v = T(d);
+      *v = Number<T>(x, key);
+    } else if constexpr (IsNumberVector<T>::value) {
+      if (!x.is_array())
+        throw std::invalid_argument(where_ + ": bad value for '" + key + "': expected an array, got " + x.dump());
+      T out;
+      for (const json& e : x) out.push_back(Number<typename T::value_type>(e, key));
+      *v = std::move(out);
+    } else {
+      try {
+        *v = x.get<T>();
+      } catch (const json::exception& e) {
+        throw std::invalid_argument(where_ + ": bad value for '" + key + "': " + e.what());
       }
-      return;
     }
-    try {
-      *v = x.get<T>();
-    } catch (const json::exception& e) {
-      throw std::invalid_argument(where_ + ": bad value for '" + key + "': " + e.what());
+  }
+  template <typename T>
+  struct IsNumberVector : std::false_type {};
+  template <typename U>
+  struct IsNumberVector<std::vector<U>>
+      : std::bool_constant<std::is_arithmetic_v<U> && !std::is_same_v<U, bool>> {};
+  // A JSON number as T, range-checked before the conversion (a value outside T's range
+  // would be undefined behaviour in the conversion, not an error).
+  template <typename T>
+  T Number(const json& x, const char* key) const {
+    const auto refuse = [&] {
+      throw std::invalid_argument(
+          where_ + ": bad value for '" + key + "': " + x.dump() + " is not " +
+          (std::is_integral_v<T> ? "an integer in [" + std::to_string(std::numeric_limits<T>::lowest()) + ", " +
+                                       std::to_string(std::numeric_limits<T>::max()) + "]"
+                                 : std::string("a finite number of this field's type")));
+    };
+    if (!x.is_number()) {
+      throw std::invalid_argument(where_ + ": bad value for '" + key + "': expected a number, got " + x.dump());
+    }
+    if constexpr (std::is_integral_v<T>) {
+      // Exact comparisons in 64-bit integers (a double bound rounds 2^63 - 1 up).
+      if (x.is_number_unsigned()) {
+        if (x.get<uint64_t>() > uint64_t(std::numeric_limits<T>::max())) refuse();
+        return T(x.get<uint64_t>());
+      }
+      if (x.is_number_integer()) {
+        const int64_t i = x.get<int64_t>();
+        if (i < int64_t(std::numeric_limits<T>::lowest()) ||
+            (i > 0 && uint64_t(i) > uint64_t(std::numeric_limits<T>::max())))
+          refuse();
+        return T(i);
+      }
+      const double d = x.get<double>();  // 2.0e3: an integer written as a float, within 2^53
+      if (!(std::abs(d) <= 9007199254740992.0) || d != std::floor(d)) refuse();
+      if (d < double(std::numeric_limits<T>::lowest()) || d > double(std::numeric_limits<T>::max())) refuse();
+      return T(d);
+    } else {
+      const double d = x.get<double>();
+      if (!(d >= double(std::numeric_limits<T>::lowest()) && d <= double(std::numeric_limits<T>::max()))) refuse();
+      return T(d);
     }
   }
   // Typed fields are read from their text form with the library's parsers.

@@ -84,7 +84,7 @@ class CachingCpuAllocator final : public c10::Allocator {
   static size_t RoundUp(size_t n) {
     const size_t unit = n >= (size_t(4) << 20)    ? (size_t(2) << 20)
                         : n >= (size_t(64) << 10) ? (size_t(64) << 10)
-                                                  : (size_t(1) << 10);
+                                                  : (size_t(4) << 10);  // pages: TrimLocked unmaps whole ones
     return (n + unit - 1) / unit * unit;
   }
 
@@ -207,7 +207,7 @@ class CachingCpuAllocator final : public c10::Allocator {
   // block larger than the excess loses only its tail: merged blocks can hold most of the
   // cache, and unmapping one whole would make the next image fault it all in again.
   void TrimLocked(size_t limit) {
-    constexpr size_t kUnit = size_t(64) << 10;  // every block size and split is a multiple of it
+    constexpr size_t kUnit = size_t(4) << 10;  // every block start, size and split is a multiple of it (a page)
     while (stats_.cached_bytes > limit && !free_.empty()) {
       auto it = std::prev(free_.end());
       char* p = it->second;

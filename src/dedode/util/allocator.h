@@ -18,9 +18,9 @@
 namespace dedode::util {
 
 struct CachingAllocatorOptions {
-  size_t min_block_bytes = size_t(1) << 10;  // smaller requests use libtorch's default allocator (64 KiB
-                                             // left match-pairs' small tensors in the malloc heap, whose
-                                             // fragments grew ~2 KiB per pair)
+  size_t min_block_bytes = size_t(1) << 10;  // smaller requests use libtorch's default allocator; blocks are
+                                             // whole 4 KiB pages (64 KiB left match-pairs' small tensors in
+                                             // the malloc heap, whose fragments grew ~2 KiB per pair)
   double max_slack = 0.25;  // a free block is taken whole by requests >= its size / (1 + slack), else split
   size_t max_cached_bytes = size_t(2) << 30;  // free blocks kept at most, largest unmapped first (1 GiB refaulted the
                                               // bf16 pipeline: +0.4 s per 784x784 image)

@@ -77,6 +77,26 @@ TEST(CachingAllocator, ReusesFreedBlocksAndBoundsTheCache) {
   InstallCachingAllocator();  // back to the defaults
 }
 
+// Small blocks (from 1 KiB) are whole 4 KiB pages, so unmapping free ones never takes a
+// live neighbour's page: free one of two adjacent small tensors, release the cache, and the
+// other is still there and writable.
+TEST(CachingAllocator, SmallBlocksArePagesAndReleaseKeepsLiveNeighbours) {
+  CachingAllocatorOptions o;
+  if (!InstallCachingAllocator(o)) GTEST_SKIP() << "caching allocator not installed here (sanitizer or opt-out)";
+  ReleaseCachedMemory();
+  at::Tensor a = at::full({375}, 1.0f);  // 1500 bytes
+  at::Tensor b = at::full({375}, 2.0f);
+  at::Tensor c = at::full({1100}, 3.0f);  // 4400 bytes: two pages
+  for (const at::Tensor* t : {&a, &b, &c}) EXPECT_EQ(reinterpret_cast<uintptr_t>(t->data_ptr()) % 4096, 0u);
+  EXPECT_EQ(static_cast<char*>(b.data_ptr()) - static_cast<char*>(a.data_ptr()), 4096);
+  a = at::Tensor();
+  ReleaseCachedMemory();
+  b.fill_(5.0f);  // a SIGSEGV here if a's unmapping had taken b's page
+  c.fill_(6.0f);
+  EXPECT_EQ(b.sum().item<double>(), 375 * 5.0);
+  EXPECT_EQ(c.sum().item<double>(), 1100 * 6.0);
+}
+
 // Requests under slab_bytes / 8 that no free block holds map one slab (huge pages) and
 // later small ones are carved from it, next to each other, without mapping again.
 TEST(CachingAllocator, SmallRequestsShareOneSlab) {
