@@ -175,23 +175,19 @@ int RunHomography(HomographyFlags& f) {
   std::vector<eval::HomographyMethodResult> results;
   std::vector<std::vector<eval::HomographyMethodResult>> per_bin(size_t(f.rotation_bins));
   util::StopSignals stop("eval");  // the pair in flight is finished; nothing is cached (the run is short)
-  const auto stopped = [&](const eval::HomographyMethodResult& r) {
-    if (!r.stopped) return false;
-    std::cerr << "eval: stopped by " << util::StopSignalName() << " after " << r.corner_errors.size()
-              << " pairs of " << r.method
+  // A stop `where` ("after 3 pairs of X", "between methods"): said once, then the exit code.
+  const auto stop_exit = [&](const std::string& where) {
+    std::cerr << "eval: stopped by " << util::StopSignalName() << " " << where
               << ": homography results are not kept (nothing was written); run the command again for the table\n";
-    return true;
+    return util::StopExitCode();
+  };
+  const auto pairs_of = [](const eval::HomographyMethodResult& r) {
+    return "after " + std::to_string(r.corner_errors.size()) + " pairs of " + r.method;
   };
   std::stringstream ms(f.methods);
   std::string m;
-  const auto stopped_between = [&] {
-    std::cerr << "eval: stopped by " << util::StopSignalName()
-              << " between methods: homography results are not kept (nothing was written); run the command again "
-                 "for the table\n";
-    return util::StopExitCode();
-  };
   while (std::getline(ms, m, ',')) {
-    if (util::StopRequested()) return stopped_between();
+    if (util::StopRequested()) return stop_exit("between methods");
     std::unique_ptr<eval::HomographyMethod> method;
     if (m == "sift")
       method = eval::MakeSiftMethod(f.sift);
@@ -238,7 +234,7 @@ int RunHomography(HomographyFlags& f) {
     std::cerr << "running " << method->name() << " on " << pairs.size() << " pairs\n";
     if (!f.full_rotations) {
       results.push_back(eval::RunHomographyBenchmark(pairs, *method, f.bench));
-      if (stopped(results.back())) return util::StopExitCode();
+      if (results.back().stopped) return stop_exit(pairs_of(results.back()));
       continue;
     }
     // Per rotation bin (each pair runs once).
@@ -247,10 +243,10 @@ int RunHomography(HomographyFlags& f) {
       bins[std::min(per_bin.size() - 1, size_t(p.rotation_deg / 360.0 * double(per_bin.size())))].push_back(p);
     for (size_t b = 0; b < bins.size(); ++b) {
       if (bins[b].empty()) continue;
-      if (util::StopRequested()) return stopped_between();
+      if (util::StopRequested()) return stop_exit("between methods");
       per_bin[b].push_back(eval::RunHomographyBenchmark(bins[b], *method, f.bench));
       per_bin[b].back().method = method->name();
-      if (stopped(per_bin[b].back())) return util::StopExitCode();
+      if (per_bin[b].back().stopped) return stop_exit(pairs_of(per_bin[b].back()));
     }
   }
   if (f.full_rotations) {

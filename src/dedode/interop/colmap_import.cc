@@ -73,6 +73,10 @@ ColmapImportReport ImportToColmap(const std::string& images_dir, const std::stri
   }
 
   const std::string tmp = util::TemporaryPathFor(database);
+  const auto discard = [&] {
+    std::error_code ec;
+    fs::remove(tmp, ec);
+  };
   ColmapImportReport report;
   try {
     ColmapDatabase db(tmp, /*overwrite=*/true);
@@ -161,13 +165,11 @@ ColmapImportReport ImportToColmap(const std::string& images_dir, const std::stri
       db.CommitTransaction();
     }
   } catch (...) {
-    std::error_code ec;
-    fs::remove(tmp, ec);
+    discard();
     throw;
   }
   if (report.stopped) {
-    std::error_code ec;
-    fs::remove(tmp, ec);
+    discard();
     return report;
   }
   util::CommitFile(tmp, database);

@@ -49,9 +49,11 @@ void TerminateAsDefault(int sig) {
   _exit(128 + sig);
 }
 
-// After InitStopSignals, for threads that existed before it (OpenBLAS starts its workers
-// when the library loads) and so do not block the signals: the same decision as the watcher.
-void OnSignalOutsideTheWatcher(int sig) {
+// What a signal does after InitStopSignals: recorded while a guard lives, else the default
+// action. Run by the watcher thread, and as the handler for threads that existed before
+// InitStopSignals (OpenBLAS starts its workers when the library loads) and so do not block
+// the signals.
+void Dispatch(int sig) {
   if (g_guards.load() > 0)
     Record(sig);
   else
@@ -70,11 +72,7 @@ void Watch() {
   const sigset_t set = StopSet();
   for (;;) {
     int sig = 0;
-    if (sigwait(&set, &sig) != 0) continue;
-    if (g_guards.load() > 0)
-      Record(sig);
-    else
-      TerminateAsDefault(sig);
+    if (sigwait(&set, &sig) == 0) Dispatch(sig);
   }
 }
 
@@ -93,7 +91,7 @@ void InitStopSignals() {
     if (old.sa_handler == SIG_IGN) continue;
     struct sigaction sa;
     std::memset(&sa, 0, sizeof sa);
-    sa.sa_handler = OnSignalOutsideTheWatcher;
+    sa.sa_handler = Dispatch;
     sigemptyset(&sa.sa_mask);
     sa.sa_flags = SA_RESTART;
     sigaction(sig, &sa, nullptr);
