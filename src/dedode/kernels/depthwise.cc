@@ -40,17 +40,20 @@ inline void Store(uint16_t* p, float v) {
   *p = uint16_t(u >> 16);
 }
 
-// Layout of the work: one item is one 16-channel slice over a tile of kTileW columns and
-// kTileH rows, walked row by row. The k input rows a row reads are first copied
-// (widened to fp32, zero outside the image) into a small ring of packed rows
-// [row][x][16], so the FMA loop reads contiguous 64-byte vectors and has no border cases.
+// Layout of the work: one item is a tile of kTileH rows and `tile_w` columns with all
+// channels, walked row by row. Each input row a row reads is copied once (widened to fp32,
+// zero outside the image) into a ring of k packed rows laid out [row][slice][x][16], so the
+// FMA loop reads contiguous 64-byte vectors of one 16-channel slice and has no border cases.
 // Why packing: in NHWC the 16 channels of neighbouring pixels are C x 4 bytes apart
-// (2 KB for C = 512), so the k-row window of a slice fell into a few L1 sets (a 4 KB
-// period) and was evicted before its k reuses; the packed ring (k rows of kTileW + 6 pixels
-// x 64 bytes: 22 KB for k = 5, 31 KB for k = 7) stays in L1 and each input vector is read
-// from memory about once.
-constexpr int kTileW = 64, kTileH = 32;
-constexpr int kMaxK = 7;
+// (2 KB for C = 512), so a slice's k-row window fell into a few L1 sets (a 4 KB period) and
+// was evicted before its k reuses. Why all slices at once: a row's pixels are then read
+// front to back (the hardware prefetcher follows them); one slice at a time read 32 or 64
+// bytes per pixel at a C-element stride, latency bound (fp32 1.1-1.6x slower, bf16 about
+// the same: kernels/decoder_block_bench.cc, docs/BENCHMARKS.md).
+// The tile width keeps the ring within kRingBytes (L2; each slice's k rows are read
+// from it k times): wider tiles pack fewer halo columns; 384 KiB measured best of 64-768.
+constexpr int kTileH = 32;
+constexpr size_t kRingBytes = 384 * 1024;
 
 // Copies pixels [xa, xb) of row yy (zero outside the image) of one slice into `dst`
 // ([x][16], fp32).
@@ -116,6 +119,41 @@ __attribute__((target("avx512f"))) inline void StoreVec(uint16_t* p, __m512 v) {
   _mm256_storeu_si256(reinterpret_cast<__m256i*>(p), _mm512_cvtepi32_epi16(r));
 }
 
+// Packs pixels [xa, xb) of row yy, every channel, into dst ([slice][x][16], `stride`
+// floats per slice), reading the row front to back; bf16 is widened by a zero-extend and
+// a shift. The last slice may have fewer than 16 channels (zero-filled lanes).
+template <typename T>
+__attribute__((target("avx512f"))) void PackRowAllAvx512(const T* img, float* dst, size_t stride, int H, int W, int C,
+                                                         int yy, int xa, int xb) {
+  const int n = xb - xa, slices = (C + kLanes - 1) / kLanes, full = C / kLanes;
+  const __m512 zero = _mm512_setzero_ps();
+  const int ia = (yy < 0 || yy >= H) ? n : std::clamp(-xa, 0, n);  // pixels [ia, ib) are inside the image
+  const int ib = (yy < 0 || yy >= H) ? n : std::clamp(W - xa, ia, n);
+  for (int s = 0; s < slices; ++s) {
+    float* d = dst + size_t(s) * stride;
+    for (int i = 0; i < ia; ++i) _mm512_storeu_ps(d + size_t(i) * kLanes, zero);
+    for (int i = ib; i < n; ++i) _mm512_storeu_ps(d + size_t(i) * kLanes, zero);
+  }
+  for (int i = ia; i < ib; ++i) {
+    const T* p = img + (size_t(yy) * W + xa + i) * C;
+    float* d = dst + size_t(i) * kLanes;
+    for (int s = 0; s < full; ++s) {
+      __m512 v;
+      if constexpr (sizeof(T) == 2) {
+        const __m256i h = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p + s * kLanes));
+        v = _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(h), 16));
+      } else {
+        v = _mm512_loadu_ps(reinterpret_cast<const float*>(p + s * kLanes));
+      }
+      _mm512_storeu_ps(d + size_t(s) * stride, v);
+    }
+    if (full < slices) {
+      float* t = d + size_t(full) * stride;
+      for (int l = 0; l < kLanes; ++l) t[l] = full * kLanes + l < C ? Load(p + full * kLanes + l) : 0.f;
+    }
+  }
+}
+
 template <typename T, int K>
 __attribute__((target("avx512f"))) void PackedRowAvx512(const float* const* rows, T* out, int C, int npx,
                                                         const float* __restrict w, const float* __restrict b, int lanes,
@@ -172,50 +210,57 @@ void Run(const at::Tensor& x, at::Tensor& out, const std::vector<float>& w, cons
   constexpr int R = K / 2;
   const int B = int(x.size(0)), C = int(x.size(1)), H = int(x.size(2)), W = int(x.size(3));
   const int slices = (C + kLanes - 1) / kLanes;
-  const int tiles_x = (W + kTileW - 1) / kTileW, tiles_y = (H + kTileH - 1) / kTileH;
+  // Widest multiple of 16 columns whose ring fits kRingBytes (at least 16, at most W).
+  const size_t per_column = size_t(K) * slices * kLanes * sizeof(float);
+  const int fit = int(kRingBytes / per_column) - (K - 1);
+  const int tile_w = std::min(W, std::max(16, fit / 16 * 16));
+  const int tiles_x = (W + tile_w - 1) / tile_w, tiles_y = (H + kTileH - 1) / kTileH;
+  const size_t stride = size_t(tile_w + K - 1) * kLanes;  // floats per packed slice row
   const T* in = static_cast<const T*>(x.data_ptr());
   T* o = static_cast<T*>(out.data_ptr());
 #ifdef DEDODE_DEPTHWISE_AVX512
   const bool avx512 = CpuHasAvx512F();
 #endif
-  // Item order: image, row strip, column strip, slice: consecutive items read and write the
-  // same pixels' cache lines (one per slice), which keeps the memory streams local.
-  const int64_t per_image = int64_t(tiles_y) * slices * tiles_x;
+  // Item order: image, row strip, column strip.
+  const int64_t per_image = int64_t(tiles_y) * tiles_x;
   at::parallel_for(0, B * per_image, 1, [&](int64_t begin, int64_t end) {
-    constexpr int kRowFloats = (kTileW + kMaxK - 1) * kLanes;
-    alignas(64) float ring[K][kRowFloats];
+    std::vector<float> ring(static_cast<size_t>(K) * slices * stride);
     for (int64_t item = begin; item < end; ++item) {
       const int n = int(item / per_image);
-      int64_t r = item % per_image;
-      const int ty = int(r / (int64_t(slices) * tiles_x));
-      r %= int64_t(slices) * tiles_x;
-      const int tx = int(r / slices), s = int(r % slices);
+      const int64_t r = item % per_image;
+      const int ty = int(r / tiles_x), tx = int(r % tiles_x);
       const T* img = in + size_t(n) * H * W * C;
       T* dst = o + size_t(n) * H * W * C;
-      const int c0 = s * kLanes, lanes = std::min(kLanes, C - c0);
-      const int x0 = tx * kTileW, x1 = std::min(W, x0 + kTileW), npx = x1 - x0;
+      const int x0 = tx * tile_w, x1 = std::min(W, x0 + tile_w), npx = x1 - x0;
       const int ybegin = ty * kTileH, yend = std::min(H, ybegin + kTileH);
-      const float* ws = &w[size_t(s) * K * K * kLanes];
-      const float* bs = &b[size_t(s) * kLanes];
-      // ring[(yy mod K)] holds input row yy of the tile, columns x0 - R .. x1 + R.
-      auto slot = [&](int yy) { return ring[((yy % K) + K) % K]; };
-      for (int yy = ybegin - R; yy < ybegin + R; ++yy) PackRow(img, slot(yy), H, W, C, yy, x0 - R, x1 + R, c0, lanes);
-      for (int y = ybegin; y < yend; ++y) {
-        // The strided gather is latency bound: ask for the row after next while this one runs.
-        if (const int yp = y + R + 2; yp < H)
-          for (int xx = std::max(0, x0 - R); xx < std::min(W, x1 + R); ++xx)
-            __builtin_prefetch(img + (size_t(yp) * W + xx) * C + c0);
-        PackRow(img, slot(y + R), H, W, C, y + R, x0 - R, x1 + R, c0, lanes);
-        const float* rows[K];
-        for (int dy = 0; dy < K; ++dy) rows[dy] = slot(y - R + dy);
-        T* orow = dst + (size_t(y) * W + x0) * C + c0;
+      // ring slot (yy mod K) holds input row yy of the tile, columns x0 - R .. x1 + R.
+      auto slot = [&](int yy) { return ring.data() + size_t(((yy % K) + K) % K) * slices * stride; };
+      auto pack = [&](int yy) {
+        float* d = slot(yy);
 #ifdef DEDODE_DEPTHWISE_AVX512
-        if (avx512) {
-          PackedRowAvx512<T, K>(rows, orow, C, npx, ws, bs, lanes, relu);
-          continue;
-        }
+        if (avx512) return PackRowAllAvx512(img, d, stride, H, W, C, yy, x0 - R, x1 + R);
 #endif
-        PackedRow<T, K>(rows, orow, C, npx, ws, bs, lanes, relu);
+        for (int s = 0; s < slices; ++s)
+          PackRow(img, d + size_t(s) * stride, H, W, C, yy, x0 - R, x1 + R, s * kLanes, std::min(kLanes, C - s * kLanes));
+      };
+      for (int yy = ybegin - R; yy < ybegin + R; ++yy) pack(yy);
+      for (int y = ybegin; y < yend; ++y) {
+        pack(y + R);
+        for (int s = 0; s < slices; ++s) {
+          const int c0 = s * kLanes, lanes = std::min(kLanes, C - c0);
+          const float* ws = &w[size_t(s) * K * K * kLanes];
+          const float* bs = &b[size_t(s) * kLanes];
+          const float* rows[K];
+          for (int dy = 0; dy < K; ++dy) rows[dy] = slot(y - R + dy) + size_t(s) * stride;
+          T* orow = dst + (size_t(y) * W + x0) * C + c0;
+#ifdef DEDODE_DEPTHWISE_AVX512
+          if (avx512) {
+            PackedRowAvx512<T, K>(rows, orow, C, npx, ws, bs, lanes, relu);
+            continue;
+          }
+#endif
+          PackedRow<T, K>(rows, orow, C, npx, ws, bs, lanes, relu);
+        }
       }
     }
   });

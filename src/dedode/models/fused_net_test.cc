@@ -171,8 +171,9 @@ TEST(FusedNetShared, WinogradEncoderKeepsFp32Parity) {
 TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
   c10::InferenceMode guard;
   // Widths 9 (no 16-pixel AVX-512 block), 29 (one block + a 13-pixel tail), channel counts
-  // with and without a partial 16-channel slice, and a 70 x 150 map that spans 3 x 3 tiles
-  // (32 rows x 64 columns each, the last ones partial) for every kernel size.
+  // with and without a partial 16-channel slice, a 70 x 150 map of 3 row strips (32 rows
+  // each, the last one partial) for every kernel size, and 520 channels (33 slices, the
+  // last partial), whose ring holds only 32 (k 5) or 16 (k 7) columns: 2 and 3 column tiles.
   struct Case {
     int C, H, W;
     std::vector<int> ks;
@@ -182,7 +183,8 @@ TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
                                          {32, 13, 29, {3, 5}},
                                          {48, 13, 29, {3, 5}},
                                          {20, 13, 29, {3, 5}},
-                                         {32, 70, 150, {1, 3, 5, 7}}}) {
+                                         {32, 70, 150, {1, 3, 5, 7}},
+                                         {520, 37, 45, {5, 7}}}) {
     const int C = c.C;
     for (int k : c.ks) {
       SCOPED_TRACE("C " + std::to_string(C) + " H " + std::to_string(c.H) + " W " + std::to_string(c.W) + " k " +
