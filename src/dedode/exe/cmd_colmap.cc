@@ -134,6 +134,7 @@ struct SfmFlags {
   std::string images, out, colmap = "colmap";
   PairFlags pairs;
   MatchingFlags matcher;
+  SteerFlags steer = NoSteererByDefault();  // --steerer none unless named (auto: the descriptor's)
   interop::PairMatchingOptions matching;
   interop::ColmapImportOptions import;
   interop::FolderExtractionOptions folder;
@@ -158,6 +159,9 @@ int RunSfm(SfmFlags& f) {
   Finalize(f.common);
   const auto matcher =
       MakeMatcherFromFlags(f.matcher, f.common.descriptor, f.common.extractor.device, f.common.download);
+  f.matching.steerer = ResolveSteerFlags(f.steer, f.common.descriptor, "sfm");
+  f.matching.steering = f.steer.steering;
+  f.matching.Check();
   util::StopSignals stop("sfm");  // each stage stops cleanly; COLMAP's tools get the signal passed on
   std::cerr << "[1/5] extract\n";
   const interop::FolderExtractionReport er = RunFolderExtraction(f.common, f.folder);
@@ -270,6 +274,9 @@ void RegisterColmap(CLI::App& app, Action* run) {
   AddCommonFlags(*sfm, s->common, /*descriptor_default=*/true);
   AddPairFlags(*sfm, s->pairs);
   AddMatchingFlags(*sfm, s->matcher);
+  AddSteerFlags(*sfm, s->steer,
+                "Rotation steerer for rotated image collections: C4, SO2[:order], a steerer file[:order], auto (the "
+                "descriptor's: SO2:8 for the bundled S, C4 for B-C4 / G-C4) or none");
   AddImportFlags(*sfm, s->import);
   sfm->add_option("--colmap", s->colmap, "The colmap executable")->capture_default_str();
   sfm->add_option("--min-num-inliers", s->min_num_inliers, "COLMAP's minimum inliers of a verified pair")

@@ -6,15 +6,13 @@
 #include <iomanip>
 #include <iostream>
 #include <memory>
-#include <optional>
 #include <sstream>
 #include <utility>
 
 #include "dedode/exe/commands.h"
 #include "dedode/exe/common.h"
 #include "dedode/feature/draw_matches.h"
-#include "dedode/feature/steered_lightglue.h"
-#include "dedode/feature/steered_matcher.h"
+#include "dedode/feature/steered_feature_matcher.h"
 #include "dedode/geometry/pose.h"
 #include "dedode/io/npy.h"
 #include "dedode/models/load_preset.h"
@@ -31,28 +29,22 @@ struct MatchFlags {
   std::string output;                        // -o: .json, .npy or .txt
   std::string viz;                           // --viz: .png / .jpg
   geometry::FundamentalOptions fundamental;  // --fundamental-px: the geometric check (0 = off)
-  std::string steerer;                 // --steerer: C4 | SO2[:order] | FILE[:order] ("" = the descriptor's, or none)
-  std::string steer_mode = "max-sim";  // --steer-mode
-  feature::SteeredMatcherOptions steered;  // seed; subset size from steer_subset
-  int steer_subset = 0;                    // --steer-subset (0: 1000 for subset, kLightGlueTurnSubset for LightGlue)
+  SteerFlags steer;                          // --steerer ("" = the descriptor's), --steer-mode, --steer-subset
 };
 
 int RunMatch(MatchFlags& f) {
   if (!(f.fundamental.pixel_threshold >= 0))
     throw std::invalid_argument("--fundamental-px must be >= 0 (0 = no geometric check)");
-  f.steered.mode = feature::ParseSteerMode(f.steer_mode);
-  if (f.steer_subset < 0) throw std::invalid_argument("--steer-subset must be >= 0 (0 = the default)");
-  if (f.steer_subset > 0) f.steered.subset_size = f.steer_subset;
   const feature::ExtractorOptions opts = Finalize(f.common);
-  // From the resolved file: its official name (B-C4 -> B_C4_Perm_...) or the bundled S.
-  const std::string default_steerer = feature::DefaultSteererSpec(f.common.descriptor);
   // --matcher auto: LightGlue where weights for the descriptor are named or found
   // (models::AutoMatcherFor), dual-softmax otherwise. Either runs with the descriptor's own
   // steerer unless --steerer says otherwise (LightGlue: feature/steered_lightglue.h).
   if (f.matching.matcher == "auto" && f.matching.lightglue != "auto") f.matching.matcher = "lightglue";
   if (f.matching.matcher == "auto") f.matching.matcher = models::AutoMatcherFor(f.common.descriptor);
-  if (f.steerer.empty()) f.steerer = default_steerer;
-  const bool steered = !(f.steerer.empty() || f.steerer == "none");
+  // The default steerer comes from the resolved file: its official name (B-C4 ->
+  // B_C4_Perm_...) or the bundled S.
+  const std::string steer_spec = ResolveSteerFlags(f.steer, f.common.descriptor, "match");
+  const bool steered = !steer_spec.empty();
   const std::string ext = Extension(f.output);
   if (!f.output.empty() && ext != ".json" && ext != ".npy" && ext != ".txt")
     throw std::invalid_argument("-o must end in .json, .npy or .txt, got '" + f.output + "'");
@@ -69,8 +61,6 @@ int RunMatch(MatchFlags& f) {
   auto detector = LoadDetectorFromFlags(f.common);
   auto descriptor = descriptor_load.get();
   const std::shared_ptr<const feature::FeatureMatcher> matcher = matcher_load.get();
-  f.steered.matcher = matcher->options().dual_softmax;
-  f.steered.Check();
   const io::PreparedImage ia = image_a.get();
   const io::PreparedImage ib = image_b.get();
   const double load_ms = util::MsSince(t0);
@@ -85,31 +75,24 @@ int RunMatch(MatchFlags& f) {
   feature::Matches m;
   int64_t layers = 0;
   int steer_power = -1;  // steered: A turned by 2 pi power / order (-1: max-sim, no single turn)
-  const std::optional<feature::Steerer> steerer =
-      steered ? std::optional<feature::Steerer>(feature::MakeSteerer(f.steerer, ex.descriptor_dim())) : std::nullopt;
   if (!steered) {
     const feature::FeatureMatch fm = matcher->Match(fa, fb);
     m = fm.matches;
     layers = fm.layers_run;
-  } else if (matcher->type() == feature::MatcherType::kLightGlue) {
-    feature::SteeredMatcherOptions estimate = f.steered;
-    estimate.mode = feature::SteerMode::kSubset;
-    estimate.subset_size = f.steer_subset > 0 ? f.steer_subset : feature::kLightGlueTurnSubset;
-    const feature::SteeredFeatureMatch sm = feature::SteeredLightGlueMatch(*matcher, fa, fb, *steerer, estimate);
+  } else {
+    const feature::Steerer steerer = feature::MakeSteerer(steer_spec, ex.descriptor_dim());
+    const feature::SteeredFeatureMatch sm = feature::MatchSteered(*matcher, fa, fb, steerer, f.steer.steering);
     m = sm.match.matches;
     layers = sm.match.layers_run;
     steer_power = sm.power;
-    std::cout << "steerer: " << steerer->name << " (order " << steerer->order << "), turn estimated on subsets of "
-              << estimate.subset_size << ": A turned by " << 360.0 * sm.power / steerer->order
-              << " degrees before LightGlue\n";
-  } else {
-    const feature::SteeredMatches sm =
-        feature::SteeredMatch(fa.descriptions.to(ex.device()), fb.descriptions.to(ex.device()), *steerer, f.steered);
-    m = sm.matches;
-    std::cout << "steerer: " << steerer->name << " (order " << steerer->order << "), "
-              << feature::SteerModeName(f.steered.mode);
-    if (sm.power >= 0) std::cout << ": A rotated by " << 360.0 * sm.power / steerer->order << " degrees";
-    steer_power = sm.power;
+    std::cout << "steerer: " << steerer.name << " (order " << steerer.order << "), ";
+    if (matcher->type() == feature::MatcherType::kLightGlue)
+      std::cout << "turn estimated on subsets of " << f.steer.steering.SubsetSizeFor(matcher->type())
+                << ": A turned by " << 360.0 * sm.power / steerer.order << " degrees before LightGlue";
+    else
+      std::cout << feature::SteerModeName(f.steer.steering.mode);
+    if (matcher->type() != feature::MatcherType::kLightGlue && sm.power >= 0)
+      std::cout << ": A rotated by " << 360.0 * sm.power / steerer.order << " degrees";
     std::cout << "\n";
   }
   const double match_ms = util::MsSince(t0);
@@ -171,9 +154,9 @@ int RunMatch(MatchFlags& f) {
       const bool lightglue = matcher->type() == feature::MatcherType::kLightGlue;
       j["matcher"] = lightglue ? (steered ? "lightglue (steered)" : "lightglue")
                                : (steered ? "dual-softmax (steered)" : "dual-softmax");
-      j["matcher_summary"] = steered && !lightglue ? std::string("steerer ") + f.steerer : matcher->Summary();
+      j["matcher_summary"] = steered && !lightglue ? std::string("steerer ") + steer_spec : matcher->Summary();
       if (steered) {
-        j["steerer"] = f.steerer;
+        j["steerer"] = steer_spec;
         if (steer_power >= 0) j["steer_power"] = steer_power;  // A turned by 2 pi power / order
       }
       if (lightglue) {
@@ -237,16 +220,10 @@ void RegisterMatch(CLI::App& app, Action* run) {
                   "Fundamental-matrix RANSAC threshold in pixels: counts (and --viz draws) the matches consistent "
                   "with one two-view geometry; 0 = off")
       ->capture_default_str();
-  sub->add_option("--steerer", f->steerer,
-                  "Rotation steerer: C4, SO2[:order] (default order 8), a steerer file[:order], or none; default: the "
-                  "descriptor's (B-C4/G-C4: C4, B-SO2/G-SO2 and the bundled S: SO2:8), else none. With LightGlue "
-                  "the turn is estimated on subsets first and A turned by it before LightGlue runs");
-  sub->add_option("--steer-mode", f->steer_mode,
-                  "max-sim | max-matches | subset (rotation_steerers' matchers; dual-softmax only)")
-      ->capture_default_str();
-  sub->add_option("--steer-subset", f->steer_subset,
-                  "Keypoints per image for the turn estimate: subset mode (0 = 1000) and LightGlue (0 = 4000)")
-      ->capture_default_str();
+  AddSteerFlags(*sub, f->steer,
+                "Rotation steerer: C4, SO2[:order] (default order 8), a steerer file[:order], none, or auto; default "
+                "(auto): the descriptor's (B-C4/G-C4: C4, B-SO2/G-SO2 and the bundled S: SO2:8), else none. With "
+                "LightGlue the turn is estimated on subsets first and A turned by it before LightGlue runs");
   sub->add_option("--viz", f->viz,
                   "Draw the matches side by side into this image (.png/.jpg); with the RANSAC check on, its inliers");
   sub->callback([run, f] { *run = [f] { return RunMatch(*f); }; });

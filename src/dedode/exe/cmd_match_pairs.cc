@@ -40,7 +40,15 @@ interop::PairMatchingReport RunPairMatching(const std::string& features, const s
                                             const std::string& output, const feature::FeatureMatcher& matcher,
                                             const interop::PairMatchingOptions& options) {
   ProgressPrinter printer("match-pairs");
-  std::cerr << "match-pairs: " << matcher.Summary() << "\n";
+  std::cerr << "match-pairs: " << matcher.Summary();
+  if (!options.steerer.empty()) {
+    std::cerr << "; steerer " << options.steerer << ", ";
+    if (matcher.type() == feature::MatcherType::kLightGlue)
+      std::cerr << "turn estimated on subsets of " << options.steering.SubsetSizeFor(matcher.type());
+    else
+      std::cerr << feature::SteerModeName(options.steering.mode);
+  }
+  std::cerr << "\n";
   const interop::PairMatchingReport r =
       interop::MatchPairs(features, pairs, output, matcher, options, [&](const interop::PairMatchingProgress& p) {
         printer.Update(p.done, p.total, p.elapsed_s, std::to_string(p.matches) + " matches");
@@ -64,6 +72,7 @@ struct MatchPairsFlags {
   std::string shard = "1/1";  // --shard k/n | auto
   PairFlags pairs;
   MatchingFlags matching;
+  SteerFlags steer = NoSteererByDefault();  // --steerer none unless named (features.h5 does not record the descriptor)
   interop::PairMatchingOptions options;
 };
 
@@ -77,6 +86,10 @@ void RegisterMatchPairs(CLI::App& app, Action* run) {
   sub->add_option("-o,--output", f->output, "matches.h5 to write or complete")->required();
   AddPairFlags(*sub, f->pairs);
   AddMatchingFlags(*sub, f->matching);
+  AddSteerFlags(*sub, f->steer,
+                "Rotation steerer for rotated image collections: C4, SO2[:order] (default order 8; the bundled S's), a "
+                "steerer file[:order], or none. Dual-softmax max-sim costs order x the similarities; LightGlue adds "
+                "a turn estimate on subsets per pair");
   sub->add_option("--device", f->device, "cpu, cuda or cuda:N")->capture_default_str();
   sub->add_option("--threads", f->threads, "CPU threads (0 = all cores)")->capture_default_str();
   sub->add_flag("--download", f->download, "Download missing official LightGlue weights (dedodeb, dedodeg)");
@@ -93,6 +106,8 @@ void RegisterMatchPairs(CLI::App& app, Action* run) {
     *run = [f] {
       if (f->threads < 0) throw std::invalid_argument("--threads must be >= 0");
       if (f->threads > 0) at::set_num_threads(f->threads);
+      f->options.steerer = ResolveSteerFlags(f->steer, "", "match-pairs");
+      f->options.steering = f->steer.steering;
       f->options.Check();
       int k = 1, n = 1;
       ParseShard(f->shard, &k, &n, "match-pairs");

@@ -66,6 +66,29 @@ void AddMatcherFlags(CLI::App& app, feature::MatcherOptions& o) {
   app.add_flag("!--no-normalize", o.normalize, "Do not L2-normalise descriptions before matching");
 }
 
+void AddSteerFlags(CLI::App& app, SteerFlags& f, const std::string& steerer_help) {
+  app.add_option("--steerer", f.steerer, steerer_help)->capture_default_str();
+  app.add_option("--steer-mode", f.mode, "max-sim | max-matches | subset (rotation_steerers' matchers; dual-softmax only)")
+      ->capture_default_str();
+  app.add_option("--steer-subset", f.steering.subset_size,
+                 "Keypoints per image for the turn estimate: subset mode (0 = 1000) and LightGlue (0 = 4000)")
+      ->capture_default_str();
+}
+
+std::string ResolveSteerFlags(SteerFlags& f, const std::string& descriptor, const char* command) {
+  f.steering.mode = feature::ParseSteerMode(f.mode);
+  f.steering.Check();
+  if (f.steerer == "none") return "";
+  if (f.steerer.empty() || f.steerer == "auto") {
+    if (descriptor.empty())
+      throw std::invalid_argument(std::string(command) +
+                                  ": --steerer auto needs the descriptor, which the features file does not record: name "
+                                  "the steerer (SO2 for the bundled S, C4 for B-C4 / G-C4) or none");
+    return feature::DefaultSteererSpec(descriptor);
+  }
+  return f.steerer;
+}
+
 void AddMatchingFlags(CLI::App& app, MatchingFlags& f) {
   app.add_option("--matcher", f.matcher,
                  "dual-softmax (DeDoDe's), lightglue (--lightglue weights) or auto (LightGlue where weights for the "

@@ -10,6 +10,7 @@
 #include "dedode/feature/extractor.h"
 #include "dedode/feature/feature_matcher.h"
 #include "dedode/feature/matcher.h"
+#include "dedode/feature/steered_feature_matcher.h"
 #include "dedode/models/load_preset.h"
 
 namespace dedode::exe {
@@ -43,6 +44,26 @@ struct MatchingFlags {
   feature::FeatureMatcherOptions options;  // --inv-temp, --no-normalize, --depth-confidence, --width-confidence
 };
 void AddMatchingFlags(CLI::App& app, MatchingFlags& flags);
+
+// --steerer, --steer-mode, --steer-subset (feature/steered_feature_matcher.h).
+struct SteerFlags {
+  std::string steerer;                // --steerer: C4 | SO2[:order] | FILE[:order] | none | auto (the descriptor's)
+  std::string mode = "max-sim";       // --steer-mode
+  feature::SteeringOptions steering;  // subset_size from --steer-subset
+};
+// SteerFlags whose --steerer defaults to none (match-pairs, sfm: steering costs per pair).
+inline SteerFlags NoSteererByDefault() {
+  SteerFlags f;
+  f.steerer = "none";
+  return f;
+}
+// `steerer_help` describes the command's default, which `flags.steerer` holds.
+void AddSteerFlags(CLI::App& app, SteerFlags& flags, const std::string& steerer_help);
+// Parses --steer-mode, checks the flags and returns the steerer spec to run ("" = none):
+// "auto" (or "" where the command's default is auto) becomes the steerer `descriptor` was
+// trained with (feature::DefaultSteererSpec; "" for one without); `descriptor` == "" means
+// the command does not know it, and auto is refused there.
+std::string ResolveSteerFlags(SteerFlags& flags, const std::string& descriptor, const char* command);
 // Parses and checks the flags and builds the matcher on `device`; LightGlue "auto" takes
 // the one trained for `descriptor` (the resolved --descriptor). Prints nothing.
 std::shared_ptr<const feature::FeatureMatcher> MakeMatcherFromFlags(MatchingFlags& flags, const std::string& descriptor,

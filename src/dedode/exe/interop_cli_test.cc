@@ -11,6 +11,10 @@
 #include <functional>
 #include <thread>
 
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
 #include "dedode/feature/lightglue_matcher.h"
 #include "dedode/interop/colmap_import.h"
 #include "dedode/interop/features_h5.h"
@@ -402,6 +406,73 @@ TEST_F(InteropCliShared, MatchPairsWithLightGlue) {
   EXPECT_TRUE(at::equal(got.indices, r.matches.indices));
   EXPECT_LT(test::MaxAbsDiff(got.scores, r.matches.probabilities), 1e-6);
   EXPECT_GT(r.matches.indices.size(0), 0);
+}
+
+// match-pairs --steerer on a collection of turned copies (0, 90 and 180 degrees) of one
+// photo: with the bundled S's steerer (SO2) most matches of every pair land on the true
+// rotation, for dual-softmax and for LightGlue-S; unsteered, almost none do. Also the
+// flag's errors: auto needs the descriptor, which features.h5 does not record.
+TEST(InteropCli, MatchPairsSteersTurnedImages) {
+  const std::string dir = test::TempDir();
+  fs::create_directories(dir + "/imgs");
+  cv::Mat a = cv::imread(std::string(DEDODE_SOURCE_DIR) + "/examples/data/im_A.jpg"), b, c;
+  ASSERT_FALSE(a.empty());
+  cv::resize(a, a, cv::Size(480, 360), 0, 0, cv::INTER_AREA);
+  cv::rotate(a, b, cv::ROTATE_90_COUNTERCLOCKWISE);
+  cv::rotate(a, c, cv::ROTATE_180);
+  ASSERT_TRUE(cv::imwrite(dir + "/imgs/a.png", a) && cv::imwrite(dir + "/imgs/b.png", b) &&
+              cv::imwrite(dir + "/imgs/c.png", c));
+  std::string log;
+  ASSERT_EQ(test::RunCommand(Cli() + " extract " + dir + "/imgs -o " + dir + "/f.h5 --size 320x320 -n 1500", &log), 0)
+      << log;
+  const io::H5File features(dir + "/f.h5", io::H5File::Mode::kRead);
+  // Where a pixel of a (480 x 360) lands in each image, edges at 0 and W (dedode's convention).
+  const auto truth = [](const std::string& name, const at::Tensor& p) {
+    const at::Tensor x = p.select(1, 0), y = p.select(1, 1);
+    if (name == "b.png") return at::stack({y, 480 - x}, 1);  // 90 degrees counter-clockwise
+    if (name == "c.png") return at::stack({480 - x, 360 - y}, 1);
+    return p.clone();
+  };
+  // Per pair: matches, and those within 4 px (1.5 original px per inference px) of the truth.
+  const auto score = [&](const std::string& matches_path) {
+    const io::H5File mf(matches_path, io::H5File::Mode::kRead);
+    std::vector<std::pair<int64_t, int64_t>> out;
+    for (const auto& [n0, n1] : std::vector<std::pair<std::string, std::string>>{
+             {"a.png", "b.png"}, {"a.png", "c.png"}, {"b.png", "c.png"}}) {
+      const interop::PairMatchesRead m = interop::ReadPairMatches(mf, n0, n1);
+      EXPECT_TRUE(m.found) << n0 << " " << n1;
+      if (!m.found) continue;
+      const feature::ImageFeatures f0 = interop::ReadFeatures(features, n0), f1 = interop::ReadFeatures(features, n1);
+      const at::Tensor p0 = f0.keypoints.index_select(0, m.indices.select(1, 0));
+      const at::Tensor p1 = f1.keypoints.index_select(0, m.indices.select(1, 1));
+      // b -> a undoes the quarter turn: (u, v) -> (480 - v, u).
+      const at::Tensor q0 =
+          n0 == "b.png" ? at::stack({480 - p0.select(1, 1), p0.select(1, 0)}, 1) : p0;
+      const at::Tensor d = (truth(n1, q0) - p1).norm(2, 1);
+      out.emplace_back(m.indices.size(0), d.lt(4).sum().item<int64_t>());
+    }
+    return out;
+  };
+  const std::string mp = Cli() + " match-pairs --features " + dir + "/f.h5 --pairs exhaustive";
+  for (const std::string matcher : {"dual-softmax", "lightglue --lightglue dedode_lightglue_S.pth"}) {
+    SCOPED_TRACE(matcher);
+    const std::string tag = matcher.substr(0, 4);
+    ASSERT_EQ(test::RunCommand(mp + " --matcher " + matcher + " --steerer SO2 -o " + dir + "/s" + tag + ".h5", &log), 0)
+        << log;
+    EXPECT_NE(log.find("; steerer SO2, "), std::string::npos) << log;
+    ASSERT_EQ(test::RunCommand(mp + " --matcher " + matcher + " -o " + dir + "/u" + tag + ".h5", &log), 0) << log;
+    for (const auto& [n, right] : score(dir + "/s" + tag + ".h5")) {
+      std::cout << "[steered match-pairs] " << matcher << ": " << right << " of " << n << " right\n";
+      EXPECT_GE(right, 400);
+      EXPECT_GE(right, 0.85 * n);
+    }
+    for (const auto& [n, right] : score(dir + "/u" + tag + ".h5")) EXPECT_LE(right, 0.1 * n + 5);
+  }
+  EXPECT_NE(test::RunCommand(mp + " -o " + dir + "/x.h5 --steerer auto", &log), 0);
+  EXPECT_NE(log.find("--steerer auto needs the descriptor"), std::string::npos) << log;
+  EXPECT_NE(test::RunCommand(mp + " -o " + dir + "/x.h5 --steerer SO2 --steer-subset -1", &log), 0);
+  EXPECT_NE(log.find("--steer-subset must be >= 0"), std::string::npos) << log;
+  fs::remove_all(dir);
 }
 
 }  // namespace

@@ -25,7 +25,7 @@ inline constexpr int kLightGlueTurnSubset = 4000;
 
 struct SteeredFeatureMatch {
   FeatureMatch match;  // indices into a's and b's keypoints
-  int power = 0;       // A was turned by 2 pi power / order counter-clockwise on screen
+  int power = 0;       // A was turned by 2 pi power / order counter-clockwise on screen (-1: max-sim, MatchSteered)
 };
 
 // `a` turned counter-clockwise on screen by 2 pi power / order: descriptions steered

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <list>
+#include <optional>
 #include <set>
 #include <stdexcept>
 #include <unordered_map>
@@ -21,6 +22,7 @@ void PairMatchingOptions::Check() const {
   if (commit_every < 1) throw std::invalid_argument("match-pairs: --commit-every must be >= 1");
   if (!(commit_seconds > 0)) throw std::invalid_argument("match-pairs: --commit-seconds must be > 0");
   if (cache_mb < 0) throw std::invalid_argument("match-pairs: --cache-mb must be >= 0");
+  steering.Check();
 }
 
 namespace {
@@ -104,10 +106,13 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
   PairMatchingProgress p;
   p.total = static_cast<int64_t>(todo.size());
   auto part_opened = util::Clock::now();
+  std::optional<feature::Steerer> steerer;  // built for the descriptions' dimension at the first pair
   for (const auto& [a, b] : todo) {
     const feature::ImageFeatures fa = cache.Get(a);  // a copy of the handles: Get(b) may evict a
     const feature::ImageFeatures& fb = cache.Get(b);
-    const feature::Matches m = matcher.Match(fa, fb).matches;
+    if (!o.steerer.empty() && !steerer) steerer = feature::MakeSteerer(o.steerer, int(fa.descriptions.size(1)));
+    const feature::Matches m =
+        steerer ? feature::MatchSteered(matcher, fa, fb, *steerer, o.steering).match.matches : matcher.Match(fa, fb).matches;
     if (writer.pending() == 0) part_opened = util::Clock::now();
     WritePairMatches(writer.Current(), a, b, m, fa.keypoints.size(0), fb.keypoints.size(0), o.as_half);
     writer.MarkWritten(NamesToPair(a, b));

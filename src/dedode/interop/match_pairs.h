@@ -1,8 +1,8 @@
 // Matching listed image pairs from a features.h5 into a matches.h5 (hloc layouts,
 // features_h5.h and matches_h5.h) with a feature::FeatureMatcher (dual-softmax or
-// LightGlue, which also reads the keypoints and image sizes); resumable and crash-safe
-// like ExtractFolder (h5_parts.h: pairs already in the output, in either order, are
-// skipped).
+// LightGlue, which also reads the keypoints and image sizes), optionally steered for
+// rotated images (feature/steered_feature_matcher.h); resumable and crash-safe like
+// ExtractFolder (h5_parts.h: pairs already in the output, in either order, are skipped).
 #pragma once
 
 #include <cstdint>
@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "dedode/feature/feature_matcher.h"
+#include "dedode/feature/steered_feature_matcher.h"
 #include "dedode/interop/pairs.h"
 
 namespace dedode::interop {
@@ -20,6 +21,8 @@ struct PairMatchingOptions {
   int commit_every = 256;      // pairs per committed part file
   double commit_seconds = 60;  // also commit when the open part is older than this
   int64_t cache_mb = 1024;     // features kept in memory between pairs
+  std::string steerer;         // rotation steerer spec (feature/steerer.h: C4, SO2[:k], FILE[:k]); "" = unsteered
+  feature::SteeringOptions steering;  // steered matching: dual-softmax mode, turn-estimate subset, seed
   void Check() const;          // throws std::invalid_argument naming the bad option
 };
 

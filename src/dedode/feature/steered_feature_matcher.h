@@ -1,0 +1,31 @@
+// Either FeatureMatcher (feature_matcher.h) with a rotation steerer (steerer.h): the step
+// `dedode match`, `match-pairs` and `sfm` share. Dual-softmax runs the official steered
+// matchers (steered_matcher.h: max-sim, max-matches, subset); LightGlue first estimates the
+// turn on subsets and matches A turned by it (steered_lightglue.h).
+#pragma once
+
+#include <cstdint>
+
+#include "dedode/feature/feature_matcher.h"
+#include "dedode/feature/steered_lightglue.h"
+#include "dedode/feature/steered_matcher.h"
+#include "dedode/feature/steerer.h"
+
+namespace dedode::feature {
+
+struct SteeringOptions {
+  SteerMode mode = SteerMode::kMaxSimilarity;  // dual-softmax: how the rotations are searched (LightGlue: turn estimate)
+  int subset_size = 0;  // keypoints per image for a turn estimate (0: 1000 for dual-softmax, kLightGlueTurnSubset for LightGlue)
+  uint64_t seed = 0;    // the subsets' random draw (deterministic per seed)
+  void Check() const;   // throws std::invalid_argument naming the bad option
+  // The subset size in effect for `type`.
+  int SubsetSizeFor(MatcherType type) const;
+};
+
+// `matcher` on a and b with `steerer`. The result's power is the turn applied to A
+// (2 pi power / order counter-clockwise on screen) or -1 for max-sim (each match takes its
+// own best power); the indices refer to a's and b's keypoints.
+SteeredFeatureMatch MatchSteered(const FeatureMatcher& matcher, const ImageFeatures& a, const ImageFeatures& b,
+                                 const Steerer& steerer, const SteeringOptions& options = {});
+
+}  // namespace dedode::feature
