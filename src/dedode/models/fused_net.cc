@@ -156,6 +156,29 @@ FusedNet FusedNet::Build(VGG19Impl& vgg, DecoderImpl& decoder, UpsampleMode mode
                      out.bias.narrow(0, P, total - P).contiguous(), 1, 1};
     f.levels_.push_back(std::move(L));
   }
+  // Compose each level's context rows of out_conv with the next level's block1_ctx (in
+  // double, from the unrounded folded weights) where the composed map is no wider than the
+  // context it replaces (then the upsampling moves no more channels than before).
+  for (size_t li = 0; li + 1 < f.levels_.size(); ++li) {
+    auto& cur = *decoder.layers[decoder.levels()[li].scale]->as<ConvRefinerImpl>();
+    auto& next = *decoder.layers[decoder.levels()[li + 1].scale]->as<ConvRefinerImpl>();
+    Level& L = f.levels_[li];
+    const Level& N = f.levels_[li + 1];
+    if (!N.block1_ctx.weight.defined()) continue;
+    const int64_t P = f.num_prototypes_, ctx = N.block1_ctx.weight.size(1), hidden_next = N.block1_ctx.weight.size(0);
+    if (hidden_next > ctx) continue;
+    const Conv out = fold(*cur.out_conv, nullptr, L.residual ? 1.0 / 1.4 : 1.0, false, at::kDouble);
+    auto next_children = next.block1->children();
+    const Conv b1 = fold(*next_children.at(0)->as<torch::nn::Conv2dImpl>(),
+                         next_children.at(1)->as<torch::nn::BatchNorm2dImpl>(), 1.0, false, at::kDouble);
+    const int64_t feat = b1.weight.size(1) - ctx;
+    const at::Tensor wo = out.weight.narrow(0, P, ctx).reshape({ctx, -1}), bo = out.bias.narrow(0, P, ctx);
+    const at::Tensor wc = b1.weight.narrow(1, feat, ctx).reshape({hidden_next, ctx});
+    const at::Tensor w = at::matmul(wc, wo), b = at::matmul(wc, bo);
+    L.context_next = {w.view({hidden_next, w.size(1), 1, 1}).to(dev, dt).contiguous(at::MemoryFormat::ChannelsLast),
+                      b.to(dev, dt).contiguous(), 1, 1};
+    L.context_folded = true;
+  }
   return f;
 }
 
@@ -244,7 +267,7 @@ at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, 
     f = at::Tensor();
     if (context.defined()) {
       if (!L.block1_ctx.weight.defined()) throw std::logic_error("FusedNet: context without block1 weights");
-      a.add_(RunConv(context, L.block1_ctx, false));
+      a.add_(levels_[i - 1].context_folded ? context : RunConv(context, L.block1_ctx, false));
       context = at::Tensor();
     }
     at::Tensor x0 = RunConv(a.relu_(), L.block1_b, false);
@@ -283,7 +306,8 @@ at::Tensor FusedNet::Run(const at::Tensor& images, const at::Tensor* keypoints, 
     }
     if (!last) {
       const std::vector<int64_t>& size = sizes[n - 2 - i];
-      context = at::upsample_bilinear2d(RunConv(h, L.out_context, false).to(at::kFloat), size, false)
+      context = at::upsample_bilinear2d(RunConv(h, L.context_folded ? L.context_next : L.out_context, false).to(at::kFloat),
+                                        size, false)
                     .to(decoder_dtype_)
                     .contiguous(at::MemoryFormat::ChannelsLast);
       h = at::Tensor();
@@ -332,8 +356,8 @@ double FusedNet::ConvFlops(int64_t H, int64_t W) const {
     const int64_t lh = sizes[sizes.size() - 1 - i].first, lw = sizes[sizes.size() - 1 - i].second;
     auto cf = [&](const Conv& c) { return 2.0 * lh * lw * c.weight.size(0) * c.weight.size(1) * c.kernel * c.kernel; };
     const Level& L = levels_[i];
-    flops += cf(L.block1_feat) + cf(L.block1_b) + cf(L.out_proto) + cf(L.out_context);
-    if (L.block1_ctx.weight.defined()) flops += cf(L.block1_ctx);
+    flops += cf(L.block1_feat) + cf(L.block1_b) + cf(L.out_proto) + cf(L.context_folded ? L.context_next : L.out_context);
+    if (L.block1_ctx.weight.defined() && !levels_[i - 1].context_folded) flops += cf(L.block1_ctx);
     for (const auto& [a, b] : L.hidden) flops += cf(a) + cf(b);
   }
   return flops;

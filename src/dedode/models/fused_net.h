@@ -60,6 +60,12 @@ class FusedNet {
     Conv block1_feat, block1_ctx;  // block1's first conv split by input: features | context
     Conv block1_b;
     Conv out_proto, out_context;                // out_conv split: the prototypes' rows and the context's
+    // context_folded: the next level's block1_ctx composed with out_context (W_c W_o, bias
+    // W_c b_o), run here at this level's resolution before the bilinear upsampling (which
+    // commutes with 1x1 convolutions and keeps constants): the next level then adds the
+    // upsampled result to block1_feat's output instead of running block1_ctx at 4x the pixels.
+    Conv context_next;
+    bool context_folded = false;
     std::vector<std::pair<Conv, Conv>> hidden;  // (depthwise + BN + ReLU, 1x1)
     bool residual = true;
   };

@@ -41,7 +41,29 @@ TEST(FusedNetShared, DetectorFp32MatchesOfficial) {
     return p.select(1, 1) * 320 + p.select(1, 0);
   };
   EXPECT_GE(at::isin(idx(kref), idx(k.normalized[0])).to(at::kDouble).mean().item<double>(), 0.99);
-  EXPECT_GT(net.ConvFlops(784, 784), 5e11);
+  // 432.6 GFLOP of VGG + the decoder with each level's block1_ctx folded into the level
+  // before (686.4 GFLOP unfolded).
+  EXPECT_NEAR(net.ConvFlops(784, 784), 671.3e9, 0.1e9);
+}
+
+// The context fold (fused_net.h, Level::context_folded) against the module's forward, in a
+// compact detector where the three coarse levels fold and the finest does not (its hidden
+// width 16 is wider than the 8 context channels it receives); random weights and BN
+// statistics, an image size that is not a multiple of the coarsest stride.
+TEST(FusedNet, FoldedAndUnfoldedContextsEqualTheModuleForward) {
+  c10::InferenceMode guard;
+  at::manual_seed(5);
+  DeDoDeDetector det(CompactDetectorConfig({8, 16, 32, 64}, 2));
+  for (auto& item : det->named_buffers()) {
+    if (item.key().find("running_var") != std::string::npos) item.value().uniform_(0.5, 2.0);
+    if (item.key().find("running_mean") != std::string::npos) item.value().normal_(0, 0.2);
+  }
+  det->eval();
+  const at::Tensor x = at::randn({1, 3, 60, 84});
+  const at::Tensor ref = det->forward(x);
+  const FusedNet net = FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect);
+  const at::Tensor got = net.Forward(x);
+  EXPECT_LT(test::MaxAbsDiff(got, ref), 1e-4 * std::max(1.0, ref.abs().max().item<double>()));
 }
 
 TEST(FusedNetShared, DescriptorFp32MatchesOfficial) {
