@@ -22,8 +22,7 @@
 #include "dedode/feature/extractor.h"
 #include "dedode/feature/feature_matcher.h"
 #include "dedode/feature/matcher.h"
-#include "dedode/feature/steered_lightglue.h"
-#include "dedode/feature/steered_matcher.h"
+#include "dedode/feature/steered_feature_matcher.h"
 #include "dedode/feature/steerer.h"
 #include "dedode/io/image.h"
 #include "dedode/models/load_preset.h"
@@ -252,10 +251,8 @@ class PyMatcher {
     }
     steerer_ = steerer == "auto" ? (descriptor_.empty() ? "" : feature::DefaultSteererSpec(descriptor_)) : steerer;
     if (steerer_ == "none") steerer_.clear();
-    steered_.matcher = o.dual_softmax;
-    if (steer_subset > 0) steered_.subset_size = steer_subset;
-    steered_.Check();
-    steer_subset_ = steer_subset;
+    steering_.subset_size = steer_subset;
+    steering_.Check();
   }
 
   py::dict Match(const py::handle& kpts_a, const py::handle& desc_a, int width_a, int height_a,
@@ -273,20 +270,9 @@ class PyMatcher {
         fm = matcher_->Match(a, b);
       } else {
         const feature::Steerer s = feature::MakeSteerer(steerer_, int(a.descriptions.size(1)));
-        if (matcher_->type() == feature::MatcherType::kLightGlue) {
-          feature::SteeredMatcherOptions estimate = steered_;
-          estimate.mode = feature::SteerMode::kSubset;
-          estimate.subset_size = steer_subset_ > 0 ? steer_subset_ : feature::kLightGlueTurnSubset;
-          const feature::SteeredFeatureMatch sm = feature::SteeredLightGlueMatch(*matcher_, a, b, s, estimate);
-          fm = sm.match;
-          power = sm.power;
-        } else {
-          const c10::Device dev = matcher_->options().device;
-          const feature::SteeredMatches sm =
-              feature::SteeredMatch(a.descriptions.to(dev), b.descriptions.to(dev), s, steered_);
-          fm.matches = sm.matches;
-          power = sm.power;
-        }
+        const feature::SteeredFeatureMatch sm = feature::MatchSteered(*matcher_, a, b, s, steering_);
+        fm = sm.match;
+        power = sm.power;
       }
     }
     py::dict d;
@@ -323,8 +309,7 @@ class PyMatcher {
 
   std::shared_ptr<const feature::FeatureMatcher> matcher_;
   std::string descriptor_, steerer_;
-  feature::SteeredMatcherOptions steered_;
-  int steer_subset_ = 0;
+  feature::SteeringOptions steering_;  // dual-softmax: max-sim; LightGlue: the turn estimate's subset
 };
 
 models::NetworkKind ParseKind(const std::string& kind) {
