@@ -8,12 +8,14 @@ copy of a numpy image).
     /usr/bin/python3 scripts/benchmarks/python_bench.py --repo /path/to/Parskatt/DeDoDe \\
         --reference ../shared/fixtures/reference [--threads 2] [--runs 3]
 
-Needs Debian's python3-torch and python3-torchvision for the official code, and dedode_cpp
+The official code runs in a child process by default (`--official-process same`: first in
+this one, as before 2026-12-21). Needs Debian's python3-torch and python3-torchvision for the official code, and dedode_cpp
 importable (installed, or PYTHONPATH=build/python)."""
 import argparse
 import json
 import os
 import statistics
+import subprocess
 import sys
 import time
 
@@ -91,18 +93,33 @@ def main():
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--skip-official", action="store_true", help="only dedode_cpp (the overhead numbers)")
     ap.add_argument("--json", help="also write the numbers here")
+    ap.add_argument("--official-process", choices=("separate", "same"), default="separate",
+                    help="run the official code in a child process (default: neither side inherits the other's "
+                         "allocator, thread pool or page-cache state) or first in this one")
+    ap.add_argument("--only-official", action="store_true", help=argparse.SUPPRESS)  # the child's mode
     a = ap.parse_args()
     ref = a.reference.rstrip("/") + "/"
     import torch
 
     torch.set_num_threads(a.threads)
-    off = None if a.skip_official else official(a.repo, ref, a.runs)  # first: before dedode's allocator
+    if a.only_official:
+        print("OFFICIAL_S %.6f" % official(a.repo, ref, a.runs), flush=True)
+        return
+    off = None
+    if not a.skip_official and a.official_process == "separate":
+        child = subprocess.run([sys.executable, os.path.abspath(__file__), "--repo", a.repo, "--reference", ref,
+                                "--threads", str(a.threads), "--runs", str(a.runs), "--only-official"],
+                               stdout=subprocess.PIPE, text=True, check=True)
+        sys.stdout.write(child.stdout)
+        off = float([line for line in child.stdout.splitlines() if line.startswith("OFFICIAL_S ")][-1].split()[1])
+    elif not a.skip_official:
+        off = official(a.repo, ref, a.runs)  # first: before dedode's allocator
     import dedode_cpp
 
     dedode_cpp.set_num_threads(a.threads)
     assert torch.get_num_threads() == a.threads  # one libtorch, one setting
     shaped, res = ours(ref, a.runs)
-    out = {"threads": a.threads, "runs": a.runs, "official_s": off, "dedode_cpp_official_shape_s": shaped,
+    out = {"threads": a.threads, "runs": a.runs, "official_s": off, "official_process": a.official_process, "dedode_cpp_official_shape_s": shaped,
            "extractor_path_s": res["path"][0], "extractor_path_overhead_s": res["path"][1],
            "extractor_numpy_s": res["numpy"][0], "extractor_numpy_overhead_s": res["numpy"][1]}
     print("detect + describe, 784x784, 10k keypoints, %d threads, median of %d runs:" % (a.threads, a.runs))
