@@ -1,4 +1,4 @@
-"""dedode_cpp against the official DeDoDe Python package, in one process, on the same CPU
+"""dedode_cpp against the official DeDoDe Python package (in a child process) on the same CPU
 threads (docs/BENCHMARKS.md "Python"): detect + describe at 784x784 with 10k keypoints on
 the fixture image and random-weight L + B checkpoints, through the official package's calls
 (detect_from_path, describe_keypoints_from_path) on both sides, and the binding's own cost
@@ -107,11 +107,15 @@ def main():
         return
     off = None
     if not a.skip_official and a.official_process == "separate":
-        child = subprocess.run([sys.executable, os.path.abspath(__file__), "--repo", a.repo, "--reference", ref,
-                                "--threads", str(a.threads), "--runs", str(a.runs), "--only-official"],
-                               stdout=subprocess.PIPE, text=True, check=True)
-        sys.stdout.write(child.stdout)
-        off = float([line for line in child.stdout.splitlines() if line.startswith("OFFICIAL_S ")][-1].split()[1])
+        child = subprocess.Popen([sys.executable, os.path.abspath(__file__), "--repo", a.repo, "--reference", ref,
+                                  "--threads", str(a.threads), "--runs", str(a.runs), "--only-official"],
+                                 stdout=subprocess.PIPE, text=True)
+        for line in child.stdout:  # its progress as it comes
+            sys.stdout.write(line)
+            if line.startswith("OFFICIAL_S "):
+                off = float(line.split()[1])
+        if child.wait() != 0 or off is None:
+            sys.exit("the official code's child process failed (exit %d)" % child.returncode)
     elif not a.skip_official:
         off = official(a.repo, ref, a.runs)  # first: before dedode's allocator
     import dedode_cpp
@@ -119,7 +123,8 @@ def main():
     dedode_cpp.set_num_threads(a.threads)
     assert torch.get_num_threads() == a.threads  # one libtorch, one setting
     shaped, res = ours(ref, a.runs)
-    out = {"threads": a.threads, "runs": a.runs, "official_s": off, "official_process": a.official_process, "dedode_cpp_official_shape_s": shaped,
+    out = {"threads": a.threads, "runs": a.runs, "official_s": off,
+           "official_process": None if a.skip_official else a.official_process, "dedode_cpp_official_shape_s": shaped,
            "extractor_path_s": res["path"][0], "extractor_path_overhead_s": res["path"][1],
            "extractor_numpy_s": res["numpy"][0], "extractor_numpy_overhead_s": res["numpy"][1]}
     print("detect + describe, 784x784, 10k keypoints, %d threads, median of %d runs:" % (a.threads, a.runs))

@@ -82,10 +82,11 @@ std::string ResolveSteerFlags(SteerFlags& f, const std::string& descriptor, cons
   if (f.steerer.empty() || f.steerer == "auto") {
     if (descriptor.empty())
       throw std::invalid_argument(std::string(command) +
-                                  ": --steerer auto needs the descriptor, which the features file does not record: name "
-                                  "the steerer (SO2 for the bundled S, C4 for B-C4 / G-C4) or none");
+                                  ": --steerer auto needs the descriptor, which is not known here (features.h5 does "
+                                  "not record it): name the steerer (SO2 for the bundled S, C4 for B-C4 / G-C4) or none");
     return feature::DefaultSteererSpec(descriptor);
   }
+  feature::CheckSteererSpec(f.steerer);  // before any work; the dimension is checked at the first match
   return f.steerer;
 }
 

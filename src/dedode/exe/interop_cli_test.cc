@@ -423,7 +423,11 @@ TEST(InteropCli, MatchPairsSteersTurnedImages) {
   ASSERT_TRUE(cv::imwrite(dir + "/imgs/a.png", a) && cv::imwrite(dir + "/imgs/b.png", b) &&
               cv::imwrite(dir + "/imgs/c.png", c));
   std::string log;
-  ASSERT_EQ(test::RunCommand(Cli() + " extract " + dir + "/imgs -o " + dir + "/f.h5 --size 320x320 -n 1500", &log), 0)
+  // The bundled S named: `auto` would take official L / B where their files are installed.
+  ASSERT_EQ(test::RunCommand(Cli() + " extract " + dir + "/imgs -o " + dir +
+                                 "/f.h5 --detector S --descriptor S --size 320x320 -n 1500",
+                             &log),
+            0)
       << log;
   const io::H5File features(dir + "/f.h5", io::H5File::Mode::kRead);
   // Where a pixel of a (480 x 360) lands in each image, edges at 0 and W (dedode's convention).
@@ -472,6 +476,12 @@ TEST(InteropCli, MatchPairsSteersTurnedImages) {
   EXPECT_NE(log.find("--steerer auto needs the descriptor"), std::string::npos) << log;
   EXPECT_NE(test::RunCommand(mp + " -o " + dir + "/x.h5 --steerer SO2 --steer-subset -1", &log), 0);
   EXPECT_NE(log.find("--steer-subset must be >= 0"), std::string::npos) << log;
+  // A bad spec is refused before any pair is matched (no output written).
+  EXPECT_NE(test::RunCommand(mp + " -o " + dir + "/x.h5 --steerer " + dir + "/missing.pth", &log), 0);
+  EXPECT_NE(log.find("not C4, SO2[:order] or an existing steerer file"), std::string::npos) << log;
+  EXPECT_NE(test::RunCommand(mp + " -o " + dir + "/x.h5 --steerer C4:8", &log), 0);
+  EXPECT_NE(log.find("C4 has order 4"), std::string::npos) << log;
+  EXPECT_FALSE(fs::exists(dir + "/x.h5"));
   fs::remove_all(dir);
 }
 

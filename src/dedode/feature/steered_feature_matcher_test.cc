@@ -30,7 +30,7 @@ std::pair<ImageFeatures, ImageFeatures> SteeredPair(const Steerer& c4) {
 // dual-softmax settings; max-sim reports no single power.
 TEST(MatchSteered, DualSoftmaxIsTheSteeredMatcherOfTheMode) {
   const Steerer c4 = MakeSteerer("C4", 16);
-  const auto [a, b] = SteeredPair(c4);
+  const auto [a, b] = SteeredPair(c4);  // (no lambda captures these: C++17)
   FeatureMatcherOptions fo;
   fo.dual_softmax.threshold = 0.05;
   const FeatureMatcher dual(fo);
@@ -53,13 +53,20 @@ TEST(MatchSteered, DualSoftmaxIsTheSteeredMatcherOfTheMode) {
   // Unsteered, the turned descriptions match (almost) nothing right.
   const Matches plain = dual.Match(a, b).matches;
   EXPECT_LT(plain.indices.select(1, 0).eq(plain.indices.select(1, 1)).sum().item<int64_t>(), 30);
+  // The matcher's own dual-softmax settings are the ones used: at inverse temperature 1 the
+  // probabilities spread over all 300 candidates and none passes the threshold.
+  FeatureMatcherOptions cold = fo;
+  cold.dual_softmax.inv_temperature = 1;
+  EXPECT_EQ(MatchSteered(FeatureMatcher(cold), a, b, c4).match.matches.indices.size(0), 0);
 }
 
 // LightGlue: the turn estimate on subsets (kLightGlueTurnSubset unless given), then LightGlue
 // on A turned by it, as SteeredLightGlueMatch; bad options are refused.
 TEST(MatchSteered, LightGlueTurnsAFirstAndOptionsAreChecked) {
   const Steerer c4 = MakeSteerer("C4", 16);
-  const auto [a, b] = SteeredPair(c4);
+  const std::pair<ImageFeatures, ImageFeatures> pair = SteeredPair(c4);
+  const ImageFeatures& a = pair.first;
+  const ImageFeatures& b = pair.second;  // references, not bindings: the lambdas below capture them
   models::LightGlueConfig c;
   c.input_dim = 16;
   c.descriptor_dim = 16;

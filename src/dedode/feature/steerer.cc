@@ -5,6 +5,7 @@
 #include <cmath>
 #include <filesystem>
 #include <stdexcept>
+#include <utility>
 
 #include "dedode/io/checkpoint.h"
 #include "dedode/io/pickle.h"
@@ -66,16 +67,31 @@ at::Tensor LoadSteererTensor(const std::string& path, int dim) {
   return t->to(at::kFloat).contiguous();
 }
 
-}  // namespace
-
-Steerer MakeSteerer(const std::string& spec, int dim) {
-  std::string base = spec, order_text;
+// A spec split into its base (C4, SO2 or a file) and the digits after a last ':' ("" if none).
+std::pair<std::string, std::string> SplitSpec(const std::string& spec) {
   const size_t colon = spec.rfind(':');
   if (colon != std::string::npos && colon + 1 < spec.size() &&
-      spec.find_first_not_of("0123456789", colon + 1) == std::string::npos) {
-    base = spec.substr(0, colon);
-    order_text = spec.substr(colon + 1);
+      spec.find_first_not_of("0123456789", colon + 1) == std::string::npos)
+    return {spec.substr(0, colon), spec.substr(colon + 1)};
+  return {spec, ""};
+}
+
+}  // namespace
+
+void CheckSteererSpec(const std::string& spec) {
+  const auto [base, order_text] = SplitSpec(spec);
+  if (!order_text.empty()) ParseOrder(order_text, spec);
+  if (base == "C4") {
+    if (!order_text.empty() && ParseOrder(order_text, spec) != 4)
+      throw std::invalid_argument("--steerer " + spec + ": C4 has order 4");
+    return;
   }
+  if (base != "SO2" && !std::filesystem::is_regular_file(base))
+    throw std::invalid_argument("--steerer '" + spec + "': not C4, SO2[:order] or an existing steerer file");
+}
+
+Steerer MakeSteerer(const std::string& spec, int dim) {
+  const auto [base, order_text] = SplitSpec(spec);
   Steerer s;
   s.name = spec;
   if (base == "C4") {

@@ -39,6 +39,9 @@ at::Tensor ExponentiateGenerator(const at::Tensor& lie_generator, double angle);
 //                   (order k, default 4).
 // Throws std::invalid_argument / std::runtime_error naming the spec or file.
 Steerer MakeSteerer(const std::string& spec, int dim);
+// MakeSteerer's checks that need no dimension (the spec's form, the order, the file's
+// existence), for commands that know the dimension only later: throws std::invalid_argument.
+void CheckSteererSpec(const std::string& spec);
 
 // The steerer a descriptor was trained with, from its alias or official file name:
 // "C4" for B-C4 / G-C4 (B_/G_C4_Perm_descriptor_setting_C.pth), "SO2:8" for B-SO2 / G-SO2

@@ -52,6 +52,8 @@ inline void Store(uint16_t* p, float v) {
 // the same: kernels/decoder_block_bench.cc, docs/BENCHMARKS.md).
 // The tile width keeps the ring within kRingBytes (L2; each slice's k rows are read
 // from it k times): wider tiles pack fewer halo columns; 384 KiB measured best of 64-768.
+// Where a map gives fewer than two tiles per thread (coarse levels, many cores), the
+// slices are split into groups, each an item of its own.
 constexpr int kTileH = 32;
 constexpr size_t kRingBytes = 384 * 1024;
 
@@ -124,8 +126,8 @@ __attribute__((target("avx512f"))) inline void StoreVec(uint16_t* p, __m512 v) {
 // a shift. The last slice may have fewer than 16 channels (zero-filled lanes).
 template <typename T>
 __attribute__((target("avx512f"))) void PackRowAllAvx512(const T* img, float* dst, size_t stride, int H, int W, int C,
-                                                         int yy, int xa, int xb) {
-  const int n = xb - xa, slices = (C + kLanes - 1) / kLanes, full = C / kLanes;
+                                                         int yy, int xa, int xb, int s0, int s1) {
+  const int n = xb - xa, slices = s1 - s0, full = std::min(s1, C / kLanes) - s0;  // slices [s0, s1) of the row
   const __m512 zero = _mm512_setzero_ps();
   const int ia = (yy < 0 || yy >= H) ? n : std::clamp(-xa, 0, n);  // pixels [ia, ib) are inside the image
   const int ib = (yy < 0 || yy >= H) ? n : std::clamp(W - xa, ia, n);
@@ -135,7 +137,7 @@ __attribute__((target("avx512f"))) void PackRowAllAvx512(const T* img, float* ds
     for (int i = ib; i < n; ++i) _mm512_storeu_ps(d + size_t(i) * kLanes, zero);
   }
   for (int i = ia; i < ib; ++i) {
-    const T* p = img + (size_t(yy) * W + xa + i) * C;
+    const T* p = img + (size_t(yy) * W + xa + i) * C + size_t(s0) * kLanes;
     float* d = dst + size_t(i) * kLanes;
     for (int s = 0; s < full; ++s) {
       __m512 v;
@@ -147,9 +149,10 @@ __attribute__((target("avx512f"))) void PackRowAllAvx512(const T* img, float* ds
       }
       _mm512_storeu_ps(d + size_t(s) * stride, v);
     }
-    if (full < slices) {
+    if (full < slices) {  // the partial last slice of the tensor
       float* t = d + size_t(full) * stride;
-      for (int l = 0; l < kLanes; ++l) t[l] = full * kLanes + l < C ? Load(p + full * kLanes + l) : 0.f;
+      const int c = (s0 + full) * kLanes;
+      for (int l = 0; l < kLanes; ++l) t[l] = c + l < C ? Load(p + full * kLanes + l) : 0.f;
     }
   }
 }
@@ -210,48 +213,61 @@ void Run(const at::Tensor& x, at::Tensor& out, const std::vector<float>& w, cons
   constexpr int R = K / 2;
   const int B = int(x.size(0)), C = int(x.size(1)), H = int(x.size(2)), W = int(x.size(3));
   const int slices = (C + kLanes - 1) / kLanes;
-  // Widest multiple of 16 columns whose ring fits kRingBytes (at least 16, at most W).
+  // Widest multiple of 16 columns whose ring fits kRingBytes (at least 16, at most W),
+  // then evened out over the tiles it takes (no narrow last tile).
   const size_t per_column = size_t(K) * slices * kLanes * sizeof(float);
-  const int fit = int(kRingBytes / per_column) - (K - 1);
-  const int tile_w = std::min(W, std::max(16, fit / 16 * 16));
-  const int tiles_x = (W + tile_w - 1) / tile_w, tiles_y = (H + kTileH - 1) / kTileH;
+  const int fit = std::max(16, (int(kRingBytes / per_column) - (K - 1)) / 16 * 16);
+  const int tiles_x = (W + fit - 1) / fit, tiles_y = (H + kTileH - 1) / kTileH;
+  const int tile_w = std::min(W, ((W + tiles_x - 1) / tiles_x + 15) / 16 * 16);
+  // Small maps with many channels give few tiles: split the slices into groups until every
+  // thread has about two items (each group packs and runs only its own slices).
+  const int64_t tiles = int64_t(B) * tiles_y * tiles_x;
+  const int64_t want = 2 * int64_t(std::max(1, at::get_num_threads()));
+  const int groups_wanted = int(std::min<int64_t>(slices, (want + tiles - 1) / tiles));
+  const int group = (slices + groups_wanted - 1) / groups_wanted;  // slices per group
+  const int groups = (slices + group - 1) / group;
   const size_t stride = size_t(tile_w + K - 1) * kLanes;  // floats per packed slice row
   const T* in = static_cast<const T*>(x.data_ptr());
   T* o = static_cast<T*>(out.data_ptr());
 #ifdef DEDODE_DEPTHWISE_AVX512
   const bool avx512 = CpuHasAvx512F();
 #endif
-  // Item order: image, row strip, column strip.
-  const int64_t per_image = int64_t(tiles_y) * tiles_x;
+  // Item order: image, row strip, column strip, slice group.
+  const int64_t per_image = int64_t(tiles_y) * tiles_x * groups;
   at::parallel_for(0, B * per_image, 1, [&](int64_t begin, int64_t end) {
-    std::vector<float> ring(static_cast<size_t>(K) * slices * stride);
+    std::vector<float> ring(static_cast<size_t>(K) * group * stride);
     for (int64_t item = begin; item < end; ++item) {
       const int n = int(item / per_image);
-      const int64_t r = item % per_image;
+      int64_t r = item % per_image;
+      const int g = int(r % groups);
+      r /= groups;
       const int ty = int(r / tiles_x), tx = int(r % tiles_x);
+      const int s0 = g * group, s1 = std::min(slices, s0 + group);
       const T* img = in + size_t(n) * H * W * C;
       T* dst = o + size_t(n) * H * W * C;
       const int x0 = tx * tile_w, x1 = std::min(W, x0 + tile_w), npx = x1 - x0;
       const int ybegin = ty * kTileH, yend = std::min(H, ybegin + kTileH);
       // ring slot (yy mod K) holds input row yy of the tile, columns x0 - R .. x1 + R.
-      auto slot = [&](int yy) { return ring.data() + size_t(((yy % K) + K) % K) * slices * stride; };
+      // (ring slices are numbered from s0)
+      auto slot = [&](int yy) { return ring.data() + size_t(((yy % K) + K) % K) * group * stride; };
       auto pack = [&](int yy) {
         float* d = slot(yy);
 #ifdef DEDODE_DEPTHWISE_AVX512
-        if (avx512) return PackRowAllAvx512(img, d, stride, H, W, C, yy, x0 - R, x1 + R);
+        if (avx512) return PackRowAllAvx512(img, d, stride, H, W, C, yy, x0 - R, x1 + R, s0, s1);
 #endif
-        for (int s = 0; s < slices; ++s)
-          PackRow(img, d + size_t(s) * stride, H, W, C, yy, x0 - R, x1 + R, s * kLanes, std::min(kLanes, C - s * kLanes));
+        for (int s = s0; s < s1; ++s)
+          PackRow(img, d + size_t(s - s0) * stride, H, W, C, yy, x0 - R, x1 + R, s * kLanes,
+                  std::min(kLanes, C - s * kLanes));
       };
       for (int yy = ybegin - R; yy < ybegin + R; ++yy) pack(yy);
       for (int y = ybegin; y < yend; ++y) {
         pack(y + R);
-        for (int s = 0; s < slices; ++s) {
+        for (int s = s0; s < s1; ++s) {
           const int c0 = s * kLanes, lanes = std::min(kLanes, C - c0);
           const float* ws = &w[size_t(s) * K * K * kLanes];
           const float* bs = &b[size_t(s) * kLanes];
           const float* rows[K];
-          for (int dy = 0; dy < K; ++dy) rows[dy] = slot(y - R + dy) + size_t(s) * stride;
+          for (int dy = 0; dy < K; ++dy) rows[dy] = slot(y - R + dy) + size_t(s - s0) * stride;
           T* orow = dst + (size_t(y) * W + x0) * C + c0;
 #ifdef DEDODE_DEPTHWISE_AVX512
           if (avx512) {
@@ -294,6 +310,7 @@ at::Tensor DepthwiseConvNhwc(const at::Tensor& x, const at::Tensor& weight, cons
     for (int64_t t = 0; t < k * k; ++t) w[size_t((s * k * k + t) * kLanes + l)] = wp[c * k * k + t];
   }
   at::Tensor out = at::empty(x.sizes(), x.options().memory_format(at::MemoryFormat::ChannelsLast));
+  if (out.numel() == 0) return out;
   const bool bf16 = x.scalar_type() == at::kBFloat16;
   switch (k) {
     case 1:

@@ -333,6 +333,10 @@ std::string FusedNet::EngineSummary(int64_t height, int64_t width) const {
   return s;
 }
 
+int FusedNet::FoldedContextLevels() const {
+  return int(std::count_if(levels_.begin(), levels_.end(), [](const Level& l) { return l.context_folded; }));
+}
+
 double FusedNet::ConvFlops(int64_t H, int64_t W) const {
   // Spatial size of each VGG stage halves after a pool; decoder level i runs at the
   // size of feature n-1-i.

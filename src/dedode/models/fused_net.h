@@ -47,6 +47,8 @@ class FusedNet {
   Precision precision() const { return precision_; }
   // What runs where at an input size, e.g. "encoder fp32 oneDNN (conv 0-11 winograd (...)); decoder bf16".
   std::string EngineSummary(int64_t height, int64_t width) const;
+  // Decoder levels whose context enters the next level through the fold (Level::context_folded).
+  int FoldedContextLevels() const;
   // Multiply-accumulate count x 2 of all convolutions for an H x W input.
   double ConvFlops(int64_t height, int64_t width) const;
 

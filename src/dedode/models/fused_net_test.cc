@@ -44,12 +44,14 @@ TEST(FusedNetShared, DetectorFp32MatchesOfficial) {
   // 432.6 GFLOP of VGG + the decoder with each level's block1_ctx folded into the level
   // before (686.4 GFLOP unfolded).
   EXPECT_NEAR(net.ConvFlops(784, 784), 671.3e9, 0.1e9);
+  EXPECT_EQ(net.FoldedContextLevels(), 3);
 }
 
 // The context fold (fused_net.h, Level::context_folded) against the module's forward, in a
-// compact detector where the three coarse levels fold and the finest does not (its hidden
-// width 16 is wider than the 8 context channels it receives); random weights and BN
-// statistics, an image size that is not a multiple of the coarsest stride.
+// compact detector where the contexts from level 8 to 4 and from 4 to 2 fold and the one
+// from 2 to 1 does not (level 1's hidden width 16 is wider than the 8 context channels it
+// receives); random weights and BN statistics, an image size that is not a multiple of the
+// coarsest stride.
 TEST(FusedNet, FoldedAndUnfoldedContextsEqualTheModuleForward) {
   c10::InferenceMode guard;
   at::manual_seed(5);
@@ -62,6 +64,7 @@ TEST(FusedNet, FoldedAndUnfoldedContextsEqualTheModuleForward) {
   const at::Tensor x = at::randn({1, 3, 60, 84});
   const at::Tensor ref = det->forward(x);
   const FusedNet net = FusedNet::FromDetector(*det, Precision::kFloat32, c10::kCPU, EncoderConv::kDirect);
+  EXPECT_EQ(net.FoldedContextLevels(), 2);
   const at::Tensor got = net.Forward(x);
   EXPECT_LT(test::MaxAbsDiff(got, ref), 1e-4 * std::max(1.0, ref.abs().max().item<double>()));
 }
@@ -194,8 +197,10 @@ TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
   c10::InferenceMode guard;
   // Widths 9 (no 16-pixel AVX-512 block), 29 (one block + a 13-pixel tail), channel counts
   // with and without a partial 16-channel slice, a 70 x 150 map of 3 row strips (32 rows
-  // each, the last one partial) for every kernel size, and 520 channels (33 slices, the
-  // last partial), whose ring holds only 32 (k 5) or 16 (k 7) columns: 2 and 3 column tiles.
+  // each, the last one partial) for every kernel size, 520 channels (33 slices, the last
+  // partial), whose ring holds only 32 (k 5) or 16 (k 7) columns: 2 and 3 column tiles, and
+  // a 10 x 20 map of 520 channels: one tile per image, so with 2 or more threads its
+  // slices are split into groups (items of their own).
   struct Case {
     int C, H, W;
     std::vector<int> ks;
@@ -206,7 +211,8 @@ TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
                                          {48, 13, 29, {3, 5}},
                                          {20, 13, 29, {3, 5}},
                                          {32, 70, 150, {1, 3, 5, 7}},
-                                         {520, 37, 45, {5, 7}}}) {
+                                         {520, 37, 45, {5, 7}},
+                                         {520, 10, 20, {3, 5}}}) {
     const int C = c.C;
     for (int k : c.ks) {
       SCOPED_TRACE("C " + std::to_string(C) + " H " + std::to_string(c.H) + " W " + std::to_string(c.W) + " k " +
@@ -226,29 +232,38 @@ TEST(DepthwiseKernel, MatchesConv2dIncludingBordersAndTails) {
   }
   EXPECT_THROW(kernels::DepthwiseConvNhwc(at::zeros({1, 4, 5, 5}), at::zeros({4, 1, 5, 5}), at::zeros({4}), false),
                std::invalid_argument);  // not channels-last
+  const at::Tensor empty = at::zeros({1, 4, 3, 0}).contiguous(at::MemoryFormat::ChannelsLast);
+  EXPECT_EQ(kernels::DepthwiseConvNhwc(empty, at::zeros({4, 1, 5, 5}), at::zeros({4}), false).sizes(), empty.sizes());
 }
 
 TEST(DepthwiseKernel, PortablePathMatchesTheAvx512One) {
   c10::InferenceMode guard;
   // Machines without AVX-512 run the portable row kernel: the same tiles and packing, the
-  // 16 lanes as plain loops. Compared here on one map spanning several tiles.
-  const at::Tensor x = at::randn({1, 40, 37, 70}).contiguous(at::MemoryFormat::ChannelsLast);
-  const at::Tensor w = at::randn({40, 1, 5, 5}), b = at::randn({40});
-  const at::Tensor ref = at::conv2d(x.contiguous(), w, b, 1, 2, 1, 40).relu();
-  const at::Tensor fast = kernels::DepthwiseConvNhwc(x, w, b, true);
-  at::Tensor portable, portable_bf16;
-  {
-    struct NoAvx512 {  // restored even if a call throws
-      NoAvx512() { kernels::internal::Avx512Allowed() = false; }
-      ~NoAvx512() { kernels::internal::Avx512Allowed() = true; }
-    } no_avx512;
-    portable = kernels::DepthwiseConvNhwc(x, w, b, true);
-    portable_bf16 = kernels::DepthwiseConvNhwc(x.to(at::kBFloat16), w, b, true).to(at::kFloat);
+  // 16 lanes as plain loops. Compared here on a 40-channel map (one column tile, two row
+  // strips, a partial slice) and a 520-channel one (several column tiles, k 5 and 7).
+  struct Case {
+    int C, H, W, k;
+  };
+  for (const Case& c : std::vector<Case>{{40, 37, 70, 5}, {520, 37, 45, 5}, {520, 20, 40, 7}}) {
+    SCOPED_TRACE("C " + std::to_string(c.C) + " k " + std::to_string(c.k));
+    const at::Tensor x = at::randn({1, c.C, c.H, c.W}).contiguous(at::MemoryFormat::ChannelsLast);
+    const at::Tensor w = at::randn({c.C, 1, c.k, c.k}), b = at::randn({c.C});
+    const at::Tensor ref = at::conv2d(x.contiguous(), w, b, 1, c.k / 2, 1, c.C).relu();
+    const at::Tensor fast = kernels::DepthwiseConvNhwc(x, w, b, true);
+    at::Tensor portable, portable_bf16;
+    {
+      struct NoAvx512 {  // restored even if a call throws
+        NoAvx512() { kernels::internal::Avx512Allowed() = false; }
+        ~NoAvx512() { kernels::internal::Avx512Allowed() = true; }
+      } no_avx512;
+      portable = kernels::DepthwiseConvNhwc(x, w, b, true);
+      portable_bf16 = kernels::DepthwiseConvNhwc(x.to(at::kBFloat16), w, b, true).to(at::kFloat);
+    }
+    EXPECT_LT(test::MaxAbsDiff(fast, ref), 1e-4 * std::max(1.0, ref.abs().max().item<double>()));
+    EXPECT_LT(test::MaxAbsDiff(portable, ref), 1e-4 * std::max(1.0, ref.abs().max().item<double>()));
+    const at::Tensor rb = at::conv2d(x.to(at::kBFloat16).to(at::kFloat).contiguous(), w, b, 1, c.k / 2, 1, c.C).relu();
+    EXPECT_LT(test::MaxAbsDiff(portable_bf16, rb), 0.01 * rb.abs().max().item<double>());
   }
-  EXPECT_LT(test::MaxAbsDiff(fast, ref), 1e-4);
-  EXPECT_LT(test::MaxAbsDiff(portable, ref), 1e-4);
-  const at::Tensor rb = at::conv2d(x.to(at::kBFloat16).to(at::kFloat).contiguous(), w, b, 1, 2, 1, 40).relu();
-  EXPECT_LT(test::MaxAbsDiff(portable_bf16, rb), 0.01 * rb.abs().max().item<double>());
 }
 
 }  // namespace
