@@ -5,7 +5,7 @@
 
 #include <stdexcept>
 
-#include "dedode/models/lightglue.h"
+#include "dedode/feature/test_lightglue_matcher.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::feature {
@@ -67,15 +67,8 @@ TEST(MatchSteered, LightGlueTurnsAFirstAndOptionsAreChecked) {
   const std::pair<ImageFeatures, ImageFeatures> pair = SteeredPair(c4);
   const ImageFeatures& a = pair.first;
   const ImageFeatures& b = pair.second;  // references, not bindings: the lambdas below capture them
-  models::LightGlueConfig c;
-  c.input_dim = 16;
-  c.descriptor_dim = 16;
-  c.n_layers = 1;
-  c.num_heads = 2;
-  FeatureMatcherOptions lo;
-  lo.type = MatcherType::kLightGlue;
-  lo.lightglue.filter_threshold = 0;
-  const FeatureMatcher lg(lo, models::LightGlue(c));
+  const FeatureMatcher lg = test::TinyLightGlueMatcher(16, /*filter_threshold=*/0);
+  const FeatureMatcherOptions& lo = lg.options();
   const SteeredFeatureMatch got = MatchSteered(lg, a, b, c4);
   EXPECT_EQ(got.power, 2);
   SteeredMatcherOptions estimate;

@@ -9,8 +9,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "dedode/feature/test_lightglue_matcher.h"
 #include "dedode/io/image.h"
-#include "dedode/models/lightglue.h"
 #include "dedode/models/load_preset.h"
 #include "dedode/test_paths.h"
 #include "dedode/util/test_util.h"
@@ -95,14 +95,7 @@ TEST(SteeredLightGlue, NeedsALightGlueMatcherAndHandlesEmptySides) {
   const ImageFeatures a = Square(40, 20);
   const FeatureMatcher dual(FeatureMatcherOptions{});
   test::ExpectError<std::invalid_argument>([&] { SteeredLightGlueMatch(dual, a, a, c4); }, {"not LightGlue"});
-  models::LightGlueConfig c;
-  c.input_dim = 16;
-  c.descriptor_dim = 16;
-  c.n_layers = 1;
-  c.num_heads = 2;
-  FeatureMatcherOptions lo;
-  lo.type = MatcherType::kLightGlue;
-  const FeatureMatcher lg(lo, models::LightGlue(c));
+  const FeatureMatcher lg = test::TinyLightGlueMatcher(16);
   ImageFeatures empty = a;
   empty.keypoints = at::zeros({0, 2});
   empty.scores = at::zeros({0});
