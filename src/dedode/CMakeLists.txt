@@ -49,7 +49,7 @@ target_link_libraries(dedode_eval PUBLIC dedode_core PRIVATE nlohmann_json::nloh
 set(DEDODE_LIBRARIES dedode_core dedode_eval)
 # HDF5 files (io/h5_file: MegaDepth depth maps, hloc files): training, interop, the scene generator.
 if(DEDODE_WITH_HDF5)
-  add_library(dedode_hdf5 ${_dedode_lib_type} io/h5_file.cc io/depth_h5.cc)
+  add_library(dedode_hdf5 ${_dedode_lib_type} io/h5_file.cc io/h5_probe.cc io/depth_h5.cc)
   target_include_directories(dedode_hdf5 PRIVATE ${HDF5_INCLUDE_DIRS})
   target_link_libraries(dedode_hdf5 PUBLIC dedode_core PRIVATE ${HDF5_C_LIBRARIES})
   list(APPEND DEDODE_LIBRARIES dedode_hdf5)
@@ -435,7 +435,7 @@ if(DEDODE_BUILD_FUZZERS)
   # The interop readers (hloc h5 files, pairs files) and steerer files: their sources and
   # what they call, nothing more (training configs would pull in the whole trainer).
   add_library(dedode_interop_readers STATIC
-    interop/pairs.cc interop/features_h5.cc interop/matches_h5.cc interop/h5_parts.cc io/h5_file.cc
+    interop/pairs.cc interop/features_h5.cc interop/matches_h5.cc interop/h5_parts.cc io/h5_file.cc io/h5_probe.cc
     geometry/pixel_convention.cc feature/steerer.cc models/weights.cc)
   target_include_directories(dedode_interop_readers PUBLIC ${CMAKE_SOURCE_DIR}/src PRIVATE ${HDF5_INCLUDE_DIRS}
                              ${CMAKE_BINARY_DIR}/generated)

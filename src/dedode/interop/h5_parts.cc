@@ -6,6 +6,8 @@
 #include <map>
 #include <stdexcept>
 
+#include "dedode/io/h5_probe.h"
+
 namespace dedode::interop {
 namespace fs = std::filesystem;
 namespace {
@@ -84,6 +86,7 @@ void PartedH5Writer::Commit() {
   current_->Close();
   current_.reset();
   util::CommitFile(current_tmp_, current_final_);
+  io::MarkH5FileProbed(current_final_);  // written here: the final merge reads it without a probe
   parts_.push_back(current_final_);
   pending_ = 0;
 }
@@ -148,6 +151,7 @@ MergeReport MergeH5Files(const std::vector<std::string>& inputs, const std::stri
     throw;
   }
   util::CommitFile(tmp, output);
+  io::MarkH5FileProbed(output);
   return report;
 }
 

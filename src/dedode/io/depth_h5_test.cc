@@ -28,5 +28,20 @@ TEST(DepthH5, RoundTripAndErrors) {
   EXPECT_THROW(ReadDepthH5(dir + "/cut.h5"), std::runtime_error);
 }
 
+// A 4.5 KB file found by fuzz_model_files on which libhdf5 1.10 itself crashes (a corrupt
+// local heap: it allocates what the heap declares, does not check the failed allocation
+// and writes through a null pointer; h5py crashes on it too). The forked metadata probe
+// (io/h5_probe.h) refuses it with an error naming the file and the signal; a good file
+// still reads, twice (the second open skips the probe).
+TEST(DepthH5, AFileThatCrashesLibhdf5IsRefused) {
+  const std::string hostile = test::TestData("io/testdata/hostile/local_heap_crash.h5");
+  test::ExpectError<std::runtime_error>([&] { ReadDepthH5(hostile); },
+                                        {"local_heap_crash.h5", "libhdf5 crashed reading its metadata", "signal"});
+  const std::string dir = test::TempDir();
+  cv::Mat d(8, 8, CV_32F, cv::Scalar(2.0f));
+  WriteDepthH5(d, dir + "/d.h5");
+  for (int i = 0; i < 2; ++i) EXPECT_EQ(cv::norm(ReadDepthH5(dir + "/d.h5"), d, cv::NORM_INF), 0.0);
+}
+
 }  // namespace
 }  // namespace dedode::io

@@ -10,6 +10,7 @@
 #include <set>
 #include <stdexcept>
 
+#include "dedode/io/h5_probe.h"
 #include "dedode/util/atomic_file.h"
 
 namespace dedode::io {
@@ -104,7 +105,7 @@ void CheckH5Name(const std::string& name, const std::string& what) {
   }
 }
 
-H5File::H5File(const std::string& path, Mode mode) : path_(path) {
+H5File::H5File(const std::string& path, Mode mode) : path_(path), written_(mode != Mode::kRead) {
   SilenceHdf5();
   if (mode == Mode::kCreate) {
     // The HDF5 1.8 file format or newer (compact link storage: these files hold many small
@@ -123,14 +124,17 @@ H5File::H5File(const std::string& path, Mode mode) : path_(path) {
   }
   if (!std::filesystem::is_regular_file(path)) throw std::runtime_error(path + ": file not found");
   if (H5Fis_hdf5(path.c_str()) <= 0) throw std::runtime_error(path + ": not an HDF5 file");
+  ProbeH5File(path);  // libhdf5 crashes on some corrupt files: look at it in a child first
   id_ = H5Fopen(path.c_str(), mode == Mode::kRead ? H5F_ACC_RDONLY : H5F_ACC_RDWR, H5P_DEFAULT);
   if (id_ < 0) throw std::runtime_error(path + ": cannot open HDF5 file (corrupt, or locked by another writer?)");
 }
 
-H5File::H5File(H5File&& other) noexcept : path_(std::move(other.path_)), id_(other.id_) { other.id_ = -1; }
+H5File::H5File(H5File&& other) noexcept : path_(std::move(other.path_)), id_(other.id_), written_(other.written_) {
+  other.id_ = -1;
+}
 
 H5File::~H5File() {
-  if (id_ >= 0) H5Fclose(id_);
+  if (id_ >= 0 && H5Fclose(id_) >= 0 && written_) MarkH5FileProbed(path_);
 }
 
 void H5File::Close() {
@@ -139,6 +143,7 @@ void H5File::Close() {
   const herr_t close = H5Fclose(id_);
   id_ = -1;
   if (flush < 0 || close < 0) throw std::runtime_error(path_ + ": writing the HDF5 file failed (disk full?)");
+  if (written_) MarkH5FileProbed(path_);  // our own file: reading it back needs no probe
 }
 
 bool H5File::Exists(const std::string& name) const {
