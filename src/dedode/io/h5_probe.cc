@@ -91,8 +91,10 @@ std::mutex& ProbeMutex() {
   static std::mutex mu;
   return mu;
 }
+// Bounded: a process that opens endless new files (a fuzzer) forgets the oldest set at once.
 std::set<Key>& Probed() {
   static std::set<Key> probed;
+  if (probed.size() > 65536) probed.clear();
   return probed;
 }
 
