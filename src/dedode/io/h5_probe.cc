@@ -11,6 +11,7 @@
 #include <cstring>
 #include <mutex>
 #include <set>
+#include <string>
 #include <stdexcept>
 #include <thread>
 #include <tuple>
@@ -100,6 +101,10 @@ std::set<Key>& Probed() {
 
 }  // namespace
 
+void H5ProbeOptions::Check() const {
+  if (!(timeout_s > 0)) throw std::invalid_argument("H5ProbeOptions: timeout_s must be > 0, got " + std::to_string(timeout_s));
+}
+
 void MarkH5FileProbed(const std::string& path) noexcept {
   try {
     Key key;
@@ -111,6 +116,7 @@ void MarkH5FileProbed(const std::string& path) noexcept {
 }
 
 void ProbeH5File(const std::string& path, const H5ProbeOptions& options) {
+  options.Check();
   Key key;
   if (!KeyOf(path, &key)) return;  // the caller reports a missing file
   std::lock_guard<std::mutex> lock(ProbeMutex());  // one probe at a time

@@ -13,6 +13,7 @@ namespace dedode::io {
 
 struct H5ProbeOptions {
   double timeout_s = 120;  // a child still walking after this is killed and the file refused
+  void Check() const;      // throws std::invalid_argument naming the bad option
 };
 
 // Throws std::runtime_error naming the file when libhdf5 crashed (the signal) or hung on
