@@ -85,13 +85,11 @@ int RunMatch(MatchFlags& f) {
     m = sm.match.matches;
     layers = sm.match.layers_run;
     steer_power = sm.power;
-    std::cout << "steerer: " << steerer.name << " (order " << steerer.order << "), ";
+    std::cout << "steerer: " << steerer.name << " (order " << steerer.order << "), "
+              << f.steer.steering.Summary(matcher->type());
     if (matcher->type() == feature::MatcherType::kLightGlue)
-      std::cout << "turn estimated on subsets of " << f.steer.steering.SubsetSizeFor(matcher->type())
-                << ": A turned by " << 360.0 * sm.power / steerer.order << " degrees before LightGlue";
-    else
-      std::cout << feature::SteerModeName(f.steer.steering.mode);
-    if (matcher->type() != feature::MatcherType::kLightGlue && sm.power >= 0)
+      std::cout << ": A turned by " << 360.0 * sm.power / steerer.order << " degrees before LightGlue";
+    else if (sm.power >= 0)
       std::cout << ": A rotated by " << 360.0 * sm.power / steerer.order << " degrees";
     std::cout << "\n";
   }

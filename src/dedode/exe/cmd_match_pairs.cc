@@ -41,13 +41,8 @@ interop::PairMatchingReport RunPairMatching(const std::string& features, const s
                                             const interop::PairMatchingOptions& options) {
   ProgressPrinter printer("match-pairs");
   std::cerr << "match-pairs: " << matcher.Summary();
-  if (!options.steerer.empty()) {
-    std::cerr << "; steerer " << options.steerer << ", ";
-    if (matcher.type() == feature::MatcherType::kLightGlue)
-      std::cerr << "turn estimated on subsets of " << options.steering.SubsetSizeFor(matcher.type());
-    else
-      std::cerr << feature::SteerModeName(options.steering.mode);
-  }
+  if (!options.steerer.empty())
+    std::cerr << "; steerer " << options.steerer << ", " << options.steering.Summary(matcher.type());
   std::cerr << "\n";
   const interop::PairMatchingReport r =
       interop::MatchPairs(features, pairs, output, matcher, options, [&](const interop::PairMatchingProgress& p) {

@@ -14,6 +14,11 @@ int SteeringOptions::SubsetSizeFor(MatcherType type) const {
   return type == MatcherType::kLightGlue ? kLightGlueTurnSubset : SteeredMatcherOptions().subset_size;
 }
 
+std::string SteeringOptions::Summary(MatcherType type) const {
+  if (type == MatcherType::kLightGlue) return "turn estimated on subsets of " + std::to_string(SubsetSizeFor(type));
+  return SteerModeName(mode);
+}
+
 SteeredFeatureMatch MatchSteered(const FeatureMatcher& matcher, const ImageFeatures& a, const ImageFeatures& b,
                                  const Steerer& steerer, const SteeringOptions& options) {
   options.Check();

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <cstdint>
+#include <string>
 
 #include "dedode/feature/feature_matcher.h"
 #include "dedode/feature/steered_lightglue.h"
@@ -20,6 +21,9 @@ struct SteeringOptions {
   void Check() const;   // throws std::invalid_argument naming the bad option
   // The subset size in effect for `type`.
   int SubsetSizeFor(MatcherType type) const;
+  // How `type` is steered, for messages: "turn estimated on subsets of 4000" (LightGlue) or
+  // the dual-softmax mode ("max-sim").
+  std::string Summary(MatcherType type) const;
 };
 
 // `matcher` on a and b with `steerer`. The result's power is the turn applied to A

@@ -105,7 +105,7 @@ void CheckH5Name(const std::string& name, const std::string& what) {
   }
 }
 
-H5File::H5File(const std::string& path, Mode mode) : path_(path), written_(mode != Mode::kRead) {
+H5File::H5File(const std::string& path, Mode mode) : path_(path) {
   SilenceHdf5();
   if (mode == Mode::kCreate) {
     // The HDF5 1.8 file format or newer (compact link storage: these files hold many small
@@ -129,12 +129,10 @@ H5File::H5File(const std::string& path, Mode mode) : path_(path), written_(mode 
   if (id_ < 0) throw std::runtime_error(path + ": cannot open HDF5 file (corrupt, or locked by another writer?)");
 }
 
-H5File::H5File(H5File&& other) noexcept : path_(std::move(other.path_)), id_(other.id_), written_(other.written_) {
-  other.id_ = -1;
-}
+H5File::H5File(H5File&& other) noexcept : path_(std::move(other.path_)), id_(other.id_) { other.id_ = -1; }
 
 H5File::~H5File() {
-  if (id_ >= 0 && H5Fclose(id_) >= 0 && written_) MarkH5FileProbed(path_);
+  if (id_ >= 0) H5Fclose(id_);
 }
 
 void H5File::Close() {
@@ -143,7 +141,6 @@ void H5File::Close() {
   const herr_t close = H5Fclose(id_);
   id_ = -1;
   if (flush < 0 || close < 0) throw std::runtime_error(path_ + ": writing the HDF5 file failed (disk full?)");
-  if (written_) MarkH5FileProbed(path_);  // our own file: reading it back needs no probe
 }
 
 bool H5File::Exists(const std::string& name) const {

@@ -63,8 +63,7 @@ class H5File {
 
  private:
   std::string path_;
-  int64_t id_ = -1;       // hid_t
-  bool written_ = false;  // created or opened for writing: recorded as probed once closed (io/h5_probe.h)
+  int64_t id_ = -1;  // hid_t
 };
 
 // Throws std::invalid_argument unless `name` is usable as an HDF5 path: non-empty, no

@@ -92,7 +92,7 @@ std::mutex& ProbeMutex() {
   static std::mutex mu;
   return mu;
 }
-// Bounded: a process that opens endless new files (a fuzzer) forgets the oldest set at once.
+// Bounded: a process that opens endless new files (a fuzzer) forgets the whole set at 65,536.
 std::set<Key>& Probed() {
   static std::set<Key> probed;
   if (probed.size() > 65536) probed.clear();

@@ -21,7 +21,8 @@ struct H5ProbeOptions {
 // the specific error). Each (path, size, modification time) is probed once per process.
 void ProbeH5File(const std::string& path, const H5ProbeOptions& options = {});
 // Records the file as it is now (size, modification time) as probed: for files this process
-// has just written and closed (io::H5File does it), so that reading them back costs no fork.
+// has just written, closed and committed under their final name (interop/h5_parts.h does it
+// for parts and merged outputs), so that reading them back costs no fork.
 void MarkH5FileProbed(const std::string& path) noexcept;
 
 }  // namespace dedode::io
