@@ -60,7 +60,8 @@ for p in glob.glob(os.path.join(ref, "*.npy")):
         os.system(f"cp '{p}' '{seeds}/npy/'")
 PY
 fi
-# Image and scene seeds made by our own binaries (small PNG/JPEG/BMP/WebP, pairs file, COLMAP model).
+# Image and scene seeds made by our own binaries (small PNG/JPEG/BMP/WebP/TIFF/Sun raster/PAM/JPEG 2000,
+# pairs file, COLMAP model), and the hostile images the fuzzer found before.
 if [ ! -f "$SEEDS/.made" ]; then
   cmake --build build --target dedode_cli -j "$(nproc)" >/dev/null 2>&1 || true
   if [ -x build/src/dedode/dedode ]; then
@@ -100,12 +101,13 @@ exif += struct.pack("<II", 45, 10)
 seg = b"Exif\x00\x00" + exif
 open(os.path.join(seeds, "image", "exif.jpg"), "wb").write(jpg[:2] + b"\xff\xe1" + struct.pack(">H", len(seg) + 2) + seg + jpg[2:])
 PY
-    for ext in png bmp webp pgm; do
-      /usr/bin/python3 -c "import cv2" 2>/dev/null && /usr/bin/python3 -c "import cv2; im=cv2.imread('$img')[:24,:32]; cv2.imwrite('$SEEDS/image/synth.$ext', cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) if '$ext' == 'pgm' else im)" || true
+    for ext in png bmp webp pgm tif ras pam jp2; do
+      /usr/bin/python3 -c "import cv2" 2>/dev/null && /usr/bin/python3 -c "import cv2; im=cv2.imread('$img'); im=im if '$ext' == 'jp2' else im[:24,:32]; cv2.imwrite('$SEEDS/image/synth.$ext', cv2.cvtColor(im, cv2.COLOR_BGR2GRAY) if '$ext' == 'pgm' else im)" || true
     done
     rm -rf "$T"
   fi
   cp "$SHARED"/fixtures/homography/*.png "$SEEDS/image/" 2>/dev/null || true
+  cp src/dedode/io/testdata/hostile/*.webp "$SEEDS/image/"
   find "$SEEDS/image" -size +200k -delete
   touch "$SEEDS/.made"
 fi

@@ -1,7 +1,7 @@
 # Libraries by layer (docs/API.md): an inference user links dedode::core only, which needs
 # neither HDF5 nor Gloo nor SQLite; evaluation, training and the scene generator sit on top.
 set(DEDODE_CORE_SOURCES
-  io/zip_archive.cc io/pickle.cc io/checkpoint.cc io/npy.cc io/image.cc io/image_header.cc io/image_list.cc
+  io/zip_archive.cc io/pickle.cc io/checkpoint.cc io/npy.cc io/image.cc io/image_header.cc io/mat_allocation_limit.cc io/image_list.cc
   io/numpy_pickle.cc io/pickle_writer.cc io/colmap_model.cc io/colmap_model_text.cc io/colmap_model_binary.cc
   io/prior_detections.cc
   models/state_dict.cc models/presets.cc models/precision.cc models/vgg.cc models/conv_refiner.cc
@@ -274,7 +274,7 @@ if(DEDODE_BUILD_TESTS)
     io/pickle_test.cc
     io/checkpoint_test.cc
     io/npy_test.cc
-    io/image_test.cc
+    io/image_test.cc io/image_header_test.cc io/mat_allocation_limit_test.cc
     models/detector_test.cc
     models/descriptor_test.cc
     feature/keypoints_test.cc
@@ -419,7 +419,7 @@ endif()
 # compile the whole project with instrumentation.
 if(DEDODE_BUILD_FUZZERS)
   add_library(dedode_readers STATIC
-    io/zip_archive.cc io/pickle.cc io/checkpoint.cc io/npy.cc io/image.cc io/image_header.cc
+    io/zip_archive.cc io/pickle.cc io/checkpoint.cc io/npy.cc io/image.cc io/image_header.cc io/mat_allocation_limit.cc
     io/numpy_pickle.cc io/pickle_writer.cc eval/pose_pairs.cc geometry/pose.cc
     io/colmap_model.cc io/colmap_model_text.cc io/colmap_model_binary.cc geometry/rotation.cc io/prior_detections.cc
     interop/exif_focal.cc util/atomic_file.cc)

@@ -12,7 +12,6 @@
 int main(int argc, char** argv) {
   dedode::util::InitStopSignals();  // first: SIGINT / SIGTERM go to one watcher thread (util/interrupt.h)
   dedode::util::InstallCachingAllocator();
-  dedode::io::InitImageDecoding();  // before any thread (image prefetch, parallel loading) starts
   CLI::App app{"dedode: DeDoDe v2 keypoints, descriptions and matching (C++/libtorch)"};
   app.require_subcommand(1);
   app.option_defaults()->always_capture_default()->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);

@@ -2,6 +2,7 @@
 
 #include "dedode/io/color.h"
 #include "dedode/io/image_header.h"
+#include "dedode/io/mat_allocation_limit.h"
 #include "dedode/util/errors.h"
 
 #include <ATen/ATen.h>
@@ -159,15 +160,6 @@ cv::Mat DecodedToRgb(const cv::Mat& img, const std::string& where) {
   return rgb;
 }
 
-void InitImageDecoding() {
-  static const bool env_set = [] {
-    if (!std::getenv("OPENCV_IO_MAX_IMAGE_PIXELS"))
-      setenv("OPENCV_IO_MAX_IMAGE_PIXELS", std::to_string(ImageReadOptions().max_pixels).c_str(), 0);
-    return true;
-  }();
-  (void)env_set;
-}
-
 cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   options.Check();
   std::ifstream f(path, std::ios::binary | std::ios::ate);
@@ -178,29 +170,44 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   }
   const auto bytes = static_cast<int64_t>(f.tellg());
   if (bytes <= 0) throw std::runtime_error(path + ": image file is empty");
-  // Declared size first: refuse absurd images before a decoder allocates their pixels.
-  std::string prefix(size_t(std::min<int64_t>(bytes, 1 << 16)), '\0');
-  f.seekg(0);
-  f.read(prefix.data(), std::streamsize(prefix.size()));
   f.close();
-  if (const auto h = ReadImageHeader(prefix, path)) {
-    // In double: declared sides go up to 2^32 each, their product overflows int64.
-    const double pixels = double(h->width) * double(h->height);
-    if (pixels > double(options.max_pixels))
-      throw std::runtime_error(path + ": " + h->format + " header declares " + std::to_string(h->width) + "x" +
-                               std::to_string(h->height) + " pixels, above the limit of " +
-                               std::to_string(options.max_pixels));
-    if (pixels > double(options.max_pixels_per_byte) * double(bytes) + 65536.0)
-      throw std::runtime_error(path + ": " + h->format + " header declares " + std::to_string(h->width) + "x" +
-                               std::to_string(h->height) + " pixels in a file of only " + std::to_string(bytes) +
-                               " bytes (truncated or hostile)");
-    if (h->width < options.min_side || h->height < options.min_side)
-      throw std::runtime_error(path + ": image is " + std::to_string(h->width) + "x" + std::to_string(h->height) +
-                               ", smaller than the minimum side of " + std::to_string(options.min_side) + " pixels");
+  // Declared size first: refuse absurd images before a decoder allocates their pixels.
+  const auto h = ReadImageHeaderFromFile(path, bytes);
+  if (!h)
+    throw std::runtime_error(path + ": not a decodable image (" + std::to_string(bytes) +
+                             " bytes; dedode reads JPEG, PNG, TIFF, WebP, BMP, PNM / PAM, Sun raster and JPEG 2000)");
+  // In double: declared sides go up to 2^32 each, their product overflows int64.
+  const double pixels = double(h->width) * double(h->height);
+  if (pixels > double(options.max_pixels))
+    throw std::runtime_error(path + ": " + h->format + " header declares " + std::to_string(h->width) + "x" +
+                             std::to_string(h->height) + " pixels, above the limit of " +
+                             std::to_string(options.max_pixels));
+  const double per_byte_bound = double(options.max_pixels_per_byte) * double(bytes) + 65536.0;
+  if (pixels > per_byte_bound)
+    throw std::runtime_error(path + ": " + h->format + " header declares " + std::to_string(h->width) + "x" +
+                             std::to_string(h->height) + " pixels in a file of only " + std::to_string(bytes) +
+                             " bytes (truncated or hostile)");
+  if (h->width < options.min_side || h->height < options.min_side)
+    throw std::runtime_error(path + ": image is " + std::to_string(h->width) + "x" + std::to_string(h->height) +
+                             ", smaller than the minimum side of " + std::to_string(options.min_side) + " pixels");
+  // The net under the header checks: the decoder's own header (which we may read
+  // differently) cannot make OpenCV allocate more than the bounds allow, 16 bytes (four
+  // 32-bit channels) per pixel.
+  const double max_bytes = 16.0 * std::min(double(options.max_pixels), per_byte_bound);
+  cv::Mat img;
+  {
+    ScopedMatAllocationLimit limit{size_t(max_bytes)};
+    try {
+      img = cv::imread(path, cv::IMREAD_UNCHANGED);
+    } catch (const cv::Exception& e) {
+      if (limit.refused_bytes() == 0) throw std::runtime_error(path + ": decoding failed: " + e.err);
+    }
+    if (limit.refused_bytes() > 0)
+      throw std::runtime_error(path + ": the " + h->format + " decoder asked for " +
+                               std::to_string(int64_t(limit.refused_bytes())) + " bytes, above the " +
+                               std::to_string(int64_t(max_bytes)) + " that a " + std::to_string(bytes) +
+                               "-byte file may decode to (hostile or corrupt)");
   }
-  // Other formats: OpenCV's own bound, set to our default limit unless the user chose one.
-  InitImageDecoding();
-  cv::Mat img = cv::imread(path, cv::IMREAD_UNCHANGED);
   if (img.empty()) throw std::runtime_error(path + ": not a decodable image (" + std::to_string(bytes) + " bytes)");
   if (int64_t(img.cols) * img.rows > options.max_pixels)
     throw std::runtime_error(path + ": image of " + std::to_string(img.cols) + "x" + std::to_string(img.rows) +

@@ -24,13 +24,11 @@ struct ImageReadOptions {
 };
 
 // Decodes `path` into RGB order: CV_8UC3 for 8-bit files, CV_16UC3 for 16-bit ones.
-// Grey is replicated to three channels; alpha is dropped. Throws naming the file.
+// Grey is replicated to three channels; alpha is dropped. Throws naming the file. The
+// size the file's header declares (io/image_header.h; formats it does not know are
+// refused) is checked against `options` before decoding, and OpenCV's allocations while
+// decoding are capped at 16 bytes per allowed pixel (io/mat_allocation_limit.h).
 cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options = {});
-
-// Sets OpenCV's decoder pixel bound (OPENCV_IO_MAX_IMAGE_PIXELS, unless already set) to
-// ImageReadOptions' default. The first image read does it; a program that reads images
-// on several threads calls it once before starting them (setenv is not thread-safe).
-void InitImageDecoding();
 
 // PIL-compatible bicubic resampling (Pillow's Resample.c: separable, antialiased when
 // shrinking, horizontal pass then vertical). CV_8UC3 input reproduces PIL's 8-bit

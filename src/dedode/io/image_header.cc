@@ -2,38 +2,101 @@
 
 #include <cctype>
 #include <cstring>
+#include <fstream>
+#include <map>
 #include <stdexcept>
 
 namespace dedode::io {
 namespace {
 
-uint32_t Be32(const std::string& b, size_t o) {
-  return uint32_t(uint8_t(b[o])) << 24 | uint32_t(uint8_t(b[o + 1])) << 16 | uint32_t(uint8_t(b[o + 2])) << 8 |
-         uint32_t(uint8_t(b[o + 3]));
+// A header field lies past the end of the file (or past what we are willing to read).
+struct CutOff {};
+
+constexpr uint64_t kBlock = 1 << 16;
+constexpr uint64_t kMaxRead = 16ull << 20;  // bytes read from a file in all
+
+// Random access to a file's bytes: the whole contents in memory, or a file read lazily in
+// blocks. Every accessor throws CutOff past the end.
+class Bytes {
+ public:
+  explicit Bytes(const std::string& whole) : whole_(&whole), size_(whole.size()) {}
+  Bytes(std::ifstream& file, uint64_t size) : file_(&file), size_(size) {}
+
+  uint64_t size() const { return size_; }
+  bool Has(uint64_t offset, uint64_t n) const { return offset <= size_ && n <= size_ - offset; }
+
+  uint8_t U8(uint64_t o) {
+    if (o >= size_) throw CutOff{};
+    if (whole_) return uint8_t((*whole_)[size_t(o)]);
+    const uint64_t start = o / kBlock * kBlock;
+    if (start != cached_start_ || cached_ == nullptr) {
+      auto it = blocks_.find(start);
+      if (it == blocks_.end()) {
+        if (read_ + kBlock > kMaxRead) throw CutOff{};
+        std::string b(size_t(std::min(kBlock, size_ - start)), '\0');
+        file_->clear();
+        file_->seekg(std::streamoff(start));
+        file_->read(b.data(), std::streamsize(b.size()));
+        if (file_->gcount() != std::streamsize(b.size())) throw CutOff{};  // the file shrank
+        read_ += kBlock;
+        it = blocks_.emplace(start, std::move(b)).first;
+      }
+      cached_start_ = start;
+      cached_ = &it->second;
+    }
+    return uint8_t((*cached_)[size_t(o - start)]);
+  }
+  bool Equals(uint64_t o, const char* s) { return Equals(o, s, std::strlen(s)); }
+  bool Equals(uint64_t o, const char* s, size_t n) {
+    if (!Has(o, n)) return false;
+    for (size_t i = 0; i < n; ++i)
+      if (U8(o + i) != uint8_t(s[i])) return false;
+    return true;
+  }
+  uint32_t Be16(uint64_t o) { return uint32_t(U8(o)) << 8 | U8(o + 1); }
+  uint32_t Be32(uint64_t o) { return Be16(o) << 16 | Be16(o + 2); }
+  uint64_t Be64(uint64_t o) { return uint64_t(Be32(o)) << 32 | Be32(o + 4); }
+  uint32_t Le16(uint64_t o) { return uint32_t(U8(o)) | uint32_t(U8(o + 1)) << 8; }
+  uint32_t Le24(uint64_t o) { return Le16(o) | uint32_t(U8(o + 2)) << 16; }
+  uint32_t Le32(uint64_t o) { return Le16(o) | Le16(o + 2) << 16; }
+  uint64_t Le64(uint64_t o) { return uint64_t(Le32(o)) | uint64_t(Le32(o + 4)) << 32; }
+
+ private:
+  const std::string* whole_ = nullptr;
+  std::ifstream* file_ = nullptr;
+  uint64_t size_ = 0;
+  std::map<uint64_t, std::string> blocks_;
+  uint64_t cached_start_ = 0;
+  const std::string* cached_ = nullptr;
+  uint64_t read_ = 0;
+};
+
+[[noreturn]] void Corrupt(const std::string& src, const char* format, const std::string& what) {
+  throw std::runtime_error(src + ": corrupt " + format + " header (" + what + ")");
 }
-uint32_t Be16(const std::string& b, size_t o) { return uint32_t(uint8_t(b[o])) << 8 | uint32_t(uint8_t(b[o + 1])); }
-uint32_t Le16(const std::string& b, size_t o) { return uint32_t(uint8_t(b[o])) | uint32_t(uint8_t(b[o + 1])) << 8; }
-uint32_t Le24(const std::string& b, size_t o) { return Le16(b, o) | uint32_t(uint8_t(b[o + 2])) << 16; }
-uint32_t Le32(const std::string& b, size_t o) { return Le16(b, o) | Le16(b, o + 2) << 16; }
 
 ImageHeader Checked(const char* format, int64_t w, int64_t h, const std::string& source) {
-  if (w <= 0 || h <= 0)
-    throw std::runtime_error(source + ": corrupt " + format + " header (declares " + std::to_string(w) + "x" +
-                             std::to_string(h) + " pixels)");
+  if (w <= 0 || h <= 0) Corrupt(source, format, "declares " + std::to_string(w) + "x" + std::to_string(h) + " pixels");
   return {format, w, h};
 }
 
-std::optional<ImageHeader> Jpeg(const std::string& b, const std::string& src) {
-  size_t p = 2;
-  while (p + 4 <= b.size()) {
-    if (uint8_t(b[p]) != 0xFF) {
+// More than 4 channels: nothing downstream reads them, and some decoders allocate per channel.
+void CheckChannels(const char* format, int64_t channels, const std::string& src) {
+  if (channels < 1 || channels > 4)
+    Corrupt(src, format, std::to_string(channels) + " channels declared, dedode reads 1 to 4");
+}
+
+ImageHeader Jpeg(Bytes& b, const std::string& src) {
+  uint64_t p = 2;
+  while (true) {
+    if (b.U8(p) != 0xFF) {
       // Bytes between segments: libjpeg skips them to the next 0xFF (a "corrupt data"
       // warning) and decodes on, so we do too. Giving up here let a 1.5 KB file found by
       // fuzz_image declare 12096 x 14895 pixels past both checks (a 540 MB decode).
       ++p;
       continue;
     }
-    const uint8_t m = uint8_t(b[p + 1]);
+    const uint8_t m = b.U8(p + 1);
     if (m == 0xFF) {  // fill byte
       ++p;
       continue;
@@ -42,68 +105,216 @@ std::optional<ImageHeader> Jpeg(const std::string& b, const std::string& src) {
       p += 2;
       continue;
     }
-    const uint32_t len = Be16(b, p + 2);
-    if (len < 2) throw std::runtime_error(src + ": corrupt jpeg header (segment length " + std::to_string(len) + ")");
+    const uint32_t len = b.Be16(p + 2);
+    if (len < 2) Corrupt(src, "jpeg", "segment length " + std::to_string(len));
     const bool sof = m >= 0xC0 && m <= 0xCF && m != 0xC4 && m != 0xC8 && m != 0xCC;
-    if (sof) {
-      if (p + 9 > b.size()) return std::nullopt;
-      return Checked("jpeg", Be16(b, p + 7), Be16(b, p + 5), src);
-    }
-    if (m == 0xDA || m == 0xD9) return std::nullopt;  // scan data before any frame header
+    if (sof) return Checked("jpeg", b.Be16(p + 7), b.Be16(p + 5), src);
+    if (m == 0xDA || m == 0xD9) Corrupt(src, "jpeg", "scan data or end of image before any frame header");
     p += 2 + len;
   }
-  return std::nullopt;
 }
 
-std::optional<ImageHeader> Pnm(const std::string& b, const std::string& src) {
-  // "P6 <ws> width <ws> height ..." with '#' comments.
-  size_t p = 2;
+// Skips white space and '#' comments (the netpbm header rules).
+void SkipSpace(Bytes& b, uint64_t& p) {
+  while (true) {
+    const uint8_t c = b.U8(p);
+    if (c == '#') {
+      while (b.U8(p) != '\n') ++p;
+    } else if (std::isspace(c)) {
+      ++p;
+    } else {
+      return;
+    }
+  }
+}
+
+bool ReadDecimal(Bytes& b, uint64_t& p, int64_t& v, const char* format, const std::string& src) {
+  if (!std::isdigit(b.U8(p))) return false;
+  v = 0;
+  int digits = 0;
+  while (p < b.size() && std::isdigit(b.U8(p))) {
+    if (++digits > 12) Corrupt(src, format, "a number with more than 12 digits");
+    v = v * 10 + (b.U8(p++) - '0');
+  }
+  return true;
+}
+
+ImageHeader Pnm(Bytes& b, const std::string& src) {  // "P6 <ws> width <ws> height ..."
+  uint64_t p = 2;
   int64_t v[2] = {0, 0};
-  for (int k = 0; k < 2; ++k) {
-    while (p < b.size() && (std::isspace(uint8_t(b[p])) || b[p] == '#')) {
-      if (b[p] == '#')
-        while (p < b.size() && b[p] != '\n') ++p;
-      else
-        ++p;
-    }
-    if (p >= b.size() || !std::isdigit(uint8_t(b[p]))) return std::nullopt;
-    int digits = 0;
-    while (p < b.size() && std::isdigit(uint8_t(b[p]))) {
-      if (++digits > 12) throw std::runtime_error(src + ": corrupt pnm header (size with more than 12 digits)");
-      v[k] = v[k] * 10 + (b[p++] - '0');
-    }
+  for (auto& x : v) {
+    SkipSpace(b, p);
+    if (!ReadDecimal(b, p, x, "pnm", src)) Corrupt(src, "pnm", "no image size");
   }
   return Checked("pnm", v[0], v[1], src);
 }
 
+// "P7\nWIDTH w\nHEIGHT h\nDEPTH d\nMAXVAL m\n[TUPLTYPE t\n]ENDHDR\n", '#' comments.
+ImageHeader Pam(Bytes& b, const std::string& src) {
+  uint64_t p = 2;
+  int64_t w = -1, h = -1, depth = -1;
+  for (int lines = 0;; ++lines) {
+    if (lines > 64) Corrupt(src, "pam", "no ENDHDR within 64 lines");
+    SkipSpace(b, p);
+    std::string key;
+    while (std::isalpha(b.U8(p)) && key.size() < 16) key += char(b.U8(p++));
+    if (key == "ENDHDR") break;
+    while (b.U8(p) == ' ' || b.U8(p) == '\t') ++p;
+    int64_t v = 0;
+    const bool number = ReadDecimal(b, p, v, "pam", src);
+    if (key == "WIDTH" || key == "HEIGHT" || key == "DEPTH") {
+      if (!number) Corrupt(src, "pam", key + " without a number");
+      (key == "WIDTH" ? w : key == "HEIGHT" ? h : depth) = v;
+    }
+    while (b.U8(p) != '\n') ++p;  // the rest of the line (MAXVAL, TUPLTYPE ...)
+  }
+  if (w < 0 || h < 0 || depth < 0) Corrupt(src, "pam", "WIDTH, HEIGHT or DEPTH missing");
+  CheckChannels("pam", depth, src);
+  return Checked("pam", w, h, src);
+}
+
+// A bare VP8 key frame or VP8L stream at `o` (what libwebp's WebPGetFeatures accepts with
+// or without the RIFF container).
+std::optional<ImageHeader> WebPStream(Bytes& b, uint64_t o, const std::string& src) {
+  if (b.Has(o, 10) && b.U8(o + 3) == 0x9D && b.U8(o + 4) == 0x01 && b.U8(o + 5) == 0x2A)
+    return Checked("webp", b.Le16(o + 6) & 0x3FFF, b.Le16(o + 8) & 0x3FFF, src);
+  if (b.Has(o, 5) && b.U8(o) == 0x2F && (b.U8(o + 4) >> 5) == 0) {
+    const uint32_t bits = b.Le32(o + 1);
+    return Checked("webp", (bits & 0x3FFF) + 1, ((bits >> 14) & 0x3FFF) + 1, src);
+  }
+  return std::nullopt;
+}
+
+std::optional<ImageHeader> WebP(Bytes& b, const std::string& src) {
+  const bool riff = b.Equals(0, "RIFF") && b.Equals(8, "WEBP");
+  const uint64_t c = riff ? 12 : 0;  // first chunk
+  if (b.Equals(c, "VP8X")) return Checked("webp", int64_t(b.Le24(c + 12)) + 1, int64_t(b.Le24(c + 15)) + 1, src);
+  if (b.Equals(c, "VP8 ") || b.Equals(c, "VP8L")) {
+    if (auto h = WebPStream(b, c + 8, src)) return h;
+    Corrupt(src, "webp", "no VP8 / VP8L frame header");
+  }
+  if (riff) Corrupt(src, "webp", "unknown first chunk");
+  return WebPStream(b, 0, src);
+}
+
+ImageHeader Tiff(Bytes& b, const std::string& src) {
+  const bool le = b.U8(0) == 'I';
+  auto u16 = [&](uint64_t o) { return le ? b.Le16(o) : b.Be16(o); };
+  auto u32 = [&](uint64_t o) { return le ? b.Le32(o) : b.Be32(o); };
+  auto u64 = [&](uint64_t o) { return le ? b.Le64(o) : b.Be64(o); };
+  const bool big = u16(2) == 43;
+  if (big && (u16(4) != 8 || u16(6) != 0)) Corrupt(src, "tiff", "BigTIFF offset size is not 8");
+  const uint64_t ifd = big ? u64(8) : u32(4);
+  const uint64_t count = big ? u64(ifd) : u16(ifd);
+  if (count == 0 || count > 4096) Corrupt(src, "tiff", std::to_string(count) + " directory entries");
+  const uint64_t entry_size = big ? 20 : 12, first = ifd + (big ? 8 : 2);
+  int64_t w = -1, h = -1, channels = 1;
+  for (uint64_t k = 0; k < count; ++k) {
+    const uint64_t e = first + k * entry_size;
+    const uint32_t tag = u16(e), type = u16(e + 2);
+    const uint64_t value = e + (big ? 12 : 8);
+    int64_t v = -1;
+    if (type == 3) v = u16(value);            // SHORT
+    else if (type == 4) v = u32(value);       // LONG
+    else if (type == 16 && big) v = int64_t(std::min<uint64_t>(u64(value), uint64_t(1) << 62));  // LONG8
+    if (v < 0) continue;
+    if (tag == 256) w = v;
+    if (tag == 257) h = v;
+    if (tag == 277) channels = v;
+  }
+  if (w < 0 || h < 0) Corrupt(src, "tiff", "no ImageWidth / ImageLength in the first directory");
+  CheckChannels("tiff", channels, src);
+  return Checked("tiff", w, h, src);
+}
+
+// J2K codestream at `o`: SOC, then SIZ with the reference grid and the component count.
+ImageHeader J2k(Bytes& b, uint64_t o, const std::string& src) {
+  if (b.Be16(o) != 0xFF4F || b.Be16(o + 2) != 0xFF51) Corrupt(src, "jpeg 2000", "no SIZ marker after SOC");
+  const int64_t x = b.Be32(o + 8), y = b.Be32(o + 12), x0 = b.Be32(o + 16), y0 = b.Be32(o + 20);
+  CheckChannels("jpeg 2000", b.Be16(o + 40), src);
+  return Checked("jpeg 2000", x - x0, y - y0, src);
+}
+
+ImageHeader Jp2(Bytes& b, const std::string& src) {
+  uint64_t p = 0;
+  for (int boxes = 0; boxes < 1024; ++boxes) {
+    uint64_t len = b.Be32(p), header = 8;
+    const bool codestream = b.Equals(p + 4, "jp2c");
+    if (len == 1) {
+      len = b.Be64(p + 8);
+      header = 16;
+    } else if (len == 0) {
+      len = b.size() - p;  // the last box
+    }
+    if (codestream) return J2k(b, p + header, src);
+    if (len < header || !b.Has(p, len)) Corrupt(src, "jpeg 2000", "box length " + std::to_string(len));
+    p += len;
+  }
+  Corrupt(src, "jpeg 2000", "no codestream box within 1024 boxes");
+}
+
+[[noreturn]] void Refuse(const std::string& src, const std::string& what) {
+  throw std::runtime_error(src + ": " + what + " files are not supported (dedode reads JPEG, PNG, TIFF, WebP, BMP, "
+                           "PNM / PAM, Sun raster and JPEG 2000 with 8- or 16-bit pixels); convert it first");
+}
+
+std::optional<ImageHeader> Dispatch(Bytes& b, const std::string& src) {
+  // OpenCV 4.6's decoder order (imgcodecs/src/loadsave.cpp), with each one's signature test.
+  if (b.Equals(0, "BM")) {
+    const uint32_t dib = b.Le32(14);
+    if (dib == 12) return Checked("bmp", b.Le16(18), b.Le16(20), src);
+    const int64_t h = int32_t(b.Le32(22));  // negative = top-down
+    return Checked("bmp", int32_t(b.Le32(18)), h < 0 ? -h : h, src);
+  }
+  if (b.Equals(0, "#?RGBE") || b.Equals(0, "#?RADIANCE")) Refuse(src, "Radiance HDR (floating-point)");
+  if (b.Equals(0, "\xFF\xD8\xFF")) return Jpeg(b, src);
+  if (auto h = WebP(b, src)) return h;
+  if (b.Equals(0, "\x59\xA6\x6A\x95"))
+    return Checked("sun raster", int32_t(b.Be32(4)), int32_t(b.Be32(8)), src);
+  if (b.Has(0, 3) && b.U8(0) == 'P' && std::isspace(b.U8(2))) {
+    const uint8_t k = b.U8(1);
+    if (k >= '1' && k <= '6') return Pnm(b, src);
+    if (k == '7') return Pam(b, src);
+    if (k == 'F' || k == 'f') Refuse(src, "PFM (floating-point)");
+  }
+  // Classic TIFF and BigTIFF, in either byte order.
+  if (b.Equals(0, "II\x2A\x00", 4) || b.Equals(0, "MM\x00\x2A", 4) || b.Equals(0, "II\x2B\x00", 4) ||
+      b.Equals(0, "MM\x00\x2B", 4))
+    return Tiff(b, src);
+  if (b.Equals(0, "\x89PNG\r\n\x1a\n")) {
+    if (!b.Equals(12, "IHDR")) Corrupt(src, "png", "no IHDR");
+    return Checked("png", b.Be32(16), b.Be32(20), src);
+  }
+  if (b.Equals(128, "DICM")) Refuse(src, "DICOM");
+  if (b.Equals(0, "\x00\x00\x00\x0cjP  \r\n\x87\n", 12)) return Jp2(b, src);
+  if (b.Equals(0, "\xFF\x4F\xFF\x51")) return J2k(b, 0, src);
+  if (b.Equals(0, "\x76\x2F\x31\x01")) Refuse(src, "OpenEXR (floating-point)");
+  if (b.Equals(0, "NITF") || b.Equals(140, "DTED")) Refuse(src, "NITF / DTED (GDAL)");
+  if (b.Equals(0, "GIF87a") || b.Equals(0, "GIF89a")) return Checked("gif", b.Le16(6), b.Le16(8), src);
+  return std::nullopt;
+}
+
+std::optional<ImageHeader> Read(Bytes& b, const std::string& src) {
+  try {
+    return Dispatch(b, src);
+  } catch (const CutOff&) {
+    throw std::runtime_error(src + ": image header cut off (a truncated file, or no size within the first " +
+                             std::to_string(kMaxRead >> 20) + " MiB)");
+  }
+}
+
 }  // namespace
 
-std::optional<ImageHeader> ReadImageHeader(const std::string& b, const std::string& src) {
-  if (b.size() >= 24 && std::memcmp(b.data(), "\x89PNG\r\n\x1a\n", 8) == 0) {
-    if (std::memcmp(b.data() + 12, "IHDR", 4) != 0) throw std::runtime_error(src + ": corrupt png header (no IHDR)");
-    return Checked("png", Be32(b, 16), Be32(b, 20), src);
-  }
-  if (b.size() >= 4 && uint8_t(b[0]) == 0xFF && uint8_t(b[1]) == 0xD8) return Jpeg(b, src);
-  if (b.size() >= 26 && b[0] == 'B' && b[1] == 'M') {
-    const uint32_t dib = Le32(b, 14);
-    if (dib == 12) return Checked("bmp", Le16(b, 18), Le16(b, 20), src);
-    const int64_t h = int32_t(Le32(b, 22));  // negative = top-down
-    return Checked("bmp", int32_t(Le32(b, 18)), h < 0 ? -h : h, src);
-  }
-  if (b.size() >= 10 && (std::memcmp(b.data(), "GIF87a", 6) == 0 || std::memcmp(b.data(), "GIF89a", 6) == 0))
-    return Checked("gif", Le16(b, 6), Le16(b, 8), src);
-  if (b.size() >= 30 && std::memcmp(b.data(), "RIFF", 4) == 0 && std::memcmp(b.data() + 8, "WEBP", 4) == 0) {
-    if (std::memcmp(b.data() + 12, "VP8 ", 4) == 0)
-      return Checked("webp", Le16(b, 26) & 0x3FFF, Le16(b, 28) & 0x3FFF, src);
-    if (std::memcmp(b.data() + 12, "VP8L", 4) == 0) {
-      const uint32_t bits = Le32(b, 21);
-      return Checked("webp", (bits & 0x3FFF) + 1, ((bits >> 14) & 0x3FFF) + 1, src);
-    }
-    if (std::memcmp(b.data() + 12, "VP8X", 4) == 0) return Checked("webp", Le24(b, 24) + 1, Le24(b, 27) + 1, src);
-    return std::nullopt;
-  }
-  if (b.size() >= 3 && b[0] == 'P' && b[1] >= '1' && b[1] <= '6' && std::isspace(uint8_t(b[2]))) return Pnm(b, src);
-  return std::nullopt;
+std::optional<ImageHeader> ReadImageHeader(const std::string& bytes, const std::string& source) {
+  Bytes b(bytes);
+  return Read(b, source);
+}
+
+std::optional<ImageHeader> ReadImageHeaderFromFile(const std::string& path, int64_t file_size) {
+  std::ifstream f(path, std::ios::binary);
+  if (!f) throw std::runtime_error(path + ": image file not readable");
+  Bytes b(f, uint64_t(std::max<int64_t>(file_size, 0)));
+  return Read(b, path);
 }
 
 }  // namespace dedode::io

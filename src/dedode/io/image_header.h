@@ -1,8 +1,15 @@
-// Image dimensions from the first bytes of a file, without decoding: PNG (IHDR), JPEG
-// (SOFn marker), BMP (BITMAPINFOHEADER and later), GIF (logical screen), WebP (VP8, VP8L,
-// VP8X), PNM (P1-P6 text header). Used to refuse absurd images before any decoder
-// allocates their pixels (io/image.cc). Formats not listed give "unknown" and are bounded
-// by OpenCV's OPENCV_IO_MAX_IMAGE_PIXELS instead.
+// Image dimensions from a file's header, without decoding, for every format OpenCV 4.6's
+// cv::imread can pick for a file (its decoders are tried in this order, each on its own
+// signature, and so are ours): BMP, JPEG (SOFn marker), WebP (RIFF container, or a bare
+// VP8 / VP8L / VP8X stream, which libwebp also accepts), Sun raster, PNM (P1-P6), PAM (P7),
+// TIFF and BigTIFF (first directory), PNG (IHDR), JPEG 2000 (J2K codestream, or the
+// codestream box of a JP2 file). GIF is recognised too (OpenCV 4.6 has no decoder for it).
+//
+// The formats OpenCV would decode but dedode refuses before decoding: Radiance HDR, PFM and
+// OpenEXR (floating-point pixels, which dedode does not read), DICOM (GDCM) and NITF / DTED
+// (GDAL). Their decoders allocate outside our bounds, and none is an SfM input.
+//
+// Used to refuse absurd images before any decoder allocates their pixels (io/image.cc).
 #pragma once
 
 #include <cstdint>
@@ -12,15 +19,20 @@
 namespace dedode::io {
 
 struct ImageHeader {
-  std::string format;  // "png", "jpeg", "bmp", "gif", "webp", "pnm"
+  std::string format;  // "bmp", "jpeg", "webp", "sun raster", "pnm", "pam", "tiff", "png", "jpeg 2000", "gif"
   int64_t width = 0;   // as declared by the file (may be absurd: check before use)
   int64_t height = 0;
 };
 
-// Dimensions declared in `prefix` (the file's first bytes; 64 KiB is plenty for JPEG
-// headers with large EXIF blocks). nullopt when the format is unknown or the header is
-// cut off; throws std::runtime_error naming `source` when a known format's header is
-// corrupt (zero or negative sizes).
-std::optional<ImageHeader> ReadImageHeader(const std::string& prefix, const std::string& source);
+// Dimensions declared by the file whose complete contents are `bytes`. nullopt when no
+// format's signature matches. Throws std::runtime_error naming `source` when a recognised
+// format is refused (see above), or its header is corrupt (zero or negative sizes, too
+// many channels) or cut off.
+std::optional<ImageHeader> ReadImageHeader(const std::string& bytes, const std::string& source);
+
+// The same for the file `path` of `file_size` bytes, read lazily in 64 KiB blocks (a TIFF
+// directory may sit at the end of the file; JPEG metadata may fill megabytes). A header
+// not found within the first 16 MiB read counts as cut off.
+std::optional<ImageHeader> ReadImageHeaderFromFile(const std::string& path, int64_t file_size);
 
 }  // namespace dedode::io
