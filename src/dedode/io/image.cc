@@ -187,13 +187,18 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
     throw std::runtime_error(path + ": " + h->format + " header declares " + std::to_string(h->width) + "x" +
                              std::to_string(h->height) + " pixels in a file of only " + std::to_string(bytes) +
                              " bytes (truncated or hostile)");
+  if (h->work_pixels > double(options.max_pixels) || h->work_pixels > per_byte_bound)
+    throw std::runtime_error(path + ": " + h->format + " header declares a decoding buffer of " +
+                             std::to_string(int64_t(std::min(h->work_pixels, 1e18))) + " pixels (tile or strip) for a " +
+                             std::to_string(h->width) + "x" + std::to_string(h->height) + " image in a file of " +
+                             std::to_string(bytes) + " bytes (hostile or corrupt)");
   if (h->width < options.min_side || h->height < options.min_side)
     throw std::runtime_error(path + ": image is " + std::to_string(h->width) + "x" + std::to_string(h->height) +
                              ", smaller than the minimum side of " + std::to_string(options.min_side) + " pixels");
   // The net under the header checks: the decoder's own header (which we may read
   // differently) cannot make OpenCV allocate more than the bounds allow, 16 bytes (four
   // 32-bit channels) per pixel.
-  const double max_bytes = 16.0 * std::min(double(options.max_pixels), per_byte_bound);
+  const double max_bytes = std::min(16.0 * std::min(double(options.max_pixels), per_byte_bound), 1e18);
   cv::Mat img;
   {
     ScopedMatAllocationLimit limit{size_t(max_bytes)};
@@ -204,7 +209,7 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
     }
     if (limit.refused_bytes() > 0)
       throw std::runtime_error(path + ": the " + h->format + " decoder asked for " +
-                               std::to_string(int64_t(limit.refused_bytes())) + " bytes, above the " +
+                               std::to_string(int64_t(std::min(limit.refused_bytes(), 1e18))) + " bytes, above the " +
                                std::to_string(int64_t(max_bytes)) + " that a " + std::to_string(bytes) +
                                "-byte file may decode to (hostile or corrupt)");
   }

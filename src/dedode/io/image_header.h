@@ -22,6 +22,8 @@ struct ImageHeader {
   std::string format;  // "bmp", "jpeg", "webp", "sun raster", "pnm", "pam", "tiff", "png", "jpeg 2000", "gif"
   int64_t width = 0;   // as declared by the file (may be absurd: check before use)
   int64_t height = 0;
+  double work_pixels = 0;  // pixels of the decoder's work buffer, where it is sized by other
+                           // fields than the image's (TIFF tiles / strips); 0 = none
 };
 
 // Dimensions declared by the file whose complete contents are `bytes`. nullopt when no

@@ -5,7 +5,9 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 
+#include <array>
 #include <stdexcept>
+#include <utility>
 #include <string>
 #include <vector>
 
@@ -112,7 +114,7 @@ TEST(ImageHeader, RefusedFormatsCorruptHeadersAndUnknownBytes) {
   refused("\x76\x2F\x31\x01\x02\x00\x00\x00"s + std::string(64, '\0'), "OpenEXR");
   refused(std::string(128, '\0') + "DICM" + std::string(64, '\0'), "DICOM");
   refused("NITF02.10"s + std::string(300, ' '), "NITF");
-  refused("P7\nWIDTH 8\nDEPTH 3\nMAXVAL 255\nENDHDR\n"s, "WIDTH, HEIGHT or DEPTH missing");
+  refused("P7\nWIDTH 8\nDEPTH 3\nMAXVAL 255\nENDHDR\n"s, "WIDTH, HEIGHT, DEPTH or MAXVAL missing");
   refused("P7\nWIDTH 8\nHEIGHT 8\nDEPTH 9\nMAXVAL 255\nENDHDR\n"s, "9 channels declared");
   refused("P6\n0 10\n255\n"s, "declares 0x10 pixels");
   refused("II\x2A\x00"s + Le32(8) + Le16(1) + Le16(256) + Le16(3) + Le32(1) + Le32(16), "no ImageWidth / ImageLength");
@@ -126,6 +128,100 @@ TEST(ImageHeader, RefusedFormatsCorruptHeadersAndUnknownBytes) {
   EXPECT_FALSE(ReadImageHeader("this is not an image", "x.txt"));
   EXPECT_FALSE(ReadImageHeader("GIF", "x.txt"));
   EXPECT_FALSE(ReadImageHeader("", "x.txt"));
+}
+
+// Files on which our header reading and OpenCV's decoders disagreed (found in review, each
+// measured against cv::imread): where the file is decodable, the size must be OpenCV's;
+// where a decoder would allocate far more than the file can hold, the read is refused.
+std::string TiffWith(const std::vector<std::array<uint32_t, 3>>& entries) {  // {tag, type, value}
+  std::string t = "II\x2A\x00"s + Le32(8) + Le16(uint32_t(entries.size()));
+  const uint32_t data = 8 + 2 + 12 * uint32_t(entries.size()) + 4;
+  for (const auto& e : entries) {
+    const uint32_t v = e[2] == 0xDEAD ? data : e[2];
+    t += Le16(e[0]) + Le16(e[1]) + Le32(1) + (e[1] == 3 ? Le16(v) + Le16(0) : Le32(v));
+  }
+  return t + Le32(0) + std::string(4096, '\0');
+}
+
+TEST(ImageHeader, ReadsSizesAsOpenCvDecodersDo) {
+  const std::string dir = test::TempDir();
+  auto opencv_size = [&](const std::string& name, const std::string& bytes) {
+    test::WriteBytes(dir + "/" + name, bytes);
+    const cv::Mat m = cv::imread(dir + "/" + name, cv::IMREAD_UNCHANGED);
+    return std::pair<int64_t, int64_t>(m.cols, m.rows);
+  };
+  auto ours = [&](const std::string& bytes) {
+    const auto h = ReadImageHeader(bytes, "x");
+    EXPECT_TRUE(h);
+    return h ? std::pair<int64_t, int64_t>(h->width, h->height) : std::pair<int64_t, int64_t>(0, 0);
+  };
+  // PGM: OpenCV's number reader eats the byte after a number, so '#' there is no comment;
+  // comments also end at '\r'.
+  for (const std::string& header : {"P5 64#16384\n64 255\n"s, "P5\n#c\r64 16384 255\n"s}) {
+    SCOPED_TRACE(header);
+    const std::string pgm = header + std::string(64 * 16384, '\x80');
+    EXPECT_EQ(ours(pgm), opencv_size("a.pgm", pgm));
+    EXPECT_EQ(ours(pgm), (std::pair<int64_t, int64_t>(64, 16384)));
+  }
+  // PAM with '\r' line ends.
+  const std::string pam = "P7\rWIDTH 8\rHEIGHT 9\rDEPTH 3\rMAXVAL 255\rENDHDR\r"s + std::string(8 * 9 * 3, '\x10');
+  EXPECT_EQ(ours(pam), opencv_size("a.pam", pam));
+  EXPECT_EQ(ours(pam), (std::pair<int64_t, int64_t>(8, 9)));
+  // TIFF: libtiff keeps the first copy of a repeated tag.
+  const std::string dup = TiffWith({{256, 4, 16384}, {256, 4, 64}, {257, 4, 64}, {258, 3, 8}, {259, 3, 1},
+                                    {262, 3, 1}, {273, 4, 0xDEAD}, {277, 3, 1}, {278, 4, 64}, {279, 4, 4096}});
+  EXPECT_EQ(ours(dup).first, 16384);
+  // A JPEG "FF 00" is two stuffing bytes, not a marker with a length.
+  const std::string sof = "\xff\xc0\x00\x11\x08\x00\x30\x00\x40\x03\x01\x22\x00\x02\x11\x01\x03\x11\x01"s;
+  EXPECT_EQ(ours("\xFF\xD8\xFF\x00\x00\x40"s + sof), (std::pair<int64_t, int64_t>(64, 48)));
+  // A bare stream that is a VP8L header and also carries a VP8 key-frame signature: libwebp
+  // tests VP8L first (16384 x 1653); the VP8 reading would have said 64 x 64.
+  const std::string both = "\x2F\xFF\x3F\x9D\x01\x2A"s + Le16(64) + Le16(64) + std::string(30, '\0');
+  EXPECT_EQ(ours(both), (std::pair<int64_t, int64_t>(16384, 1653)));
+}
+
+TEST(ImageHeader, HostileWorkBuffersAndTileGridsAreRefused) {
+  const std::string dir = test::TempDir();
+  auto refused = [&](const std::string& name, const std::string& bytes, std::initializer_list<const char*> needles) {
+    SCOPED_TRACE(name);
+    test::WriteBytes(dir + "/" + name, bytes);
+    test::ExpectError<std::runtime_error>([&] { ReadImageRgb(dir + "/" + name); }, needles);
+  };
+  // 64 x 64 TIFFs of 4 KB whose decoder buffer would be 8192 x 8192 tiles (268 MB) or
+  // 64 x 10^6 strips (256 MB).
+  refused("tiles.tif",
+          TiffWith({{256, 4, 64}, {257, 4, 64}, {258, 3, 8}, {259, 3, 1}, {262, 3, 1}, {277, 3, 1}, {322, 4, 8192},
+                    {323, 4, 8192}, {324, 4, 0xDEAD}, {325, 4, 4096}}),
+          {"tiles.tif", "decoding buffer of 67108864 pixels"});
+  refused("strips.tif",
+          TiffWith({{256, 4, 64}, {257, 4, 64}, {258, 3, 8}, {259, 3, 32773}, {262, 3, 1}, {273, 4, 0xDEAD},
+                    {277, 3, 1}, {278, 4, 1000000}, {279, 4, 4096}}),
+          {"strips.tif", "decoding buffer of 64000000 pixels"});
+  // A TIFF that is fine: the same with 64 x 64 tiles.
+  test::WriteBytes(dir + "/ok.tif", TiffWith({{256, 4, 64}, {257, 4, 64}, {258, 3, 8}, {259, 3, 1}, {262, 3, 1},
+                                              {277, 3, 1}, {322, 4, 64}, {323, 4, 64}, {324, 4, 0xDEAD},
+                                              {325, 4, 4096}}));
+  EXPECT_EQ(ReadImageRgb(dir + "/ok.tif").cols, 64);
+  // An 81-byte J2K declaring 255 x 257 pixels in 1 x 1 tiles: OpenJPEG callocs 373 MB.
+  auto j2k = [](uint32_t tile) {
+    std::string j = "\xFF\x4F\xFF\x51\x00\x29\x00\x00"s + Be32(255) + Be32(257) + Be32(0) + Be32(0) + Be32(tile) +
+                    Be32(tile) + Be32(0) + Be32(0) + "\x00\x01\x07\x01\x01"s;
+    j += "\xFF\x52\x00\x0C\x00\x00\x00\x01\x00\x00\x04\x04\x00\x01"s + "\xFF\x5C\x00\x04\x40\x40"s;
+    return j + "\xFF\x90\x00\x0A\x00\x00"s + Be32(0) + "\x00\x01\xFF\x93\xFF\xD9"s;
+  };
+  refused("tiles.j2k", j2k(1), {"tiles.j2k", "65535 tiles declared"});
+  EXPECT_TRUE(ReadImageHeader(j2k(512), "one_tile.j2k"));
+  // The bare VP8L / VP8 stream above: 16384 x 1653 in 40 bytes.
+  refused("both.webp", "\x2F\xFF\x3F\x9D\x01\x2A"s + Le16(64) + Le16(64) + std::string(30, '\0'),
+          {"both.webp", "16384x1653", "only 40 bytes"});
+  // "DICM" at 128 is refused even when the file also passes our (looser) WebP test.
+  refused("dicom.webp", "\x2F\x10\x00\x00\x00"s + std::string(123, '\0') + "DICM" + std::string(64, '\0'),
+          {"dicom.webp", "DICOM"});
+  // PAM keys: longer than 8 characters, or twice.
+  refused("long.pam", "P7\nWIDTHWIDTH 8\nHEIGHT 8\nDEPTH 3\nMAXVAL 255\nENDHDR\n"s + std::string(192, '\0'),
+          {"long.pam", "longer than 8"});
+  refused("twice.pam", "P7\nWIDTH 8\nWIDTH 9\nHEIGHT 8\nDEPTH 3\nMAXVAL 255\nENDHDR\n"s + std::string(192, '\0'),
+          {"twice.pam", "WIDTH twice"});
 }
 
 // A TIFF directory or JPEG frame header further in than we read is refused as cut off,

@@ -3,6 +3,7 @@
 #include <opencv2/core/mat.hpp>
 
 #include <algorithm>
+#include <mutex>
 #include <string>
 
 namespace dedode::io {
@@ -23,7 +24,7 @@ class LimitingAllocator : public cv::MatAllocator {
       for (int i = 0; i < dims; ++i) bytes *= double(sizes[i]);
       if (bytes > double(tl_limit)) {
         tl_refused = std::max(tl_refused, bytes);
-        CV_Error(cv::Error::StsNoMem, "dedode: refused a " + std::to_string(int64_t(bytes)) +
+        CV_Error(cv::Error::StsNoMem, "dedode: refused a " + std::to_string(int64_t(std::min(bytes, 1e18))) +
                                           "-byte image buffer, above the limit of " + std::to_string(tl_limit) +
                                           " bytes for this file");
       }
@@ -39,21 +40,30 @@ class LimitingAllocator : public cv::MatAllocator {
   cv::MatAllocator* base_;
 };
 
-// Installed while the library loads, before any thread of ours can create a Mat. The
-// buffers it hands out belong to the base allocator (UMatData::currAllocator), which frees
-// them, so it never has to outlive them.
-struct Installer {
-  Installer() {
-    static LimitingAllocator a(cv::Mat::getDefaultAllocator());
-    cv::Mat::setDefaultAllocator(&a);
-  }
-};
-const Installer installer;
+// Installs a forwarder to the current default allocator unless ours is the default.
+// Called while the library loads, before any thread of ours can create a Mat, and again by
+// each scope in case someone replaced the default since (cv::Mat::setDefaultAllocator).
+// Forwarders are never freed: OpenCV keeps pointing at them until the process ends. The
+// buffers they hand out belong to the base allocator (UMatData::currAllocator), which
+// frees them.
+void EnsureInstalled() {
+  static std::mutex mutex;
+  static const cv::MatAllocator* ours = nullptr;
+  std::lock_guard<std::mutex> lock(mutex);
+  cv::MatAllocator* current = cv::Mat::getDefaultAllocator();
+  if (current == ours) return;
+  auto* forwarder = new LimitingAllocator(current);
+  cv::Mat::setDefaultAllocator(forwarder);
+  ours = forwarder;
+}
+
+[[maybe_unused]] const bool installed = (EnsureInstalled(), true);
 
 }  // namespace
 
 ScopedMatAllocationLimit::ScopedMatAllocationLimit(size_t max_bytes)
     : previous_(tl_limit), previous_refused_(tl_refused) {
+  EnsureInstalled();
   max_bytes = std::max<size_t>(max_bytes, 1);
   tl_limit = previous_ == 0 ? max_bytes : std::min(previous_, max_bytes);
   tl_refused = 0;
