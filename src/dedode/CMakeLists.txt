@@ -274,7 +274,7 @@ if(DEDODE_BUILD_TESTS)
     io/pickle_test.cc
     io/checkpoint_test.cc
     io/npy_test.cc
-    io/image_test.cc io/image_header_test.cc io/mat_allocation_limit_test.cc
+    io/image_test.cc io/image_header_test.cc io/mat_allocation_limit_test.cc io/image_list_test.cc
     models/detector_test.cc
     models/descriptor_test.cc
     feature/keypoints_test.cc

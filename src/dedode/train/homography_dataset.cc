@@ -152,7 +152,7 @@ HomographyDataset::HomographyDataset(const HomographyDatasetOptions& o) : option
     if (o.split == "all" || (o.split == "test") == test) photos_.push_back(all[k]);
   }
   if (photos_.empty())
-    throw std::runtime_error(o.photos_dir + ": no photos (jpg/png) for the '" + o.split + "' split (" +
+    throw std::runtime_error(o.photos_dir + ": no photos (jpg, png, tif ...) for the '" + o.split + "' split (" +
                              std::to_string(all.size()) + " in the folder)");
   cache_.resize(photos_.size());
 }
