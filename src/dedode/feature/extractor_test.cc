@@ -7,6 +7,7 @@
 #include <thread>
 #include <vector>
 
+#include "dedode/feature/test_small_extractor.h"
 #include "dedode/models/load_preset.h"
 #include "dedode/util/allocator.h"
 #include "dedode/util/test_util.h"
@@ -31,17 +32,7 @@ TEST(ExtractorOptions, CheckNamesTheBadOption) {
   EXPECT_THROW(o.Check(), std::invalid_argument);
 }
 
-// The bundled S at 64x64: cheap enough for the sanitizer suite.
-Extractor SmallExtractor(bool with_descriptor) {
-  models::PresetOptions p;
-  p.announce_fallback = false;
-  ExtractorOptions o;
-  o.size.width = o.size.height = 64;
-  o.keypoints.num_keypoints = 50;
-  std::optional<models::DeDoDeDescriptor> desc;
-  if (with_descriptor) desc = models::LoadDescriptorPreset("S", p);
-  return Extractor(models::LoadDetectorPreset("S", p), desc, o);
-}
+Extractor SmallExtractor(bool with_descriptor) { return test::SmallExtractor(50, with_descriptor); }
 
 TEST(ExtractorShared, ResultsAndProfileAreSeparateAndTheFastAllocatorIsTheDefault) {
   DEDODE_REQUIRE_SHARED("fixtures/reference");

@@ -10,21 +10,14 @@
 
 #include "dedode/io/h5_file.h"
 #include "dedode/io/image.h"
+#include "dedode/feature/test_small_extractor.h"
 #include "dedode/models/load_preset.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::interop {
 namespace {
 
-// The bundled S at 64x64 (cheap enough for the sanitizer builds).
-feature::Extractor SmallExtractor() {
-  models::PresetOptions p;
-  p.announce_fallback = false;
-  feature::ExtractorOptions o;
-  o.size.width = o.size.height = 64;
-  o.keypoints.num_keypoints = 40;
-  return feature::Extractor(models::LoadDetectorPreset("S", p), models::LoadDescriptorPreset("S", p), o);
-}
+feature::Extractor SmallExtractor() { return test::SmallExtractor(40); }
 
 // ExtractFolder decodes on its own thread, `prefetch` images ahead of the networks: the
 // file it writes holds, for every image, exactly what one Extract call on that image gives
