@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 
 #include <cmath>
+#include <algorithm>
 #include <stdexcept>
 
 #include "dedode/kernels/matmul.h"
@@ -59,19 +60,49 @@ at::Tensor Linear(const at::Tensor& x, const nn::Linear& l) {
   return y.view(out);
 }
 
-// a @ b for (..., n, k) x (..., k, m), batched over leading dims.
-at::Tensor BatchedMatMul(const at::Tensor& a, const at::Tensor& b) {
-  if (!a.device().is_cpu() || a.scalar_type() != at::kFloat) return at::matmul(a, b);
-  const int64_t n = a.size(-2), k = a.size(-1), m = b.size(-1);
-  const at::Tensor a3 = a.reshape({-1, n, k}), b3 = b.reshape({-1, k, m});
-  at::Tensor out = at::empty({a3.size(0), n, m}, a.options());
-  for (int64_t i = 0; i < a3.size(0); ++i) out[i].copy_(kernels::MatMulNT(a3[i], b3[i].t()));
-  std::vector<int64_t> shape = a.sizes().vec();
-  shape.back() = m;
-  return out.view(shape);
+// softmax(q k^T) v per (batch, head) on the CPU, in blocks of query rows: one head's
+// scores at a time (bf16: a block of rows, which stays in cache) instead of a (heads, N, N)
+// tensor in memory (630 MB per layer at 3137 tokens, written and read three times by the
+// softmax). Rows are independent, so the result is the official one up to the GEMMs'
+// summation order. q is already scaled;
+// q, k, v: (B, H, N, d); returns (B, N, H * d), the layout the output projection reads.
+int64_t g_attention_rows = 256;  // rows per block (tests and benchmarks change it)
+
+at::Tensor BlockedAttentionImpl(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
+  const int64_t B = q.size(0), H = q.size(1), N = q.size(2), d = q.size(3);
+  const bool fp32 = q.scalar_type() == at::kFloat;
+  // fp32 runs through MatMulNT (oneDNN), which reorders its second operand on every call:
+  // there a whole head per call is fastest (419 vs 475 ms per ViT-L block at 3137 tokens
+  // for all heads at once; 256-row blocks: 1144 ms). bf16 goes to at::matmul, where
+  // 256-row blocks are fastest (289 vs 328 ms). dedode_dinov2_bench, 2 threads.
+  const int64_t rows = fp32 ? N : g_attention_rows;
+  at::Tensor out = at::empty({B, N, H, d}, q.options());
+  for (int64_t b = 0; b < B; ++b) {
+    for (int64_t h = 0; h < H; ++h) {
+      const at::Tensor qh = q[b][h], kh = k[b][h].contiguous(), vt = v[b][h].t().contiguous();  // vt: (d, N)
+      for (int64_t r0 = 0; r0 < N; r0 += rows) {
+        const int64_t r = std::min(rows, N - r0);
+        const at::Tensor qc = qh.narrow(0, r0, r).contiguous();
+        const at::Tensor p = (fp32 ? kernels::MatMulNT(qc, kh) : at::matmul(qc, kh.t())).softmax(-1);
+        out[b].narrow(0, r0, r).select(1, h).copy_(fp32 ? kernels::MatMulNT(p, vt) : at::matmul(p, vt.t()));
+      }
+    }
+  }
+  return out.view({B, N, H * d});
 }
 
 }  // namespace
+
+at::Tensor BlockedAttention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
+  if (q.dim() != 4 || k.sizes() != q.sizes() || v.sizes() != q.sizes() || !q.device().is_cpu())
+    throw std::invalid_argument("BlockedAttention: q, k, v must be CPU tensors of one (B, H, N, d) shape");
+  return BlockedAttentionImpl(q, k, v);
+}
+
+void SetAttentionBlockRows(int64_t rows) {
+  if (rows < 1) throw std::invalid_argument("SetAttentionBlockRows: rows must be >= 1");
+  g_attention_rows = rows;
+}
 
 at::Tensor DinoBlockImpl::forward(const at::Tensor& x) {
   const int64_t B = x.size(0), N = x.size(1), C = x.size(2);
@@ -79,8 +110,13 @@ at::Tensor DinoBlockImpl::forward(const at::Tensor& x) {
   const at::Tensor qkv_out =
       Linear(norm1->forward(x), qkv).reshape({B, N, 3, heads_, C / heads_}).permute({2, 0, 3, 1, 4});
   const at::Tensor q = qkv_out[0] * std::pow(double(C / heads_), -0.5), k = qkv_out[1], v = qkv_out[2];
-  const at::Tensor attn = BatchedMatMul(q, k.transpose(-2, -1)).softmax(-1);
-  const at::Tensor a = Linear(BatchedMatMul(attn, v).transpose(1, 2).reshape({B, N, C}), proj);
+  at::Tensor a;
+  if (x.device().is_cpu()) {
+    a = Linear(BlockedAttentionImpl(q, k, v), proj);
+  } else {
+    const at::Tensor attn = at::matmul(q, k.transpose(-2, -1)).softmax(-1);
+    a = Linear(at::matmul(attn, v).transpose(1, 2).reshape({B, N, C}), proj);
+  }
   at::Tensor y = x + a * gamma1;
   at::Tensor m;
   if (w12) {  // SwiGLU: silu(x1) * x2 with (x1, x2) = chunks of w12(x)

@@ -44,6 +44,16 @@ struct DinoV2Config {
 // embed_dim (384: 6, 768: 12, 1024: 16, 1536: 24) unless `num_heads` > 0.
 DinoV2Config DinoV2ConfigFromStateDict(const io::StateDict& sd, int num_heads = 0);
 
+// Query rows per block of the CPU bf16 / fp16 attention (default 256; fp32 takes a whole
+// head per block; DinoBlockImpl::forward). Not thread-safe: set it before any forward
+// runs. For tests and benchmarks.
+void SetAttentionBlockRows(int64_t rows);
+
+// The CPU attention core of DinoBlockImpl::forward: softmax(q k^T) v per batch and head,
+// one block of query rows at a time. q (already scaled), k, v: (B, H, N, d) on the CPU;
+// returns (B, N, H * d). Exposed for tests and benchmarks.
+at::Tensor BlockedAttention(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v);
+
 class DinoBlockImpl : public torch::nn::Module {
  public:
   DinoBlockImpl(int dim, int heads, int hidden, bool swiglu);

@@ -69,3 +69,33 @@ TEST(DinoV2, SwiGluVariantForViTg) {
 
 }  // namespace
 }  // namespace dedode::models
+
+namespace dedode::models {
+namespace {
+
+// The blocked CPU attention equals softmax(q k^T) v on the whole score tensor, in fp32
+// (one head per block) and in bf16 with blocks that do not divide the token count.
+TEST(DinoV2, BlockedAttentionEqualsTheWholeScoreTensor) {
+  at::manual_seed(3);
+  const at::Tensor q = at::randn({2, 3, 37, 8}) * 0.5, k = at::randn({2, 3, 37, 8}), v = at::randn({2, 3, 37, 8});
+  auto reference = [](const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
+    return at::matmul(at::matmul(q, k.transpose(-2, -1)).softmax(-1), v).transpose(1, 2).reshape({2, 37, 24});
+  };
+  const at::Tensor ref = reference(q.to(at::kDouble), k.to(at::kDouble), v.to(at::kDouble)).to(at::kFloat);
+  EXPECT_LT((BlockedAttention(q, k, v) - ref).abs().max().item<double>(), 1e-5);
+  for (int64_t rows : {1, 5, 36, 37, 256}) {
+    SCOPED_TRACE(rows);
+    SetAttentionBlockRows(rows);
+    const at::Tensor b = BlockedAttention(q.to(at::kBFloat16), k.to(at::kBFloat16), v.to(at::kBFloat16));
+    const at::Tensor whole = reference(q.to(at::kBFloat16), k.to(at::kBFloat16), v.to(at::kBFloat16));
+    EXPECT_EQ(b.sizes(), (std::vector<int64_t>{2, 37, 24}));
+    EXPECT_LT((b.to(at::kFloat) - whole.to(at::kFloat)).abs().max().item<double>(), 0.02);
+    EXPECT_LT((b.to(at::kFloat) - ref).abs().max().item<double>(), 0.05);
+  }
+  SetAttentionBlockRows(256);
+  EXPECT_THROW(SetAttentionBlockRows(0), std::invalid_argument);
+  EXPECT_THROW(BlockedAttention(q, k, v.narrow(2, 0, 5)), std::invalid_argument);
+}
+
+}  // namespace
+}  // namespace dedode::models
