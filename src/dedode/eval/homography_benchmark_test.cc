@@ -33,7 +33,7 @@ TEST(HomographyBenchmarkShared, SiftBaselineOnGraf) {
 
 TEST(HomographyBenchmarkShared, SyntheticPairsAreConsistentAndDeterministic) {
   DEDODE_REQUIRE_SHARED("datasets/photos/heldout/kodak");
-  const auto photos = io::ListImages(test::Shared("datasets/photos/heldout/kodak"));
+  const auto photos = io::ListPhotos(test::Shared("datasets/photos/heldout/kodak"));
   ASSERT_GE(photos.size(), 3u);
   const auto a = SyntheticHomographyPairs(photos, 3, 42);
   const auto b = SyntheticHomographyPairs(photos, 3, 42);
@@ -54,7 +54,7 @@ TEST(HomographyBenchmarkShared, SyntheticPairsAreConsistentAndDeterministic) {
 // Rotation benchmark: pairs rotated by 0-360 degrees (square crops) keep their homography exact.
 TEST(HomographyBenchmarkShared, FullRotationPairsCoverTheCircle) {
   DEDODE_REQUIRE_SHARED("datasets/photos/heldout/kodak");
-  const auto photos = io::ListImages(test::Shared("datasets/photos/heldout/kodak"));
+  const auto photos = io::ListPhotos(test::Shared("datasets/photos/heldout/kodak"));
   SyntheticPairOptions o;
   o.full_rotation = true;
   o.max_side = 320;

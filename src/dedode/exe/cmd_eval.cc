@@ -163,7 +163,7 @@ int RunHomography(HomographyFlags& f) {
   if (!f.synthetic_from.empty()) {
     eval::SyntheticPairOptions so;
     so.full_rotation = f.full_rotations;
-    auto synth = eval::SyntheticHomographyPairs(io::ListImages(f.synthetic_from), f.num_pairs, f.seed, so);
+    auto synth = eval::SyntheticHomographyPairs(io::ListPhotos(f.synthetic_from), f.num_pairs, f.seed, so);
     pairs.insert(pairs.end(), synth.begin(), synth.end());
   }
   if (pairs.empty())

@@ -18,16 +18,28 @@ bool IsImageFileName(const std::string& path) {
   return false;
 }
 
-std::vector<std::string> ListImages(const std::string& dir) {
+namespace {
+
+std::vector<std::string> List(const std::string& dir, bool (*keep)(const std::string&)) {
   namespace fs = std::filesystem;
   if (!fs::is_directory(dir)) throw std::runtime_error(dir + ": not a directory");
   std::vector<std::string> out;
-  for (const auto& e : fs::recursive_directory_iterator(dir)) {
-    if (!e.is_regular_file()) continue;
-    if (IsImageFileName(e.path().string())) out.push_back(e.path().string());
-  }
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.is_regular_file() && keep(e.path().string())) out.push_back(e.path().string());
   std::sort(out.begin(), out.end());
   return out;
 }
+
+bool IsPhotoFileName(const std::string& path) {
+  std::string ext = std::filesystem::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return ext == ".jpg" || ext == ".jpeg" || ext == ".png";
+}
+
+}  // namespace
+
+std::vector<std::string> ListImages(const std::string& dir) { return List(dir, IsImageFileName); }
+
+std::vector<std::string> ListPhotos(const std::string& dir) { return List(dir, IsPhotoFileName); }
 
 }  // namespace dedode::io

@@ -23,6 +23,11 @@ TEST(ImageList, ListsEveryReadableFormatRecursivelyAndSorted) {
   EXPECT_FALSE(IsImageFileName("x/y.exr"));  // refused by the reader (floating point)
   EXPECT_FALSE(IsImageFileName("jpg"));
   EXPECT_THROW(ListImages(dir + "/e.txt"), std::runtime_error);
+  // Photo sets (training, synth textures) keep to jpg / jpeg / png, so their index-based
+  // splits do not move when a folder also holds other formats.
+  rel.clear();
+  for (const auto& p : ListPhotos(dir)) rel.push_back(std::filesystem::relative(p, dir).string());
+  EXPECT_EQ(rel, (std::vector<std::string>{"a.JPG", "sub/d.png"}));
 }
 
 }  // namespace

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <algorithm>
+#include <atomic>
 #include <stdexcept>
 
 #include "dedode/kernels/matmul.h"
@@ -66,7 +67,7 @@ at::Tensor Linear(const at::Tensor& x, const nn::Linear& l) {
 // softmax). Rows are independent, so the result is the official one up to the GEMMs'
 // summation order. q is already scaled;
 // q, k, v: (B, H, N, d); returns (B, N, H * d), the layout the output projection reads.
-int64_t g_attention_rows = 256;  // rows per block (tests and benchmarks change it)
+std::atomic<int64_t> g_attention_rows{256};  // rows per block (tests and benchmarks change it)
 
 at::Tensor BlockedAttentionImpl(const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
   const int64_t B = q.size(0), H = q.size(1), N = q.size(2), d = q.size(3);
@@ -75,16 +76,17 @@ at::Tensor BlockedAttentionImpl(const at::Tensor& q, const at::Tensor& k, const 
   // there a whole head per call is fastest (419 vs 475 ms per ViT-L block at 3137 tokens
   // for all heads at once; 256-row blocks: 1144 ms). bf16 goes to at::matmul, where
   // 256-row blocks are fastest (289 vs 328 ms). dedode_dinov2_bench, 2 threads.
-  const int64_t rows = fp32 ? N : g_attention_rows;
+  const int64_t rows = fp32 ? N : g_attention_rows.load(std::memory_order_relaxed);
   at::Tensor out = at::empty({B, N, H, d}, q.options());
   for (int64_t b = 0; b < B; ++b) {
     for (int64_t h = 0; h < H; ++h) {
-      const at::Tensor qh = q[b][h], kh = k[b][h].contiguous(), vt = v[b][h].t().contiguous();  // vt: (d, N)
+      const at::Tensor qh = q[b][h], kh = k[b][h].contiguous();
+      const at::Tensor vt = fp32 ? v[b][h].t().contiguous() : v[b][h].contiguous();  // fp32: (d, N); else (N, d)
       for (int64_t r0 = 0; r0 < N; r0 += rows) {
         const int64_t r = std::min(rows, N - r0);
         const at::Tensor qc = qh.narrow(0, r0, r).contiguous();
         const at::Tensor p = (fp32 ? kernels::MatMulNT(qc, kh) : at::matmul(qc, kh.t())).softmax(-1);
-        out[b].narrow(0, r0, r).select(1, h).copy_(fp32 ? kernels::MatMulNT(p, vt) : at::matmul(p, vt.t()));
+        out[b].narrow(0, r0, r).select(1, h).copy_(fp32 ? kernels::MatMulNT(p, vt) : at::matmul(p, vt));
       }
     }
   }
@@ -101,7 +103,7 @@ at::Tensor BlockedAttention(const at::Tensor& q, const at::Tensor& k, const at::
 
 void SetAttentionBlockRows(int64_t rows) {
   if (rows < 1) throw std::invalid_argument("SetAttentionBlockRows: rows must be >= 1");
-  g_attention_rows = rows;
+  g_attention_rows.store(rows, std::memory_order_relaxed);
 }
 
 at::Tensor DinoBlockImpl::forward(const at::Tensor& x) {

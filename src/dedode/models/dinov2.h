@@ -45,8 +45,8 @@ struct DinoV2Config {
 DinoV2Config DinoV2ConfigFromStateDict(const io::StateDict& sd, int num_heads = 0);
 
 // Query rows per block of the CPU bf16 / fp16 attention (default 256; fp32 takes a whole
-// head per block; DinoBlockImpl::forward). Not thread-safe: set it before any forward
-// runs. For tests and benchmarks.
+// head per block; DinoBlockImpl::forward). A forward running meanwhile may use either
+// value. For tests and benchmarks.
 void SetAttentionBlockRows(int64_t rows);
 
 // The CPU attention core of DinoBlockImpl::forward: softmax(q k^T) v per batch and head,

@@ -77,7 +77,13 @@ namespace {
 // (one head per block) and in bf16 with blocks that do not divide the token count.
 TEST(DinoV2, BlockedAttentionEqualsTheWholeScoreTensor) {
   at::manual_seed(3);
-  const at::Tensor q = at::randn({2, 3, 37, 8}) * 0.5, k = at::randn({2, 3, 37, 8}), v = at::randn({2, 3, 37, 8});
+  struct RestoreRows {
+    ~RestoreRows() { SetAttentionBlockRows(256); }
+  } restore;
+  // Strided views, as DinoBlock passes them (slices of the permuted qkv projection).
+  const at::Tensor qkv = at::randn({2, 37, 3, 3, 8}).permute({2, 0, 3, 1, 4});
+  const at::Tensor q = qkv[0] * 0.5, k = qkv[1], v = qkv[2];
+  ASSERT_FALSE(k.is_contiguous());
   auto reference = [](const at::Tensor& q, const at::Tensor& k, const at::Tensor& v) {
     return at::matmul(at::matmul(q, k.transpose(-2, -1)).softmax(-1), v).transpose(1, 2).reshape({2, 37, 24});
   };
@@ -89,7 +95,7 @@ TEST(DinoV2, BlockedAttentionEqualsTheWholeScoreTensor) {
     const at::Tensor b = BlockedAttention(q.to(at::kBFloat16), k.to(at::kBFloat16), v.to(at::kBFloat16));
     const at::Tensor whole = reference(q.to(at::kBFloat16), k.to(at::kBFloat16), v.to(at::kBFloat16));
     EXPECT_EQ(b.sizes(), (std::vector<int64_t>{2, 37, 24}));
-    EXPECT_LT((b.to(at::kFloat) - whole.to(at::kFloat)).abs().max().item<double>(), 0.02);
+    EXPECT_LT((b.to(at::kFloat) - whole.to(at::kFloat)).abs().max().item<double>(), 0.05);  // bf16 rounding
     EXPECT_LT((b.to(at::kFloat) - ref).abs().max().item<double>(), 0.05);
   }
   SetAttentionBlockRows(256);

@@ -108,8 +108,8 @@ Scene MakeScene(const SceneGeneratorOptions& o) {
   if (o.num_images < 2) throw std::invalid_argument("scene generator: need at least 2 images");
   if (o.width < 32 || o.height < 32) throw std::invalid_argument("scene generator: images must be >= 32x32");
   if (o.supersample < 1 || o.supersample > 4) throw std::invalid_argument("scene generator: supersample in [1, 4]");
-  const std::vector<std::string> photos = io::ListImages(o.textures_dir);
-  if (photos.empty()) throw std::runtime_error(o.textures_dir + ": no texture photos (jpg, png, tif ...) found");
+  const std::vector<std::string> photos = io::ListPhotos(o.textures_dir);
+  if (photos.empty()) throw std::runtime_error(o.textures_dir + ": no texture photos (jpg/png) found");
   std::mt19937_64 rng(o.seed);
   std::uniform_real_distribution<double> u(-1, 1), u01(0, 1);
   Scene sc;

@@ -146,13 +146,13 @@ void HomographyDatasetOptions::Check() const {
 
 HomographyDataset::HomographyDataset(const HomographyDatasetOptions& o) : options_(o) {
   o.Check();
-  const std::vector<std::string> all = io::ListImages(o.photos_dir);
+  const std::vector<std::string> all = io::ListPhotos(o.photos_dir);
   for (size_t k = 0; k < all.size(); ++k) {
     const bool test = o.test_every > 0 && k % size_t(o.test_every) == size_t(o.test_every) - 1;
     if (o.split == "all" || (o.split == "test") == test) photos_.push_back(all[k]);
   }
   if (photos_.empty())
-    throw std::runtime_error(o.photos_dir + ": no photos (jpg, png, tif ...) for the '" + o.split + "' split (" +
+    throw std::runtime_error(o.photos_dir + ": no photos (jpg/png) for the '" + o.split + "' split (" +
                              std::to_string(all.size()) + " in the folder)");
   cache_.resize(photos_.size());
 }

@@ -40,7 +40,7 @@
 namespace dedode::train {
 
 struct HomographyDatasetOptions {
-  std::string photos_dir;         // folder of photos (io::ListImages: jpg, png, tif ..., recursive); e.g. ../shared/datasets/photos/train
+  std::string photos_dir;         // folder of photos (jpg/png, recursive: io::ListPhotos); e.g. ../shared/datasets/photos/train
   std::string split = "train";    // "train": all but every test_every-th photo; "test": those; "all": every photo
   int test_every = 10;            // every N-th photo (sorted by path) forms the "test" split (held-out metric)
   int width = 256, height = 256;  // training resolution
