@@ -247,7 +247,7 @@ install(TARGETS ${DEDODE_LIBRARIES} EXPORT dedodeTargets
         INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
 install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/dedode
         FILES_MATCHING PATTERN "*.h" PATTERN "*_test.h" EXCLUDE PATTERN "*_internal.h" EXCLUDE PATTERN "testdata" EXCLUDE
-        PATTERN "exe" EXCLUDE PATTERN "fuzz" EXCLUDE PATTERN "test_*.h" EXCLUDE)
+        PATTERN "exe" EXCLUDE PATTERN "fuzz" EXCLUDE PATTERN "test_*.h" EXCLUDE PATTERN "bench_main.h" EXCLUDE)
 install(FILES ${CMAKE_BINARY_DIR}/generated/dedode/build_config.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/dedode)
 install(FILES ${PROJECT_SOURCE_DIR}/models/dedode_detector_S.pth ${PROJECT_SOURCE_DIR}/models/dedode_descriptor_S.pth
         DESTINATION ${CMAKE_INSTALL_DATADIR}/dedode/models)

@@ -175,7 +175,7 @@ cv::Mat ReadImageRgb(const std::string& path, const ImageReadOptions& options) {
   const auto h = ReadImageHeaderFromFile(path, bytes);
   if (!h)
     throw std::runtime_error(path + ": not a decodable image (" + std::to_string(bytes) +
-                             " bytes; dedode reads JPEG, PNG, TIFF, WebP, BMP, PNM / PAM, Sun raster and JPEG 2000)");
+                             " bytes; dedode reads " + kReadableImageFormats + ")");
   // In double: declared sides go up to 2^32 each, their product overflows int64.
   const double pixels = double(h->width) * double(h->height);
   if (pixels > double(options.max_pixels))

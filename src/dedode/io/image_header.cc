@@ -335,8 +335,8 @@ ImageHeader Jp2(Bytes& b, const std::string& src) {
 }
 
 [[noreturn]] void Refuse(const std::string& src, const std::string& what) {
-  throw std::runtime_error(src + ": " + what + " files are not supported (dedode reads JPEG, PNG, TIFF, WebP, BMP, "
-                           "PNM / PAM, Sun raster and JPEG 2000 with 8- or 16-bit pixels); convert it first");
+  throw std::runtime_error(src + ": " + what + " files are not supported (dedode reads " + kReadableImageFormats +
+                           " with 8- or 16-bit pixels); convert it first");
 }
 
 std::optional<ImageHeader> Dispatch(Bytes& b, const std::string& src) {

@@ -18,6 +18,9 @@
 
 namespace dedode::io {
 
+// The formats dedode reads, for error messages.
+inline constexpr const char* kReadableImageFormats = "JPEG, PNG, TIFF, WebP, BMP, PNM / PAM, Sun raster and JPEG 2000";
+
 struct ImageHeader {
   std::string format;  // "bmp", "jpeg", "webp", "sun raster", "pnm", "pam", "tiff", "png", "jpeg 2000", "gif"
   int64_t width = 0;   // as declared by the file (may be absurd: check before use)

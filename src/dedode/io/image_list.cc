@@ -7,9 +7,18 @@
 
 namespace dedode::io {
 
-bool IsImageFileName(const std::string& path) {
+namespace {
+
+std::string LowerExtension(const std::string& path) {
   std::string ext = std::filesystem::path(path).extension().string();
   std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  return ext;
+}
+
+}  // namespace
+
+bool IsImageFileName(const std::string& path) {
+  const std::string ext = LowerExtension(path);
   static const char* const kExtensions[] = {".jpg", ".jpeg", ".jpe", ".png", ".tif", ".tiff", ".webp", ".bmp", ".dib",
                                             ".pbm", ".pgm", ".ppm", ".pnm", ".pam", ".ras", ".sr", ".jp2", ".j2k", ".j2c",
                                             ".jpc"};
@@ -31,8 +40,7 @@ std::vector<std::string> List(const std::string& dir, bool (*keep)(const std::st
 }
 
 bool IsPhotoFileName(const std::string& path) {
-  std::string ext = std::filesystem::path(path).extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return char(std::tolower(c)); });
+  const std::string ext = LowerExtension(path);
   return ext == ".jpg" || ext == ".jpeg" || ext == ".png";
 }
 

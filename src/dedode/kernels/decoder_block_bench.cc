@@ -14,7 +14,7 @@
 #include <thread>
 
 #include "dedode/kernels/depthwise.h"
-#include "dedode/util/allocator.h"
+#include "dedode/util/bench_main.h"
 
 namespace {
 
@@ -60,13 +60,4 @@ BENCHMARK(Pointwise)->Apply(Args);
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  dedode::util::InstallCachingAllocator();              // as the CLI: no page faults per iteration
-  const char* threads = std::getenv("DEDODE_THREADS");  // default: every core, as `dedode --threads 0`
-  at::set_num_threads(threads ? std::max(1, std::atoi(threads))
-                              : int(std::max(1u, std::thread::hardware_concurrency())));
-  benchmark::AddCustomContext("threads", std::to_string(at::get_num_threads()));
-  benchmark::Initialize(&argc, argv);
-  benchmark::RunSpecifiedBenchmarks();
-  return 0;
-}
+int main(int argc, char** argv) { return dedode::util::RunBenchmarks(argc, argv); }

@@ -73,9 +73,10 @@ at::Tensor BlockedAttentionImpl(const at::Tensor& q, const at::Tensor& k, const 
   const int64_t B = q.size(0), H = q.size(1), N = q.size(2), d = q.size(3);
   const bool fp32 = q.scalar_type() == at::kFloat;
   // fp32 runs through MatMulNT (oneDNN), which reorders its second operand on every call:
-  // there a whole head per call is fastest (419 vs 475 ms per ViT-L block at 3137 tokens
-  // for all heads at once; 256-row blocks: 1144 ms). bf16 goes to at::matmul, where
-  // 256-row blocks are fastest (289 vs 328 ms). dedode_dinov2_bench, 2 threads.
+  // there a whole head per call is fastest (dedode_dinov2_bench, 2 threads: one ViT-L
+  // block took ~420 ms with whole heads, 1144 ms with 256-row blocks). bf16 goes to
+  // at::matmul, where 256-row blocks were the fastest of 64 / 128 / 256 / 512 / whole
+  // (289 ms against 328 whole, in one sweep).
   const int64_t rows = fp32 ? N : g_attention_rows.load(std::memory_order_relaxed);
   at::Tensor out = at::empty({B, N, H, d}, q.options());
   for (int64_t b = 0; b < B; ++b) {

@@ -16,7 +16,7 @@
 
 #include "dedode/kernels/matmul.h"
 #include "dedode/models/dinov2.h"
-#include "dedode/util/allocator.h"
+#include "dedode/util/bench_main.h"
 
 namespace {
 
@@ -91,13 +91,7 @@ BENCHMARK(Backbone)->Apply(Args)->Iterations(2);
 }  // namespace
 
 int main(int argc, char** argv) {
-  dedode::util::InstallCachingAllocator();
   if (const char* rows = std::getenv("DEDODE_ATTENTION_ROWS"))  // query rows per attention block
     dedode::models::SetAttentionBlockRows(std::atoi(rows));
-  const char* threads = std::getenv("DEDODE_THREADS");  // default: every core, as `dedode --threads 0`
-  at::set_num_threads(threads ? std::max(1, std::atoi(threads))
-                              : std::max(1, static_cast<int>(std::thread::hardware_concurrency())));
-  benchmark::Initialize(&argc, argv);
-  benchmark::RunSpecifiedBenchmarks();
-  return 0;
+  return dedode::util::RunBenchmarks(argc, argv);
 }
