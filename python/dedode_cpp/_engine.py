@@ -17,7 +17,10 @@ from ._convert import image_to_numpy, is_torch, like, to_numpy
 @dataclasses.dataclass
 class Features:
     """One image's features: keypoints (K, 2) float32 pixels, scores (K,) (descending),
-    descriptions (K, D) float32 or None (detection only), the original width and height."""
+    descriptions (K, D) float32 or None (detection only), the original width and height;
+    keypoint_scales (K,) float32, the pyramid level of each row, for Extractor(scales=...)
+    with more than one scale (the levels one after the other, each by descending score),
+    else None."""
 
     keypoints: object
     scores: object
@@ -25,6 +28,7 @@ class Features:
     width: int
     height: int
     timing: dict = dataclasses.field(default_factory=dict, repr=False)  # C++ time: prepare_ms, extract_ms
+    keypoint_scales: Optional[object] = None
 
     def __len__(self):
         return len(self.keypoints)
@@ -34,7 +38,8 @@ class Features:
 class MatchResult:
     """Matches between two images: indices (M, 2) int64 into a's and b's keypoints (sorted
     by the first column), scores (M,), the matched points (M, 2) in each image, how many
-    LightGlue layers ran (0 for dual-softmax) and the steerer's turn of a (-1 when none)."""
+    LightGlue layers ran (0 for dual-softmax), the steerer's turn of a (-1 when none) and,
+    for multi-scale features, the pyramid levels (scale_a, scale_b) that were matched."""
 
     indices: object
     scores: object
@@ -42,6 +47,7 @@ class MatchResult:
     points_b: object
     layers_run: int = 0
     steer_power: int = -1
+    levels: Optional[tuple] = None
 
     def __len__(self):
         return len(self.indices)
@@ -56,6 +62,7 @@ def _features(d, ref=None):
         width=d["width"],
         height=d["height"],
         timing={k: d[k] for k in ("prepare_ms", "extract_ms") if k in d},
+        keypoint_scales=like(d["keypoint_scales"], ref) if "keypoint_scales" in d else None,
     )
 
 
@@ -69,17 +76,21 @@ class Extractor:
     no detector (describe only) or no descriptor (detect only). download=True fetches a
     missing official file into the cache. The GIL is released while the networks run; one
     Extractor may be shared by threads (their calls run one at a time, each on all cores).
+    scales: an image pyramid, inference sizes relative to width x height with num_keypoints
+    at each, e.g. (1, 0.71, 0.5) for scale changes up to ~2-3x (the CLI's --scales); a
+    Matcher then matches one level of each image (docs/MODEL.md, *Scale changes*).
     """
 
     def __init__(self, detector="auto", descriptor="auto", *, num_keypoints=10_000, width=784, height=784,
                  keep_aspect=False, device="cpu", precision="fp32", download=False,
                  dinov2="dinov2_vitl14_pretrain.pth", increase_coverage=True, remove_borders=False, use_nms=False,
-                 reference_engine=False, caching_allocator=True):
+                 reference_engine=False, caching_allocator=True, scales=(1.0,)):
         self._core = _core.Extractor(
             detector=detector, descriptor=descriptor, num_keypoints=num_keypoints, width=width, height=height,
             keep_aspect=keep_aspect, device=str(device), precision=precision, increase_coverage=increase_coverage,
             remove_borders=remove_borders, use_nms=use_nms, download=download, dinov2=str(dinov2),
-            reference_engine=reference_engine, caching_allocator=caching_allocator)
+            reference_engine=reference_engine, caching_allocator=caching_allocator,
+            scales=[float(x) for x in scales])
         if self._core.fallback_note:
             warnings.warn(self._core.fallback_note, stacklevel=2)
 
@@ -147,12 +158,14 @@ class Matcher:
                 raise ValueError("%s: has no descriptions (an Extractor with descriptor=None)" % name)
         ka, da = to_numpy(a.keypoints, np.float32), to_numpy(a.descriptions, np.float32)
         kb, db = to_numpy(b.keypoints, np.float32), to_numpy(b.descriptions, np.float32)
-        r = self._core.match(ka, da, a.width, a.height, kb, db, b.width, b.height)
+        sa = None if a.keypoint_scales is None else to_numpy(a.keypoint_scales, np.float32)
+        sb = None if b.keypoint_scales is None else to_numpy(b.keypoint_scales, np.float32)
+        r = self._core.match(ka, da, a.width, a.height, kb, db, b.width, b.height, sa, sb)
         idx = r["indices"]
         ref = a.keypoints if is_torch(a.keypoints) else None
         return MatchResult(indices=like(idx, ref), scores=like(r["scores"], ref), points_a=like(ka[idx[:, 0]], ref),
                            points_b=like(kb[idx[:, 1]], ref), layers_run=r["layers_run"],
-                           steer_power=r["steer_power"])
+                           steer_power=r["steer_power"], levels=r.get("levels"))
 
     __call__ = match
     summary = property(lambda self: self._core.summary)

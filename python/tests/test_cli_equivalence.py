@@ -39,3 +39,24 @@ def test_match_images_runs_the_default_pipeline(image_a, image_b):
     assert r.indices.dtype == np.int64 and r.indices.shape[1] == 2 and len(r) > 50
     assert (np.diff(r.indices[:, 0]) > 0).all()  # one match per keypoint of a, sorted
     np.testing.assert_array_equal(r.points_a, fa.keypoints[r.indices[:, 0]])
+
+
+def test_pyramid_match_equals_cli_match(cli, image_a, image_b, tmp_path):
+    """Extractor(scales=...) + Matcher give `dedode match --scales` (levels chosen the same)."""
+    out = tmp_path / "m.json"
+    subprocess.run([cli, "match", image_a, image_b, "--detector", "S", "--descriptor", "S", "--matcher",
+                    "dual-softmax", "--steerer", "none", "-n", "2000", "--scales", "1,0.5", "-o", str(out)],
+                   check=True, capture_output=True)
+    import json
+
+    want = json.loads(out.read_text())
+    ex = dedode_cpp.Extractor("S", "S", num_keypoints=2000, scales=(1, 0.5))
+    fa, fb = ex.extract(image_a), ex.extract(image_b)
+    assert fa.keypoint_scales is not None and len(fa) == 4000
+    np.testing.assert_array_equal(np.unique(fa.keypoint_scales), np.array([0.5, 1.0], np.float32))
+    r = ex.matcher("dual-softmax", steerer="none").match(fa, fb)
+    assert r.levels == tuple(want["levels"])
+    assert len(r) == want["num_matches"] > 0
+    np.testing.assert_array_equal(r.indices, np.array(want["indices"], np.int64))
+    # Single-scale features have no levels.
+    assert dedode_cpp.Extractor("S", "S", num_keypoints=100).extract(image_a).keypoint_scales is None

@@ -9,7 +9,7 @@ set(DEDODE_CORE_SOURCES
   kernels/depthwise.cc kernels/matmul.cc kernels/bilinear_taps.cc kernels/dual_softmax.cc kernels/onednn_vgg.cc
   kernels/gemm.cc kernels/attention.cc
   feature/keypoints.cc feature/describe.cc feature/matcher.cc feature/extractor.cc feature/opencv_adapters.cc
-  feature/steerer.cc feature/steered_matcher.cc feature/steered_lightglue.cc feature/steered_feature_matcher.cc feature/lightglue_matcher.cc feature/feature_matcher.cc feature/draw_matches.cc
+  feature/steerer.cc feature/steered_matcher.cc feature/steered_lightglue.cc feature/steered_feature_matcher.cc feature/lightglue_matcher.cc feature/feature_matcher.cc feature/pyramid_levels.cc feature/draw_matches.cc
   geometry/pose.cc geometry/rotation.cc geometry/pixel_convention.cc
   models/weights.cc models/download.cc util/sha256.cc util/device.cc util/allocator.cc util/progress.cc util/atomic_file.cc util/process_stats.cc util/launcher_env.cc util/interrupt.cc
 )
@@ -279,6 +279,7 @@ if(DEDODE_BUILD_TESTS)
     models/descriptor_test.cc
     feature/keypoints_test.cc
     feature/matcher_test.cc
+    feature/pyramid_levels_test.cc
     feature/steered_matcher_test.cc
     models/weights_test.cc
     models/download_test.cc

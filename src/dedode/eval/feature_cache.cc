@@ -41,6 +41,10 @@ FeatureCache::FeatureCache(std::string dir, std::string model_key, const feature
     // The encoder algorithm as it resolves here (auto means Winograd under bf16 on AVX-512
     // CPUs): features of the two engines differ slightly and must not be mixed.
     << "|enc=" << models::EncoderConvName(models::ResolveEncoderConv(o.precision, o.encoder_conv, o.device));
+  if (!(o.scales.size() == 1 && o.scales[0] == 1.0)) {  // single-scale keys stay as they were
+    k << "|scales=";
+    for (double s : o.scales) k << s << ",";
+  }
   key_ = k.str();
   if (!dir_.empty()) std::filesystem::create_directories(dir_);
 }
@@ -59,6 +63,7 @@ std::optional<feature::ImageFeatures> FeatureCache::Load(const std::string& imag
     f.keypoints = io::ParseNpy(z.Read("keypoints.npy"), p);
     f.scores = io::ParseNpy(z.Read("scores.npy"), p);
     if (z.Find("descriptions.npy")) f.descriptions = io::ParseNpy(z.Read("descriptions.npy"), p);
+    if (z.Find("keypoint_scales.npy")) f.keypoint_scales = io::ParseNpy(z.Read("keypoint_scales.npy"), p);
     const at::Tensor size = io::ParseNpy(z.Read("size.npy"), p);
     f.width = int(size[0].item<int64_t>());
     f.height = int(size[1].item<int64_t>());
@@ -77,6 +82,7 @@ void FeatureCache::Store(const std::string& image_path, const feature::ImageFeat
     w.Add("keypoints.npy", io::EncodeNpy(f.keypoints));
     w.Add("scores.npy", io::EncodeNpy(f.scores));
     if (f.descriptions.defined()) w.Add("descriptions.npy", io::EncodeNpy(f.descriptions));
+    if (f.keypoint_scales.defined()) w.Add("keypoint_scales.npy", io::EncodeNpy(f.keypoint_scales));
     w.Add("size.npy", io::EncodeNpy(at::tensor({int64_t(f.width), int64_t(f.height)})));
     w.Finish();
   }

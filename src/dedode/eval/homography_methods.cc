@@ -8,6 +8,7 @@
 #include <stdexcept>
 
 #include "dedode/eval/pixel_convention.h"
+#include "dedode/feature/steered_feature_matcher.h"
 #include "dedode/feature/steered_lightglue.h"
 #include "dedode/io/image.h"
 
@@ -74,10 +75,19 @@ class DeDoDeMethod : public HomographyMethod {
     const auto& size = ex_->options().size;
     const feature::ImageFeatures f0 = ex_->Extract(io::PrepareImage(rgb0, size));
     const feature::ImageFeatures f1 = ex_->Extract(io::PrepareImage(rgb1, size));
+    const auto match = [&](const feature::ImageFeatures& a, const feature::ImageFeatures& b) {
+      return steerer_ && m_ ? feature::SteeredLightGlueMatch(*m_, a, b, *steerer_, steered_).match.matches
+             : steerer_     ? feature::SteeredMatch(a.descriptions, b.descriptions, *steerer_, steered_).matches
+                            : m_->Match(a, b).matches;
+    };
+    // Multi-scale features: FeatureMatcher picks the levels itself; the steered methods here
+    // pick them with the steered estimate first (feature/pyramid_levels.h).
     const feature::Matches mt =
-        steerer_ && m_ ? feature::SteeredLightGlueMatch(*m_, f0, f1, *steerer_, steered_).match.matches
-        : steerer_     ? feature::SteeredMatch(f0.descriptions, f1.descriptions, *steerer_, steered_).matches
-                       : m_->Match(f0, f1).matches;
+        steerer_ && feature::IsPyramidPair(f0, f1)
+            ? feature::MatchPyramidLevels(f0, f1, feature::SteeredLevelMatcher(*steerer_, steered_.matcher), match,
+                                          m_ ? m_->options().levels : feature::LevelSelectionOptions())
+                  .matches
+            : match(f0, f1);
     MatchedPoints m;
     auto a = f0.keypoints.accessor<float, 2>(), b = f1.keypoints.accessor<float, 2>();
     for (int64_t i = 0; i < a.size(0); ++i) m.kpts0.emplace_back(a[i][0], a[i][1]);

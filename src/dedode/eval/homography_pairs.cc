@@ -22,6 +22,7 @@ void SyntheticPairOptions::Check() const {
     throw std::invalid_argument("SyntheticPairOptions: max_rotation_deg must be in [0, 180]");
   if (!(min_scale > 0) || !(max_scale >= min_scale))
     throw std::invalid_argument("SyntheticPairOptions: scales must satisfy 0 < min_scale <= max_scale");
+  if (!(max_zoom >= 1 && max_zoom <= 16)) throw std::invalid_argument("SyntheticPairOptions: max_zoom must be in [1, 16]");
 }
 
 cv::Matx33d ReadHomography(const std::string& path) {
@@ -80,7 +81,11 @@ std::vector<HomographyPair> SyntheticHomographyPairs(const std::vector<std::stri
     const double W = im0.cols, H = im0.rows;
     // Similarity about the centre, then a random perspective of the corners.
     const double angle = o.full_rotation ? 360 * u01(rng) : o.max_rotation_deg * u(rng);
-    const double scale = o.min_scale + (o.max_scale - o.min_scale) * u01(rng);
+    double scale = o.min_scale + (o.max_scale - o.min_scale) * u01(rng);
+    if (o.zoom_benchmark) {
+      scale = std::pow(o.max_zoom, u01(rng));
+      if (u01(rng) < 0.5) scale = 1 / scale;
+    }
     cv::Mat S = cv::getRotationMatrix2D(cv::Point2f(float(W / 2), float(H / 2)), angle, scale);
     cv::Matx33d Hs(S.at<double>(0, 0), S.at<double>(0, 1), S.at<double>(0, 2), S.at<double>(1, 0), S.at<double>(1, 1),
                    S.at<double>(1, 2), 0, 0, 1);
@@ -93,6 +98,7 @@ std::vector<HomographyPair> SyntheticHomographyPairs(const std::vector<std::stri
     p.image0 = im0;
     p.H = Hp * Hs;
     p.rotation_deg = angle;
+    p.zoom = scale;
     cv::warpPerspective(im0, p.image1, cv::Mat(p.H), im0.size(), cv::INTER_LINEAR, cv::BORDER_CONSTANT);
     if (o.photometric) {
       cv::Mat f;

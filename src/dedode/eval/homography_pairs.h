@@ -16,6 +16,7 @@ struct HomographyPair {
   cv::Mat image0, image1;   // RGB 8-bit
   cv::Matx33d H;            // image0 -> image1, OpenCV pixel convention
   double rotation_deg = 0;  // generated pairs: the in-plane rotation drawn (degrees, counter-clockwise)
+  double zoom = 1;          // generated pairs: the scale drawn (image1 shows image0 magnified by this)
 };
 
 // Reads a 3x3 homography: 9 whitespace-separated numbers (HPatches H_1_x files) or an
@@ -28,6 +29,9 @@ struct SyntheticPairOptions {
   double max_rotation_deg = 25;              // random in-plane rotation in [-max, max]
   bool full_rotation = false;                // rotation benchmark: uniform in [0, 360) on a square centre crop
   double min_scale = 0.75, max_scale = 1.3;  // random zoom
+  bool zoom_benchmark = false;               // scale benchmark: zoom in or out (even odds) by max_zoom^u, u in [0, 1)
+                                             // (replaces min_scale / max_scale)
+  double max_zoom = 4;                       // the scale benchmark's largest zoom factor
   bool photometric = true;                   // brightness / contrast / gamma / noise on image1
   void Check() const;                        // throws std::invalid_argument naming the bad option
 };

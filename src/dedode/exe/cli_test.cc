@@ -77,6 +77,31 @@ TEST(CliShared, MissingOfficialWeightsNameTheUrl) {
   EXPECT_NE(out.find("/nonexistent/dedode_detector_L_v2.pth"), std::string::npos) << out;
 }
 
+// The zoom benchmark and the pyramid flags (feature/pyramid_levels.h).
+TEST(CliShared, ZoomBenchmarkAndPyramidMatch) {
+  DEDODE_REQUIRE_SHARED("datasets/photos/heldout/kodak");
+  DEDODE_REQUIRE_SHARED("fixtures/reference");
+  std::string out;
+  const std::string eval = Cli() + " eval homography --synthetic-from " + test::Shared("datasets/photos/heldout/kodak") +
+                           " --num-pairs 4 --zoom --zoom-bins 2 --size 128x128 -n 300 --methods dedode --matcher "
+                           "dual-softmax --scales 1,0.5";
+  ASSERT_EQ(test::RunCommand(eval, &out), 0) << out;
+  EXPECT_NE(out.find("| zoom (in or out) | pairs |"), std::string::npos) << out;
+  EXPECT_NE(out.find("| 1.00-2.00x |"), std::string::npos) << out;
+  EXPECT_NE(out.find("| 2.00-4.00x |"), std::string::npos) << out;
+  EXPECT_NE(test::RunCommand(eval + " --full-rotations", &out), 0);
+  EXPECT_NE(out.find("separate benchmarks"), std::string::npos) << out;
+  const std::string m = Cli() + " match " + test::Reference("im_A.jpg") + " " + test::Reference("im_B.jpg") +
+                        " --size 128x128 -n 300 --matcher dual-softmax --steerer none";
+  ASSERT_EQ(test::RunCommand(m + " --scales 1,0.71,0.5", &out), 0) << out;
+  EXPECT_NE(out.find("keypoints: 900 (A), 900 (B)"), std::string::npos) << out;
+  EXPECT_NE(out.find("pyramid levels matched: A x"), std::string::npos) << out;
+  for (const std::string bad : {"1,,0.5", "1,x", "", "1,0.5,", "1,1"}) {
+    EXPECT_NE(test::RunCommand(m + " --scales '" + bad + "'", &out), 0) << bad;
+    EXPECT_NE(out.find("scales"), std::string::npos) << bad << ": " << out;
+  }
+}
+
 TEST(CliShared, DetectWritesJsonAndNpy) {
   DEDODE_REQUIRE_SHARED("fixtures/reference");
   const std::string dir = test::TempDir();

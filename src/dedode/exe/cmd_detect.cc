@@ -4,6 +4,7 @@
 #include <iostream>
 #include <memory>
 #include <utility>
+#include <vector>
 
 #include "dedode/exe/common.h"
 #include "dedode/exe/commands.h"
@@ -40,6 +41,10 @@ nlohmann::json FeaturesJson(const std::string& image, const feature::ImageFeatur
   }
   j["keypoints"] = std::move(pts);
   j["scores"] = std::move(scores);
+  if (f.keypoint_scales.defined()) {  // --scales: the pyramid level of each row
+    const at::Tensor ks = f.keypoint_scales.contiguous();
+    j["keypoint_scales"] = std::vector<float>(ks.data_ptr<float>(), ks.data_ptr<float>() + ks.numel());
+  }
   return j;
 }
 

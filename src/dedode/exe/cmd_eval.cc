@@ -2,6 +2,7 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -123,6 +124,9 @@ struct HomographyFlags {
   std::string output;
   bool full_rotations = false;  // --full-rotations: generated pairs rotated by 0-360 degrees, reported per bin
   int rotation_bins = 8;        // --rotation-bins
+  bool zoom = false;            // --zoom: generated pairs zoomed in or out by 1 to --max-zoom, reported per bin
+  double max_zoom = 4;          // --max-zoom
+  int zoom_bins = 4;            // --zoom-bins (equal steps of log zoom)
   std::string steerer;          // --steerer for the dedode-steered method ("" = the descriptor's)
   std::string steer_mode = "max-sim";
   int steer_subset = 0;  // --steer-subset (0: 1000 for subset, kLightGlueTurnSubset for LightGlue)
@@ -163,6 +167,12 @@ int RunHomography(HomographyFlags& f) {
   if (!f.synthetic_from.empty()) {
     eval::SyntheticPairOptions so;
     so.full_rotation = f.full_rotations;
+    if (f.zoom) {  // scale alone: small turns and perspective
+      so.zoom_benchmark = true;
+      so.max_zoom = f.max_zoom;
+      so.max_rotation_deg = 10;
+      so.max_corner_shift = 0.05;
+    }
     auto synth = eval::SyntheticHomographyPairs(io::ListPhotos(f.synthetic_from), f.num_pairs, f.seed, so);
     pairs.insert(pairs.end(), synth.begin(), synth.end());
   }
@@ -170,10 +180,26 @@ int RunHomography(HomographyFlags& f) {
     throw std::invalid_argument("no pairs: give --image0/--image1/--homography, --pairs-list or --synthetic-from");
   if (f.full_rotations && f.synthetic_from.empty())
     throw std::invalid_argument("--full-rotations needs --synthetic-from (generated pairs)");
+  if (f.zoom && f.synthetic_from.empty()) throw std::invalid_argument("--zoom needs --synthetic-from (generated pairs)");
+  if (f.zoom && f.full_rotations) throw std::invalid_argument("--zoom and --full-rotations are separate benchmarks");
   if (f.rotation_bins < 1 || f.rotation_bins > 72) throw std::invalid_argument("--rotation-bins must be in [1, 72]");
+  if (f.zoom_bins < 1 || f.zoom_bins > 16) throw std::invalid_argument("--zoom-bins must be in [1, 16]");
+  if (!(f.max_zoom > 1 && f.max_zoom <= 16)) throw std::invalid_argument("--max-zoom must be in (1, 16]");
+  // Binned benchmarks: the bin of a pair, and a bin's label.
+  const bool binned = f.full_rotations || f.zoom;
+  const size_t num_bins = size_t(f.zoom ? f.zoom_bins : f.rotation_bins);
+  const auto bin_of = [&](const eval::HomographyPair& p) {
+    const double at = f.zoom ? std::log(std::max(p.zoom, 1 / p.zoom)) / std::log(f.max_zoom) : p.rotation_deg / 360.0;
+    return std::min(num_bins - 1, size_t(std::max(0.0, at) * double(num_bins)));
+  };
+  const auto bin_range = [&](size_t b) {  // rotation: degrees; zoom: factors
+    const double lo = double(b) / double(num_bins), hi = double(b + 1) / double(num_bins);
+    if (f.zoom) return std::make_pair(std::pow(f.max_zoom, lo), std::pow(f.max_zoom, hi));
+    return std::make_pair(360.0 * lo, 360.0 * hi);
+  };
   const std::string steerer_spec = f.steerer.empty() ? feature::DefaultSteererSpec(f.common.descriptor) : f.steerer;
   std::vector<eval::HomographyMethodResult> results;
-  std::vector<std::vector<eval::HomographyMethodResult>> per_bin(size_t(f.rotation_bins));
+  std::vector<std::vector<eval::HomographyMethodResult>> per_bin(num_bins);
   util::StopSignals stop("eval");  // the pair in flight is finished; nothing is cached (the run is short)
   // A stop `where` ("after 3 pairs of X", "between methods"): said once, then the exit code.
   const auto stop_exit = [&](const std::string& where) {
@@ -232,15 +258,14 @@ int RunHomography(HomographyFlags& f) {
           m + "'");
     }
     std::cerr << "running " << method->name() << " on " << pairs.size() << " pairs\n";
-    if (!f.full_rotations) {
+    if (!binned) {
       results.push_back(eval::RunHomographyBenchmark(pairs, *method, f.bench));
       if (results.back().stopped) return stop_exit(pairs_of(results.back()));
       continue;
     }
-    // Per rotation bin (each pair runs once).
+    // Per bin (each pair runs once).
     std::vector<std::vector<eval::HomographyPair>> bins(per_bin.size());
-    for (const auto& p : pairs)
-      bins[std::min(per_bin.size() - 1, size_t(p.rotation_deg / 360.0 * double(per_bin.size())))].push_back(p);
+    for (const auto& p : pairs) bins[bin_of(p)].push_back(p);
     for (size_t b = 0; b < bins.size(); ++b) {
       if (bins[b].empty()) continue;
       if (util::StopRequested()) return stop_exit("between methods");
@@ -249,13 +274,13 @@ int RunHomography(HomographyFlags& f) {
       if (per_bin[b].back().stopped) return stop_exit(pairs_of(per_bin[b].back()));
     }
   }
-  if (f.full_rotations) {
-    // Rows: rotation bins; columns: MMA@3 / H accuracy@3 per method.
+  if (binned) {
+    // Rows: rotation or zoom bins; columns: MMA@3 / H accuracy@3 per method.
     const size_t t3 = std::find(f.bench.thresholds.begin(), f.bench.thresholds.end(), 3.0) - f.bench.thresholds.begin();
     const size_t t = t3 < f.bench.thresholds.size() ? t3 : 0;
     const std::string px = std::to_string(int(f.bench.thresholds[t]));
     std::ostringstream table;
-    table << "| rotation | pairs";
+    table << (f.zoom ? "| zoom (in or out) | pairs" : "| rotation | pairs");
     const size_t first = size_t(std::find_if(per_bin.begin(), per_bin.end(), [](const auto& v) { return !v.empty(); }) -
                                 per_bin.begin());
     if (first < per_bin.size())
@@ -267,16 +292,21 @@ int RunHomography(HomographyFlags& f) {
     nlohmann::json bins_json = nlohmann::json::array();
     for (size_t b = 0; b < per_bin.size(); ++b) {
       if (per_bin[b].empty()) continue;
-      const double lo = 360.0 * double(b) / double(per_bin.size()), hi = 360.0 * double(b + 1) / double(per_bin.size());
-      table << "| " << int(lo) << "-" << int(hi) << " deg | " << per_bin[b][0].corner_errors.size();
+      const auto [lo, hi] = bin_range(b);
+      if (f.zoom)
+        table << "| " << std::setprecision(2) << lo << "-" << hi << "x | " << std::setprecision(3);
+      else
+        table << "| " << int(lo) << "-" << int(hi) << " deg | ";
+      table << per_bin[b][0].corner_errors.size();
       for (const auto& r : per_bin[b]) table << " | " << r.mma[t] << " / " << r.h_accuracy[t];
       table << " |\n";
-      bins_json.push_back({{"from_deg", lo},
-                           {"to_deg", hi},
+      bins_json.push_back({{f.zoom ? "from_zoom" : "from_deg", lo},
+                           {f.zoom ? "to_zoom" : "to_deg", hi},
                            {"results", nlohmann::json::parse(eval::HomographyResultsJson(per_bin[b], f.bench))}});
     }
     std::cout << table.str();
-    if (!f.output.empty()) WriteText(f.output, nlohmann::json({{"rotation_bins", bins_json}}).dump(1) + "\n");
+    if (!f.output.empty())
+      WriteText(f.output, nlohmann::json({{f.zoom ? "zoom_bins" : "rotation_bins", bins_json}}).dump(1) + "\n");
     return 0;
   }
   std::cout << eval::FormatHomographyTable(results, f.bench);
@@ -331,6 +361,11 @@ void RegisterEval(CLI::App& app, Action* run) {
   ho->add_flag("--full-rotations", hf->full_rotations,
                "Rotation benchmark: generated pairs (square crops) rotated by 0-360 degrees, results per bin");
   ho->add_option("--rotation-bins", hf->rotation_bins, "Rotation bins of --full-rotations")->capture_default_str();
+  ho->add_flag("--zoom", hf->zoom,
+               "Scale benchmark: generated pairs zoomed in or out (even odds) by 1 to --max-zoom (log-uniform; "
+               "turns within +-10 degrees, corner shifts 5%), results per zoom bin");
+  ho->add_option("--max-zoom", hf->max_zoom, "Largest zoom factor of --zoom")->capture_default_str();
+  ho->add_option("--zoom-bins", hf->zoom_bins, "Zoom bins of --zoom (equal steps of log zoom)")->capture_default_str();
   ho->add_option("--steerer", hf->steerer,
                  "dedode-steered / dedode-lightglue-steered: C4, SO2[:order] or a steerer file (default: the "
                  "descriptor's)");

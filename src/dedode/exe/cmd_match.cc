@@ -75,15 +75,18 @@ int RunMatch(MatchFlags& f) {
   feature::Matches m;
   int64_t layers = 0;
   int steer_power = -1;  // steered: A turned by 2 pi power / order (-1: max-sim, no single turn)
+  std::vector<feature::LevelPairEstimate> levels;  // multi-scale: the level pairs tried, the matched one first
   if (!steered) {
     const feature::FeatureMatch fm = matcher->Match(fa, fb);
     m = fm.matches;
     layers = fm.layers_run;
+    levels = fm.levels;
   } else {
     const feature::Steerer steerer = feature::MakeSteerer(steer_spec, ex.descriptor_dim());
     const feature::SteeredFeatureMatch sm = feature::MatchSteered(*matcher, fa, fb, steerer, f.steer.steering);
     m = sm.match.matches;
     layers = sm.match.layers_run;
+    levels = sm.match.levels;
     steer_power = sm.power;
     std::cout << "steerer: " << steerer.name << " (order " << steerer.order << "), "
               << f.steer.steering.Summary(matcher->type());
@@ -99,6 +102,8 @@ int RunMatch(MatchFlags& f) {
   const at::Tensor pa = fa.keypoints.index_select(0, idx.select(1, 0));
   const at::Tensor pb = fb.keypoints.index_select(0, idx.select(1, 1));
   std::cout << "keypoints: " << fa.keypoints.size(0) << " (A), " << fb.keypoints.size(0) << " (B)\n";
+  if (!levels.empty())
+    std::cout << "pyramid levels matched: " << feature::LevelPairSummary(levels, matcher->options().levels) << "\n";
   if (!steered || matcher->type() == feature::MatcherType::kLightGlue) {
     std::cout << "matcher: " << matcher->Summary();
     if (matcher->type() == feature::MatcherType::kLightGlue) std::cout << "; " << layers << " layers ran";
@@ -166,6 +171,7 @@ int RunMatch(MatchFlags& f) {
       j["size_b"] = {fb.width, fb.height};
       j["num_keypoints"] = {fa.keypoints.size(0), fb.keypoints.size(0)};
       j["num_matches"] = idx.size(0);
+      if (!levels.empty()) j["levels"] = {levels[0].scale_a, levels[0].scale_b};  // the pyramid levels matched
       if (check) {
         j["fundamental_px"] = f.fundamental.pixel_threshold;
         j["num_inliers_fundamental"] = fr.num_inliers;

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <sstream>
 #include <stdexcept>
 #include <thread>
 
@@ -31,6 +32,11 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_option("-n,--num-keypoints", f.extractor.keypoints.num_keypoints, "Keypoints per image (top-k)")
       ->capture_default_str();
   app.add_option("--size", f.size, "Inference size WxH (the official default is 784x784)")->capture_default_str();
+  app.add_option("--scales", f.scales,
+                 "Image pyramid: comma list of inference sizes relative to --size, e.g. 1,0.71,0.5 for matching "
+                 "across scale changes up to ~2x (keypoints split by pixel count, ~1.75x the time); 1 = single "
+                 "scale, as official")
+      ->capture_default_str();
   app.add_flag("--keep-aspect", f.extractor.size.keep_aspect,
                "Keep the aspect ratio: longest side = max(W, H), the other rounded to a multiple of 8");
   app.add_flag("!--no-coverage", f.extractor.keypoints.increase_coverage,
@@ -106,6 +112,14 @@ void AddMatchingFlags(CLI::App& app, MatchingFlags& f) {
   feature::MatcherOptions& d = f.options.dual_softmax;
   app.add_option("--inv-temp", d.inv_temperature, "Dual-softmax inverse temperature")->capture_default_str();
   app.add_flag("!--no-normalize", d.normalize, "Dual-softmax: do not L2-normalise descriptions before matching");
+  feature::LevelSelectionOptions& v = f.options.levels;
+  app.add_option("--level-subset", v.subset_size,
+                 "Multi-scale features (--scales): keypoints per level for the estimate of the level pair to match")
+      ->capture_default_str();
+  app.add_option("--level-verify-px", v.verify_px,
+                 "Multi-scale features: rank level pairs by fundamental-RANSAC inliers at this many pixels (0 = by "
+                 "mutual matches)")
+      ->capture_default_str();
   feature::LightGlueOptions& l = f.options.lightglue;
   app.add_option("--depth-confidence", l.depth_confidence,
                  "LightGlue adaptive depth: stop once this fraction of points is confident (-1 = off)")
@@ -185,6 +199,27 @@ void ParseSize(const std::string& text, int* w, int* h) {
   if (*w < 8 || *h < 8) throw std::invalid_argument("--size sides must be at least 8, got '" + text + "'");
 }
 
+std::vector<double> ParseScales(const std::string& text) {
+  std::vector<double> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    size_t used = 0;
+    double v = 0;
+    try {
+      v = std::stod(item, &used);
+    } catch (const std::exception&) {
+      used = 0;
+    }
+    if (item.empty() || used != item.size())
+      throw std::invalid_argument("--scales must be a comma list of numbers (e.g. 1,0.71,0.5), got '" + text + "'");
+    out.push_back(v);
+  }
+  if (out.empty() || (!text.empty() && text.back() == ','))
+    throw std::invalid_argument("--scales must be a comma list of numbers (e.g. 1,0.71,0.5), got '" + text + "'");
+  return out;
+}
+
 void ParseShard(const std::string& text, int* k, int* n, const char* command) {
   if (text == "auto") {
     const util::LauncherShard s = util::ReadLauncherShard(util::ProcessEnv());
@@ -214,6 +249,7 @@ feature::ExtractorOptions Finalize(CommonFlags& f) {
   const int n = f.threads > 0 ? f.threads : int(std::max(1u, std::thread::hardware_concurrency()));
   at::set_num_threads(n);
   ParseSize(f.size, &f.extractor.size.width, &f.extractor.size.height);
+  f.extractor.scales = ParseScales(f.scales);
   f.extractor.device = util::ParseDevice(f.device);
   f.extractor.precision = models::ParsePrecision(f.precision);
   f.extractor.encoder_conv = models::ParseEncoderConv(f.encoder_conv);

@@ -20,6 +20,7 @@ struct CommonFlags {
   std::string detector = "auto";                      // --detector (auto: official L v2, else bundled S)
   std::string descriptor = "auto";                    // --descriptor (auto: official B, else bundled S)
   std::string size = "784x784";                       // --size WxH
+  std::string scales = "1";                           // --scales: comma list, parsed into extractor.scales
   int threads = 0;                                    // --threads (0 = all cores)
   std::string dinov2 = "dinov2_vitl14_pretrain.pth";  // --dinov2 (descriptor G only)
   std::string dinov2_dtype = "fp32";                  // --dinov2-dtype
@@ -89,6 +90,8 @@ void ParseShard(const std::string& text, int* k, int* n, const char* command);
 
 // "784x784" -> (784, 784); throws std::invalid_argument with the offending text.
 void ParseSize(const std::string& text, int* width, int* height);
+// "1,0.71,0.5" -> {1, 0.71, 0.5}; throws std::invalid_argument naming --scales.
+std::vector<double> ParseScales(const std::string& text);
 
 // Lower-cased extension of a path including the dot ("" if none).
 std::string Extension(const std::string& path);

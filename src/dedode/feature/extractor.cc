@@ -4,8 +4,11 @@
 #include <ATen/Context.h>
 #include <c10/core/InferenceMode.h>
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <mutex>
+#include <sstream>
 #include <stdexcept>
 
 #include "dedode/feature/describe.h"
@@ -28,11 +31,45 @@ void DropWeights(torch::nn::Module& m) {
   for (at::Tensor& t : m.buffers()) t.set_data(at::empty({0}, t.options()));
 }
 
+// An inference side at `scale` times `base`: a multiple of 8, at least 32.
+int ScaledSide(int64_t base, double scale) {
+  return std::max(32, int(std::lround(double(base) * scale / 8.0)) * 8);
+}
+
+void AddStageTimes(models::StageTimes& sum, const models::StageTimes& t) {
+  sum.encoder_ms += t.encoder_ms;
+  sum.decoder_ms += t.decoder_ms;
+  sum.sample_ms += t.sample_ms;
+}
+
+std::string ScaleText(double scale) {
+  std::ostringstream s;
+  s << scale;
+  return s.str();
+}
+
+bool IsSingleScale(const std::vector<double>& scales) { return scales.size() == 1 && scales[0] == 1.0; }
+
 }  // namespace
 
 void ExtractorOptions::Check() const {
   size.Check();
   keypoints.Check();
+  if (scales.empty() || scales.size() > 8)
+    throw std::invalid_argument("scales: expected 1 to 8 pyramid scales, got " + std::to_string(scales.size()));
+  for (size_t i = 0; i < scales.size(); ++i) {
+    if (!std::isfinite(scales[i]) || scales[i] < 0.125 || scales[i] > 4) {
+      std::ostringstream msg;
+      msg << "scales: each scale must be in [0.125, 4], got " << scales[i];
+      throw std::invalid_argument(msg.str());
+    }
+    for (size_t j = 0; j < i; ++j)
+      if (std::abs(scales[i] - scales[j]) < 1e-6) {
+        std::ostringstream msg;
+        msg << "scales: " << scales[i] << " is given twice";
+        throw std::invalid_argument(msg.str());
+      }
+  }
   util::CheckDeviceAvailable(device, "extractor");
   if (precision == models::Precision::kFloat16 && !device.is_cuda())
     throw std::invalid_argument("precision fp16 runs on CUDA only (use fp32 or bf16 on the CPU)");
@@ -138,38 +175,78 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointO
   ImageFeatures f;
   f.width = image.orig_width;
   f.height = image.orig_height;
-  at::Tensor x = image.tensor.to(m.device);
-  const int64_t pixels = x.size(2) * x.size(3);
-  if (keypoints.num_keypoints > pixels)
-    throw std::invalid_argument("num_keypoints = " + std::to_string(keypoints.num_keypoints) +
-                                " exceeds the " + std::to_string(pixels) + " pixels of the " +
-                                std::to_string(x.size(3)) + "x" + std::to_string(x.size(2)) + " inference image");
-  auto t0 = util::Clock::now();
-  at::Tensor logits =
-      m.options.reference_engine ? m.detector->forward(x) : m.fused_detector.Forward(x, &p.detector_stages);
-  const auto ts = util::Clock::now();
-  Keypoints k = SampleKeypoints(ScoreMap(logits), keypoints);
-  p.sampling_ms = MsSince(ts);
-  if (!at::isfinite(k.scores).all().item<bool>())
-    throw std::runtime_error("detector produced non-finite scores (corrupt weights or input?)");
-  p.detect_ms = MsSince(t0);
-  f.scores = k.scores[0].to(at::kCPU);
-  f.keypoints = ToPixelCoords(k.normalized[0].to(at::kCPU), f.width, f.height);
-  if (m.descriptor) {
-    t0 = util::Clock::now();
-    if (m.options.reference_engine) {
-      at::Tensor grid = (*m.descriptor)->forward(x);
-      const auto tg = util::Clock::now();
-      f.descriptions = SampleDescriptions(grid, k.normalized)[0].to(at::kCPU);
-      p.describe_sample_ms = MsSince(tg);
-    } else {
-      // Sampled inside the engine (no full-resolution grid); timed as decoder time.
-      f.descriptions = m.fused_descriptor.Describe(x, k.normalized, &p.descriptor_stages)[0].to(at::kCPU);
+  const bool single = IsSingleScale(m.options.scales);
+  if (!single && image.rgb.empty())
+    throw std::invalid_argument(
+        "Extractor::Extract: multi-scale extraction (scales) needs the decoded image (PreparedImage::rgb)");
+  const int64_t base_h = image.tensor.size(2), base_w = image.tensor.size(3);
+  // Per scale: its inference size and keypoints (num_keypoints at every level).
+  struct Level {
+    double scale;
+    int64_t w, h;
+    int64_t num_keypoints = 0;
+  };
+  std::vector<Level> levels;
+  for (double s : m.options.scales)
+    levels.push_back(Level{s, s == 1.0 ? base_w : ScaledSide(base_w, s), s == 1.0 ? base_h : ScaledSide(base_h, s)});
+  for (Level& l : levels) l.num_keypoints = keypoints.num_keypoints;
+  for (const Level& l : levels)
+    if (l.num_keypoints > l.w * l.h)
+      throw std::invalid_argument("num_keypoints = " + std::to_string(keypoints.num_keypoints) +
+                                  (single ? "" : " (at scale " + ScaleText(l.scale) + ")") + " exceeds the " +
+                                  std::to_string(l.w * l.h) + " pixels of the " + std::to_string(l.w) + "x" +
+                                  std::to_string(l.h) + " inference image");
+  std::vector<at::Tensor> normalized, scores, descriptions, level_of;
+  for (const Level& l : levels) {
+    if (l.num_keypoints == 0) continue;
+    const at::Tensor x = (l.w == base_w && l.h == base_h ? image.tensor
+                                                          : io::PrepareImage(image.rgb, io::ImageSizeOptions{int(l.w), int(l.h), false}).tensor)
+                             .to(m.device);
+    KeypointOptions ko = keypoints;
+    ko.num_keypoints = l.num_keypoints;
+    models::StageTimes det_stages, desc_stages;
+    auto t0 = util::Clock::now();
+    at::Tensor logits = m.options.reference_engine ? m.detector->forward(x) : m.fused_detector.Forward(x, &det_stages);
+    const auto ts = util::Clock::now();
+    Keypoints k = SampleKeypoints(ScoreMap(logits), ko);
+    p.sampling_ms += MsSince(ts);
+    if (!at::isfinite(k.scores).all().item<bool>())
+      throw std::runtime_error("detector produced non-finite scores (corrupt weights or input?)");
+    p.detect_ms += MsSince(t0);
+    AddStageTimes(p.detector_stages, det_stages);
+    scores.push_back(k.scores[0]);
+    normalized.push_back(k.normalized[0]);
+    level_of.push_back(at::full({l.num_keypoints}, float(l.scale), at::TensorOptions().dtype(at::kFloat)));
+    if (m.descriptor) {
+      t0 = util::Clock::now();
+      at::Tensor d;
+      if (m.options.reference_engine) {
+        at::Tensor grid = (*m.descriptor)->forward(x);
+        const auto tg = util::Clock::now();
+        d = SampleDescriptions(grid, k.normalized)[0];
+        p.describe_sample_ms += MsSince(tg);
+      } else {
+        // Sampled inside the engine (no full-resolution grid); timed as decoder time.
+        d = m.fused_descriptor.Describe(x, k.normalized, &desc_stages)[0];
+      }
+      if (!at::isfinite(d).all().item<bool>())
+        throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
+      p.describe_ms += MsSince(t0);
+      AddStageTimes(p.descriptor_stages, desc_stages);
+      descriptions.push_back(d);
     }
-    if (!at::isfinite(f.descriptions).all().item<bool>())
-      throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
-    p.describe_ms = MsSince(t0);
   }
+  if (single) {
+    f.scores = scores[0].to(at::kCPU);
+    f.keypoints = ToPixelCoords(normalized[0].to(at::kCPU), f.width, f.height);
+    if (m.descriptor) f.descriptions = descriptions[0].to(at::kCPU);
+    return f;
+  }
+  // The levels one after the other, in the order of `scales`.
+  f.scores = at::cat(scores).to(at::kCPU);
+  f.keypoints = ToPixelCoords(at::cat(normalized).to(at::kCPU), f.width, f.height);
+  f.keypoint_scales = at::cat(level_of);
+  if (m.descriptor) f.descriptions = at::cat(descriptions).to(at::kCPU);
   return f;
 }
 

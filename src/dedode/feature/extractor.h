@@ -10,6 +10,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "dedode/feature/keypoints.h"
 #include "dedode/io/image.h"
@@ -31,6 +32,8 @@ struct ExtractorOptions {
                                   // inference 3-12x faster per layer; off: libtorch's allocator; see util/allocator.h)
   bool release_module_weights = true;  // fused engine: free the VGG + decoder weights of a module passed in that no
                                        // one else holds (std::move it in; the engine keeps its own copies)
+  std::vector<double> scales = {1.0};  // image pyramid: inference sizes relative to `size`, num_keypoints at each
+                                       // ({1} = single scale, as official); see Extractor::Extract
 
   // Throws std::invalid_argument naming the bad option (sizes, keypoints, the device's
   // availability, precision / engine combinations).
@@ -40,8 +43,10 @@ struct ExtractorOptions {
 // What one image gives: keypoints, their scores and descriptions, and the image size.
 struct ImageFeatures {
   at::Tensor keypoints;       // (K, 2) float32 (x, y) pixels of the original image, first pixel centre at (0.5, 0.5)
-  at::Tensor scores;          // (K,) float32 keypoint scores (Keypoints::scores), descending
+  at::Tensor scores;          // (K,) float32 keypoint scores (Keypoints::scores), descending (per level)
   at::Tensor descriptions;    // (K, D) float32, undefined without a descriptor
+  at::Tensor keypoint_scales;  // (K,) float32: the pyramid level (scale) of each row (ExtractorOptions::scales);
+                               // undefined for a single-scale extraction
   int width = 0, height = 0;  // original image size in pixels
 };
 
@@ -74,14 +79,24 @@ class Extractor {
   // submodules kept from before; pass copies to keep using them.
   Extractor(models::DeDoDeDetector detector, std::optional<models::DeDoDeDescriptor> descriptor,
             const ExtractorOptions& options);
-  // `profile`, when given, receives the timings.
+  // `profile`, when given, receives the timings (summed over the scales).
+  //
+  // Multi-scale (options().scales other than {1}): the image is prepared at each scale's
+  // inference size (the base size times the scale, sides rounded to a multiple of 8, at
+  // least 32) from the decoded original (`image.rgb`, which must be set), and the detector
+  // and descriptor run per scale with num_keypoints each. The levels' rows follow one
+  // another in the order of `scales`, each sorted by its own score map; keypoints are in
+  // pixels of the original image and keypoint_scales says each row's level. The rows of the
+  // level of scale 1 are those of a single-scale Extract. Matchers pick one level of each
+  // image to match (feature/pyramid_levels.h).
   ImageFeatures Extract(const io::PreparedImage& image, ExtractionProfile* profile = nullptr);
   // The same with other keypoint options for this call (e.g. another num_keypoints).
   ImageFeatures Extract(const io::PreparedImage& image, const KeypointOptions& keypoints,
                         ExtractionProfile* profile = nullptr);
   ImageFeatures ExtractFromPath(const std::string& path, ExtractionProfile* profile = nullptr);
   // Descriptions (K, D) float32 of given keypoints: (K, 2) pixels of the original image
-  // (first pixel centre at (0.5, 0.5)), as Extract samples them. Needs a descriptor.
+  // (first pixel centre at (0.5, 0.5)), as Extract samples them, at the prepared image's
+  // size (options().scales does not apply). Needs a descriptor.
   at::Tensor Describe(const io::PreparedImage& image, const at::Tensor& keypoints);
   const ExtractorOptions& options() const;
   // Which engine, dtypes and convolution algorithms run (at the configured inference size),

@@ -3,6 +3,8 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
+#include <opencv2/imgproc.hpp>
+
 #include <stdexcept>
 #include <thread>
 #include <vector>
@@ -30,6 +32,15 @@ TEST(ExtractorOptions, CheckNamesTheBadOption) {
   o = ExtractorOptions();
   o.keypoints.num_keypoints = 0;
   EXPECT_THROW(o.Check(), std::invalid_argument);
+  o = ExtractorOptions();
+  o.scales = {};
+  test::ExpectError<std::invalid_argument>([&] { o.Check(); }, {"scales", "got 0"});
+  o.scales = {1, 0.05};
+  test::ExpectError<std::invalid_argument>([&] { o.Check(); }, {"[0.125, 4]", "0.05"});
+  o.scales = {1, 0.5, 1};
+  test::ExpectError<std::invalid_argument>([&] { o.Check(); }, {"1 is given twice"});
+  o.scales = {1, 0.71, 0.5};
+  EXPECT_NO_THROW(o.Check());
 }
 
 Extractor SmallExtractor(bool with_descriptor) { return test::SmallExtractor(50, with_descriptor); }
@@ -173,6 +184,46 @@ TEST(Extractor, PerCallKeypointsAndDescriptionOnly) {
   test::ExpectError<std::invalid_argument>([&] { describe_only.Extract(im); }, {"no detector"});
   test::ExpectError<std::invalid_argument>(
       [&] { Extractor(models::DeDoDeDetector(nullptr), std::nullopt, o); }, {"neither a detector nor a descriptor"});
+}
+
+// The pyramid (ExtractorOptions::scales): each level's rows are that scale's single-scale
+// extraction, the levels one after the other.
+TEST(Extractor, MultiScaleStacksTheSingleScaleExtractions) {
+  models::PresetOptions p;
+  p.announce_fallback = false;
+  const auto make = [&](int side, std::vector<double> scales) {
+    ExtractorOptions o;
+    o.size.width = o.size.height = side;
+    o.keypoints.num_keypoints = 50;
+    o.scales = std::move(scales);
+    return Extractor(models::LoadDetectorPreset("S", p), models::LoadDescriptorPreset("S", p), o);
+  };
+  cv::Mat rgb(96, 128, CV_8UC3);
+  cv::theRNG().state = 7;
+  cv::randu(rgb, 0, 255);
+  cv::GaussianBlur(rgb, rgb, cv::Size(5, 5), 1.5);
+  Extractor pyramid = make(64, {1, 0.5});
+  Extractor full = make(64, {1}), half = make(32, {1});
+  const ImageFeatures m = pyramid.Extract(io::PrepareImage(rgb, pyramid.options().size));
+  const ImageFeatures a = full.Extract(io::PrepareImage(rgb, full.options().size));
+  const ImageFeatures b = half.Extract(io::PrepareImage(rgb, half.options().size));
+  EXPECT_FALSE(a.keypoint_scales.defined());
+  ASSERT_TRUE(m.keypoint_scales.defined());
+  ASSERT_EQ(m.keypoints.size(0), 100);
+  ASSERT_EQ(m.descriptions.size(0), 100);
+  EXPECT_EQ(m.width, 128);
+  EXPECT_TRUE(at::equal(m.keypoint_scales, at::cat({at::full({50}, 1.0f), at::full({50}, 0.5f)})));
+  // Scale 1: exactly the single-scale rows; scale 0.5: the 32x32 extraction.
+  EXPECT_TRUE(at::equal(m.keypoints.narrow(0, 0, 50), a.keypoints));
+  EXPECT_TRUE(at::equal(m.scores.narrow(0, 0, 50), a.scores));
+  EXPECT_TRUE(at::equal(m.descriptions.narrow(0, 0, 50), a.descriptions));
+  EXPECT_LT(test::MaxAbsDiff(m.keypoints.narrow(0, 50, 50), b.keypoints), 1e-4);
+  EXPECT_LT(test::MaxAbsDiff(m.scores.narrow(0, 50, 50), b.scores), 1e-7);
+  EXPECT_LT(test::MaxAbsDiff(m.descriptions.narrow(0, 50, 50), b.descriptions), 1e-5);
+  // A pyramid needs the decoded image; a prepared tensor alone is refused.
+  io::PreparedImage bare = io::PrepareImage(rgb, pyramid.options().size);
+  bare.rgb = cv::Mat();
+  test::ExpectError<std::invalid_argument>([&] { pyramid.Extract(bare); }, {"multi-scale", "PreparedImage::rgb"});
 }
 
 }  // namespace

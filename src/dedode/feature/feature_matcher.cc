@@ -19,6 +19,7 @@ MatcherType ParseMatcherType(const std::string& name) {
 const char* MatcherTypeName(MatcherType type) { return type == MatcherType::kLightGlue ? "lightglue" : "dual-softmax"; }
 
 void FeatureMatcherOptions::Check() const {
+  levels.Check();
   dual_softmax.Check();
   lightglue.Check();
   util::CheckDeviceAvailable(device, "matcher device");
@@ -41,6 +42,20 @@ FeatureMatcher::FeatureMatcher(const FeatureMatcherOptions& options, models::Lig
 FeatureMatch FeatureMatcher::Match(const ImageFeatures& a, const ImageFeatures& b) const {
   if (!a.descriptions.defined() || !b.descriptions.defined())
     throw std::invalid_argument("matching needs descriptions of both images");
+  if (IsPyramidPair(a, b)) {
+    FeatureMatch out;
+    PyramidMatch pm = MatchPyramidLevels(
+        a, b, DualSoftmaxLevelMatcher(options_.dual_softmax, options_.device),
+        [&](const ImageFeatures& x, const ImageFeatures& y) {
+          FeatureMatch level = Match(x, y);  // single-scale rows
+          out.layers_run = level.layers_run;
+          return level.matches;
+        },
+        options_.levels);
+    out.matches = std::move(pm.matches);
+    out.levels = std::move(pm.levels);
+    return out;
+  }
   FeatureMatch out;
   if (options_.type == MatcherType::kDualSoftmax) {
     out.matches =

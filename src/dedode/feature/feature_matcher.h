@@ -11,6 +11,7 @@
 #include "dedode/feature/extractor.h"
 #include "dedode/feature/lightglue_matcher.h"
 #include "dedode/feature/matcher.h"
+#include "dedode/feature/pyramid_levels.h"
 
 namespace dedode::feature {
 
@@ -24,6 +25,7 @@ struct FeatureMatcherOptions {
   MatcherType type = MatcherType::kDualSoftmax;  // which matcher runs
   MatcherOptions dual_softmax;                   // dual-softmax: inv_temp, threshold 0.01, normalise
   LightGlueOptions lightglue;                    // LightGlue: depth / width confidence, filter_threshold 0.1
+  LevelSelectionOptions levels;                  // multi-scale features: the level pair's estimate (pyramid_levels.h)
   c10::Device device = c10::Device(c10::kCPU);   // where the matcher runs
   void Check() const;                            // throws std::invalid_argument naming the bad option
 };
@@ -31,6 +33,8 @@ struct FeatureMatcherOptions {
 struct FeatureMatch {
   Matches matches;         // (K, 2) indices into a's and b's keypoints, sorted by i; probabilities = scores
   int64_t layers_run = 0;  // LightGlue: transformer layers that ran (adaptive depth); 0 for dual-softmax
+  std::vector<LevelPairEstimate> levels;  // multi-scale features: the level pairs tried, the matched one first;
+                                          // empty for single-scale features
 };
 
 class FeatureMatcher {
@@ -40,7 +44,9 @@ class FeatureMatcher {
   // LightGlue on `net` (options.type must be kLightGlue).
   FeatureMatcher(const FeatureMatcherOptions& options, models::LightGlue net);
   // a, b: keypoints in original-image pixels (ImageFeatures' convention), descriptions and
-  // the original sizes (LightGlue normalises the keypoints by them).
+  // the original sizes (LightGlue normalises the keypoints by them). Multi-scale features
+  // (keypoint_scales set on either) match one level of each, chosen by EstimateLevelPair
+  // with a dual-softmax count (pyramid_levels.h); indices refer to the full rows.
   FeatureMatch Match(const ImageFeatures& a, const ImageFeatures& b) const;
   MatcherType type() const { return options_.type; }
   // The description dimension the matcher needs: LightGlue's input_dim; 0 (any) for dual-softmax.

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <string>
+#include <vector>
 
 #include "dedode/io/color.h"
 #include "dedode/io/image.h"
@@ -81,6 +82,11 @@ void DeDoDeFeature2D::detectAndCompute(cv::InputArray image, cv::InputArray mask
     const ImageFeatures f = extractor_->Extract(prepared);
     auto k = f.keypoints.accessor<float, 2>();
     auto s = f.scores.accessor<float, 1>();
+    std::vector<float> level_scale;
+    if (f.keypoint_scales.defined()) {
+      const at::Tensor ks = f.keypoint_scales.contiguous();
+      level_scale.assign(ks.data_ptr<float>(), ks.data_ptr<float>() + ks.numel());
+    }
     std::vector<int64_t> keep;
     keypoints.clear();
     for (int64_t i = 0; i < k.size(0); ++i) {
@@ -91,7 +97,9 @@ void DeDoDeFeature2D::detectAndCompute(cv::InputArray image, cv::InputArray mask
                   r = std::clamp(int(std::lround(y)), 0, m.rows - 1);
         if (!m.at<uint8_t>(r, c)) continue;
       }
-      keypoints.emplace_back(cv::Point2f(x, y), kKeypointSize, -1.f, s[i], 0, -1);
+      // Multi-scale features: a keypoint of the level at scale s covers 1 / s times the area.
+      const float size = level_scale.empty() ? kKeypointSize : kKeypointSize / level_scale[size_t(i)];
+      keypoints.emplace_back(cv::Point2f(x, y), size, -1.f, s[i], 0, -1);
       keep.push_back(i);
     }
     if (want_desc) desc = f.descriptions.index_select(0, at::tensor(keep, at::kLong));

@@ -19,9 +19,37 @@ std::string SteeringOptions::Summary(MatcherType type) const {
   return SteerModeName(mode);
 }
 
+LevelMatcher SteeredLevelMatcher(const Steerer& steerer, const MatcherOptions& matcher, c10::Device device) {
+  SteeredMatcherOptions o;
+  o.matcher = matcher;
+  o.mode = SteerMode::kMaxSimilarity;
+  return [steerer, o, device](const ImageFeatures& x, const ImageFeatures& y) {
+    if (!x.descriptions.defined() || !y.descriptions.defined())
+      throw std::invalid_argument("steered matching: missing descriptions");
+    return SteeredMatch(x.descriptions.to(device), y.descriptions.to(device), steerer, o).matches;
+  };
+}
+
 SteeredFeatureMatch MatchSteered(const FeatureMatcher& matcher, const ImageFeatures& a, const ImageFeatures& b,
                                  const Steerer& steerer, const SteeringOptions& options) {
   options.Check();
+  if (IsPyramidPair(a, b)) {
+    // The level pair first (pyramid_levels.h), estimated with steered max-sim dual-softmax so
+    // that a turned pair still finds its levels; then the chosen levels as single-scale.
+    SteeredFeatureMatch out;
+    PyramidMatch pm = MatchPyramidLevels(
+        a, b, SteeredLevelMatcher(steerer, matcher.options().dual_softmax, matcher.options().device),
+        [&](const ImageFeatures& x, const ImageFeatures& y) {
+          SteeredFeatureMatch level = MatchSteered(matcher, x, y, steerer, options);
+          out.power = level.power;
+          out.match.layers_run = level.match.layers_run;
+          return level.match.matches;
+        },
+        matcher.options().levels);
+    out.match.matches = std::move(pm.matches);
+    out.match.levels = std::move(pm.levels);
+    return out;
+  }
   SteeredMatcherOptions s;
   s.matcher = matcher.options().dual_softmax;
   s.subset_size = options.SubsetSizeFor(matcher.type());

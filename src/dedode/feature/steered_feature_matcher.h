@@ -26,7 +26,14 @@ struct SteeringOptions {
   std::string Summary(MatcherType type) const;
 };
 
-// `matcher` on a and b with `steerer`. The result's power is the turn applied to A
+// Steered max-sim dual-softmax as a level pair's estimate (pyramid_levels.h): a turned pair
+// still finds its pyramid levels.
+LevelMatcher SteeredLevelMatcher(const Steerer& steerer, const MatcherOptions& matcher,
+                                 c10::Device device = c10::Device(c10::kCPU));
+
+// `matcher` on a and b with `steerer`. Multi-scale features (keypoint_scales) first pick
+// their level pair with SteeredLevelMatcher, then match those levels; the indices refer to
+// the full rows. The result's power is the turn applied to A
 // (2 pi power / order counter-clockwise on screen) or -1 for max-sim (each match takes its
 // own best power); the indices refer to a's and b's keypoints.
 SteeredFeatureMatch MatchSteered(const FeatureMatcher& matcher, const ImageFeatures& a, const ImageFeatures& b,

@@ -27,6 +27,9 @@ void WriteFeatures(io::H5File& file, const std::string& name, const feature::Ima
   if (f.descriptions.defined() && (f.descriptions.dim() != 2 || f.descriptions.size(0) != n))
     throw std::invalid_argument(file.path() + ": '" + name +
                                 "': descriptions must be (N, D) with N = " + std::to_string(n));
+  if (f.keypoint_scales.defined() && (f.keypoint_scales.dim() != 1 || f.keypoint_scales.size(0) != n))
+    throw std::invalid_argument(file.path() + ": '" + name + "': keypoint_scales must be (N,) with N = " +
+                                std::to_string(n));
   if (f.width <= 0 || f.height <= 0 || inference_width <= 0 || inference_height <= 0)
     throw std::invalid_argument(file.path() + ": '" + name + "': image and inference sizes must be positive");
   if (file.Exists(name)) throw std::invalid_argument(file.path() + ": image '" + name + "' is already in the file");
@@ -35,6 +38,8 @@ void WriteFeatures(io::H5File& file, const std::string& name, const feature::Ima
   if (f.descriptions.defined())
     file.WriteDataset(name + "/descriptors", f.descriptions.cpu().to(at::kFloat).t().to(real).contiguous());
   file.WriteDataset(name + "/scores", f.scores.cpu().to(real).contiguous());
+  if (f.keypoint_scales.defined())  // float32 also under as_half: the matchers compare levels exactly
+    file.WriteDataset(name + "/keypoint_scales", f.keypoint_scales.cpu().to(at::kFloat).contiguous());
   file.WriteDataset(name + "/image_size", at::tensor({int64_t(f.width), int64_t(f.height)}, at::kLong));
   const double scale = 0.5 * (double(f.width) / inference_width + double(f.height) / inference_height);
   file.WriteAttribute(name + "/keypoints", "uncertainty", detection_noise_px * scale);
@@ -57,6 +62,14 @@ feature::ImageFeatures ReadFeatures(const io::H5File& file, const std::string& n
                                " keypoints");
   } else {
     f.scores = at::ones({n}, at::kFloat);
+  }
+  if (file.Exists(name + "/keypoint_scales")) {
+    f.keypoint_scales = file.ReadDataset(name + "/keypoint_scales", at::kFloat, 1, kMaxKeypoints);
+    if (f.keypoint_scales.size(0) != n)
+      throw std::runtime_error(where + ": " + std::to_string(f.keypoint_scales.size(0)) + " keypoint_scales for " +
+                               std::to_string(n) + " keypoints");
+    if (!at::all(at::isfinite(f.keypoint_scales) & (f.keypoint_scales > 0)).item<bool>())
+      throw std::runtime_error(where + ": keypoint_scales must be positive and finite");
   }
   if (file.Exists(name + "/descriptors")) {
     const at::Tensor d = file.ReadDataset(name + "/descriptors", at::kFloat, 2, kMaxDim * kMaxKeypoints);

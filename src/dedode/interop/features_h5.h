@@ -8,6 +8,8 @@
 //   descriptors  (D, N) float32  transposed, as hloc stores them
 //   scores       (N,)   float32
 //   image_size   (2,)   int64    (width, height) of the original image
+//   keypoint_scales (N,) float32 only for multi-scale features (ExtractorOptions::scales):
+//                                the pyramid level of each row (dedode's own; hloc ignores it)
 // `as_half` stores descriptors and scores as float16 like hloc's --as_half; unlike hloc it
 // keeps keypoints float32 (float16 has steps of 0.25 px at 512 px and 2 px at 4096 px).
 #pragma once

@@ -80,6 +80,30 @@ TEST(FeaturesH5, RoundTripWithNestedNamesAndManyKeypoints) {
   EXPECT_EQ(j["images"]["b.png"]["dtype"], "float32");  // keypoints stay float32 under as_half
 }
 
+// Multi-scale features keep their levels through the file (match-pairs picks a level pair
+// from them); single-scale files have no keypoint_scales dataset.
+TEST(FeaturesH5, KeypointScalesRoundTripAndAreChecked) {
+  const std::string path = test::TempDir() + "/pyramid.h5";
+  auto a = RandomFeatures(30, 16, 320, 240, 3);
+  a.keypoint_scales = at::cat({at::full({20}, 1.0f), at::full({10}, 0.5f)});
+  auto b = RandomFeatures(5, 16, 320, 240, 4);
+  {
+    io::H5File f(path, io::H5File::Mode::kCreate);
+    WriteFeatures(f, "a.jpg", a, 320, 240, {.as_half = true});
+    WriteFeatures(f, "b.jpg", b, 320, 240);
+    auto bad = b;
+    bad.keypoint_scales = at::ones({4});
+    test::ExpectError<std::invalid_argument>([&] { WriteFeatures(f, "c.jpg", bad, 320, 240); },
+                                             {"keypoint_scales must be (N,) with N = 5"});
+    f.Close();
+  }
+  const io::H5File f(path, io::H5File::Mode::kRead);
+  const feature::ImageFeatures ra = ReadFeatures(f, "a.jpg");
+  ASSERT_TRUE(ra.keypoint_scales.defined());
+  EXPECT_TRUE(at::equal(ra.keypoint_scales, a.keypoint_scales));  // float32 even as half
+  EXPECT_FALSE(ReadFeatures(f, "b.jpg").keypoint_scales.defined());
+}
+
 TEST(MatchesH5, IndicesPastInt16AndBothOrdersAsHlocReadsThem) {
   const std::string dir = test::TempDir(), path = dir + "/matches.h5", feats = dir + "/f.h5";
   {

@@ -17,6 +17,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "dedode/feature/draw_matches.h"
 #include "dedode/feature/extractor.h"
@@ -106,6 +107,7 @@ py::dict FeaturesDict(const feature::ImageFeatures& f) {
   d["keypoints"] = TensorToNumpy(f.keypoints);
   d["scores"] = TensorToNumpy(f.scores);
   d["descriptions"] = f.descriptions.defined() ? py::object(TensorToNumpy(f.descriptions)) : py::object(py::none());
+  if (f.keypoint_scales.defined()) d["keypoint_scales"] = TensorToNumpy(f.keypoint_scales);
   d["width"] = f.width;
   d["height"] = f.height;
   return d;
@@ -116,7 +118,7 @@ class PyExtractor {
   PyExtractor(const py::object& detector, const py::object& descriptor, int64_t num_keypoints, int width, int height,
               bool keep_aspect, const std::string& device, const std::string& precision, bool increase_coverage,
               bool remove_borders, bool use_nms, bool download, const std::string& dinov2, bool reference_engine,
-              bool caching_allocator) {
+              bool caching_allocator, const std::vector<double>& scales) {
     const std::string det_name = NameOrEmpty(detector, "detector");
     const std::string desc_name = NameOrEmpty(descriptor, "descriptor");
     if (det_name.empty() && desc_name.empty())
@@ -133,8 +135,8 @@ class PyExtractor {
     o.precision = models::ParsePrecision(precision);
     o.reference_engine = reference_engine;
     o.caching_allocator = caching_allocator;
-    o.keypoints.Check();
-    o.size.Check();
+    o.scales = scales;
+    o.Check();  // before the weights load: a bad option fails fast
     py::gil_scoped_release release;
     models::ResolvedModel det, desc;
     if (!det_name.empty()) det = models::ResolveModel(det_name, models::NetworkKind::kDetector, download);
@@ -256,9 +258,14 @@ class PyMatcher {
   }
 
   py::dict Match(const py::handle& kpts_a, const py::handle& desc_a, int width_a, int height_a,
-                 const py::handle& kpts_b, const py::handle& desc_b, int width_b, int height_b) const {
-    const feature::ImageFeatures a = Features(kpts_a, desc_a, width_a, height_a, "a");
-    const feature::ImageFeatures b = Features(kpts_b, desc_b, width_b, height_b, "b");
+                 const py::handle& kpts_b, const py::handle& desc_b, int width_b, int height_b,
+                 const py::handle& scales_a, const py::handle& scales_b) const {
+    feature::ImageFeatures a = Features(kpts_a, desc_a, width_a, height_a, "a");
+    feature::ImageFeatures b = Features(kpts_b, desc_b, width_b, height_b, "b");
+    // Multi-scale features (Extractor(scales=...)'s keypoint_scales): matched level pair by
+    // level pair (feature/pyramid_levels.h).
+    a.keypoint_scales = LevelScales(scales_a, a, "keypoint_scales_a");
+    b.keypoint_scales = LevelScales(scales_b, b, "keypoint_scales_b");
     if (a.descriptions.size(1) != b.descriptions.size(1))
       throw std::invalid_argument("descriptions have " + std::to_string(a.descriptions.size(1)) + " (a) and " +
                                   std::to_string(b.descriptions.size(1)) + " (b) dimensions");
@@ -280,6 +287,7 @@ class PyMatcher {
     d["scores"] = TensorToNumpy(fm.matches.probabilities.to(at::kCPU));
     d["layers_run"] = fm.layers_run;
     d["steer_power"] = power;
+    if (!fm.levels.empty()) d["levels"] = py::make_tuple(fm.levels[0].scale_a, fm.levels[0].scale_b);
     return d;
   }
 
@@ -290,6 +298,18 @@ class PyMatcher {
   const std::string& steerer() const { return steerer_; }
 
  private:
+  static at::Tensor LevelScales(const py::handle& scales, const feature::ImageFeatures& f, const std::string& what) {
+    if (scales.is_none()) return at::Tensor();
+    const at::Tensor s = NumpyToMatrix(py::module_::import("numpy").attr("reshape")(scales, py::make_tuple(-1, 1)), 1,
+                                       what)
+                             .reshape({-1})
+                             .contiguous();
+    if (s.size(0) != f.keypoints.size(0))
+      throw std::invalid_argument(what + " has " + std::to_string(s.size(0)) + " entries for " +
+                                  std::to_string(f.keypoints.size(0)) + " keypoints");
+    return s;
+  }
+
   static feature::ImageFeatures Features(const py::handle& kpts, const py::handle& desc, int width, int height,
                                          const std::string& side) {
     feature::ImageFeatures f;
@@ -338,14 +358,17 @@ PYBIND11_MODULE(_core, m) {
 
   py::class_<PyExtractor>(m, "Extractor", "Detector and/or descriptor on images (feature::Extractor)")
       .def(py::init<const py::object&, const py::object&, int64_t, int, int, bool, const std::string&,
-                    const std::string&, bool, bool, bool, bool, const std::string&, bool, bool>(),
+                    const std::string&, bool, bool, bool, bool, const std::string&, bool, bool,
+                    const std::vector<double>&>(),
            "detector"_a = "auto", "descriptor"_a = "auto", "num_keypoints"_a = 10000, "width"_a = 784,
            "height"_a = 784, "keep_aspect"_a = false, "device"_a = "cpu", "precision"_a = "fp32",
            "increase_coverage"_a = true, "remove_borders"_a = false, "use_nms"_a = false, "download"_a = false,
-           "dinov2"_a = "dinov2_vitl14_pretrain.pth", "reference_engine"_a = false, "caching_allocator"_a = true)
+           "dinov2"_a = "dinov2_vitl14_pretrain.pth", "reference_engine"_a = false, "caching_allocator"_a = true,
+           "scales"_a = std::vector<double>{1.0})
       .def("extract", &PyExtractor::Extract, "image"_a, "num_keypoints"_a = py::none(), "bgr"_a = false,
            "Detect (and describe) one image: a path or an H x W [x C] array. Returns a dict with keypoints "
-           "(K, 2) pixels, scores (K,), descriptions (K, D) or None, width, height.")
+           "(K, 2) pixels, scores (K,), descriptions (K, D) or None, width, height; with scales other than [1] also "
+           "keypoint_scales (K,), the pyramid scale of each keypoint.")
       .def("extract_tensor", &PyExtractor::ExtractTensor, "tensor"_a, "orig_width"_a, "orig_height"_a,
            "num_keypoints"_a = py::none(), "The same on an ImageNet-normalised (1, 3, H, W) float array, as is.")
       .def("describe", &PyExtractor::Describe, "image"_a, "keypoints"_a, "bgr"_a = false,
@@ -378,8 +401,11 @@ PYBIND11_MODULE(_core, m) {
            "lightglue_precision"_a = "fp32", "steerer"_a = "auto", "steer_subset"_a = 0, "device"_a = "cpu",
            "download"_a = false)
       .def("match", &PyMatcher::Match, "keypoints_a"_a, "descriptions_a"_a, "width_a"_a, "height_a"_a,
-           "keypoints_b"_a, "descriptions_b"_a, "width_b"_a, "height_b"_a,
-           "Returns a dict: indices (M, 2) int64 into a's and b's keypoints, scores (M,), layers_run, steer_power.")
+           "keypoints_b"_a, "descriptions_b"_a, "width_b"_a, "height_b"_a, "keypoint_scales_a"_a = py::none(),
+           "keypoint_scales_b"_a = py::none(),
+           "Returns a dict: indices (M, 2) int64 into a's and b's keypoints, scores (M,), layers_run, steer_power; "
+           "with keypoint_scales (multi-scale features of Extractor(scales=...)) one level of each is matched and "
+           "levels = (scale_a, scale_b) says which.")
       .def_property_readonly("summary", &PyMatcher::Summary)
       .def_property_readonly("type", &PyMatcher::type)
       .def_property_readonly("steerer", &PyMatcher::steerer);

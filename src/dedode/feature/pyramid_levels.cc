@@ -1,0 +1,169 @@
+#include "dedode/feature/pyramid_levels.h"
+
+#include <ATen/ATen.h>
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+#include "dedode/geometry/pose.h"
+#include "dedode/models/state_dict.h"
+
+namespace dedode::feature {
+
+std::vector<PyramidLevel> PyramidLevels(const ImageFeatures& f) {
+  const int64_t n = f.keypoints.defined() ? f.keypoints.size(0) : 0;
+  if (!f.keypoint_scales.defined()) return {PyramidLevel{1.0, at::arange(n, at::kLong)}};
+  if (f.keypoint_scales.dim() != 1 || f.keypoint_scales.size(0) != n)
+    throw std::invalid_argument("keypoint_scales must be (" + std::to_string(n) + ",) like the keypoints, got " +
+                                models::ShapeString(f.keypoint_scales.sizes()));
+  const at::Tensor s = f.keypoint_scales.to(at::kCPU, at::kFloat).contiguous();
+  const float* p = s.data_ptr<float>();
+  std::vector<PyramidLevel> levels;
+  std::vector<std::vector<int64_t>> rows;
+  for (int64_t i = 0; i < n; ++i) {
+    size_t l = 0;
+    while (l < levels.size() && float(levels[l].scale) != p[i]) ++l;
+    if (l == levels.size()) {
+      if (!(p[i] > 0) || !std::isfinite(p[i]))
+        throw std::invalid_argument("keypoint_scales must be positive and finite, got " + std::to_string(p[i]) +
+                                    " at row " + std::to_string(i));
+      levels.push_back(PyramidLevel{double(p[i]), at::Tensor()});
+      rows.emplace_back();
+    }
+    rows[l].push_back(i);
+  }
+  for (size_t l = 0; l < levels.size(); ++l) levels[l].rows = at::tensor(rows[l], at::kLong);
+  if (levels.empty()) levels.push_back(PyramidLevel{1.0, at::empty({0}, at::kLong)});
+  return levels;
+}
+
+at::Tensor LevelRows(const ImageFeatures& f, double scale) {
+  for (const PyramidLevel& l : PyramidLevels(f))
+    if (l.scale == scale) return l.rows;
+  std::ostringstream msg;
+  msg << "no pyramid level of scale " << scale << " in these features";
+  throw std::invalid_argument(msg.str());
+}
+
+bool IsPyramidPair(const ImageFeatures& a, const ImageFeatures& b) {
+  return PyramidLevels(a).size() > 1 || PyramidLevels(b).size() > 1;
+}
+
+ImageFeatures SelectRows(const ImageFeatures& f, const at::Tensor& rows) {
+  ImageFeatures out;
+  out.width = f.width;
+  out.height = f.height;
+  const auto take = [&](const at::Tensor& t) {
+    return t.defined() ? t.index_select(0, rows.to(t.device())) : at::Tensor();
+  };
+  out.keypoints = take(f.keypoints);
+  out.scores = take(f.scores);
+  out.descriptions = take(f.descriptions);
+  return out;
+}
+
+void LevelSelectionOptions::Check() const {
+  if (subset_size < 1) throw std::invalid_argument("level selection: subset_size must be >= 1");
+  if (!(verify_px >= 0) || !std::isfinite(verify_px))
+    throw std::invalid_argument("level selection: verify_px must be >= 0 (0 = no geometric check)");
+}
+
+namespace {
+
+// Matches of `m` that one fundamental matrix explains (all of them when verify_px is 0).
+int64_t Verified(const ImageFeatures& a, const ImageFeatures& b, const Matches& m, double verify_px) {
+  const int64_t n = m.indices.size(0);
+  if (verify_px <= 0) return n;
+  if (n < 15) return 0;  // too few for a fundamental matrix: no evidence for this pair
+  const at::Tensor idx = m.indices.to(at::kCPU);
+  const at::Tensor pa = a.keypoints.to(at::kCPU, at::kFloat).index_select(0, idx.select(1, 0)).contiguous();
+  const at::Tensor pb = b.keypoints.to(at::kCPU, at::kFloat).index_select(0, idx.select(1, 1)).contiguous();
+  const auto xa = pa.accessor<float, 2>(), xb = pb.accessor<float, 2>();
+  std::vector<cv::Point2d> qa, qb;
+  for (int64_t k = 0; k < n; ++k) {
+    qa.emplace_back(xa[k][0], xa[k][1]);
+    qb.emplace_back(xb[k][0], xb[k][1]);
+  }
+  geometry::FundamentalOptions o;
+  o.pixel_threshold = verify_px;
+  const geometry::FundamentalResult r = geometry::EstimateFundamental(qa, qb, o);
+  return r.success ? r.num_inliers : 0;
+}
+
+}  // namespace
+
+std::vector<LevelPairEstimate> EstimateLevelPair(const ImageFeatures& a, const ImageFeatures& b,
+                                                 const LevelMatcher& match, const LevelSelectionOptions& options) {
+  options.Check();
+  const std::vector<PyramidLevel> la = PyramidLevels(a), lb = PyramidLevels(b);
+  const auto top = [&](const ImageFeatures& f, const PyramidLevel& l) {
+    // A level's rows are sorted by score (Extractor::Extract): its first rows are its best.
+    return SelectRows(f, l.rows.narrow(0, 0, std::min<int64_t>(options.subset_size, l.rows.size(0))));
+  };
+  std::vector<std::pair<size_t, size_t>> candidates;
+  for (size_t j = 0; j < lb.size(); ++j) candidates.emplace_back(0, j);
+  for (size_t i = 1; i < la.size(); ++i) candidates.emplace_back(i, 0);
+  std::vector<LevelPairEstimate> out;
+  for (const auto& [i, j] : candidates) {
+    LevelPairEstimate e;
+    e.scale_a = la[i].scale;
+    e.scale_b = lb[j].scale;
+    const ImageFeatures sa = top(a, la[i]), sb = top(b, lb[j]);
+    if (sa.keypoints.size(0) > 0 && sb.keypoints.size(0) > 0) {
+      const Matches m = match(sa, sb);
+      e.mutual = m.indices.size(0);
+      e.verified = Verified(sa, sb, m, options.verify_px);
+    }
+    out.push_back(e);
+  }
+  std::stable_sort(out.begin(), out.end(),
+                   [](const LevelPairEstimate& x, const LevelPairEstimate& y) { return x.verified > y.verified; });
+  return out;
+}
+
+LevelMatcher DualSoftmaxLevelMatcher(const MatcherOptions& options, c10::Device device) {
+  return [options, device](const ImageFeatures& a, const ImageFeatures& b) {
+    if (!a.descriptions.defined() || !b.descriptions.defined())
+      throw std::invalid_argument("matching needs descriptions of both images");
+    return DualSoftmaxMatch(a.descriptions.to(device), b.descriptions.to(device), options);
+  };
+}
+
+Matches ToFullRows(const Matches& m, const at::Tensor& rows_a, const at::Tensor& rows_b) {
+  Matches out;
+  out.probabilities = m.probabilities;
+  if (m.indices.size(0) == 0) {
+    out.indices = m.indices;
+    return out;
+  }
+  const at::Tensor idx = m.indices.to(at::kCPU);
+  // Rows ascend, so matches sorted by the level's i stay sorted by the full i.
+  out.indices = at::stack({rows_a.index_select(0, idx.select(1, 0)), rows_b.index_select(0, idx.select(1, 1))}, 1)
+                    .to(m.indices.device());
+  return out;
+}
+
+PyramidMatch MatchPyramidLevels(const ImageFeatures& a, const ImageFeatures& b, const LevelMatcher& estimate,
+                                const LevelMatcher& match, const LevelSelectionOptions& options) {
+  PyramidMatch out;
+  out.levels = EstimateLevelPair(a, b, estimate, options);
+  const at::Tensor ra = LevelRows(a, out.levels[0].scale_a), rb = LevelRows(b, out.levels[0].scale_b);
+  out.matches = ToFullRows(match(SelectRows(a, ra), SelectRows(b, rb)), ra, rb);
+  return out;
+}
+
+std::string LevelPairSummary(const std::vector<LevelPairEstimate>& ranked, const LevelSelectionOptions& options) {
+  std::ostringstream s;
+  if (ranked.empty()) return "no level pairs";
+  s << "A x" << ranked[0].scale_a << ", B x" << ranked[0].scale_b << " (" << options.subset_size
+    << "-point estimate: " << ranked[0].verified << " verified of " << ranked[0].mutual << " mutual";
+  if (ranked.size() > 1)
+    s << "; next A x" << ranked[1].scale_a << ", B x" << ranked[1].scale_b << ": " << ranked[1].verified << " of "
+      << ranked[1].mutual;
+  s << ")";
+  return s.str();
+}
+
+}  // namespace dedode::feature
