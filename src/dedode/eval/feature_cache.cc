@@ -4,6 +4,7 @@
 
 #include <cstdio>
 #include <filesystem>
+#include <iomanip>
 #include <sstream>
 
 #include "dedode/io/npy.h"
@@ -42,7 +43,7 @@ FeatureCache::FeatureCache(std::string dir, std::string model_key, const feature
     // CPUs): features of the two engines differ slightly and must not be mixed.
     << "|enc=" << models::EncoderConvName(models::ResolveEncoderConv(o.precision, o.encoder_conv, o.device));
   if (!(o.scales.size() == 1 && o.scales[0] == 1.0)) {  // single-scale keys stay as they were
-    k << "|scales=";
+    k << "|scales=" << std::setprecision(9);
     for (double s : o.scales) k << s << ",";
   }
   key_ = k.str();

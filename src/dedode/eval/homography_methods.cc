@@ -65,11 +65,16 @@ class DeDoDeMethod : public HomographyMethod {
                std::string label)
       : ex_(std::move(ex)), m_(std::move(m)), label_(std::move(label)) {}
   DeDoDeMethod(std::shared_ptr<feature::Extractor> ex, const feature::SteeredMatcherOptions& m,
-               const feature::Steerer& s, std::string label)
-      : ex_(std::move(ex)), steered_(m), steerer_(s), label_(std::move(label)) {}
+               const feature::Steerer& s, std::string label, const feature::LevelSelectionOptions& levels)
+      : ex_(std::move(ex)), steered_(m), steerer_(s), levels_(levels), label_(std::move(label)) {}
   DeDoDeMethod(std::shared_ptr<feature::Extractor> ex, std::shared_ptr<const feature::FeatureMatcher> lightglue,
                const feature::SteeredMatcherOptions& estimate, const feature::Steerer& s, std::string label)
-      : ex_(std::move(ex)), m_(std::move(lightglue)), steered_(estimate), steerer_(s), label_(std::move(label)) {}
+      : ex_(std::move(ex)),
+        m_(std::move(lightglue)),
+        steered_(estimate),
+        steerer_(s),
+        levels_(m_->options().levels),
+        label_(std::move(label)) {}
   std::string name() const override { return label_; }
   MatchedPoints Match(const cv::Mat& rgb0, const cv::Mat& rgb1) override {
     const auto& size = ex_->options().size;
@@ -84,8 +89,8 @@ class DeDoDeMethod : public HomographyMethod {
     // pick them with the steered estimate first (feature/pyramid_levels.h).
     const feature::Matches mt =
         steerer_ && feature::IsPyramidPair(f0, f1)
-            ? feature::MatchPyramidLevels(f0, f1, feature::SteeredLevelMatcher(*steerer_, steered_.matcher), match,
-                                          m_ ? m_->options().levels : feature::LevelSelectionOptions())
+            ? feature::MatchPyramidLevels(f0, f1, feature::SteeredLevelMatcher(*steerer_, steered_.matcher, ex_->device()),
+                                          match, levels_)
                   .matches
             : match(f0, f1);
     MatchedPoints m;
@@ -106,6 +111,7 @@ class DeDoDeMethod : public HomographyMethod {
   std::shared_ptr<const feature::FeatureMatcher> m_;  // unless steered dual-softmax
   feature::SteeredMatcherOptions steered_;
   std::optional<feature::Steerer> steerer_;
+  feature::LevelSelectionOptions levels_;  // steered methods on pyramids: the level pair's estimate
   std::string label_;
 };
 
@@ -126,11 +132,13 @@ std::unique_ptr<HomographyMethod> MakeDeDoDeMethod(std::shared_ptr<feature::Extr
 
 std::unique_ptr<HomographyMethod> MakeSteeredDeDoDeMethod(std::shared_ptr<feature::Extractor> extractor,
                                                           const feature::SteeredMatcherOptions& matcher,
-                                                          const feature::Steerer& steerer, const std::string& label) {
+                                                          const feature::Steerer& steerer, const std::string& label,
+                                                          const feature::LevelSelectionOptions& levels) {
   if (!extractor || !extractor->has_descriptor())
     throw std::invalid_argument("MakeSteeredDeDoDeMethod: needs an extractor with a descriptor");
   matcher.Check();
-  return std::make_unique<DeDoDeMethod>(std::move(extractor), matcher, steerer, label);
+  levels.Check();
+  return std::make_unique<DeDoDeMethod>(std::move(extractor), matcher, steerer, label, levels);
 }
 
 std::unique_ptr<HomographyMethod> MakeSteeredLightGlueDeDoDeMethod(

@@ -45,7 +45,8 @@ std::unique_ptr<HomographyMethod> MakeDeDoDeMethod(std::shared_ptr<feature::Extr
 // The same with a rotation steerer (feature/steered_matcher.h) in the matching.
 std::unique_ptr<HomographyMethod> MakeSteeredDeDoDeMethod(std::shared_ptr<feature::Extractor> extractor,
                                                           const feature::SteeredMatcherOptions& matcher,
-                                                          const feature::Steerer& steerer, const std::string& label);
+                                                          const feature::Steerer& steerer, const std::string& label,
+                                                          const feature::LevelSelectionOptions& levels = {});
 
 // DeDoDe with LightGlue on pairs turned by any angle: the turn estimated with `steerer` on
 // subsets (estimate's dual-softmax settings and subset size), A turned by it, then

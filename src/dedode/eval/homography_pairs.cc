@@ -22,7 +22,8 @@ void SyntheticPairOptions::Check() const {
     throw std::invalid_argument("SyntheticPairOptions: max_rotation_deg must be in [0, 180]");
   if (!(min_scale > 0) || !(max_scale >= min_scale))
     throw std::invalid_argument("SyntheticPairOptions: scales must satisfy 0 < min_scale <= max_scale");
-  if (!(max_zoom >= 1 && max_zoom <= 16)) throw std::invalid_argument("SyntheticPairOptions: max_zoom must be in [1, 16]");
+  if (!(max_zoom > 1 && max_zoom <= 16))
+    throw std::invalid_argument("SyntheticPairOptions: max_zoom must be in (1, 16], got " + std::to_string(max_zoom));
 }
 
 cv::Matx33d ReadHomography(const std::string& path) {

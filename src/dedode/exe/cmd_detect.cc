@@ -69,7 +69,9 @@ int RunDetect(DetectFlags& f) {
   if (ext == ".json") {
     WriteText(f.output, FeaturesJson(f.image, feats, opts).dump() + "\n");
   } else if (ext == ".npy") {
-    io::WriteNpy(at::cat({feats.keypoints, feats.scores.unsqueeze(1)}, 1), f.output);
+    std::vector<at::Tensor> cols{feats.keypoints, feats.scores.unsqueeze(1)};
+    if (feats.keypoint_scales.defined()) cols.push_back(feats.keypoint_scales.unsqueeze(1));  // --scales: the level
+    io::WriteNpy(at::cat(cols, 1), f.output);
   }
   if (!f.descriptions_out.empty()) io::WriteNpy(feats.descriptions, f.descriptions_out);
   return 0;
@@ -83,7 +85,8 @@ void RegisterDetect(CLI::App& app, Action* run) {
   sub->add_option("image", f->image, "Image file (JPEG, PNG, ...)")->required();
   AddCommonFlags(*sub, f->common, /*descriptor_default=*/false);
   sub->add_option("-o,--output", f->output,
-                  "Output: .json (keypoints, scores, sizes) or .npy (float32 K x 3: x, y, score)");
+                  "Output: .json (keypoints, scores, sizes) or .npy (float32 K x 3: x, y, score; K x 4 with the "
+                  "pyramid level's scale under --scales)");
   sub->add_option("--descriptions-out", f->descriptions_out, "Write descriptions (float32 K x D) to this .npy");
   sub->callback([run, f] { *run = [f] { return RunDetect(*f); }; });
 }

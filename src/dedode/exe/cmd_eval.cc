@@ -40,8 +40,10 @@ std::shared_ptr<feature::Extractor> MakeExtractor(CommonFlags& c, std::string* m
 
 // "dedode_detector_S + dedode_descriptor_S": the models that ran (after "auto" resolved).
 std::string ModelLabel(const CommonFlags& c) {
-  return std::filesystem::path(c.detector).stem().string() + " + " +
-         std::filesystem::path(c.descriptor).stem().string();
+  std::string label =
+      std::filesystem::path(c.detector).stem().string() + " + " + std::filesystem::path(c.descriptor).stem().string();
+  if (c.scales != "1") label += " (scales " + c.scales + ")";  // a pyramid (feature/pyramid_levels.h)
+  return label;
 }
 
 // "dedode_detector_S + dedode_descriptor_S + LightGlue dedodeb_lightglue" (the matcher only when not dual-softmax).
@@ -134,6 +136,14 @@ struct HomographyFlags {
 
 int RunHomography(HomographyFlags& f) {
   f.bench.estimator.estimator = ParseEstimator(f.estimator);
+  if (f.full_rotations && f.synthetic_from.empty())
+    throw std::invalid_argument("--full-rotations needs --synthetic-from (generated pairs)");
+  if (f.zoom && f.synthetic_from.empty()) throw std::invalid_argument("--zoom needs --synthetic-from (generated pairs)");
+  if (f.zoom && f.full_rotations) throw std::invalid_argument("--zoom and --full-rotations are separate benchmarks");
+  if (f.rotation_bins < 1 || f.rotation_bins > 72) throw std::invalid_argument("--rotation-bins must be in [1, 72]");
+  if (f.zoom_bins < 1 || f.zoom_bins > 16) throw std::invalid_argument("--zoom-bins must be in [1, 16]");
+  if (!(f.max_zoom > 1 && f.max_zoom <= 16)) throw std::invalid_argument("--max-zoom must be in (1, 16]");
+
   std::vector<eval::HomographyPair> pairs;
   auto add = [&](const std::string& a, const std::string& b, const std::string& h) {
     eval::HomographyPair p;
@@ -178,13 +188,6 @@ int RunHomography(HomographyFlags& f) {
   }
   if (pairs.empty())
     throw std::invalid_argument("no pairs: give --image0/--image1/--homography, --pairs-list or --synthetic-from");
-  if (f.full_rotations && f.synthetic_from.empty())
-    throw std::invalid_argument("--full-rotations needs --synthetic-from (generated pairs)");
-  if (f.zoom && f.synthetic_from.empty()) throw std::invalid_argument("--zoom needs --synthetic-from (generated pairs)");
-  if (f.zoom && f.full_rotations) throw std::invalid_argument("--zoom and --full-rotations are separate benchmarks");
-  if (f.rotation_bins < 1 || f.rotation_bins > 72) throw std::invalid_argument("--rotation-bins must be in [1, 72]");
-  if (f.zoom_bins < 1 || f.zoom_bins > 16) throw std::invalid_argument("--zoom-bins must be in [1, 16]");
-  if (!(f.max_zoom > 1 && f.max_zoom <= 16)) throw std::invalid_argument("--max-zoom must be in (1, 16]");
   // Binned benchmarks: the bin of a pair, and a bin's label.
   const bool binned = f.full_rotations || f.zoom;
   const size_t num_bins = size_t(f.zoom ? f.zoom_bins : f.rotation_bins);
@@ -236,7 +239,8 @@ int RunHomography(HomographyFlags& f) {
       if (f.steer_subset > 0) so.subset_size = f.steer_subset;
       const feature::Steerer st = feature::MakeSteerer(steerer_spec, ex->descriptor_dim());
       method = eval::MakeSteeredDeDoDeMethod(ex, so, st,
-                                             "DeDoDe " + ModelLabel(f.common) + " + " + st.name + " " + f.steer_mode);
+                                             "DeDoDe " + ModelLabel(f.common) + " + " + st.name + " " + f.steer_mode,
+                                             mf.options.levels);
     } else if (m == "dedode-lightglue-steered") {
       if (steerer_spec.empty())
         throw std::invalid_argument(

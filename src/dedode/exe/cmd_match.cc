@@ -2,6 +2,7 @@
 #include <nlohmann/json.hpp>
 
 #include <chrono>
+#include <cmath>
 #include <future>
 #include <iomanip>
 #include <iostream>
@@ -171,7 +172,8 @@ int RunMatch(MatchFlags& f) {
       j["size_b"] = {fb.width, fb.height};
       j["num_keypoints"] = {fa.keypoints.size(0), fb.keypoints.size(0)};
       j["num_matches"] = idx.size(0);
-      if (!levels.empty()) j["levels"] = {levels[0].scale_a, levels[0].scale_b};  // the pyramid levels matched
+      if (!levels.empty())  // the pyramid levels matched (float32 scales, rounded as given)
+        j["levels"] = {std::round(levels[0].scale_a * 1e6) / 1e6, std::round(levels[0].scale_b * 1e6) / 1e6};
       if (check) {
         j["fundamental_px"] = f.fundamental.pixel_threshold;
         j["num_inliers_fundamental"] = fr.num_inliers;

@@ -34,8 +34,8 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_option("--size", f.size, "Inference size WxH (the official default is 784x784)")->capture_default_str();
   app.add_option("--scales", f.scales,
                  "Image pyramid: comma list of inference sizes relative to --size, e.g. 1,0.71,0.5 for matching "
-                 "across scale changes up to ~2x (keypoints split by pixel count, ~1.75x the time); 1 = single "
-                 "scale, as official")
+                 "across scale changes of ~2-3x (-n keypoints at each level; ~1.75x the pixels; matching picks one "
+                 "level of each image); 1 = single scale, as official")
       ->capture_default_str();
   app.add_flag("--keep-aspect", f.extractor.size.keep_aspect,
                "Keep the aspect ratio: longest side = max(W, H), the other rounded to a multiple of 8");

@@ -180,30 +180,26 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointO
     throw std::invalid_argument(
         "Extractor::Extract: multi-scale extraction (scales) needs the decoded image (PreparedImage::rgb)");
   const int64_t base_h = image.tensor.size(2), base_w = image.tensor.size(3);
-  // Per scale: its inference size and keypoints (num_keypoints at every level).
+  // Per scale: its inference size (num_keypoints at every level).
   struct Level {
     double scale;
     int64_t w, h;
-    int64_t num_keypoints = 0;
   };
   std::vector<Level> levels;
   for (double s : m.options.scales)
     levels.push_back(Level{s, s == 1.0 ? base_w : ScaledSide(base_w, s), s == 1.0 ? base_h : ScaledSide(base_h, s)});
-  for (Level& l : levels) l.num_keypoints = keypoints.num_keypoints;
   for (const Level& l : levels)
-    if (l.num_keypoints > l.w * l.h)
+    if (keypoints.num_keypoints > l.w * l.h)
       throw std::invalid_argument("num_keypoints = " + std::to_string(keypoints.num_keypoints) +
                                   (single ? "" : " (at scale " + ScaleText(l.scale) + ")") + " exceeds the " +
                                   std::to_string(l.w * l.h) + " pixels of the " + std::to_string(l.w) + "x" +
                                   std::to_string(l.h) + " inference image");
   std::vector<at::Tensor> normalized, scores, descriptions, level_of;
   for (const Level& l : levels) {
-    if (l.num_keypoints == 0) continue;
     const at::Tensor x = (l.w == base_w && l.h == base_h ? image.tensor
                                                           : io::PrepareImage(image.rgb, io::ImageSizeOptions{int(l.w), int(l.h), false}).tensor)
                              .to(m.device);
-    KeypointOptions ko = keypoints;
-    ko.num_keypoints = l.num_keypoints;
+    const KeypointOptions& ko = keypoints;
     models::StageTimes det_stages, desc_stages;
     auto t0 = util::Clock::now();
     at::Tensor logits = m.options.reference_engine ? m.detector->forward(x) : m.fused_detector.Forward(x, &det_stages);
@@ -216,7 +212,7 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointO
     AddStageTimes(p.detector_stages, det_stages);
     scores.push_back(k.scores[0]);
     normalized.push_back(k.normalized[0]);
-    level_of.push_back(at::full({l.num_keypoints}, float(l.scale), at::TensorOptions().dtype(at::kFloat)));
+    level_of.push_back(at::full({keypoints.num_keypoints}, float(l.scale), at::TensorOptions().dtype(at::kFloat)));
     if (m.descriptor) {
       t0 = util::Clock::now();
       at::Tensor d;

@@ -3,7 +3,10 @@
 // LightGlue, which also needs the keypoints and image sizes: setKeypoints).
 // Keypoints are in OpenCV's pixel convention (first pixel centre at (0, 0)), i.e. dedode's
 // minus 0.5; KeyPoint::response is the detector score, KeyPoint::size a nominal 8 px (one
-// stride-8 cell; DeDoDe keypoints have no scale), angle -1. Images are OpenCV's 8- or
+// stride-8 cell; 8 / scale for a pyramid level, ExtractorOptions::scales), angle -1. With a
+// pyramid, compute() on given keypoints describes them at the base size, and the
+// DescriptorMatchers match all levels at once (they see no levels): for scale changes use
+// feature::FeatureMatcher on the ImageFeatures (feature/pyramid_levels.h). Images are OpenCV's 8- or
 // 16-bit BGR or grey (BGRA: alpha dropped). Descriptors are CV_32F rows.
 #pragma once
 

@@ -14,6 +14,9 @@ namespace dedode::feature {
 
 std::vector<PyramidLevel> PyramidLevels(const ImageFeatures& f) {
   const int64_t n = f.keypoints.defined() ? f.keypoints.size(0) : 0;
+  if (f.descriptions.defined() && f.descriptions.size(0) != n)
+    throw std::invalid_argument("features have " + std::to_string(n) + " keypoints but " +
+                                std::to_string(f.descriptions.size(0)) + " descriptions");
   if (!f.keypoint_scales.defined()) return {PyramidLevel{1.0, at::arange(n, at::kLong)}};
   if (f.keypoint_scales.dim() != 1 || f.keypoint_scales.size(0) != n)
     throw std::invalid_argument("keypoint_scales must be (" + std::to_string(n) + ",) like the keypoints, got " +
@@ -26,6 +29,9 @@ std::vector<PyramidLevel> PyramidLevels(const ImageFeatures& f) {
     size_t l = 0;
     while (l < levels.size() && float(levels[l].scale) != p[i]) ++l;
     if (l == levels.size()) {
+      if (levels.size() == kMaxPyramidLevels)
+        throw std::invalid_argument("keypoint_scales has more than " + std::to_string(kMaxPyramidLevels) +
+                                    " distinct values; expected the pyramid levels of ExtractorOptions::scales");
       if (!(p[i] > 0) || !std::isfinite(p[i]))
         throw std::invalid_argument("keypoint_scales must be positive and finite, got " + std::to_string(p[i]) +
                                     " at row " + std::to_string(i));
@@ -65,9 +71,15 @@ ImageFeatures SelectRows(const ImageFeatures& f, const at::Tensor& rows) {
 }
 
 void LevelSelectionOptions::Check() const {
-  if (subset_size < 1) throw std::invalid_argument("level selection: subset_size must be >= 1");
-  if (!(verify_px >= 0) || !std::isfinite(verify_px))
-    throw std::invalid_argument("level selection: verify_px must be >= 0 (0 = no geometric check)");
+  if (subset_size < 1)
+    throw std::invalid_argument("--level-subset (LevelSelectionOptions::subset_size) must be >= 1, got " +
+                                std::to_string(subset_size));
+  if (!(verify_px >= 0) || !std::isfinite(verify_px)) {
+    std::ostringstream msg;
+    msg << "--level-verify-px (LevelSelectionOptions::verify_px) must be >= 0 (0 = no geometric check), got "
+        << verify_px;
+    throw std::invalid_argument(msg.str());
+  }
 }
 
 namespace {
@@ -99,12 +111,28 @@ std::vector<LevelPairEstimate> EstimateLevelPair(const ImageFeatures& a, const I
   options.Check();
   const std::vector<PyramidLevel> la = PyramidLevels(a), lb = PyramidLevels(b);
   const auto top = [&](const ImageFeatures& f, const PyramidLevel& l) {
-    // A level's rows are sorted by score (Extractor::Extract): its first rows are its best.
-    return SelectRows(f, l.rows.narrow(0, 0, std::min<int64_t>(options.subset_size, l.rows.size(0))));
+    // The level's best rows (Extractor::Extract already sorts each level by score; stable,
+    // so equal scores keep the row order).
+    at::Tensor rows = l.rows;
+    if (f.scores.defined()) {
+      const at::Tensor s = f.scores.to(at::kCPU, at::kFloat).index_select(0, rows);
+      rows = rows.index_select(0, std::get<1>(at::sort(s, c10::optional<bool>(true), 0, /*descending=*/true)));
+    }
+    return SelectRows(f, rows.narrow(0, 0, std::min<int64_t>(options.subset_size, rows.size(0))));
   };
-  std::vector<std::pair<size_t, size_t>> candidates;
-  for (size_t j = 0; j < lb.size(); ++j) candidates.emplace_back(0, j);
-  for (size_t i = 1; i < la.size(); ++i) candidates.emplace_back(i, 0);
+  // The anchor of each side: its level nearest to scale 1 (the first on ties).
+  const auto anchor = [](const std::vector<PyramidLevel>& levels) {
+    size_t best = 0;
+    for (size_t k = 1; k < levels.size(); ++k)
+      if (std::abs(std::log(levels[k].scale)) < std::abs(std::log(levels[best].scale))) best = k;
+    return best;
+  };
+  const size_t a0 = anchor(la), b0 = anchor(lb);
+  std::vector<std::pair<size_t, size_t>> candidates{{a0, b0}};
+  for (size_t j = 0; j < lb.size(); ++j)
+    if (j != b0) candidates.emplace_back(a0, j);
+  for (size_t i = 0; i < la.size(); ++i)
+    if (i != a0) candidates.emplace_back(i, b0);
   std::vector<LevelPairEstimate> out;
   for (const auto& [i, j] : candidates) {
     LevelPairEstimate e;

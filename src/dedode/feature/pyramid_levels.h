@@ -5,11 +5,11 @@
 // EstimateSteerPower), with a geometric check added: the top `subset_size` rows of each
 // level are matched, and the candidate pair whose matches one fundamental matrix explains
 // best (RANSAC inliers at verify_px; or simply the most mutual matches with verify_px 0)
-// wins. The candidates pair the first level of one
-// image (normally scale 1) with every level of the other, so a scale change between the
-// images of up to the pyramid's range is met by matching A at scale 1 with B at the scale
-// that undoes it (or the other way round). The first candidate, both first levels, wins ties,
-// and its result is exactly single-scale matching.
+// wins. The candidates pair the anchor level of one image (its level nearest to scale 1)
+// with every level of the other, so a scale change between the images of up to the
+// pyramid's range is met by matching A at scale 1 with B at the scale that undoes it (or
+// the other way round). The first candidate, both anchors, wins ties, and its result is
+// exactly single-scale matching of the anchors.
 //
 // Not in the official DeDoDe, which is single-scale. Matching all levels against all at
 // once (one dual-softmax over every row) was measured first and loses: a point found at two
@@ -29,6 +29,9 @@
 
 namespace dedode::feature {
 
+// At most this many distinct levels per image (ExtractorOptions::scales allows 8).
+inline constexpr size_t kMaxPyramidLevels = 8;
+
 // One level of a features' pyramid: its scale and its rows in the full features.
 struct PyramidLevel {
   double scale = 1;
@@ -37,7 +40,8 @@ struct PyramidLevel {
 
 // The levels of `f` in row order (ImageFeatures::keypoint_scales); one level of scale 1
 // holding every row when keypoint_scales is undefined. Throws std::invalid_argument when
-// keypoint_scales does not have one entry per keypoint.
+// keypoint_scales does not have one entry per keypoint, holds a value that is not positive
+// and finite, or more than kMaxPyramidLevels distinct values.
 std::vector<PyramidLevel> PyramidLevels(const ImageFeatures& f);
 
 // The rows of `f`'s level `scale` (one of PyramidLevels(f)); throws std::invalid_argument
@@ -67,7 +71,8 @@ struct LevelPairEstimate {
 using LevelMatcher = std::function<Matches(const ImageFeatures& a, const ImageFeatures& b)>;
 
 // Every candidate pair with its counts, the chosen (most verified matches, first on ties)
-// first.
+// first. The subsets are each level's top rows by score (stable: equal scores keep the row
+// order).
 std::vector<LevelPairEstimate> EstimateLevelPair(const ImageFeatures& a, const ImageFeatures& b,
                                                  const LevelMatcher& match, const LevelSelectionOptions& options = {});
 

@@ -101,6 +101,31 @@ TEST(PyramidLevels, TheMatcherMatchesTheLevelPairWithTheMostMatches) {
   EXPECT_TRUE(at::equal(same.matches.probabilities, plain.probabilities));
 }
 
+// The anchor is the level nearest to scale 1 wherever it lies in the rows, so the order of
+// `scales` does not decide which pairs are tried; more than 8 levels are refused.
+TEST(PyramidLevels, AnchorsOnTheLevelNearestToOneAndBoundsTheLevels) {
+  at::manual_seed(4);
+  const int64_t n = 40, d = 16;
+  const at::Tensor points = Unit(at::randn({n, d}));
+  ImageFeatures a = Pyramid({Unit(at::randn({n, d})), points});  // rows: level 1, then 0.5 ...
+  a.keypoint_scales = at::cat({at::full({n}, 0.5f), at::full({n}, 1.0f)});  // ... relabelled: 0.5 first, then 1
+  const ImageFeatures b = Pyramid({points});
+  LevelSelectionOptions mutual_only;
+  mutual_only.verify_px = 0;
+  const std::vector<LevelPairEstimate> ranked =
+      EstimateLevelPair(a, b, DualSoftmaxLevelMatcher(MatcherOptions()), mutual_only);
+  ASSERT_EQ(ranked.size(), 2u);  // (1, 1) and (0.5, 1)
+  EXPECT_EQ(ranked[0].scale_a, 1.0);
+  EXPECT_EQ(ranked[0].scale_b, 1.0);
+  EXPECT_EQ(ranked[0].mutual, n);
+  ImageFeatures many = Pyramid({at::randn({9, d})});
+  many.keypoint_scales = at::arange(1, 10, at::kFloat) / 10;
+  test::ExpectError<std::invalid_argument>([&] { PyramidLevels(many); }, {"more than 8 distinct values"});
+  LevelSelectionOptions bad;
+  bad.subset_size = 0;
+  test::ExpectError<std::invalid_argument>([&] { bad.Check(); }, {"--level-subset", "got 0"});
+}
+
 // The bundled S on a real photo and its 2x zoom (the centre half, enlarged): single-scale
 // matching fails, the pyramid's level pair (A x1, B x0.5) matches it.
 TEST(PyramidLevelsShared, ThePyramidMatchesATwoTimesZoom) {

@@ -30,6 +30,9 @@ void WriteFeatures(io::H5File& file, const std::string& name, const feature::Ima
   if (f.keypoint_scales.defined() && (f.keypoint_scales.dim() != 1 || f.keypoint_scales.size(0) != n))
     throw std::invalid_argument(file.path() + ": '" + name + "': keypoint_scales must be (N,) with N = " +
                                 std::to_string(n));
+  if (f.keypoint_scales.defined() &&
+      !at::all(at::isfinite(f.keypoint_scales) & (f.keypoint_scales > 0)).item<bool>())
+    throw std::invalid_argument(file.path() + ": '" + name + "': keypoint_scales must be positive and finite");
   if (f.width <= 0 || f.height <= 0 || inference_width <= 0 || inference_height <= 0)
     throw std::invalid_argument(file.path() + ": '" + name + "': image and inference sizes must be positive");
   if (file.Exists(name)) throw std::invalid_argument(file.path() + ": image '" + name + "' is already in the file");

@@ -55,7 +55,7 @@ struct PreparedImage {
   at::Tensor tensor;   // (1, 3, H, W) normalised, float32, CPU
   int orig_width = 0;  // size of the file's image
   int orig_height = 0;
-  cv::Mat rgb;  // the decoded original (for visualisation)
+  cv::Mat rgb;  // the decoded original (visualisation; the levels of a multi-scale Extract)
 };
 
 // Resizes an already decoded RGB image (8/16-bit, or float32 in [0, 1]) to InferenceSize

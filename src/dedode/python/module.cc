@@ -13,6 +13,7 @@
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
+#include <cmath>
 #include <cstring>
 #include <memory>
 #include <optional>
@@ -165,6 +166,10 @@ class PyExtractor {
 
   py::dict ExtractTensor(const py::handle& tensor, int orig_width, int orig_height,
                          std::optional<int64_t> num_keypoints) {
+    const auto& scales = extractor_->options().scales;
+    if (!(scales.size() == 1 && scales[0] == 1.0))
+      throw std::invalid_argument(
+          "extract_tensor cannot build an image pyramid (scales) from a prepared tensor: use extract(image)");
     return ExtractPrepared(PreparedFromTensor(tensor, orig_width, orig_height), num_keypoints);
   }
 
@@ -287,7 +292,9 @@ class PyMatcher {
     d["scores"] = TensorToNumpy(fm.matches.probabilities.to(at::kCPU));
     d["layers_run"] = fm.layers_run;
     d["steer_power"] = power;
-    if (!fm.levels.empty()) d["levels"] = py::make_tuple(fm.levels[0].scale_a, fm.levels[0].scale_b);
+    if (!fm.levels.empty())  // float32 levels, shown as given (0.71, not 0.7099999785)
+      d["levels"] = py::make_tuple(std::round(fm.levels[0].scale_a * 1e6) / 1e6,
+                                   std::round(fm.levels[0].scale_b * 1e6) / 1e6);
     return d;
   }
 
