@@ -120,6 +120,9 @@ void AddMatchingFlags(CLI::App& app, MatchingFlags& f) {
                  "Multi-scale features: rank level pairs by fundamental-RANSAC inliers at this many pixels (0 = by "
                  "mutual matches)")
       ->capture_default_str();
+  app.add_option("--level-verify-iterations", v.verify_iterations,
+                 "Multi-scale features: RANSAC iteration cap of that check, per level pair")
+      ->capture_default_str();
   feature::LightGlueOptions& l = f.options.lightglue;
   app.add_option("--depth-confidence", l.depth_confidence,
                  "LightGlue adaptive depth: stop once this fraction of points is confident (-1 = off)")

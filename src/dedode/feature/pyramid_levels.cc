@@ -80,14 +80,17 @@ void LevelSelectionOptions::Check() const {
         << verify_px;
     throw std::invalid_argument(msg.str());
   }
+  if (verify_iterations < 1)
+    throw std::invalid_argument("LevelSelectionOptions::verify_iterations must be >= 1, got " +
+                                std::to_string(verify_iterations));
 }
 
 namespace {
 
 // Matches of `m` that one fundamental matrix explains (all of them when verify_px is 0).
-int64_t Verified(const ImageFeatures& a, const ImageFeatures& b, const Matches& m, double verify_px) {
+int64_t Verified(const ImageFeatures& a, const ImageFeatures& b, const Matches& m, const LevelSelectionOptions& options) {
   const int64_t n = m.indices.size(0);
-  if (verify_px <= 0) return n;
+  if (options.verify_px <= 0) return n;
   if (n < 15) return 0;  // too few for a fundamental matrix: no evidence for this pair
   const at::Tensor idx = m.indices.to(at::kCPU);
   const at::Tensor pa = a.keypoints.to(at::kCPU, at::kFloat).index_select(0, idx.select(1, 0)).contiguous();
@@ -99,7 +102,8 @@ int64_t Verified(const ImageFeatures& a, const ImageFeatures& b, const Matches& 
     qb.emplace_back(xb[k][0], xb[k][1]);
   }
   geometry::FundamentalOptions o;
-  o.pixel_threshold = verify_px;
+  o.pixel_threshold = options.verify_px;
+  o.max_iterations = options.verify_iterations;
   const geometry::FundamentalResult r = geometry::EstimateFundamental(qa, qb, o);
   return r.success ? r.num_inliers : 0;
 }
@@ -142,7 +146,7 @@ std::vector<LevelPairEstimate> EstimateLevelPair(const ImageFeatures& a, const I
     if (sa.keypoints.size(0) > 0 && sb.keypoints.size(0) > 0) {
       const Matches m = match(sa, sb);
       e.mutual = m.indices.size(0);
-      e.verified = Verified(sa, sb, m, options.verify_px);
+      e.verified = Verified(sa, sb, m, options);
     }
     out.push_back(e);
   }
