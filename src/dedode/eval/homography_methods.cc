@@ -89,8 +89,8 @@ class DeDoDeMethod : public HomographyMethod {
     // pick them with the steered estimate first (feature/pyramid_levels.h).
     const feature::Matches mt =
         steerer_ && feature::IsPyramidPair(f0, f1)
-            ? feature::MatchPyramidLevels(f0, f1, feature::SteeredLevelMatcher(*steerer_, steered_.matcher, ex_->device()),
-                                          match, levels_)
+            ? feature::MatchPyramidLevels(
+                  f0, f1, feature::SteeredLevelMatcher(*steerer_, steered_.matcher, ex_->device()), match, levels_)
                   .matches
             : match(f0, f1);
     MatchedPoints m;

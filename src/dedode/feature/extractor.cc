@@ -32,9 +32,7 @@ void DropWeights(torch::nn::Module& m) {
 }
 
 // An inference side at `scale` times `base`: a multiple of 8, at least 32.
-int ScaledSide(int64_t base, double scale) {
-  return std::max(32, int(std::lround(double(base) * scale / 8.0)) * 8);
-}
+int ScaledSide(int64_t base, double scale) { return std::max(32, int(std::lround(double(base) * scale / 8.0)) * 8); }
 
 void AddStageTimes(models::StageTimes& sum, const models::StageTimes& t) {
   sum.encoder_ms += t.encoder_ms;
@@ -101,9 +99,7 @@ const ExtractorOptions& Extractor::options() const { return impl_->options; }
 c10::Device Extractor::device() const { return impl_->device; }
 bool Extractor::has_detector() const { return static_cast<bool>(impl_->detector); }
 bool Extractor::has_descriptor() const { return impl_->descriptor.has_value(); }
-int Extractor::descriptor_dim() const {
-  return impl_->descriptor ? (*impl_->descriptor)->config().num_prototypes : 0;
-}
+int Extractor::descriptor_dim() const { return impl_->descriptor ? (*impl_->descriptor)->config().num_prototypes : 0; }
 
 Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDoDeDescriptor> descriptor,
                      const ExtractorOptions& options)
@@ -126,7 +122,8 @@ Extractor::Extractor(models::DeDoDeDetector detector, std::optional<models::DeDo
     }
   } else {
     if (m.detector) m.fused_detector = models::FusedNet::FromDetector(*m.detector, precision, m.device, encoder);
-    if (m.descriptor) m.fused_descriptor = models::FusedNet::FromDescriptor(**m.descriptor, precision, m.device, encoder);
+    if (m.descriptor)
+      m.fused_descriptor = models::FusedNet::FromDescriptor(**m.descriptor, precision, m.device, encoder);
     // The fused engine holds its own (BN-folded, re-laid-out) copies of the VGG and decoder
     // weights. A module this extractor alone holds can never run its module graph again, so
     // those originals are freed (L + B: 112 MB that the first image's activations reuse
@@ -196,8 +193,9 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointO
                                   std::to_string(l.h) + " inference image");
   std::vector<at::Tensor> normalized, scores, descriptions, level_of;
   for (const Level& l : levels) {
-    const at::Tensor x = (l.w == base_w && l.h == base_h ? image.tensor
-                                                          : io::PrepareImage(image.rgb, io::ImageSizeOptions{int(l.w), int(l.h), false}).tensor)
+    const at::Tensor x = (l.w == base_w && l.h == base_h
+                              ? image.tensor
+                              : io::PrepareImage(image.rgb, io::ImageSizeOptions{int(l.w), int(l.h), false}).tensor)
                              .to(m.device);
     const KeypointOptions& ko = keypoints;
     models::StageTimes det_stages, desc_stages;
@@ -261,8 +259,8 @@ at::Tensor Extractor::Describe(const io::PreparedImage& image, const at::Tensor&
   const at::Tensor n = ToNormalizedCoords(keypoints.to(at::kCPU, at::kFloat), image.orig_width, image.orig_height)
                            .unsqueeze(0)
                            .to(m.device);
-  at::Tensor d =
-      m.options.reference_engine ? SampleDescriptions((*m.descriptor)->forward(x), n) : m.fused_descriptor.Describe(x, n);
+  at::Tensor d = m.options.reference_engine ? SampleDescriptions((*m.descriptor)->forward(x), n)
+                                            : m.fused_descriptor.Describe(x, n);
   return d[0].to(at::kCPU);
 }
 

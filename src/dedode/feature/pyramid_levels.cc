@@ -88,7 +88,8 @@ void LevelSelectionOptions::Check() const {
 namespace {
 
 // Matches of `m` that one fundamental matrix explains (all of them when verify_px is 0).
-int64_t Verified(const ImageFeatures& a, const ImageFeatures& b, const Matches& m, const LevelSelectionOptions& options) {
+int64_t Verified(const ImageFeatures& a, const ImageFeatures& b, const Matches& m,
+                 const LevelSelectionOptions& options) {
   const int64_t n = m.indices.size(0);
   if (options.verify_px <= 0) return n;
   if (n < 15) return 0;  // too few for a fundamental matrix: no evidence for this pair

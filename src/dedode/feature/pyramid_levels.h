@@ -58,8 +58,9 @@ struct LevelSelectionOptions {
   int64_t subset_size = 2000;  // top rows of each level for the estimate (all if fewer)
   double verify_px = 2.0;      // rank the level pairs by fundamental-RANSAC inliers at this many pixels of the
                                // original images; 0 = by mutual matches alone
-  int verify_iterations = 500;   // the check's RANSAC iteration cap per level pair (500 ranked the train zoom pairs as 10000 did)
-  void Check() const;          // throws std::invalid_argument naming the bad option
+  int verify_iterations =
+      500;             // the check's RANSAC iteration cap per level pair (500 ranked the train zoom pairs as 10000 did)
+  void Check() const;  // throws std::invalid_argument naming the bad option
 };
 
 struct LevelPairEstimate {

@@ -67,7 +67,8 @@ TEST(PyramidLevels, TheMatcherMatchesTheLevelPairWithTheMostMatches) {
   const at::Tensor points = Unit(at::randn({n, d}));
   const at::Tensor perm = at::randperm(n);
   const ImageFeatures a = Pyramid({points, Unit(at::randn({n, d}))});
-  const ImageFeatures b = Pyramid({Unit(at::randn({n, d})), Unit(points.index_select(0, perm) + 0.02 * at::randn({n, d}))});
+  const ImageFeatures b =
+      Pyramid({Unit(at::randn({n, d})), Unit(points.index_select(0, perm) + 0.02 * at::randn({n, d}))});
   LevelSelectionOptions mutual_only;
   mutual_only.verify_px = 0;  // random keypoints: no geometry to check
   const std::vector<LevelPairEstimate> ranked =
@@ -107,7 +108,7 @@ TEST(PyramidLevels, AnchorsOnTheLevelNearestToOneAndBoundsTheLevels) {
   at::manual_seed(4);
   const int64_t n = 40, d = 16;
   const at::Tensor points = Unit(at::randn({n, d}));
-  ImageFeatures a = Pyramid({Unit(at::randn({n, d})), points});  // rows: level 1, then 0.5 ...
+  ImageFeatures a = Pyramid({Unit(at::randn({n, d})), points});             // rows: level 1, then 0.5 ...
   a.keypoint_scales = at::cat({at::full({n}, 0.5f), at::full({n}, 1.0f)});  // ... relabelled: 0.5 first, then 1
   const ImageFeatures b = Pyramid({points});
   LevelSelectionOptions mutual_only;

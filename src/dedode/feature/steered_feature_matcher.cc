@@ -5,8 +5,8 @@
 namespace dedode::feature {
 
 void SteeringOptions::Check() const {
-  if (subset_size < 0) throw std::invalid_argument("--steer-subset must be >= 0 (0 = the default), got " +
-                                                   std::to_string(subset_size));
+  if (subset_size < 0)
+    throw std::invalid_argument("--steer-subset must be >= 0 (0 = the default), got " + std::to_string(subset_size));
 }
 
 int SteeringOptions::SubsetSizeFor(MatcherType type) const {
