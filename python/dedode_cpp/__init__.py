@@ -19,7 +19,7 @@ if _os.path.isdir(_os.path.join(_here, "models")) and not _os.environ.get("DEDOD
     _os.environ["DEDODE_MODELS_DIR"] = _os.path.join(_here, "models")
 
 from . import _core  # noqa: E402
-from ._engine import (Extractor, Features, Matcher, MatchResult, draw_matches, match_images,  # noqa: E402
+from ._engine import (DenseFeatures, Extractor, Features, Matcher, MatchResult, draw_matches, match_images,  # noqa: E402
                       read_image, write_image)
 from ._kornia import DeDoDe, LightGlue  # noqa: E402
 from ._official import (DeDoDeDescriptor, DeDoDeDetector, DualSoftmaxMatcher, DualSoftMaxMatcher,  # noqa: E402

@@ -35,6 +35,27 @@ class Features:
 
 
 @dataclasses.dataclass
+class DenseFeatures:
+    """The networks' dense outputs at the inference size H x W (Extractor.dense): logits
+    (H, W) and score_map (H, W) (the softmax of the logits over all pixels, as the official
+    detect) of the detector, descriptions (D, H, W) of the descriptor (the official
+    description_grid; a strided view of the C++ grid, channels-last in memory); None where
+    the network is absent or was not asked for. Pixel (i, j) has its centre at normalised
+    ((2 j + 1) / W - 1, (2 i + 1) / H - 1); in pixels of an original image of size w x h,
+    at ((j + 0.5) w / W, (i + 0.5) h / H)."""
+
+    logits: Optional[object]
+    score_map: Optional[object]
+    descriptions: Optional[object]
+
+    @property
+    def shape(self):
+        """(H, W) of the maps."""
+        m = self.logits if self.logits is not None else self.descriptions
+        return tuple(m.shape[-2:])
+
+
+@dataclasses.dataclass
 class MatchResult:
     """Matches between two images: indices (M, 2) int64 into a's and b's keypoints (sorted
     by the first column), scores (M,), the matched points (M, 2) in each image, how many
@@ -103,6 +124,16 @@ class Extractor:
         return _features(out, image if is_torch(image) else None)
 
     __call__ = extract
+
+    def dense(self, image, bgr=False, detector=True, descriptor=True):
+        """DenseFeatures of one image (inputs as extract) at the inference size (width x height;
+        scales do not apply): the detector's logits and score map and the descriptor's grid,
+        each computed when this extractor has the network and it is asked for. The grid is
+        large: D x H x W x 4 bytes (630 MB for B at 784 x 784)."""
+        d = self._core.dense(image_to_numpy(image), bgr=bgr, detector=detector, descriptor=descriptor)
+        ref = image if is_torch(image) else None
+        return DenseFeatures(*[None if d[k] is None else like(d[k], ref)
+                               for k in ("logits", "score_map", "descriptions")])
 
     def describe(self, image, keypoints, bgr=False):
         """Descriptions (K, D) of keypoints (K, 2) given in pixels of the original image."""

@@ -35,7 +35,8 @@ def _pad14(x):
 
 class DeDoDe:
     """kornia.feature.DeDoDe: __call__ (keypoints in pixels, scores, descriptions), detect
-    (normalised keypoints, scores), describe (descriptions at normalised keypoints)."""
+    (normalised keypoints, scores), describe (descriptions at normalised keypoints, or the
+    dense (B, D, H, W) grid with keypoints=None)."""
 
     def __init__(self, detector_weights="L-C4-v2", descriptor_weights="G-upright", *, device="cpu", download=False,
                  dinov2="dinov2_vitl14_pretrain.pth", amp_dtype=None):
@@ -71,11 +72,16 @@ class DeDoDe:
 
     def describe(self, images, keypoints=None, apply_imagenet_normalization=True, pad_if_not_divisible=True,
                  crop_h=None, crop_w=None):
-        if keypoints is None:
-            raise NotImplementedError("dedode_cpp: dense descriptions (keypoints=None) are not provided; pass keypoints")
         x = _batch(images, apply_imagenet_normalization)
         if crop_h is not None and crop_w is not None:
             x = np.ascontiguousarray(x[:, :, :crop_h, :crop_w])
+        ref = images if is_torch(images) else None
+        if keypoints is None:
+            # The dense grid (B, D, H, W), of the padded image where G pads (as kornia).
+            xp = _pad14(x) if (pad_if_not_divisible and self._pads_for_g) else x
+            grids = [self._descriptor.dense_tensor(xp[b:b + 1], detector=False)["descriptions"]
+                     for b in range(x.shape[0])]
+            return like(grids[0][None] if len(grids) == 1 else np.stack(grids), ref)
         d = self._describe(x, to_numpy(keypoints, np.float32), pad_if_not_divisible)
         ref = images if is_torch(images) else None
         return like(d, ref)

@@ -30,6 +30,14 @@ def _images(batch):
     return x, a
 
 
+def _dense(core, a, key):
+    """(B, ...) numpy stack of one dense output of each image of a (B, 3, H, W) batch."""
+    want_detector = key != "descriptions"
+    maps = [core.dense_tensor(a[b:b + 1], detector=want_detector, descriptor=not want_detector)[key]
+            for b in range(a.shape[0])]
+    return maps[0][None] if len(maps) == 1 else np.stack(maps)
+
+
 def _extractor(detector, descriptor, weights, default, device, download, **kw):
     name, tmp = weights_arg(weights, default)
     try:
@@ -71,13 +79,23 @@ class DeDoDeDetector(_ReadImage):
         ref = ref if is_torch(ref) else None
         return {"keypoints": like(np.stack(kpts), ref), "confidence": like(np.stack(conf), ref)}
 
-    def detect_from_path(self, im_path, num_keypoints=30_000, H=784, W=784, dense=False):
-        if dense:
-            raise NotImplementedError("dedode_cpp: detect_from_path(dense=True) (the dense logit map) is not "
-                                      "provided; use dense=False for keypoints")
-        return self.detect({"image": self.read_image(im_path, H=H, W=W)}, num_keypoints=num_keypoints)
+    def forward(self, batch):
+        """{"keypoint_logits": (B, 1, H, W)} of batch["image"] (the official module's forward)."""
+        ref, a = _images(batch)
+        return {"keypoint_logits": like(_dense(self._core, a, "logits")[:, None], ref if is_torch(ref) else None)}
 
-    __call__ = detect
+    def detect_dense(self, batch):
+        """{"dense_keypoint_logits": (B, 1, H, W)} of batch["image"]."""
+        return {"dense_keypoint_logits": self.forward(batch)["keypoint_logits"]}
+
+    def detect_from_path(self, im_path, num_keypoints=30_000, H=784, W=784, dense=False):
+        batch = {"image": self.read_image(im_path, H=H, W=W)}
+        if dense:
+            return self.detect_dense(batch)
+        return self.detect(batch, num_keypoints=num_keypoints)
+
+    # As torch.nn.Module: calling the detector runs forward (the logits).
+    __call__ = forward
 
 
 class DeDoDeDescriptor(_ReadImage):
@@ -107,7 +125,14 @@ class DeDoDeDescriptor(_ReadImage):
     def describe_keypoints_from_path(self, im_path, keypoints, H=784, W=784):
         return self.describe_keypoints({"image": self.read_image(im_path, H=H, W=W)}, keypoints)
 
-    __call__ = describe_keypoints
+    def forward(self, batch):
+        """{"description_grid": (B, D, H, W)} of batch["image"] (the official module's forward;
+        D x H x W x 4 bytes per image, 630 MB for B at 784 x 784)."""
+        ref, a = _images(batch)
+        return {"description_grid": like(_dense(self._core, a, "descriptions"), ref if is_torch(ref) else None)}
+
+    # As torch.nn.Module: calling the descriptor runs forward (the dense grid).
+    __call__ = forward
 
 
 def dedode_detector_L(device=None, weights=None, remove_borders=False, download=False):

@@ -100,3 +100,26 @@ def test_describe_given_keypoints(s_extractor, image_a, from_file):
     assert s_extractor.describe(image_a, np.zeros((0, 2), np.float32)).shape == (0, 128)
     with pytest.raises(ValueError, match=r"\(N, 2\)"):
         s_extractor.describe(image_a, np.zeros((5, 3), np.float32))
+
+
+def test_dense_outputs(s_extractor, image_a):
+    """Extractor.dense: the maps at the inference size, the score map their softmax, the
+    grid a zero-copy strided view whose samples at keypoints are extract's descriptions."""
+    ex = dedode_cpp.Extractor("S", "S", width=320, height=256, num_keypoints=500)
+    d = ex.dense(image_a)
+    assert d.shape == (256, 320) and d.logits.shape == d.score_map.shape == (256, 320)
+    assert d.descriptions.shape == (128, 256, 320) and d.descriptions.dtype == np.float32
+    assert not d.descriptions.flags.owndata  # a view of the C++ grid
+    z = d.logits.astype(np.float64)
+    np.testing.assert_allclose(d.score_map, np.exp(z - z.max()) / np.exp(z - z.max()).sum(), rtol=1e-4, atol=1e-12)
+    f = ex.extract(image_a)
+    # Top keypoints sit at score-map maxima after the coverage reweighting: the best one is
+    # among the highest-scoring pixels of the raw map too.
+    w, h = f.width, f.height
+    px = np.floor(f.keypoints[:, 0] * 320 / w).astype(int), np.floor(f.keypoints[:, 1] * 256 / h).astype(int)
+    assert d.score_map[px[1], px[0]].mean() > 5 * d.score_map.mean()
+    only = ex.dense(image_a, descriptor=False)
+    assert only.descriptions is None
+    np.testing.assert_array_equal(only.logits, d.logits)
+    with pytest.raises(ValueError, match="nothing to compute"):
+        dedode_cpp.Extractor("S", None, width=64, height=64).dense(image_a, detector=False)

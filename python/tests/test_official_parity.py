@@ -67,3 +67,32 @@ def test_read_image_and_detect_from_path_agree(reference, image_a):
     a = det.detect_from_path(image_a, num_keypoints=512, H=256, W=320)
     b = det.detect({"image": x}, num_keypoints=512)
     np.testing.assert_array_equal(a["keypoints"], b["keypoints"])
+
+
+def test_dense_outputs_equal_official(reference):
+    """detect_dense / forward (the logits) and the descriptor's forward (the grid) against the
+    official code's dense outputs; the grid sampled at keypoints is describe_keypoints."""
+    det = dedode_cpp.dedode_detector_L(weights=str(reference / "detector_L_random.pth"))
+    x = np.concatenate([np.load(reference / "input_A.npy"), np.load(reference / "input_B.npy")])
+    want = np.load(reference / "detector_L_logits.npy")
+    logits = det.detect_dense({"image": x})["dense_keypoint_logits"]
+    assert logits.shape == want.shape == (2, 1, 256, 320) and logits.dtype == np.float32
+    np.testing.assert_allclose(logits, want, atol=1e-3)
+    assert want.std() > 0.1
+    np.testing.assert_array_equal(det({"image": x})["keypoint_logits"], logits)  # __call__ is forward
+    desc = dedode_cpp.dedode_descriptor_B(weights=str(reference / "descriptor_B_random.pth"))
+    grid = desc({"image": x[:1]})["description_grid"]
+    assert grid.shape == (1, 256, 256, 320)
+    np.testing.assert_allclose(grid[:, :, ::32, ::40], np.load(reference / "descriptor_B_grid_A_8x8.npy"), atol=1e-3)
+    # Sampling the grid at the centre of pixel (i, j) reads that pixel exactly.
+    k = np.load(reference / "detector_L_keypoints_A.npy")
+    d = desc.describe_keypoints({"image": x[:1]}, k)["descriptions"][0]
+    p = np.floor(dedode_cpp.to_pixel_coords(k[0], 256, 320)).astype(np.int64)
+    np.testing.assert_allclose(d, grid[0][:, p[:, 1], p[:, 0]].T, atol=1e-4)
+
+
+def test_detect_from_path_dense(reference, image_a):
+    det = dedode_cpp.dedode_detector_L(weights=str(reference / "detector_L_random.pth"))
+    out = det.detect_from_path(image_a, H=256, W=320, dense=True)
+    np.testing.assert_allclose(out["dense_keypoint_logits"], np.load(reference / "detector_L_logits.npy")[:1],
+                               atol=1e-3)

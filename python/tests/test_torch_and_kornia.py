@@ -49,6 +49,11 @@ def test_kornia_shape(image_a, image_b):
     kn, sn = dd.detect(batch, n=2000)
     torch.testing.assert_close(dd.describe(batch, kn), d)
     torch.testing.assert_close(dedode_cpp.to_pixel_coords(kn, 560, 700), k)
+    # keypoints=None: the dense grid, whose pixel under each keypoint holds its description.
+    grid = dd.describe(batch[:1])
+    assert isinstance(grid, torch.Tensor) and grid.shape == (1, 128, 560, 700)
+    p = torch.floor(k[0]).long()
+    torch.testing.assert_close(grid[0][:, p[:, 1], p[:, 0]].T, d[0], atol=5e-4, rtol=1e-3)
     # The same as the Extractor on the normalised tensor at its own size.
     ex = dedode_cpp.Extractor("S", "S", width=700, height=560)
     f = ex.extract(ims[0], num_keypoints=2000)

@@ -9,7 +9,7 @@ set(DEDODE_CORE_SOURCES
   kernels/depthwise.cc kernels/matmul.cc kernels/bilinear_taps.cc kernels/dual_softmax.cc kernels/onednn_vgg.cc
   kernels/gemm.cc kernels/attention.cc
   feature/keypoints.cc feature/describe.cc feature/matcher.cc feature/extractor.cc feature/opencv_adapters.cc
-  feature/steerer.cc feature/steered_matcher.cc feature/steered_lightglue.cc feature/steered_feature_matcher.cc feature/lightglue_matcher.cc feature/feature_matcher.cc feature/pyramid_levels.cc feature/draw_matches.cc
+  feature/steerer.cc feature/steered_matcher.cc feature/steered_lightglue.cc feature/steered_feature_matcher.cc feature/lightglue_matcher.cc feature/feature_matcher.cc feature/pyramid_levels.cc feature/draw_matches.cc feature/draw_score_map.cc
   geometry/pose.cc geometry/rotation.cc geometry/pixel_convention.cc
   models/weights.cc models/download.cc util/sha256.cc util/device.cc util/allocator.cc util/progress.cc util/atomic_file.cc util/process_stats.cc util/launcher_env.cc util/interrupt.cc
 )
@@ -286,6 +286,7 @@ if(DEDODE_BUILD_TESTS)
     util/device_test.cc util/launcher_env_test.cc util/interrupt_test.cc
     models/load_preset_test.cc
     feature/extractor_test.cc
+    feature/draw_score_map_test.cc
     feature/opencv_adapters_test.cc
     io/numpy_pickle_test.cc
     geometry/pose_test.cc

@@ -82,7 +82,8 @@ TEST(CliShared, ZoomBenchmarkAndPyramidMatch) {
   DEDODE_REQUIRE_SHARED("datasets/photos/heldout/kodak");
   DEDODE_REQUIRE_SHARED("fixtures/reference");
   std::string out;
-  const std::string eval = Cli() + " eval homography --synthetic-from " + test::Shared("datasets/photos/heldout/kodak") +
+  const std::string eval = Cli() + " eval homography --synthetic-from " +
+                           test::Shared("datasets/photos/heldout/kodak") +
                            " --num-pairs 4 --zoom --zoom-bins 2 --size 128x128 -n 300 --methods dedode --matcher "
                            "dual-softmax --scales 1,0.5";
   ASSERT_EQ(test::RunCommand(eval, &out), 0) << out;
@@ -139,6 +140,31 @@ TEST(CliShared, DetectWritesJsonAndNpy) {
   EXPECT_NE(out.find("exceeds the 20480 pixels"), std::string::npos) << out;
   EXPECT_EQ(test::RunCommand(base + " --size 12", &out), 1);
   EXPECT_NE(out.find("WxH"), std::string::npos) << out;
+  // Dense outputs: the score map (.npy at the inference size, or a heat map over the photo)
+  // and the description grid; its pixel under the top keypoint holds that keypoint's description.
+  ASSERT_EQ(test::RunCommand(base + " -o " + dir + "/k.npy --descriptor " + test::Reference("descriptor_B_random.pth") +
+                                 " --descriptions-out " + dir + "/d.npy --score-map-out " + dir + "/s.npy --grid-out " +
+                                 dir + "/g.npy",
+                             &out),
+            0)
+      << out;
+  const at::Tensor s = io::ReadNpy(dir + "/s.npy"), g = io::ReadNpy(dir + "/g.npy");
+  ASSERT_EQ(s.sizes(), (std::vector<int64_t>{128, 160}));
+  ASSERT_EQ(g.sizes(), (std::vector<int64_t>{256, 128, 160}));
+  EXPECT_NEAR(s.sum().item<double>(), 1.0, 1e-4);
+  const int64_t col = int64_t(k[0][0].item<double>() * 160 / im.cols),
+                row = int64_t(k[0][1].item<double>() * 128 / im.rows);
+  EXPECT_GT(s[row][col].item<double>(), 10.0 / (128 * 160));  // the best keypoint sits on a peak
+  EXPECT_LT(test::MaxAbsDiff(g.select(1, row).select(1, col), io::ReadNpy(dir + "/d.npy")[0]), 1e-3);
+  ASSERT_EQ(test::RunCommand(base + " --score-map-out " + dir + "/heat.png --score-map-opacity 0.5", &out), 0) << out;
+  const cv::Mat heat = cv::imread(dir + "/heat.png");
+  EXPECT_EQ(heat.size(), im.size());
+  EXPECT_EQ(test::RunCommand(base + " --grid-out " + dir + "/g2.npy", &out), 1);
+  EXPECT_NE(out.find("--grid-out needs --descriptor"), std::string::npos) << out;
+  EXPECT_EQ(test::RunCommand(base + " --score-map-out " + dir + "/s.txt", &out), 1);
+  EXPECT_NE(out.find("must end in .npy, .png or .jpg"), std::string::npos) << out;
+  EXPECT_EQ(test::RunCommand(base + " --score-map-out " + dir + "/h.png --score-map-opacity 2", &out), 1);
+  EXPECT_NE(out.find("opacity must be in (0, 1]"), std::string::npos) << out;
 }
 
 TEST(CliShared, MatchEndToEndWritesPicture) {
@@ -323,11 +349,10 @@ TEST(CliShared, EvalStopsAfterThePairInFlightAndResumesFromTheCache) {
   EXPECT_FALSE(j["stopped"].get<bool>());
   EXPECT_GE(j["images_cached"].get<int>(), 2) << out;  // at least the first pair's two images
 
-  const std::string homography = Cli() + " eval homography --methods dedode --synthetic-from " +
-                                 test::Shared("datasets/photos/train") + " --num-pairs 40 --detector " +
-                                 test::Reference("detector_L_random.pth") + " --descriptor " +
-                                 test::Reference("descriptor_B_random.pth") + " --size 320x240 -n 1000 -o " + dir +
-                                 "/h.json";
+  const std::string homography =
+      Cli() + " eval homography --methods dedode --synthetic-from " + test::Shared("datasets/photos/train") +
+      " --num-pairs 40 --detector " + test::Reference("detector_L_random.pth") + " --descriptor " +
+      test::Reference("descriptor_B_random.pth") + " --size 320x240 -n 1000 -o " + dir + "/h.json";
   const int hstatus =
       test::SignalAfter(homography, dir + "/h.log", SIGINT, "running DeDoDe", std::chrono::milliseconds(1500));
   const std::string hlog = test::ReadBytes(dir + "/h.log");

@@ -7,6 +7,8 @@
 #include <vector>
 
 #include "dedode/exe/common.h"
+#include "dedode/feature/draw_matches.h"
+#include "dedode/feature/draw_score_map.h"
 #include "dedode/exe/commands.h"
 #include "dedode/io/npy.h"
 #include "dedode/models/weights.h"
@@ -19,6 +21,9 @@ struct DetectFlags {
   std::string image;             // positional
   std::string output;            // -o: .json or .npy
   std::string descriptions_out;  // --descriptions-out: .npy
+  std::string score_map_out;     // --score-map-out: .npy (H x W) or a picture (heat map over the photo)
+  std::string grid_out;          // --grid-out: .npy (D x H x W description grid)
+  feature::ScoreMapVizOptions score_map_viz;
 };
 
 // JSON document with keypoints (original pixels), scores and sizes.
@@ -55,12 +60,21 @@ int RunDetect(DetectFlags& f) {
   const std::string ext = Extension(f.output);
   if (!f.output.empty() && ext != ".json" && ext != ".npy")
     throw std::invalid_argument("-o must end in .json or .npy, got '" + f.output + "'");
+  if (!f.grid_out.empty() && f.common.descriptor.empty()) throw std::invalid_argument("--grid-out needs --descriptor");
+  if (!f.grid_out.empty() && Extension(f.grid_out) != ".npy")
+    throw std::invalid_argument("--grid-out must end in .npy, got '" + f.grid_out + "'");
+  const std::string map_ext = Extension(f.score_map_out);
+  const bool map_npy = map_ext == ".npy";
+  if (!f.score_map_out.empty() && !map_npy && map_ext != ".png" && map_ext != ".jpg" && map_ext != ".jpeg")
+    throw std::invalid_argument("--score-map-out must end in .npy, .png or .jpg, got '" + f.score_map_out + "'");
+  f.score_map_viz.Check();
   auto detector = LoadDetectorFromFlags(f.common);
   std::optional<models::DeDoDeDescriptor> descriptor;
   if (!f.common.descriptor.empty()) descriptor = LoadDescriptorFromFlags(f.common);
   feature::Extractor ex(std::move(detector), std::move(descriptor), opts);  // moved: the engine keeps the only weights
   feature::ExtractionProfile prof;
-  const feature::ImageFeatures feats = ex.ExtractFromPath(f.image, &prof);
+  const io::PreparedImage image = io::PrepareImage(f.image, opts.size);
+  const feature::ImageFeatures feats = ex.Extract(image, &prof);
   std::cout << "engine: " << ex.EngineSummary() << "\n";
   std::cout << f.image << ": " << feats.keypoints.size(0) << " keypoints (" << feats.width << "x" << feats.height
             << "), detect " << prof.detect_ms << " ms";
@@ -74,6 +88,16 @@ int RunDetect(DetectFlags& f) {
     io::WriteNpy(at::cat(cols, 1), f.output);
   }
   if (!f.descriptions_out.empty()) io::WriteNpy(feats.descriptions, f.descriptions_out);
+  if (!f.score_map_out.empty() || !f.grid_out.empty()) {
+    // The dense outputs at the inference size (the networks run once more, at scale 1).
+    const feature::DenseFeatures dense =
+        ex.Dense(image, feature::DenseOptions{!f.score_map_out.empty(), !f.grid_out.empty()});
+    if (map_npy)
+      io::WriteNpy(dense.score_map, f.score_map_out);
+    else if (!f.score_map_out.empty())
+      feature::WriteImage(f.score_map_out, feature::DrawScoreMap(dense.score_map, image.rgb, f.score_map_viz));
+    if (!f.grid_out.empty()) io::WriteNpy(dense.descriptions, f.grid_out);
+  }
   return 0;
 }
 
@@ -88,6 +112,17 @@ void RegisterDetect(CLI::App& app, Action* run) {
                   "Output: .json (keypoints, scores, sizes) or .npy (float32 K x 3: x, y, score; K x 4 with the "
                   "pyramid level's scale under --scales)");
   sub->add_option("--descriptions-out", f->descriptions_out, "Write descriptions (float32 K x D) to this .npy");
+  sub->add_option("--score-map-out", f->score_map_out,
+                  "Write the detector's dense score map (softmax of the logits, at the inference size): .npy "
+                  "(float32 H x W) or .png / .jpg (a heat map over the photo)");
+  sub->add_option("--score-map-decades", f->score_map_viz.decades,
+                  "Heat map colour range: decades of score below the maximum")
+      ->capture_default_str();
+  sub->add_option("--score-map-opacity", f->score_map_viz.opacity, "Heat map opacity over the photo, in (0, 1]")
+      ->capture_default_str();
+  sub->add_option("--grid-out", f->grid_out,
+                  "Write the descriptor's dense description grid (float32 D x H x W at the inference size; 630 MB "
+                  "for B at 784x784) to this .npy");
   sub->callback([run, f] { *run = [f] { return RunDetect(*f); }; });
 }
 

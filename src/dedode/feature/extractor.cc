@@ -264,6 +264,41 @@ at::Tensor Extractor::Describe(const io::PreparedImage& image, const at::Tensor&
   return d[0].to(at::kCPU);
 }
 
+DenseFeatures Extractor::Dense(const io::PreparedImage& image, const DenseOptions& options) {
+  Impl& m = *impl_;
+  const bool detect = options.detector && m.detector;
+  const bool describe = options.descriptor && m.descriptor.has_value();
+  if (!detect && !describe)
+    throw std::invalid_argument(std::string("Extractor::Dense: nothing to compute (asked for ") +
+                                (options.detector && options.descriptor ? "detector and descriptor"
+                                 : options.detector                     ? "the detector"
+                                 : options.descriptor                   ? "the descriptor"
+                                                                        : "neither") +
+                                "; this extractor has " +
+                                (m.detector ? (m.descriptor ? "both" : "a detector only") : "a descriptor only") + ")");
+  std::lock_guard<std::mutex> lock(m.mutex);
+  c10::InferenceMode guard;
+  if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.tensor.size(1) != 3)
+    throw std::invalid_argument("Extractor::Dense: expected a prepared (1, 3, H, W) image, got " +
+                                (image.tensor.defined() ? models::ShapeString(image.tensor.sizes()) : "none"));
+  const at::Tensor x = image.tensor.to(m.device);
+  DenseFeatures out;
+  if (detect) {
+    const at::Tensor logits = m.options.reference_engine ? m.detector->forward(x) : m.fused_detector.Forward(x);
+    if (!at::isfinite(logits).all().item<bool>())
+      throw std::runtime_error("detector produced non-finite logits (corrupt weights or input?)");
+    out.logits = logits[0][0].to(at::kCPU, at::kFloat).contiguous();
+    out.score_map = ScoreMap(logits)[0].to(at::kCPU, at::kFloat).contiguous();
+  }
+  if (describe) {
+    const at::Tensor grid = m.options.reference_engine ? (*m.descriptor)->forward(x) : m.fused_descriptor.Forward(x);
+    if (!at::isfinite(grid).all().item<bool>())
+      throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
+    out.descriptions = grid[0].to(at::kCPU, at::kFloat);
+  }
+  return out;
+}
+
 ImageFeatures Extractor::ExtractFromPath(const std::string& path, ExtractionProfile* profile) {
   const Impl& m = *impl_;
   return Extract(io::PrepareImage(path, m.options.size), profile);

@@ -42,16 +42,35 @@ struct ExtractorOptions {
 
 // What one image gives: keypoints, their scores and descriptions, and the image size.
 struct ImageFeatures {
-  at::Tensor keypoints;       // (K, 2) float32 (x, y) pixels of the original image, first pixel centre at (0.5, 0.5)
-  at::Tensor scores;          // (K,) float32 keypoint scores (Keypoints::scores), descending (per level)
-  at::Tensor descriptions;    // (K, D) float32, undefined without a descriptor
+  at::Tensor keypoints;        // (K, 2) float32 (x, y) pixels of the original image, first pixel centre at (0.5, 0.5)
+  at::Tensor scores;           // (K,) float32 keypoint scores (Keypoints::scores), descending (per level)
+  at::Tensor descriptions;     // (K, D) float32, undefined without a descriptor
   at::Tensor keypoint_scales;  // (K,) float32: the pyramid level (scale) of each row (ExtractorOptions::scales);
                                // undefined for a single-scale extraction
-  int width = 0, height = 0;  // original image size in pixels
+  int width = 0, height = 0;   // original image size in pixels
 };
 
 // The keypoints in normalised coordinates: x_n = 2 x / width - 1 (pixel corners at -1 and 1).
 at::Tensor NormalizedKeypoints(const ImageFeatures& features);
+
+// The networks' dense outputs at the prepared image's inference size H x W, before any
+// keypoint is sampled (official DeDoDeDetector.detect_dense / forward and
+// DeDoDeDescriptor.forward): heat maps, dense matching, sampling at points of your own.
+// Pixel (i, j) of a map is the inference image's pixel whose centre is at normalised
+// (x, y) = ((2 j + 1) / W - 1, (2 i + 1) / H - 1) (feature/keypoints.h, PixelCentreGrid).
+struct DenseFeatures {
+  at::Tensor logits;        // (H, W) float32 detector logits (keypoint_logits[0, 0]); undefined without one
+  at::Tensor score_map;     // (H, W) float32 softmax of the logits over all pixels (ScoreMap; sums to 1)
+  at::Tensor descriptions;  // (D, H, W) float32 description grid (description_grid[0]), undefined without a
+                            // descriptor; any memory layout (the fused engine's is channels-last: strides
+                            // (1, W D, D)); D x H x W x 4 bytes, 630 MB for B at 784x784
+};
+
+// Which dense outputs Extractor::Dense computes, of the networks the extractor has.
+struct DenseOptions {
+  bool detector = true;    // logits + score_map, when the extractor has a detector
+  bool descriptor = true;  // the description grid, when it has a descriptor
+};
 
 // Where the time of one Extract went (wall clock, ms).
 struct ExtractionProfile {
@@ -98,6 +117,10 @@ class Extractor {
   // (first pixel centre at (0.5, 0.5)), as Extract samples them, at the prepared image's
   // size (options().scales does not apply). Needs a descriptor.
   at::Tensor Describe(const io::PreparedImage& image, const at::Tensor& keypoints);
+  // The dense logits, score map and description grid of the prepared image, at its size
+  // (options().scales and the keypoint options do not apply). Throws std::invalid_argument
+  // when `options` selects none of the networks this extractor has.
+  DenseFeatures Dense(const io::PreparedImage& image, const DenseOptions& options = {});
   const ExtractorOptions& options() const;
   // Which engine, dtypes and convolution algorithms run (at the configured inference size),
   // e.g. "detector: encoder fp32 oneDNN (conv 0-11 winograd (...)); decoder bf16 | descriptor: ...".
@@ -108,7 +131,7 @@ class Extractor {
   int descriptor_dim() const;  // 0 without a descriptor
 
  private:
-  struct Impl;                  // the networks, the fused engines and the lock (copies share it)
+  struct Impl;  // the networks, the fused engines and the lock (copies share it)
   std::shared_ptr<Impl> impl_;
 };
 

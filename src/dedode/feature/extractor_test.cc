@@ -5,11 +5,14 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <iostream>
 #include <stdexcept>
 #include <thread>
 #include <vector>
 
+#include "dedode/feature/describe.h"
 #include "dedode/feature/test_small_extractor.h"
+#include "dedode/io/npy.h"
 #include "dedode/models/load_preset.h"
 #include "dedode/util/allocator.h"
 #include "dedode/util/test_util.h"
@@ -182,8 +185,76 @@ TEST(Extractor, PerCallKeypointsAndDescriptionOnly) {
   const at::Tensor d = describe_only.Describe(im, a.keypoints);
   EXPECT_LT(test::MaxAbsDiff(d, a.descriptions), 1e-4);
   test::ExpectError<std::invalid_argument>([&] { describe_only.Extract(im); }, {"no detector"});
+  test::ExpectError<std::invalid_argument>([&] { Extractor(models::DeDoDeDetector(nullptr), std::nullopt, o); },
+                                           {"neither a detector nor a descriptor"});
+}
+
+// Extractor::Dense against the official code's dense outputs (fixtures/reference: the
+// logits, the score map and a probe of B's grid), in both engines; the grid sampled at
+// keypoints equals Describe (the fused engine samples without building the grid).
+TEST(ExtractorShared, DenseOutputsMatchTheOfficialMaps) {
+  DEDODE_REQUIRE_SHARED("fixtures/reference");
+  io::PreparedImage im;
+  im.tensor = io::ReadNpy(test::Reference("input_A.npy"));
+  im.orig_width = 320;
+  im.orig_height = 256;
+  const at::Tensor ref_logits = io::ReadNpy(test::Reference("detector_L_logits.npy"))[0][0];
+  const at::Tensor ref_scores = io::ReadNpy(test::Reference("detector_L_scoremap.npy"))[0];
+  const at::Tensor ref_probe = io::ReadNpy(test::Reference("descriptor_B_grid_A_8x8.npy"))[0];
+  for (bool reference : {false, true}) {
+    SCOPED_TRACE(reference ? "reference engine" : "fused engine");
+    ExtractorOptions o;
+    o.size.width = 320;
+    o.size.height = 256;
+    o.keypoints.num_keypoints = 512;
+    o.reference_engine = reference;
+    Extractor ex(models::LoadDetector(test::Reference("detector_L_random.pth")),
+                 models::LoadDescriptor(test::Reference("descriptor_B_random.pth")), o);
+    const DenseFeatures d = ex.Dense(im);
+    ASSERT_EQ(d.logits.sizes(), (std::vector<int64_t>{256, 320}));
+    ASSERT_EQ(d.score_map.sizes(), (std::vector<int64_t>{256, 320}));
+    ASSERT_EQ(d.descriptions.sizes(), (std::vector<int64_t>{256, 256, 320}));
+    const double logit_err = test::MaxAbsDiff(d.logits, ref_logits);
+    EXPECT_LE(logit_err, 1e-3);
+    EXPECT_GT(ref_logits.std().item<double>(), 0.1);  // not a flat map
+    // The score map's entries are ~1 / (H W): compare relative to its largest value.
+    const double score_err = test::MaxAbsDiff(d.score_map, ref_scores) / ref_scores.max().item<double>();
+    EXPECT_LE(score_err, 1e-3);
+    EXPECT_NEAR(d.score_map.sum().item<double>(), 1.0, 1e-4);
+    const at::Tensor probe = d.descriptions.slice(1, 0, 256, 32).slice(2, 0, 320, 40);
+    const double probe_err = test::MaxAbsDiff(probe, ref_probe);
+    EXPECT_LE(probe_err, 1e-3);
+    std::cout << "[parity] Extractor::Dense (" << (reference ? "reference" : "fused") << "): logits " << logit_err
+              << ", score map (relative) " << score_err << ", grid probe " << probe_err << "\n";
+    // Sampling the dense grid at the extracted keypoints gives Extract's descriptions.
+    const ImageFeatures f = ex.Extract(im);
+    const at::Tensor sampled = SampleDescriptions(d.descriptions.unsqueeze(0), NormalizedKeypoints(f).unsqueeze(0))[0];
+    EXPECT_LT(test::MaxAbsDiff(sampled, f.descriptions), 1e-4);
+    // One network at a time.
+    const DenseFeatures only_detector = ex.Dense(im, DenseOptions{true, false});
+    EXPECT_TRUE(only_detector.logits.defined());
+    EXPECT_FALSE(only_detector.descriptions.defined());
+    EXPECT_TRUE(at::equal(only_detector.logits, d.logits));
+  }
+}
+
+TEST(Extractor, DenseNeedsANetworkToRun) {
+  Extractor detect_only = SmallExtractor(false);
+  io::PreparedImage im;
+  im.tensor = at::randn({1, 3, 64, 64});
+  im.orig_width = im.orig_height = 64;
+  const DenseFeatures d = detect_only.Dense(im);
+  EXPECT_EQ(d.logits.sizes(), (std::vector<int64_t>{64, 64}));
+  EXPECT_FALSE(d.descriptions.defined());
   test::ExpectError<std::invalid_argument>(
-      [&] { Extractor(models::DeDoDeDetector(nullptr), std::nullopt, o); }, {"neither a detector nor a descriptor"});
+      [&] {
+        detect_only.Dense(im, DenseOptions{false, true});
+      },
+      {"nothing to compute", "the descriptor", "a detector only"});
+  test::ExpectError<std::invalid_argument>([&] { detect_only.Dense(im, DenseOptions{false, false}); }, {"neither"});
+  io::PreparedImage bad;
+  bad.tensor = at::zeros({1, 1, 64, 64});
+  test::ExpectError<std::invalid_argument>([&] { detect_only.Dense(bad); }, {"[1, 1, 64, 64]"});
 }
 
 // The pyramid (ExtractorOptions::scales): each level's rows are that scale's single-scale

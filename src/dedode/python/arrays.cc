@@ -25,7 +25,9 @@ std::string ShapeText(const py::array& a) {
 template <typename T>
 cv::Mat ContiguousMat(const py::array& a, int rows, int cols, int type) {
   auto c = py::array_t<T, py::array::c_style | py::array::forcecast>::ensure(a);
-  if (!c) throw py::type_error("image: cannot be read as " + py::str(py::dtype::of<T>().attr("name")).template cast<std::string>());
+  if (!c)
+    throw py::type_error("image: cannot be read as " +
+                         py::str(py::dtype::of<T>().attr("name")).template cast<std::string>());
   return cv::Mat(rows, cols, type, const_cast<void*>(static_cast<const void*>(c.data()))).clone();
 }
 
@@ -83,10 +85,12 @@ at::Tensor NumpyToMatrix(const py::handle& array, int64_t cols, const std::strin
   py::array any = py::array::ensure(array);
   if (!any) throw py::type_error(what + ": expected a numpy array, got " + TypeName(array));
   auto c = py::array_t<float, py::array::c_style | py::array::forcecast>::ensure(any);
-  if (!c) throw py::type_error(what + ": dtype " + any.dtype().attr("name").cast<std::string>() + " cannot be read as float32");
+  if (!c)
+    throw py::type_error(what + ": dtype " + any.dtype().attr("name").cast<std::string>() +
+                         " cannot be read as float32");
   if (c.ndim() != 2 || (cols >= 0 && c.shape(1) != cols))
-    throw std::invalid_argument(what + ": expected shape (N, " + (cols >= 0 ? std::to_string(cols) : "D") +
-                                "), got " + ShapeText(c));
+    throw std::invalid_argument(what + ": expected shape (N, " + (cols >= 0 ? std::to_string(cols) : "D") + "), got " +
+                                ShapeText(c));
   at::Tensor t = at::empty({int64_t(c.shape(0)), int64_t(c.shape(1))}, at::kFloat);
   if (t.numel() > 0) std::memcpy(t.data_ptr<float>(), c.data(), size_t(t.numel()) * sizeof(float));
   if (finite && t.numel() > 0 && !at::isfinite(t).all().item<bool>())
@@ -96,7 +100,11 @@ at::Tensor NumpyToMatrix(const py::handle& array, int64_t cols, const std::strin
 
 py::array TensorToNumpy(const at::Tensor& tensor) {
   if (!tensor.defined()) return py::array();
-  at::Tensor t = tensor.device().is_cpu() ? tensor.contiguous() : tensor.to(at::kCPU).contiguous();
+  // Dense layouts with non-negative strides (e.g. channels-last grids) are viewed as they are.
+  at::Tensor t = tensor.device().is_cpu() ? tensor : tensor.to(at::kCPU);
+  bool viewable = t.is_non_overlapping_and_dense();
+  for (int64_t s : t.strides()) viewable = viewable && s >= 0;
+  if (!viewable) t = t.contiguous();
   py::dtype dt;
   switch (t.scalar_type()) {
     case at::kFloat:

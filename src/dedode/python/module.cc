@@ -92,8 +92,8 @@ io::PreparedImage PreparedFromTensor(const py::handle& tensor, int orig_width, i
     throw std::invalid_argument("image tensor: expected shape (1, 3, H, W) with H, W >= 8, got ndim " +
                                 std::to_string(c.ndim()));
   if (orig_width <= 0 || orig_height <= 0)
-    throw std::invalid_argument("image tensor: the original size must be positive, got " +
-                                std::to_string(orig_width) + "x" + std::to_string(orig_height));
+    throw std::invalid_argument("image tensor: the original size must be positive, got " + std::to_string(orig_width) +
+                                "x" + std::to_string(orig_height));
   io::PreparedImage p;
   p.tensor = at::empty({1, 3, int64_t(c.shape(2)), int64_t(c.shape(3))}, at::kFloat);
   std::memcpy(p.tensor.data_ptr<float>(), c.data(), size_t(p.tensor.numel()) * sizeof(float));
@@ -183,6 +183,17 @@ class PyExtractor {
     return DescribePrepared(PreparedFromTensor(tensor, orig_width, orig_height), k);
   }
 
+  py::dict Dense(const py::handle& image, bool bgr, bool detector, bool descriptor) {
+    return DensePrepared(Prepare(image, extractor_->options().size, bgr), detector, descriptor);
+  }
+
+  py::dict DenseTensor(const py::handle& tensor, bool detector, bool descriptor) {
+    const py::array a = py::array::ensure(tensor);
+    if (!a || a.ndim() != 4) throw std::invalid_argument("dense_tensor: expected a (1, 3, H, W) array");
+    // The original size is the tensor's: the dense maps know no other.
+    return DensePrepared(PreparedFromTensor(tensor, int(a.shape(3)), int(a.shape(2))), detector, descriptor);
+  }
+
   const feature::Extractor& extractor() const { return *extractor_; }
   const std::string& detector_path() const { return detector_path_; }
   const std::string& descriptor_path() const { return descriptor_path_; }
@@ -202,6 +213,22 @@ class PyExtractor {
     }
     py::dict d = FeaturesDict(f);
     d["extract_ms"] = ms;  // the C++ call alone (networks + sampling), for the binding's overhead
+    return d;
+  }
+
+  py::dict DensePrepared(const io::PreparedImage& p, bool detector, bool descriptor) {
+    feature::DenseFeatures f;
+    {
+      py::gil_scoped_release release;
+      f = extractor_->Dense(p, feature::DenseOptions{detector, descriptor});
+    }
+    py::dict d;
+    auto put = [&](const char* key, const at::Tensor& t) {
+      d[key] = t.defined() ? py::object(TensorToNumpy(t)) : py::object(py::none());
+    };
+    put("logits", f.logits);
+    put("score_map", f.score_map);
+    put("descriptions", f.descriptions);
     return d;
   }
 
@@ -293,24 +320,22 @@ class PyMatcher {
     d["layers_run"] = fm.layers_run;
     d["steer_power"] = power;
     if (!fm.levels.empty())  // float32 levels, shown as given (0.71, not 0.7099999785)
-      d["levels"] = py::make_tuple(std::round(fm.levels[0].scale_a * 1e6) / 1e6,
-                                   std::round(fm.levels[0].scale_b * 1e6) / 1e6);
+      d["levels"] =
+          py::make_tuple(std::round(fm.levels[0].scale_a * 1e6) / 1e6, std::round(fm.levels[0].scale_b * 1e6) / 1e6);
     return d;
   }
 
-  std::string Summary() const {
-    return matcher_->Summary() + (steerer_.empty() ? "" : ", steerer " + steerer_);
-  }
+  std::string Summary() const { return matcher_->Summary() + (steerer_.empty() ? "" : ", steerer " + steerer_); }
   std::string type() const { return feature::MatcherTypeName(matcher_->type()); }
   const std::string& steerer() const { return steerer_; }
 
  private:
   static at::Tensor LevelScales(const py::handle& scales, const feature::ImageFeatures& f, const std::string& what) {
     if (scales.is_none()) return at::Tensor();
-    const at::Tensor s = NumpyToMatrix(py::module_::import("numpy").attr("reshape")(scales, py::make_tuple(-1, 1)), 1,
-                                       what)
-                             .reshape({-1})
-                             .contiguous();
+    const at::Tensor s =
+        NumpyToMatrix(py::module_::import("numpy").attr("reshape")(scales, py::make_tuple(-1, 1)), 1, what)
+            .reshape({-1})
+            .contiguous();
     if (s.size(0) != f.keypoints.size(0))
       throw std::invalid_argument(what + " has " + std::to_string(s.size(0)) + " entries for " +
                                   std::to_string(f.keypoints.size(0)) + " keypoints");
@@ -367,9 +392,9 @@ PYBIND11_MODULE(_core, m) {
       .def(py::init<const py::object&, const py::object&, int64_t, int, int, bool, const std::string&,
                     const std::string&, bool, bool, bool, bool, const std::string&, bool, bool,
                     const std::vector<double>&>(),
-           "detector"_a = "auto", "descriptor"_a = "auto", "num_keypoints"_a = 10000, "width"_a = 784,
-           "height"_a = 784, "keep_aspect"_a = false, "device"_a = "cpu", "precision"_a = "fp32",
-           "increase_coverage"_a = true, "remove_borders"_a = false, "use_nms"_a = false, "download"_a = false,
+           "detector"_a = "auto", "descriptor"_a = "auto", "num_keypoints"_a = 10000, "width"_a = 784, "height"_a = 784,
+           "keep_aspect"_a = false, "device"_a = "cpu", "precision"_a = "fp32", "increase_coverage"_a = true,
+           "remove_borders"_a = false, "use_nms"_a = false, "download"_a = false,
            "dinov2"_a = "dinov2_vitl14_pretrain.pth", "reference_engine"_a = false, "caching_allocator"_a = true,
            "scales"_a = std::vector<double>{1.0})
       .def("extract", &PyExtractor::Extract, "image"_a, "num_keypoints"_a = py::none(), "bgr"_a = false,
@@ -380,8 +405,12 @@ PYBIND11_MODULE(_core, m) {
            "num_keypoints"_a = py::none(), "The same on an ImageNet-normalised (1, 3, H, W) float array, as is.")
       .def("describe", &PyExtractor::Describe, "image"_a, "keypoints"_a, "bgr"_a = false,
            "Descriptions (K, D) of given keypoints (K, 2) in pixels of the original image.")
-      .def("describe_tensor", &PyExtractor::DescribeTensor, "tensor"_a, "orig_width"_a, "orig_height"_a,
-           "keypoints"_a)
+      .def("describe_tensor", &PyExtractor::DescribeTensor, "tensor"_a, "orig_width"_a, "orig_height"_a, "keypoints"_a)
+      .def("dense", &PyExtractor::Dense, "image"_a, "bgr"_a = false, "detector"_a = true, "descriptor"_a = true,
+           "The dense outputs at the inference size: a dict with logits (H, W), score_map (H, W) (softmax over "
+           "all pixels) and descriptions (D, H, W), each None where the network is absent or not asked for.")
+      .def("dense_tensor", &PyExtractor::DenseTensor, "tensor"_a, "detector"_a = true, "descriptor"_a = true,
+           "The same on an ImageNet-normalised (1, 3, H, W) float array, as is.")
       .def_property_readonly("detector_path", &PyExtractor::detector_path)
       .def_property_readonly("descriptor_path", &PyExtractor::descriptor_path)
       .def_property_readonly("fallback_note", &PyExtractor::fallback_note,
@@ -396,8 +425,7 @@ PYBIND11_MODULE(_core, m) {
                                const auto& s = e.extractor().options().size;
                                return py::make_tuple(s.width, s.height);
                              })
-      .def_property_readonly("device",
-                             [](const PyExtractor& e) { return util::DeviceName(e.extractor().device()); })
+      .def_property_readonly("device", [](const PyExtractor& e) { return util::DeviceName(e.extractor().device()); })
       .def_property_readonly("engine_summary", [](const PyExtractor& e) { return e.extractor().EngineSummary(); });
 
   py::class_<PyMatcher>(m, "Matcher", "Dual-softmax or LightGlue, with the descriptor's steerer (as `dedode match`)")
@@ -407,8 +435,8 @@ PYBIND11_MODULE(_core, m) {
            "inv_temp"_a = 20.0, "normalize"_a = true, "depth_confidence"_a = 0.95, "width_confidence"_a = 0.99,
            "lightglue_precision"_a = "fp32", "steerer"_a = "auto", "steer_subset"_a = 0, "device"_a = "cpu",
            "download"_a = false)
-      .def("match", &PyMatcher::Match, "keypoints_a"_a, "descriptions_a"_a, "width_a"_a, "height_a"_a,
-           "keypoints_b"_a, "descriptions_b"_a, "width_b"_a, "height_b"_a, "keypoint_scales_a"_a = py::none(),
+      .def("match", &PyMatcher::Match, "keypoints_a"_a, "descriptions_a"_a, "width_a"_a, "height_a"_a, "keypoints_b"_a,
+           "descriptions_b"_a, "width_b"_a, "height_b"_a, "keypoint_scales_a"_a = py::none(),
            "keypoint_scales_b"_a = py::none(),
            "Returns a dict: indices (M, 2) int64 into a's and b's keypoints, scores (M,), layers_run, steer_power; "
            "with keypoint_scales (multi-scale features of Extractor(scales=...)) one level of each is matched and "
