@@ -14,6 +14,7 @@
 #include "dedode/exe/common.h"
 #include "dedode/feature/draw_matches.h"
 #include "dedode/feature/steered_feature_matcher.h"
+#include "dedode/geometry/pixel_convention.h"
 #include "dedode/geometry/pose.h"
 #include "dedode/io/npy.h"
 #include "dedode/models/load_preset.h"
@@ -119,13 +120,7 @@ int RunMatch(MatchFlags& f) {
   geometry::FundamentalResult fr;
   const bool check = f.fundamental.pixel_threshold > 0;
   if (check) {
-    std::vector<cv::Point2d> qa, qb;
-    auto a = pa.accessor<float, 2>(), b = pb.accessor<float, 2>();
-    for (int64_t k = 0; k < idx.size(0); ++k) {
-      qa.emplace_back(a[k][0], a[k][1]);
-      qb.emplace_back(b[k][0], b[k][1]);
-    }
-    fr = geometry::EstimateFundamental(qa, qb, f.fundamental);
+    fr = geometry::EstimateFundamental(geometry::PointsOf(pa), geometry::PointsOf(pb), f.fundamental);
     std::vector<int64_t> keep;
     for (size_t k = 0; k < fr.inliers.size(); ++k)
       if (fr.inliers[k]) keep.push_back(int64_t(k));

@@ -7,10 +7,20 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "dedode/geometry/pixel_convention.h"
 #include "dedode/geometry/pose.h"
 #include "dedode/models/state_dict.h"
 
 namespace dedode::feature {
+namespace {
+
+void CheckScalesShape(const ImageFeatures& f, int64_t n) {
+  if (f.keypoint_scales.dim() != 1 || f.keypoint_scales.size(0) != n)
+    throw std::invalid_argument("keypoint_scales must be (" + std::to_string(n) + ",) like the keypoints, got " +
+                                models::ShapeString(f.keypoint_scales.sizes()));
+}
+
+}  // namespace
 
 std::vector<PyramidLevel> PyramidLevels(const ImageFeatures& f) {
   const int64_t n = f.keypoints.defined() ? f.keypoints.size(0) : 0;
@@ -18,9 +28,7 @@ std::vector<PyramidLevel> PyramidLevels(const ImageFeatures& f) {
     throw std::invalid_argument("features have " + std::to_string(n) + " keypoints but " +
                                 std::to_string(f.descriptions.size(0)) + " descriptions");
   if (!f.keypoint_scales.defined()) return {PyramidLevel{1.0, at::arange(n, at::kLong)}};
-  if (f.keypoint_scales.dim() != 1 || f.keypoint_scales.size(0) != n)
-    throw std::invalid_argument("keypoint_scales must be (" + std::to_string(n) + ",) like the keypoints, got " +
-                                models::ShapeString(f.keypoint_scales.sizes()));
+  CheckScalesShape(f, n);
   const at::Tensor s = f.keypoint_scales.to(at::kCPU, at::kFloat).contiguous();
   const float* p = s.data_ptr<float>();
   std::vector<PyramidLevel> levels;
@@ -53,8 +61,23 @@ at::Tensor LevelRows(const ImageFeatures& f, double scale) {
   throw std::invalid_argument(msg.str());
 }
 
+namespace {
+
+// More than one distinct keypoint_scales value (NaN counts as distinct, so that
+// PyramidLevels reports it); the shape is checked as PyramidLevels does.
+bool HasSeveralLevels(const ImageFeatures& f) {
+  if (!f.keypoint_scales.defined()) return false;
+  const int64_t n = f.keypoints.defined() ? f.keypoints.size(0) : 0;
+  CheckScalesShape(f, n);
+  if (n < 2) return false;
+  const at::Tensor s = f.keypoint_scales.to(at::kCPU, at::kFloat);
+  return s.ne(s[0]).any().item<bool>();
+}
+
+}  // namespace
+
 bool IsPyramidPair(const ImageFeatures& a, const ImageFeatures& b) {
-  return PyramidLevels(a).size() > 1 || PyramidLevels(b).size() > 1;
+  return HasSeveralLevels(a) || HasSeveralLevels(b);
 }
 
 ImageFeatures SelectRows(const ImageFeatures& f, const at::Tensor& rows) {
@@ -94,27 +117,21 @@ int64_t Verified(const ImageFeatures& a, const ImageFeatures& b, const Matches& 
   if (options.verify_px <= 0) return n;
   if (n < 15) return 0;  // too few for a fundamental matrix: no evidence for this pair
   const at::Tensor idx = m.indices.to(at::kCPU);
-  const at::Tensor pa = a.keypoints.to(at::kCPU, at::kFloat).index_select(0, idx.select(1, 0)).contiguous();
-  const at::Tensor pb = b.keypoints.to(at::kCPU, at::kFloat).index_select(0, idx.select(1, 1)).contiguous();
-  const auto xa = pa.accessor<float, 2>(), xb = pb.accessor<float, 2>();
-  std::vector<cv::Point2d> qa, qb;
-  for (int64_t k = 0; k < n; ++k) {
-    qa.emplace_back(xa[k][0], xa[k][1]);
-    qb.emplace_back(xb[k][0], xb[k][1]);
-  }
+  const at::Tensor pa = a.keypoints.to(at::kCPU).index_select(0, idx.select(1, 0));
+  const at::Tensor pb = b.keypoints.to(at::kCPU).index_select(0, idx.select(1, 1));
   geometry::FundamentalOptions o;
   o.pixel_threshold = options.verify_px;
   o.max_iterations = options.verify_iterations;
-  const geometry::FundamentalResult r = geometry::EstimateFundamental(qa, qb, o);
+  const geometry::FundamentalResult r =
+      geometry::EstimateFundamental(geometry::PointsOf(pa), geometry::PointsOf(pb), o);
   return r.success ? r.num_inliers : 0;
 }
 
-}  // namespace
-
-std::vector<LevelPairEstimate> EstimateLevelPair(const ImageFeatures& a, const ImageFeatures& b,
-                                                 const LevelMatcher& match, const LevelSelectionOptions& options) {
+// EstimateLevelPair on levels grouped once (la = PyramidLevels(a), lb = PyramidLevels(b)).
+std::vector<LevelPairEstimate> EstimateOnLevels(const ImageFeatures& a, const std::vector<PyramidLevel>& la,
+                                                const ImageFeatures& b, const std::vector<PyramidLevel>& lb,
+                                                const LevelMatcher& match, const LevelSelectionOptions& options) {
   options.Check();
-  const std::vector<PyramidLevel> la = PyramidLevels(a), lb = PyramidLevels(b);
   const auto top = [&](const ImageFeatures& f, const PyramidLevel& l) {
     // The level's best rows (Extractor::Extract already sorts each level by score; stable,
     // so equal scores keep the row order).
@@ -156,6 +173,20 @@ std::vector<LevelPairEstimate> EstimateLevelPair(const ImageFeatures& a, const I
   return out;
 }
 
+// The rows of the level `scale` of `levels`.
+const at::Tensor& RowsOf(const std::vector<PyramidLevel>& levels, double scale) {
+  for (const PyramidLevel& l : levels)
+    if (l.scale == scale) return l.rows;
+  throw std::logic_error("pyramid: the estimated level is not among the levels");
+}
+
+}  // namespace
+
+std::vector<LevelPairEstimate> EstimateLevelPair(const ImageFeatures& a, const ImageFeatures& b,
+                                                 const LevelMatcher& match, const LevelSelectionOptions& options) {
+  return EstimateOnLevels(a, PyramidLevels(a), b, PyramidLevels(b), match, options);
+}
+
 LevelMatcher DualSoftmaxLevelMatcher(const MatcherOptions& options, c10::Device device) {
   return [options, device](const ImageFeatures& a, const ImageFeatures& b) {
     if (!a.descriptions.defined() || !b.descriptions.defined())
@@ -181,8 +212,9 @@ Matches ToFullRows(const Matches& m, const at::Tensor& rows_a, const at::Tensor&
 PyramidMatch MatchPyramidLevels(const ImageFeatures& a, const ImageFeatures& b, const LevelMatcher& estimate,
                                 const LevelMatcher& match, const LevelSelectionOptions& options) {
   PyramidMatch out;
-  out.levels = EstimateLevelPair(a, b, estimate, options);
-  const at::Tensor ra = LevelRows(a, out.levels[0].scale_a), rb = LevelRows(b, out.levels[0].scale_b);
+  const std::vector<PyramidLevel> la = PyramidLevels(a), lb = PyramidLevels(b);  // grouped once per pair
+  out.levels = EstimateOnLevels(a, la, b, lb, estimate, options);
+  const at::Tensor &ra = RowsOf(la, out.levels[0].scale_a), &rb = RowsOf(lb, out.levels[0].scale_b);
   out.matches = ToFullRows(match(SelectRows(a, ra), SelectRows(b, rb)), ra, rb);
   return out;
 }

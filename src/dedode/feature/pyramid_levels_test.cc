@@ -5,6 +5,7 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include <cmath>
 #include <stdexcept>
 #include <vector>
 
@@ -52,6 +53,14 @@ TEST(PyramidLevels, GroupsRowsByLevelAndChecksThem) {
   EXPECT_EQ(PyramidLevels(single).size(), 1u);
   EXPECT_FALSE(IsPyramidPair(single, single));
   EXPECT_TRUE(IsPyramidPair(single, f));
+  ImageFeatures one_level = f;  // keypoint_scales all equal (a one-scale pyramid): not a pyramid pair
+  one_level.keypoint_scales = at::full({7}, 0.5f);
+  EXPECT_FALSE(IsPyramidPair(one_level, single));
+  one_level.keypoint_scales[3] = std::nanf("");  // counts as a second level, so PyramidLevels reports it
+  EXPECT_TRUE(IsPyramidPair(one_level, single));
+  test::ExpectError<std::invalid_argument>([&] { PyramidLevels(one_level); }, {"positive and finite"});
+  one_level.keypoint_scales = at::ones({6});
+  test::ExpectError<std::invalid_argument>([&] { IsPyramidPair(single, one_level); }, {"keypoint_scales must be (7,)"});
   f.keypoint_scales = at::ones({5});
   test::ExpectError<std::invalid_argument>([&] { PyramidLevels(f); }, {"keypoint_scales must be (7,)", "[5]"});
   f.keypoint_scales = at::full({7}, -1.0f);

@@ -2,9 +2,24 @@
 
 #include <ATen/ATen.h>
 
+#include <stdexcept>
+#include <string>
+
 namespace dedode::geometry {
 
 at::Tensor KeypointsToOpenCv(const at::Tensor& k) { return k.to(at::kFloat) - float(kOpenCvPixelOffset); }
 at::Tensor KeypointsFromOpenCv(const at::Tensor& k) { return k.to(at::kFloat) + float(kOpenCvPixelOffset); }
+
+std::vector<cv::Point2d> PointsOf(const at::Tensor& keypoints) {
+  if (!keypoints.defined() || keypoints.dim() != 2 || keypoints.size(1) != 2)
+    throw std::invalid_argument("PointsOf: expected (N, 2) keypoints, got " +
+                                (keypoints.defined() ? std::to_string(keypoints.dim()) + "-d" : std::string("none")));
+  const at::Tensor k = keypoints.to(at::kCPU, at::kDouble).contiguous();
+  const double* p = k.data_ptr<double>();
+  std::vector<cv::Point2d> out;
+  out.reserve(size_t(k.size(0)));
+  for (int64_t i = 0; i < k.size(0); ++i) out.emplace_back(p[2 * i], p[2 * i + 1]);
+  return out;
+}
 
 }  // namespace dedode::geometry

@@ -7,6 +7,8 @@
 #include <ATen/core/Tensor.h>
 #include <opencv2/core/types.hpp>
 
+#include <vector>
+
 namespace dedode::geometry {
 
 constexpr double kOpenCvPixelOffset = 0.5;  // dedode = OpenCV + 0.5
@@ -23,5 +25,10 @@ inline cv::Point2f FromOpenCv(const cv::Point2f& p) {
 // (N, 2) keypoint tensors: a converted float32 copy on the same device.
 at::Tensor KeypointsToOpenCv(const at::Tensor& keypoints);
 at::Tensor KeypointsFromOpenCv(const at::Tensor& keypoints);
+
+// (N, 2) keypoints (any float dtype and device) as points in the same convention, not
+// shifted (e.g. for geometry::EstimateFundamental). Throws std::invalid_argument for
+// another shape.
+std::vector<cv::Point2d> PointsOf(const at::Tensor& keypoints);
 
 }  // namespace dedode::geometry

@@ -6,7 +6,10 @@
 
 #include <cmath>
 #include <random>
+#include <stdexcept>
+#include <vector>
 
+#include "dedode/geometry/pixel_convention.h"
 #include "dedode/io/npy.h"
 #include "dedode/util/test_util.h"
 
@@ -24,6 +27,18 @@ TEST(PoseShared, AucMatchesOfficialPoseAuc) {
   // Edge cases: all perfect -> 1; all failed (90) -> 0.
   EXPECT_NEAR(PoseAuc({0, 0, 0}, {5})[0], 1.0, 1e-12);
   EXPECT_NEAR(PoseAuc({90, 90}, {5, 20})[1], 0.0, 1e-12);
+}
+
+TEST(PixelConvention, PointsOfKeepsTheCoordinatesAndChecksTheShape) {
+  const at::Tensor k = at::tensor({0.5f, 1.25f, 3.0f, -2.0f}).view({2, 2});
+  const std::vector<cv::Point2d> p = PointsOf(k);
+  ASSERT_EQ(p.size(), 2u);
+  EXPECT_EQ(p[0], cv::Point2d(0.5, 1.25));
+  EXPECT_EQ(p[1], cv::Point2d(3.0, -2.0));
+  EXPECT_EQ(PointsOf(k.t().contiguous().t()), p);  // any layout
+  EXPECT_TRUE(PointsOf(at::empty({0, 2})).empty());
+  EXPECT_THROW(PointsOf(at::zeros({3})), std::invalid_argument);
+  EXPECT_THROW(PointsOf(at::zeros({3, 3})), std::invalid_argument);
 }
 
 TEST(Pose, ErrorsFoldTranslationAndMeasureRotation) {
