@@ -46,7 +46,7 @@ class BuildWithCMake(build_py):
             sys.exit("setup.py: libdedode_core.so was not built in " + BUILD)
         soname = os.path.basename(libs[0])
         shutil.copy2(os.path.realpath(libs[0]), os.path.join(STAGE, soname))
-        for m in glob.glob(os.path.join(ROOT, "models", "dedode_*_S.pth")):
+        for m in glob.glob(os.path.join(ROOT, "models", "dedode_*_S*.pth")):
             shutil.copy2(m, os.path.join(STAGE, "models"))
         super().run()
 

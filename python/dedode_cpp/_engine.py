@@ -92,8 +92,8 @@ class Extractor:
 
     detector / descriptor: a path, a file name looked up as the CLI does ($DEDODE_WEIGHTS_DIR,
     ~/.cache/dedode, the bundled folder), an alias (detector L / L-v1 / S, kornia's L-upright,
-    L-C4, L-SO2, L-C4-v2; descriptor B / G / S, B-upright, G-upright, B-C4, B-SO2, G-C4, G-SO2)
-    or "auto" (the official L v2 / B when found, else the bundled S, with a warning). None:
+    L-C4, L-SO2, L-C4-v2; descriptor B / G / S, S-upright (S's upright, non-steerable
+    variant), B-upright, G-upright, B-C4, B-SO2, G-C4, G-SO2) or "auto" (the official L v2 / B when found, else the bundled S, with a warning). None:
     no detector (describe only) or no descriptor (detect only). download=True fetches a
     missing official file into the cache. The GIL is released while the networks run; one
     Extractor may be shared by threads (their calls run one at a time, each on all cores).

@@ -156,9 +156,10 @@ def dedode_descriptor_G(device=None, weights=None, dinov2_weights=None, download
     return DeDoDeDescriptor(weights, "G", device, download, dinov2_weights)
 
 
-def dedode_descriptor_S(device=None, weights=None):
-    """dedode's bundled 128-d descriptor S (SO2-steerable, docs/MODEL.md)."""
-    return DeDoDeDescriptor(weights, "S", device)
+def dedode_descriptor_S(device=None, weights=None, upright=False):
+    """dedode's bundled 128-d descriptor S (SO2-steerable, docs/MODEL.md); upright=True: its
+    upright variant (S-upright, better on upright images, not steerable)."""
+    return DeDoDeDescriptor(weights, "S-upright" if upright else "S", device)
 
 
 class DualSoftMaxMatcher:

@@ -250,6 +250,7 @@ install(DIRECTORY ${CMAKE_CURRENT_SOURCE_DIR}/ DESTINATION ${CMAKE_INSTALL_INCLU
         PATTERN "exe" EXCLUDE PATTERN "fuzz" EXCLUDE PATTERN "test_*.h" EXCLUDE PATTERN "bench_main.h" EXCLUDE)
 install(FILES ${CMAKE_BINARY_DIR}/generated/dedode/build_config.h DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/dedode)
 install(FILES ${PROJECT_SOURCE_DIR}/models/dedode_detector_S.pth ${PROJECT_SOURCE_DIR}/models/dedode_descriptor_S.pth
+              ${PROJECT_SOURCE_DIR}/models/dedode_descriptor_S_upright.pth
         DESTINATION ${CMAKE_INSTALL_DATADIR}/dedode/models)
 if(EXISTS ${PROJECT_SOURCE_DIR}/models/dedode_lightglue_S.pth)
   install(FILES ${PROJECT_SOURCE_DIR}/models/dedode_lightglue_S.pth DESTINATION ${CMAKE_INSTALL_DATADIR}/dedode/models)

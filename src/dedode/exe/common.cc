@@ -26,8 +26,10 @@ void AddCommonFlags(CLI::App& app, CommonFlags& f, bool descriptor_default) {
   app.add_option(
          "--descriptor", f.descriptor,
          descriptor_default
-             ? "Descriptor weights: path, file name, B / G (official), S (bundled), or auto (B if found, else S)"
-             : "Descriptor weights (optional: also describe the keypoints; path, file name, B / G / S / auto)")
+             ? "Descriptor weights: path, file name, B / G (official), S (bundled, SO2-steerable), S-upright "
+               "(bundled, upright images only), or auto (B if found, else S)"
+             : "Descriptor weights (optional: also describe the keypoints; path, file name, B / G / S / S-upright / "
+               "auto)")
       ->capture_default_str();
   app.add_option("-n,--num-keypoints", f.extractor.keypoints.num_keypoints, "Keypoints per image (top-k)")
       ->capture_default_str();

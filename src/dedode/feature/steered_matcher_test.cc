@@ -51,6 +51,9 @@ TEST(Steerer, ClosedFormGeneratorsEqualTheOfficialOnes) {
   ASSERT_FALSE(bundled.empty());
   EXPECT_EQ(DefaultSteererSpec(bundled), "SO2:8");
   EXPECT_EQ(DefaultSteererSpec("/nonexistent/dedode_descriptor_S.pth"), "");
+  // Its upright variant is not steerable.
+  EXPECT_EQ(DefaultSteererSpec("S-upright"), "");
+  EXPECT_EQ(DefaultSteererSpec(models::FindBundledModel(models::kBundledUprightDescriptor)), "");
 }
 
 TEST(Steerer, FilesThroughTheRestrictedLoader) {

@@ -16,11 +16,8 @@ const char* KindName(NetworkKind kind) {
   return kind == NetworkKind::kDetector ? "detector" : kind == NetworkKind::kDescriptor ? "descriptor" : "LightGlue";
 }
 
-// S by its folders only; an error naming them when it is absent.
-std::string BundledModel(NetworkKind kind) {
-  const std::string name = kind == NetworkKind::kDetector     ? models::kBundledDetector
-                           : kind == NetworkKind::kDescriptor ? models::kBundledDescriptor
-                                                              : models::kBundledLightGlue;
+// A bundled file by its folders only; an error naming them when it is absent.
+std::string BundledFile(const std::string& name) {
   const std::string path = models::FindBundledModel(name);
   if (path.empty()) {
     std::string msg = "the bundled model " + name + " was not found; searched:";
@@ -28,6 +25,13 @@ std::string BundledModel(NetworkKind kind) {
     throw std::runtime_error(msg + "\n(set $DEDODE_MODELS_DIR to the repository's models/ folder)");
   }
   return path;
+}
+
+// S by its folders only.
+std::string BundledModel(NetworkKind kind) {
+  return BundledFile(kind == NetworkKind::kDetector     ? models::kBundledDetector
+                     : kind == NetworkKind::kDescriptor ? models::kBundledDescriptor
+                                                        : models::kBundledLightGlue);
 }
 
 // A file by name or path; with `download`, a missing official file is fetched first.
@@ -48,6 +52,9 @@ std::string ModelFileForAlias(const std::string& n, NetworkKind kind) {
     return n;
   }
   if (n == "S") return BundledModel(kind);
+  // S-upright: the upright descriptor with S's (one) detector.
+  if (n == "S-upright")
+    return kind == NetworkKind::kDetector ? BundledModel(kind) : BundledFile(models::kBundledUprightDescriptor);
   if (kind == NetworkKind::kDetector) {
     if (n == "L" || n == "L-v2" || n == "L-C4-v2") return "dedode_detector_L_v2.pth";
     if (n == "L-v1" || n == "L-upright") return "dedode_detector_L.pth";

@@ -21,6 +21,13 @@ TEST(LoadPreset, AliasesNameTheOfficialFilesAndTheBundledModel) {
   EXPECT_EQ(std::filesystem::path(ModelFileForAlias("S", NetworkKind::kDetector)).filename(), models::kBundledDetector);
   EXPECT_EQ(std::filesystem::path(ModelFileForAlias("S", NetworkKind::kDescriptor)).filename(),
             models::kBundledDescriptor);
+  EXPECT_EQ(std::filesystem::path(ModelFileForAlias("S-upright", NetworkKind::kDescriptor)).filename(),
+            models::kBundledUprightDescriptor);
+  EXPECT_EQ(ModelFileForAlias("S-upright", NetworkKind::kDetector), ModelFileForAlias("S", NetworkKind::kDetector));
+  // The upright descriptor is not steerable and has no LightGlue of its own.
+  EXPECT_EQ(DefaultLightGlueFor("S-upright"), "");
+  EXPECT_EQ(AutoMatcherFor("S-upright"), "dual-softmax");
+  EXPECT_EQ(DefaultLightGlueFor("S"), "S");
   EXPECT_EQ(ModelFileForAlias("my/own.pth", NetworkKind::kDetector), "my/own.pth");
   test::ExpectError<std::invalid_argument>([] { ModelFileForAlias("B", NetworkKind::kDetector); }, {"descriptor"});
   test::ExpectError<std::invalid_argument>([] { ModelFileForAlias("L", NetworkKind::kDescriptor); }, {"detector"});

@@ -22,6 +22,9 @@ const std::vector<OfficialWeights>& OfficialWeightsList();
 inline constexpr const char* kBundledDetector = "dedode_detector_S.pth";
 inline constexpr const char* kBundledDescriptor = "dedode_descriptor_S.pth";
 inline constexpr const char* kBundledLightGlue = "dedode_lightglue_S.pth";  // LightGlue for S (when shipped)
+// S's upright descriptor (round 1, not steerable; alias S-upright): best on upright images
+// with the round-2 detector (docs/MODEL.md, *Upright variant*).
+inline constexpr const char* kBundledUprightDescriptor = "dedode_descriptor_S_upright.pth";
 
 // Folders that hold the bundled models, in search order: $DEDODE_MODELS_DIR,
 // <executable dir>/../share/dedode/models (an installed binary, also when relocated),
