@@ -97,4 +97,3 @@ def test_matcher_input_checks(s_extractor, image_a):
     lg = s_extractor.matcher("lightglue")
     with pytest.raises(ValueError):
         lg.match(other_dim, other_dim)  # LightGlue-S takes 128-d descriptions
-
