@@ -12,6 +12,7 @@
 #include "dedode/exe/common.h"
 #include "dedode/exe/interop_steps.h"
 #include "dedode/exe/progress_printer.h"
+#include "dedode/feature/steerer.h"
 #include "dedode/interop/extract_folder.h"
 #include "dedode/interop/h5_parts.h"
 #include "dedode/util/interrupt.h"
@@ -34,6 +35,8 @@ interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop
   auto descriptor = LoadDescriptorFromFlags(common);
   feature::Extractor ex(std::move(detector), std::move(descriptor), opts);  // moved: the engine keeps the only weights
   std::cerr << "engine: " << ex.EngineSummary() << "\n";
+  // The descriptor's steerer where it is known (match-pairs --steerer auto reads it).
+  folder.h5.steerer = feature::KnownSteererSpec(common.descriptor);
   ProgressPrinter printer("extract");
   const interop::FolderExtractionReport r =
       interop::ExtractFolder(ex, folder, [&](const interop::FolderExtractionProgress& p) {

@@ -3,6 +3,9 @@
 
 #include <iostream>
 #include <memory>
+#include <optional>
+#include <string>
+#include <vector>
 
 #include "dedode/exe/commands.h"
 #include "dedode/exe/interop_steps.h"
@@ -60,6 +63,38 @@ interop::PairMatchingReport RunPairMatching(const std::string& features, const s
 
 namespace {
 
+// match-pairs' --steerer: `auto` is the steerer `dedode extract` recorded for the
+// descriptor of the first pair's first image (interop::ReadRecordedSteerer); a named
+// steerer is checked against that record and a default `none` names a recorded one.
+std::string ResolvePairSteerer(SteerFlags& steer, const std::string& features,
+                               const std::vector<interop::ImagePair>& pairs) {
+  std::optional<std::string> recorded;
+  std::string image;
+  if (!pairs.empty()) {
+    image = pairs.front().first;
+    recorded = interop::ReadRecordedSteerer(io::H5File(features, io::H5File::Mode::kRead), image);
+  }
+  if (steer.steerer == "auto" || steer.steerer.empty()) {
+    if (pairs.empty()) {
+      steer.steerer = "none";
+    } else if (!recorded) {
+      throw std::invalid_argument(
+          "match-pairs: --steerer auto: " + features + " records no steerer for '" + image +
+          "' (written by hloc, by dedode before 2026-12-21, or from a descriptor dedode does not know): name the "
+          "steerer (SO2 for the bundled S, C4 for B-C4 / G-C4) or none");
+    } else {
+      steer.steerer = recorded->empty() ? "none" : *recorded;
+    }
+  } else if (recorded && steer.steerer == "none" && !recorded->empty()) {
+    std::cerr << "match-pairs: note: the descriptor of " << features << " is steerable (" << *recorded
+              << "); --steerer auto steers it for rotated collections\n";
+  } else if (recorded && steer.steerer != "none" && recorded->empty()) {
+    std::cerr << "match-pairs: warning: " << features << " records an upright descriptor (no steerer), but --steerer "
+              << steer.steerer << " assumes a steerable one\n";
+  }
+  return ResolveSteerFlags(steer, "", "match-pairs");
+}
+
 struct MatchPairsFlags {
   std::string features, output, device = "cpu";
   int threads = 0;  // --threads (0 = all cores)
@@ -67,7 +102,7 @@ struct MatchPairsFlags {
   std::string shard = "1/1";  // --shard k/n | auto
   PairFlags pairs;
   MatchingFlags matching;
-  SteerFlags steer = NoSteererByDefault();  // --steerer none unless named (features.h5 does not record the descriptor)
+  SteerFlags steer = NoSteererByDefault();  // --steerer none unless named (auto: the steerer features.h5 records)
   interop::PairMatchingOptions options;
 };
 
@@ -83,8 +118,9 @@ void RegisterMatchPairs(CLI::App& app, Action* run) {
   AddMatchingFlags(*sub, f->matching);
   AddSteerFlags(*sub, f->steer,
                 "Rotation steerer for rotated image collections: C4, SO2[:order] (default order 8; the bundled S's), a "
-                "steerer file[:order], or none. Dual-softmax max-sim costs order x the similarities; LightGlue adds "
-                "a turn estimate on subsets per pair");
+                "steerer file[:order], auto (the one dedode extract recorded in features.h5 for the descriptor: SO2:8 "
+                "for the bundled S, none for upright ones), or none. Dual-softmax max-sim costs order x the "
+                "similarities; LightGlue adds a turn estimate on subsets per pair");
   sub->add_option("--device", f->device, "cpu, cuda or cuda:N")->capture_default_str();
   sub->add_option("--threads", f->threads, "CPU threads (0 = all cores)")->capture_default_str();
   sub->add_flag("--download", f->download, "Download missing official LightGlue weights (dedodeb, dedodeg)");
@@ -101,13 +137,13 @@ void RegisterMatchPairs(CLI::App& app, Action* run) {
     *run = [f] {
       if (f->threads < 0) throw std::invalid_argument("--threads must be >= 0");
       if (f->threads > 0) at::set_num_threads(f->threads);
-      f->options.steerer = ResolveSteerFlags(f->steer, "", "match-pairs");
+      std::vector<interop::ImagePair> pairs = MakePairs(f->pairs, f->features);
+      f->options.steerer = ResolvePairSteerer(f->steer, f->features, pairs);
       f->options.steering = f->steer.steering;
       f->options.Check();
       int k = 1, n = 1;
       ParseShard(f->shard, &k, &n, "match-pairs");
       const auto matcher = MakeMatcherFromFlags(f->matching, "", util::ParseDevice(f->device), f->download);
-      std::vector<interop::ImagePair> pairs = MakePairs(f->pairs, f->features);
       if (n > 1) {
         const size_t all = pairs.size();
         pairs = interop::PairsOfShard(pairs, k, n);

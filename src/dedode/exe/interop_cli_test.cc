@@ -100,7 +100,7 @@ TEST_F(InteropCliShared, ExtractResumesAfterKill9) {
   waitpid(pid, &status, 0);
   ASSERT_GE(parts, 2) << test::ReadBytes(dir + "/first.log");
   ASSERT_TRUE(WIFSIGNALED(status)) << "finished before the kill: " << test::ReadBytes(dir + "/first.log");
-  EXPECT_FALSE(fs::exists(out));  // never half-written: it appears only at the end
+  EXPECT_FALSE(fs::exists(out));               // never half-written: it appears only at the end
   const int committed = CommittedGroups(out);  // what the killed run committed is readable
   EXPECT_GE(committed, 2);
   EXPECT_LT(committed, 10);
@@ -159,9 +159,9 @@ TEST_F(InteropCliShared, SignalsStopCleanlyAndTheRerunResumes) {
   ASSERT_GE(pairs_done, 1);
   ASSERT_LT(pairs_done, 45) << mlog;
   ASSERT_EQ(test::RunCommand(mp, &log), 0) << log;
-  EXPECT_NE(log.find(std::to_string(45 - pairs_done) + " pairs matched, " + std::to_string(pairs_done) +
-                     " already there"),
-            std::string::npos)
+  EXPECT_NE(
+      log.find(std::to_string(45 - pairs_done) + " pairs matched, " + std::to_string(pairs_done) + " already there"),
+      std::string::npos)
       << log;
 }
 
@@ -199,8 +199,7 @@ TEST_F(InteropCliShared, ShardAutoFromArrayJobsEqualsOneProcess) {
               0)
         << log;
   EXPECT_NE(log.find("shard 2/2 from the slurm-array environment"), std::string::npos) << log;
-  ASSERT_EQ(test::RunCommand(Cli() + " merge " + dir + "/f0.h5 " + dir + "/f1.h5 -o " + dir + "/f.h5", &log), 0)
-      << log;
+  ASSERT_EQ(test::RunCommand(Cli() + " merge " + dir + "/f0.h5 " + dir + "/f1.h5 -o " + dir + "/f.h5", &log), 0) << log;
   const io::H5File all(dir + "/all.h5", io::H5File::Mode::kRead), merged(dir + "/f.h5", io::H5File::Mode::kRead);
   const std::vector<std::string> names = interop::ListFeatureNames(all);
   ASSERT_EQ(names.size(), 10u);
@@ -307,7 +306,8 @@ TEST_F(InteropCliShared, SfmPassesAStopToColmapAndAStoppedImportWritesNothing) {
                              "/fake.log; exit 143' TERM\nsleep 60 &\npid=$!\necho \"$1 started\" >> " + dir +
                              "/fake.log\nwait\n");
   fs::permissions(fake, fs::perms::owner_all);
-  const std::string cmd = Cli() + " sfm " + images_ + " --out " + out + kFast + " --matcher dual-softmax --colmap " + fake;
+  const std::string cmd =
+      Cli() + " sfm " + images_ + " --out " + out + kFast + " --matcher dual-softmax --colmap " + fake;
   const auto t0 = std::chrono::steady_clock::now();
   const int status = test::SignalWhen(cmd, dir + "/sfm.log", SIGTERM, [&](const std::string&) {
     return fs::exists(dir + "/fake.log") && test::ReadBytes(dir + "/fake.log").find("started") != std::string::npos;
@@ -410,8 +410,8 @@ TEST_F(InteropCliShared, MatchPairsWithLightGlue) {
 
 // match-pairs --steerer on a collection of turned copies (0, 90 and 180 degrees) of one
 // photo: with the bundled S's steerer (SO2) most matches of every pair land on the true
-// rotation, for dual-softmax and for LightGlue-S; unsteered, almost none do. Also the
-// flag's errors: auto needs the descriptor, which features.h5 does not record.
+// rotation, for dual-softmax and for LightGlue-S; unsteered, almost none do. `auto` takes
+// the steerer extract recorded in features.h5; the flag's errors.
 TEST(InteropCli, MatchPairsSteersTurnedImages) {
   const std::string dir = test::TempDir();
   fs::create_directories(dir + "/imgs");
@@ -441,8 +441,8 @@ TEST(InteropCli, MatchPairsSteersTurnedImages) {
   const auto score = [&](const std::string& matches_path) {
     const io::H5File mf(matches_path, io::H5File::Mode::kRead);
     std::vector<std::pair<int64_t, int64_t>> out;
-    for (const auto& [n0, n1] : std::vector<std::pair<std::string, std::string>>{
-             {"a.png", "b.png"}, {"a.png", "c.png"}, {"b.png", "c.png"}}) {
+    for (const auto& [n0, n1] :
+         std::vector<std::pair<std::string, std::string>>{{"a.png", "b.png"}, {"a.png", "c.png"}, {"b.png", "c.png"}}) {
       const interop::PairMatchesRead m = interop::ReadPairMatches(mf, n0, n1);
       EXPECT_TRUE(m.found) << n0 << " " << n1;
       if (!m.found) continue;
@@ -450,8 +450,7 @@ TEST(InteropCli, MatchPairsSteersTurnedImages) {
       const at::Tensor p0 = f0.keypoints.index_select(0, m.indices.select(1, 0));
       const at::Tensor p1 = f1.keypoints.index_select(0, m.indices.select(1, 1));
       // b -> a undoes the quarter turn: (u, v) -> (480 - v, u).
-      const at::Tensor q0 =
-          n0 == "b.png" ? at::stack({480 - p0.select(1, 1), p0.select(1, 0)}, 1) : p0;
+      const at::Tensor q0 = n0 == "b.png" ? at::stack({480 - p0.select(1, 1), p0.select(1, 0)}, 1) : p0;
       const at::Tensor d = (truth(n1, q0) - p1).norm(2, 1);
       out.emplace_back(m.indices.size(0), d.lt(4).sum().item<int64_t>());
     }
@@ -472,8 +471,32 @@ TEST(InteropCli, MatchPairsSteersTurnedImages) {
     }
     for (const auto& [n, right] : score(dir + "/u" + tag + ".h5")) EXPECT_LE(right, 0.1 * n + 5);
   }
-  EXPECT_NE(test::RunCommand(mp + " -o " + dir + "/x.h5 --steerer auto", &log), 0);
-  EXPECT_NE(log.find("--steerer auto needs the descriptor"), std::string::npos) << log;
+  // extract recorded S's steerer: auto takes it, the default (none) names it.
+  EXPECT_NE(log.find("the descriptor of " + dir + "/f.h5 is steerable (SO2:8)"), std::string::npos) << log;
+  ASSERT_EQ(test::RunCommand(mp + " --steerer auto -o " + dir + "/auto.h5", &log), 0) << log;
+  EXPECT_NE(log.find("; steerer SO2:8, "), std::string::npos) << log;
+  for (const auto& [n, right] : score(dir + "/auto.h5")) EXPECT_GE(right, 0.85 * n);
+  // An upright descriptor records none; a file without the record (hloc's) makes auto an error.
+  ASSERT_EQ(test::RunCommand(Cli() + " extract " + dir + "/imgs -o " + dir +
+                                 "/fu.h5 --detector S --descriptor S-upright --size 160x160 -n 200",
+                             &log),
+            0)
+      << log;
+  const std::string mpu = Cli() + " match-pairs --features " + dir + "/fu.h5 --pairs exhaustive";
+  ASSERT_EQ(test::RunCommand(mpu + " --steerer auto -o " + dir + "/u_auto.h5", &log), 0) << log;
+  EXPECT_EQ(log.find("; steerer"), std::string::npos) << log;
+  ASSERT_EQ(test::RunCommand(mpu + " --steerer SO2 -o " + dir + "/u_so2.h5", &log), 0) << log;
+  EXPECT_NE(log.find("records an upright descriptor"), std::string::npos) << log;
+  {
+    io::H5File plain(dir + "/plain.h5", io::H5File::Mode::kCreate);
+    for (const char* n : {"a.png", "b.png"})
+      interop::WriteFeatures(plain, n, interop::ReadFeatures(features, n), 320, 320);
+  }
+  EXPECT_NE(test::RunCommand(Cli() + " match-pairs --features " + dir + "/plain.h5 --pairs exhaustive -o " + dir +
+                                 "/x.h5 --steerer auto",
+                             &log),
+            0);
+  EXPECT_NE(log.find("records no steerer for 'a.png'"), std::string::npos) << log;
   EXPECT_NE(test::RunCommand(mp + " -o " + dir + "/x.h5 --steerer SO2 --steer-subset -1", &log), 0);
   EXPECT_NE(log.find("--steer-subset must be >= 0"), std::string::npos) << log;
   // A bad spec is refused before any pair is matched (no output written).

@@ -54,6 +54,13 @@ TEST(Steerer, ClosedFormGeneratorsEqualTheOfficialOnes) {
   // Its upright variant is not steerable.
   EXPECT_EQ(DefaultSteererSpec("S-upright"), "");
   EXPECT_EQ(DefaultSteererSpec(models::FindBundledModel(models::kBundledUprightDescriptor)), "");
+  // What extract records in features.h5: known steerable, known upright, unknown.
+  EXPECT_EQ(KnownSteererSpec(bundled), std::optional<std::string>("SO2:8"));
+  EXPECT_EQ(KnownSteererSpec("B-C4"), std::optional<std::string>("C4"));
+  EXPECT_EQ(KnownSteererSpec(models::FindBundledModel(models::kBundledUprightDescriptor)),
+            std::optional<std::string>(""));
+  EXPECT_EQ(KnownSteererSpec("/w/dedode_descriptor_G.pth"), std::optional<std::string>(""));
+  EXPECT_EQ(KnownSteererSpec("/w/my_descriptor.pth"), std::nullopt);
 }
 
 TEST(Steerer, FilesThroughTheRestrictedLoader) {

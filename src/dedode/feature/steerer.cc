@@ -136,6 +136,19 @@ std::string DefaultSteererSpec(const std::string& descriptor) {
   return "";
 }
 
+std::optional<std::string> KnownSteererSpec(const std::string& descriptor) {
+  const std::string spec = DefaultSteererSpec(descriptor);
+  if (!spec.empty()) return spec;
+  const std::string n = std::filesystem::path(descriptor).filename().string();
+  if (n == "B" || n == "G" || n == "B-upright" || n == "G-upright" || n == "S-upright" ||
+      n == "dedode_descriptor_B.pth" || n == "dedode_descriptor_G.pth")
+    return std::string();
+  const std::string upright = models::FindBundledModel(models::kBundledUprightDescriptor);
+  std::error_code ec;
+  if (!upright.empty() && std::filesystem::equivalent(descriptor, upright, ec)) return std::string();
+  return std::nullopt;
+}
+
 at::Tensor Steer(const at::Tensor& descriptions, const Steerer& steerer, int power) {
   if (!steerer.step.defined()) throw std::invalid_argument("Steer: empty steerer");
   if (descriptions.size(-1) != steerer.step.size(0))

@@ -15,6 +15,7 @@
 
 #include <ATen/core/Tensor.h>
 
+#include <optional>
 #include <string>
 
 namespace dedode::feature {
@@ -48,6 +49,11 @@ void CheckSteererSpec(const std::string& spec);
 // (B_/G_SO2_Spread_descriptor_setting_C.pth) and for the bundled S (alias "S" or the
 // bundled file itself), "" for any other descriptor.
 std::string DefaultSteererSpec(const std::string& descriptor);
+
+// DefaultSteererSpec where the descriptor is known: its spec for the steerable ones, "" for
+// the known upright ones (official B / G, the bundled S-upright, by alias, official file
+// name or the bundled file), nullopt for any other file (it may be steerable: unknown).
+std::optional<std::string> KnownSteererSpec(const std::string& descriptor);
 
 // descriptions (N, D) (or (1, N, D)) steered `power` times: d (G^T)^power.
 at::Tensor Steer(const at::Tensor& descriptions, const Steerer& steerer, int power = 1);

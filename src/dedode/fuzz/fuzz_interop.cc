@@ -27,6 +27,10 @@ void Features(const std::string& path) {
       (void)dedode::interop::ReadFeatures(f, name).keypoints.numel();
     } catch (const std::exception&) {
     }
+    try {
+      (void)dedode::interop::ReadRecordedSteerer(f, name);
+    } catch (const std::exception&) {
+    }
     if (++n == 16) break;
   }
 }

@@ -13,7 +13,15 @@ constexpr int64_t kMaxDim = 4096;                    // descriptor dimension
 
 }  // namespace
 
-void FeaturesH5Options::Check() const {}
+constexpr const char* kSteererAttribute = "steerer";
+
+void FeaturesH5Options::Check() const {
+  if (steerer && (steerer->size() > 1024 || steerer->find('\0') != std::string::npos || *steerer == "none"))
+    throw std::invalid_argument(
+        "FeaturesH5Options::steerer must be a steerer spec (\"\" for none) of at most 1024 "
+        "bytes, got '" +
+        steerer->substr(0, 64) + "'");
+}
 
 void WriteFeatures(io::H5File& file, const std::string& name, const feature::ImageFeatures& f, int inference_width,
                    int inference_height, const FeaturesH5Options& options, double detection_noise_px) {
@@ -28,24 +36,34 @@ void WriteFeatures(io::H5File& file, const std::string& name, const feature::Ima
     throw std::invalid_argument(file.path() + ": '" + name +
                                 "': descriptions must be (N, D) with N = " + std::to_string(n));
   if (f.keypoint_scales.defined() && (f.keypoint_scales.dim() != 1 || f.keypoint_scales.size(0) != n))
-    throw std::invalid_argument(file.path() + ": '" + name + "': keypoint_scales must be (N,) with N = " +
-                                std::to_string(n));
-  if (f.keypoint_scales.defined() &&
-      !at::all(at::isfinite(f.keypoint_scales) & (f.keypoint_scales > 0)).item<bool>())
+    throw std::invalid_argument(file.path() + ": '" + name +
+                                "': keypoint_scales must be (N,) with N = " + std::to_string(n));
+  if (f.keypoint_scales.defined() && !at::all(at::isfinite(f.keypoint_scales) & (f.keypoint_scales > 0)).item<bool>())
     throw std::invalid_argument(file.path() + ": '" + name + "': keypoint_scales must be positive and finite");
   if (f.width <= 0 || f.height <= 0 || inference_width <= 0 || inference_height <= 0)
     throw std::invalid_argument(file.path() + ": '" + name + "': image and inference sizes must be positive");
   if (file.Exists(name)) throw std::invalid_argument(file.path() + ": image '" + name + "' is already in the file");
   const at::ScalarType real = options.as_half ? at::kHalf : at::kFloat;
   file.WriteDataset(name + "/keypoints", geometry::KeypointsToOpenCv(f.keypoints.cpu()).contiguous());
-  if (f.descriptions.defined())
+  if (f.descriptions.defined()) {
     file.WriteDataset(name + "/descriptors", f.descriptions.cpu().to(at::kFloat).t().to(real).contiguous());
+    if (options.steerer)
+      file.WriteStringAttribute(name + "/descriptors", kSteererAttribute,
+                                options.steerer->empty() ? "none" : *options.steerer);
+  }
   file.WriteDataset(name + "/scores", f.scores.cpu().to(real).contiguous());
   if (f.keypoint_scales.defined())  // float32 also under as_half: the matchers compare levels exactly
     file.WriteDataset(name + "/keypoint_scales", f.keypoint_scales.cpu().to(at::kFloat).contiguous());
   file.WriteDataset(name + "/image_size", at::tensor({int64_t(f.width), int64_t(f.height)}, at::kLong));
   const double scale = 0.5 * (double(f.width) / inference_width + double(f.height) / inference_height);
   file.WriteAttribute(name + "/keypoints", "uncertainty", detection_noise_px * scale);
+}
+
+std::optional<std::string> ReadRecordedSteerer(const io::H5File& file, const std::string& name) {
+  if (!file.Exists(name + "/descriptors")) return std::nullopt;
+  std::optional<std::string> s = file.ReadStringAttribute(name + "/descriptors", kSteererAttribute);
+  if (s && *s == "none") s = "";
+  return s;
 }
 
 feature::ImageFeatures ReadFeatures(const io::H5File& file, const std::string& name) {

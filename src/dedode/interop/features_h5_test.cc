@@ -5,6 +5,7 @@
 #include <nlohmann/json.hpp>
 
 #include <filesystem>
+#include <optional>
 #include <stdexcept>
 
 #include "dedode/interop/matches_h5.h"
@@ -102,6 +103,44 @@ TEST(FeaturesH5, KeypointScalesRoundTripAndAreChecked) {
   ASSERT_TRUE(ra.keypoint_scales.defined());
   EXPECT_TRUE(at::equal(ra.keypoint_scales, a.keypoint_scales));  // float32 even as half
   EXPECT_FALSE(ReadFeatures(f, "b.jpg").keypoint_scales.defined());
+}
+
+// The descriptor's steerer, recorded on descriptors (match-pairs --steerer auto): "none"
+// reads back as "", an unrecorded file as nullopt; it survives the group copy of merges;
+// other attribute types and bad texts are refused.
+TEST(FeaturesH5, RecordedSteererRoundTripsAndIsChecked) {
+  const std::string dir = test::TempDir();
+  const auto a = RandomFeatures(10, 8, 64, 48, 5);
+  {
+    io::H5File f(dir + "/f.h5", io::H5File::Mode::kCreate);
+    WriteFeatures(f, "steered.jpg", a, 64, 48, {.steerer = std::string("SO2:8")});
+    WriteFeatures(f, "upright.jpg", a, 64, 48, {.steerer = std::string()});
+    WriteFeatures(f, "unknown.jpg", a, 64, 48);
+    auto no_desc = a;
+    no_desc.descriptions = at::Tensor();
+    WriteFeatures(f, "nodesc.jpg", no_desc, 64, 48, {.steerer = std::string("C4")});
+    WriteFeatures(f, "odd.jpg", a, 64, 48);
+    f.WriteAttribute("odd.jpg/descriptors", "steerer", 3.0);  // not a string
+    test::ExpectError<std::invalid_argument>(
+        [&] { WriteFeatures(f, "bad.jpg", a, 64, 48, {.steerer = std::string("none")}); }, {"steerer", "none"});
+    test::ExpectError<std::invalid_argument>(
+        [&] { f.WriteStringAttribute("steered.jpg/keypoints", "x", std::string(5000, 'a')); }, {"at most 4096"});
+    f.WriteStringAttribute("steered.jpg/keypoints", "empty", "");
+    io::H5File g(dir + "/g.h5", io::H5File::Mode::kCreate);
+    f.CopyGroupTo("steered.jpg", g);
+    EXPECT_EQ(ReadRecordedSteerer(g, "steered.jpg"), std::optional<std::string>("SO2:8"));
+    EXPECT_EQ(g.ReadStringAttribute("steered.jpg/keypoints", "empty"), std::optional<std::string>(""));
+    f.Close();
+  }
+  const io::H5File f(dir + "/f.h5", io::H5File::Mode::kRead);
+  EXPECT_EQ(ReadRecordedSteerer(f, "steered.jpg"), std::optional<std::string>("SO2:8"));
+  EXPECT_EQ(ReadRecordedSteerer(f, "upright.jpg"), std::optional<std::string>(""));
+  EXPECT_EQ(ReadRecordedSteerer(f, "unknown.jpg"), std::nullopt);
+  EXPECT_EQ(ReadRecordedSteerer(f, "nodesc.jpg"), std::nullopt);
+  test::ExpectError<std::runtime_error>([&] { ReadRecordedSteerer(f, "odd.jpg"); },
+                                        {"odd.jpg/descriptors", "not a fixed-length string"});
+  test::ExpectError<std::runtime_error>([&] { f.ReadStringAttribute("missing.jpg", "steerer"); }, {"no object"});
+  EXPECT_TRUE(at::equal(ReadFeatures(f, "steered.jpg").descriptions, a.descriptions));
 }
 
 TEST(MatchesH5, IndicesPastInt16AndBothOrdersAsHlocReadsThem) {

@@ -179,6 +179,49 @@ void H5File::WriteAttribute(const std::string& name, const std::string& attribut
     throw std::runtime_error(path_ + ": writing attribute '" + attribute + "' of '" + name + "' failed");
 }
 
+void H5File::WriteStringAttribute(const std::string& name, const std::string& attribute, const std::string& value) {
+  if (value.size() > kMaxStringAttribute || value.find('\0') != std::string::npos)
+    throw std::invalid_argument(path_ + ": string attribute '" + attribute + "' of '" + name + "' must have at most " +
+                                std::to_string(kMaxStringAttribute) + " bytes and no NUL");
+  Handle obj{H5Oopen(id_, name.c_str(), H5P_DEFAULT), H5Oclose};
+  if (obj.id < 0) throw std::runtime_error(path_ + ": no object '" + name + "' for attribute '" + attribute + "'");
+  Handle type{H5Tcopy(H5T_C_S1), H5Tclose};
+  // An empty string is stored as one NUL byte (HDF5 types have a size >= 1).
+  if (type.id < 0 || H5Tset_size(type.id, std::max<size_t>(1, value.size())) < 0 ||
+      H5Tset_strpad(type.id, H5T_STR_NULLPAD) < 0)
+    throw std::runtime_error(path_ + ": making the string type of attribute '" + attribute + "' failed");
+  Handle space{H5Screate(H5S_SCALAR), H5Sclose};
+  Handle attr{H5Acreate2(obj.id, attribute.c_str(), type.id, space.id, H5P_DEFAULT, H5P_DEFAULT), H5Aclose};
+  std::string buf = value.empty() ? std::string(1, '\0') : value;
+  if (attr.id < 0 || H5Awrite(attr.id, type.id, buf.data()) < 0)
+    throw std::runtime_error(path_ + ": writing attribute '" + attribute + "' of '" + name + "' failed");
+}
+
+std::optional<std::string> H5File::ReadStringAttribute(const std::string& name, const std::string& attribute) const {
+  if (!Exists(name)) throw std::runtime_error(path_ + ": no object '" + name + "' for attribute '" + attribute + "'");
+  Handle obj{H5Oopen(id_, name.c_str(), H5P_DEFAULT), H5Oclose};
+  if (obj.id < 0) throw std::runtime_error(path_ + ": cannot open '" + name + "'");
+  const htri_t there = H5Aexists(obj.id, attribute.c_str());
+  if (there < 0) throw std::runtime_error(path_ + ": cannot read the attributes of '" + name + "'");
+  if (there == 0) return std::nullopt;
+  const std::string what = path_ + ": attribute '" + attribute + "' of '" + name + "'";
+  Handle attr{H5Aopen(obj.id, attribute.c_str(), H5P_DEFAULT), H5Aclose};
+  if (attr.id < 0) throw std::runtime_error(what + " cannot be opened");
+  Handle type{H5Aget_type(attr.id), H5Tclose};
+  Handle space{H5Aget_space(attr.id), H5Sclose};
+  if (type.id < 0 || H5Tget_class(type.id) != H5T_STRING || H5Tis_variable_str(type.id) != 0)
+    throw std::runtime_error(what + " is not a fixed-length string (dedode writes one)");
+  if (space.id < 0 || H5Sget_simple_extent_npoints(space.id) != 1) throw std::runtime_error(what + " is not a scalar");
+  const size_t size = H5Tget_size(type.id);
+  if (size == 0 || size > kMaxStringAttribute)
+    throw std::runtime_error(what + " has " + std::to_string(size) + " bytes, expected 1 to " +
+                             std::to_string(kMaxStringAttribute));
+  std::string buf(size, '\0');
+  if (H5Aread(attr.id, type.id, buf.data()) < 0) throw std::runtime_error(what + " cannot be read");
+  buf.resize(std::min(buf.size(), buf.find('\0')));  // NULLPAD / NULLTERM padding
+  return buf;
+}
+
 std::vector<int64_t> H5File::DatasetShape(const std::string& name) const {
   if (!Exists(name)) throw std::runtime_error(path_ + ": no dataset '" + name + "'");
   Handle ds{H5Dopen2(id_, name.c_str(), H5P_DEFAULT), H5Dclose};
@@ -251,18 +294,16 @@ namespace {
 struct GroupCopy {
   std::string from, to;  // file paths, for messages
   uint64_t* budget;      // data bytes the copy may still write (hostile files declare sparse huge datasets)
-  uint64_t block_bytes;                     // most bytes read at once (datasets are copied in row blocks)
-  std::map<haddr_t, std::string>* copied;   // source object address -> its copy's absolute path: an object
-                                            // reached by several hard links is copied once, then linked
+  uint64_t block_bytes;  // most bytes read at once (datasets are copied in row blocks)
+  std::map<haddr_t, std::string>* copied;  // source object address -> its copy's absolute path: an object
+                                           // reached by several hard links is copied once, then linked
 
   // `writing`: the destination refused a write (the usual cause: a full disk).
   [[noreturn]] void Fail(const std::string& what, bool writing = true) const {
     throw std::runtime_error("copying " + what + " from " + from + " to " + to + " failed" +
                              (writing ? " (disk full?)" : ""));
   }
-  static bool VariableLength(hid_t type) {
-    return H5Tdetect_class(type, H5T_VLEN) > 0 || H5Tis_variable_str(type) > 0;
-  }
+  static bool VariableLength(hid_t type) { return H5Tdetect_class(type, H5T_VLEN) > 0 || H5Tis_variable_str(type) > 0; }
 
   void Attributes(hid_t src, hid_t dst, const std::string& where) const {
     H5O_info_t info;
@@ -309,7 +350,8 @@ struct GroupCopy {
     // Rows (index 0) in blocks of at most block_bytes; a scalar is one block.
     uint64_t row = size;
     for (int d = 1; d < rank; ++d) {
-      if (dims[size_t(d)] && row > block_bytes / dims[size_t(d)]) Fail("dataset '" + where + "' (rows too large)", false);
+      if (dims[size_t(d)] && row > block_bytes / dims[size_t(d)])
+        Fail("dataset '" + where + "' (rows too large)", false);
       row *= dims[size_t(d)];
     }
     if (H5Sget_simple_extent_type(space.id) == H5S_NULL) return;  // h5py.Empty: no data
@@ -368,7 +410,8 @@ struct GroupCopy {
       if (link.type != H5L_TYPE_HARD)
         throw std::runtime_error(from + ": '" + path + "' is an external or user-defined link: not copied");
       H5O_info_t obj;
-      if (H5Oget_info_by_name2(src, child.c_str(), &obj, H5O_INFO_BASIC, H5P_DEFAULT) < 0) Fail("'" + path + "'", false);
+      if (H5Oget_info_by_name2(src, child.c_str(), &obj, H5O_INFO_BASIC, H5P_DEFAULT) < 0)
+        Fail("'" + path + "'", false);
       if (const auto seen = copied->find(obj.addr); seen != copied->end()) {  // another link to it (or a cycle)
         if (H5Lcreate_hard(dst, seen->second.c_str(), dst, child.c_str(), H5P_DEFAULT, H5P_DEFAULT) < 0)
           Fail("hard link '" + path + "'");

@@ -12,6 +12,7 @@
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -41,6 +42,14 @@ class H5File {
   void WriteDataset(const std::string& name, const at::Tensor& data);
   // A scalar float64 attribute on the object `name`.
   void WriteAttribute(const std::string& name, const std::string& attribute, double value);
+  // A scalar fixed-length string attribute (ASCII, null-padded; h5py reads it as bytes) on
+  // the object `name`; `value` holds at most kMaxStringAttribute bytes and no NUL.
+  void WriteStringAttribute(const std::string& name, const std::string& attribute, const std::string& value);
+  // The string attribute `attribute` of object `name`, or nullopt when the object has no
+  // such attribute. Throws naming the file when the object is missing or the attribute is
+  // not a scalar fixed-length string of at most kMaxStringAttribute bytes.
+  std::optional<std::string> ReadStringAttribute(const std::string& name, const std::string& attribute) const;
+  static constexpr size_t kMaxStringAttribute = 4096;
   // Dataset `name` converted to `dtype` (float32/64, int32/64). Refuses a rank other than
   // `rank` and more than `max_elements` elements.
   at::Tensor ReadDataset(const std::string& name, at::ScalarType dtype, int rank, int64_t max_elements) const;
