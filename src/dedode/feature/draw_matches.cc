@@ -21,9 +21,7 @@ void MatchVizOptions::Check() const {
   if (thickness < 1 || thickness > 64) throw std::invalid_argument("MatchVizOptions: thickness must be in [1, 64]");
   if (!(opacity > 0 && opacity <= 1)) throw std::invalid_argument("MatchVizOptions: opacity must be in (0, 1]");
 }
-namespace {
-
-cv::Mat ToBgr8(const cv::Mat& rgb, double scale) {
+cv::Mat RgbToBgr8(const cv::Mat& rgb) {
   cv::Mat x;
   if (rgb.depth() == CV_16U)
     rgb.convertTo(x, CV_8U, 1.0 / 257);
@@ -31,9 +29,16 @@ cv::Mat ToBgr8(const cv::Mat& rgb, double scale) {
     rgb.convertTo(x, CV_8U, 255.0);
   else
     x = rgb;
-  cv::Mat bgr, out;
+  cv::Mat bgr;
   cv::cvtColor(x, bgr, cv::COLOR_RGB2BGR);
-  cv::resize(bgr, out, cv::Size(), scale, scale, cv::INTER_AREA);
+  return bgr;
+}
+
+namespace {
+
+cv::Mat ToBgr8(const cv::Mat& rgb, double scale) {
+  cv::Mat out;
+  cv::resize(RgbToBgr8(rgb), out, cv::Size(), scale, scale, cv::INTER_AREA);
   return out;
 }
 

@@ -24,6 +24,9 @@ struct MatchVizOptions {
 cv::Mat DrawMatches(const cv::Mat& rgb_a, const at::Tensor& kpts_a, const cv::Mat& rgb_b, const at::Tensor& kpts_b,
                     const MatchVizOptions& options = {});
 
+// An 8-bit BGR copy of an 8-bit, 16-bit or float ([0, 1]) RGB image (for drawings).
+cv::Mat RgbToBgr8(const cv::Mat& rgb);
+
 // Writes a drawing; throws naming the file on failure.
 void WriteImage(const std::string& path, const cv::Mat& bgr);
 

@@ -7,6 +7,8 @@
 #include <stdexcept>
 #include <string>
 
+#include "dedode/feature/draw_matches.h"
+
 namespace dedode::feature {
 
 void ScoreMapVizOptions::Check() const {
@@ -39,15 +41,7 @@ cv::Mat DrawScoreMap(const at::Tensor& score_map, const cv::Mat& rgb, const Scor
   cv::Mat heat;
   cv::applyColorMap(grey, heat, cv::COLORMAP_TURBO);  // BGR, owns its pixels
   if (rgb.empty()) return heat;
-  cv::Mat photo;
-  if (rgb.depth() == CV_16U)
-    rgb.convertTo(photo, CV_8UC3, 1.0 / 257.0);
-  else if (rgb.depth() == CV_32F)
-    rgb.convertTo(photo, CV_8UC3, 255.0);
-  else
-    photo = rgb;
-  cv::Mat bgr;
-  cv::cvtColor(photo, bgr, cv::COLOR_RGB2BGR);
+  const cv::Mat bgr = RgbToBgr8(rgb);
   cv::Mat stretched;
   cv::resize(heat, stretched, bgr.size(), 0, 0, cv::INTER_NEAREST_EXACT);
   cv::Mat out;
