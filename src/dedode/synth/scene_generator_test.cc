@@ -10,20 +10,13 @@
 #include "dedode/geometry/pose.h"
 #include "dedode/io/depth_h5.h"
 #include "dedode/io/numpy_pickle.h"
+#include "dedode/synth/test_small_scene.h"
 #include "dedode/util/test_util.h"
 
 namespace dedode::synth {
 namespace {
 
-SceneGeneratorOptions Small() {
-  SceneGeneratorOptions o;
-  o.textures_dir = test::Shared("datasets/photos/train");
-  o.num_images = 4;
-  o.width = 200;
-  o.height = 150;
-  o.seed = 5;
-  return o;
-}
+SceneGeneratorOptions Small() { return test::SmallSceneOptions(); }
 
 TEST(SceneGeneratorShared, DeterministicAndDepthConsistent) {
   DEDODE_REQUIRE_SHARED("datasets/photos/train");

@@ -8,6 +8,7 @@
 #include <set>
 
 #include "dedode/io/prior_detections.h"
+#include "dedode/synth/test_small_scene.h"
 #include "dedode/util/test_util.h"
 #include "dedode/geometry/rotation.h"
 
@@ -20,12 +21,7 @@ struct Rendered {
 };
 
 Rendered SmallScene() {
-  SceneGeneratorOptions o;
-  o.textures_dir = test::Shared("datasets/photos/train");
-  o.num_images = 4;
-  o.width = 200;
-  o.height = 150;
-  o.seed = 5;
+  const SceneGeneratorOptions o = test::SmallSceneOptions();
   Rendered r;
   r.scene = MakeScene(o);
   for (const View& v : r.scene.views) {
