@@ -25,7 +25,10 @@ def like(array, ref):
     if ref is not None and is_torch(ref):
         import torch  # importable: ref is a torch tensor
 
-        return torch.from_numpy(np.ascontiguousarray(array)).to(ref.device)
+        a = np.asarray(array)
+        if any(st < 0 or st % a.itemsize for st in a.strides):  # torch takes non-negative element strides only
+            a = np.ascontiguousarray(a)
+        return torch.from_numpy(a).to(ref.device)  # a CPU view of the array's memory (no copy)
     return array
 
 

@@ -39,7 +39,8 @@ class DenseFeatures:
     """The networks' dense outputs at the inference size H x W (Extractor.dense): logits
     (H, W) and score_map (H, W) (the softmax of the logits over all pixels, as the official
     detect) of the detector, descriptions (D, H, W) of the descriptor (the official
-    description_grid; a strided view of the C++ grid, channels-last in memory); None where
+    description_grid; a strided view of the C++ grid, channels-last in memory with the
+    fused engine); None where
     the network is absent or was not asked for. Pixel (i, j) has its centre at normalised
     ((2 j + 1) / W - 1, (2 i + 1) / H - 1); in pixels of an original image of size w x h,
     at ((j + 0.5) w / W, (i + 0.5) h / H)."""

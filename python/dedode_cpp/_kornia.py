@@ -73,15 +73,18 @@ class DeDoDe:
     def describe(self, images, keypoints=None, apply_imagenet_normalization=True, pad_if_not_divisible=True,
                  crop_h=None, crop_w=None):
         x = _batch(images, apply_imagenet_normalization)
-        if crop_h is not None and crop_w is not None:
-            x = np.ascontiguousarray(x[:, :, :crop_h, :crop_w])
         ref = images if is_torch(images) else None
         if keypoints is None:
-            # The dense grid (B, D, H, W), of the padded image where G pads (as kornia).
-            xp = _pad14(x) if (pad_if_not_divisible and self._pads_for_g) else x
+            # The dense grid (B, D, H, W) as kornia computes it: of the zero-padded image (any
+            # descriptor), then cut to the crop when one is given.
+            xp = _pad14(x) if pad_if_not_divisible else x
             grids = [self._descriptor.dense_tensor(xp[b:b + 1], detector=False)["descriptions"]
                      for b in range(x.shape[0])]
+            if crop_h is not None and crop_w is not None:
+                grids = [g[:, :crop_h, :crop_w] for g in grids]
             return like(grids[0][None] if len(grids) == 1 else np.stack(grids), ref)
+        if crop_h is not None and crop_w is not None:
+            x = np.ascontiguousarray(x[:, :, :crop_h, :crop_w])
         d = self._describe(x, to_numpy(keypoints, np.float32), pad_if_not_divisible)
         ref = images if is_torch(images) else None
         return like(d, ref)

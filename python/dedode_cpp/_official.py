@@ -20,22 +20,35 @@ from ._convert import is_torch, like, to_normalized_coords, to_numpy, to_pixel_c
 
 
 def _images(batch):
-    x = batch["image"] if isinstance(batch, dict) else batch
-    a = to_numpy(x, np.float32)
+    """(the input, for the output type; a (B, 3, H, W) float32 array) of batch["image"], or of
+    batch["im_A"] and batch["im_B"] stacked, as the official forward takes them."""
+    if isinstance(batch, dict) and "image" not in batch and "im_A" in batch:
+        x = batch["im_A"]
+        a = np.concatenate([to_numpy(batch["im_A"], np.float32), to_numpy(batch["im_B"], np.float32)])
+    else:
+        x = batch["image"] if isinstance(batch, dict) else batch
+        a = to_numpy(x, np.float32)
     if a.ndim == 3:
         a = a[None]
-    if a.ndim != 4 or a.shape[1] != 3:
-        raise ValueError("batch['image']: expected an ImageNet-normalised (B, 3, H, W) tensor, got shape %s"
-                         % (tuple(a.shape),))
+    if a.ndim != 4 or a.shape[1] != 3 or a.shape[0] < 1:
+        raise ValueError("batch['image']: expected an ImageNet-normalised (B, 3, H, W) tensor with B >= 1, got "
+                         "shape %s" % (tuple(a.shape),))
     return x, a
 
 
 def _dense(core, a, key):
-    """(B, ...) numpy stack of one dense output of each image of a (B, 3, H, W) batch."""
+    """(B, ...) numpy array of one dense output of each image of a (B, 3, H, W) batch (B = 1:
+    a view of the C++ map; else one array filled image by image)."""
     want_detector = key != "descriptions"
-    maps = [core.dense_tensor(a[b:b + 1], detector=want_detector, descriptor=not want_detector)[key]
-            for b in range(a.shape[0])]
-    return maps[0][None] if len(maps) == 1 else np.stack(maps)
+    out = None
+    for b in range(a.shape[0]):
+        m = core.dense_tensor(a[b:b + 1], detector=want_detector, descriptor=not want_detector)[key]
+        if a.shape[0] == 1:
+            return m[None]
+        if out is None:
+            out = np.empty((a.shape[0],) + m.shape, m.dtype)
+        out[b] = m
+    return out
 
 
 def _extractor(detector, descriptor, weights, default, device, download, **kw):
@@ -159,6 +172,8 @@ def dedode_descriptor_G(device=None, weights=None, dinov2_weights=None, download
 def dedode_descriptor_S(device=None, weights=None, upright=False):
     """dedode's bundled 128-d descriptor S (SO2-steerable, docs/MODEL.md); upright=True: its
     upright variant (S-upright, better on upright images, not steerable)."""
+    if upright and weights is not None:
+        raise ValueError("dedode_descriptor_S: give weights or upright=True, not both")
     return DeDoDeDescriptor(weights, "S-upright" if upright else "S", device)
 
 

@@ -109,7 +109,7 @@ def test_dense_outputs(s_extractor, image_a):
     d = ex.dense(image_a)
     assert d.shape == (256, 320) and d.logits.shape == d.score_map.shape == (256, 320)
     assert d.descriptions.shape == (128, 256, 320) and d.descriptions.dtype == np.float32
-    assert not d.descriptions.flags.owndata  # a view of the C++ grid
+    assert d.descriptions.strides == (4, 320 * 128 * 4, 128 * 4)  # a view of the channels-last C++ grid
     z = d.logits.astype(np.float64)
     np.testing.assert_allclose(d.score_map, np.exp(z - z.max()) / np.exp(z - z.max()).sum(), rtol=1e-4, atol=1e-12)
     f = ex.extract(image_a)

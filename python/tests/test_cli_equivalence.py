@@ -2,6 +2,7 @@
 import subprocess
 
 import numpy as np
+import pytest
 
 import dedode_cpp
 
@@ -60,3 +61,34 @@ def test_pyramid_match_equals_cli_match(cli, image_a, image_b, tmp_path):
     np.testing.assert_array_equal(r.indices, np.array(want["indices"], np.int64))
     # Single-scale features have no levels.
     assert dedode_cpp.Extractor("S", "S", num_keypoints=100).extract(image_a).keypoint_scales is None
+
+
+def test_match_pairs_reads_the_steerer_an_h5py_user_wrote(cli, image_a, image_b, tmp_path):
+    """features.h5's steerer record (docs/INTEROP.md): extract writes a fixed-length string;
+    match-pairs --steerer auto also reads h5py's variable-length str and never loads a path."""
+    h5py = pytest.importorskip("h5py")
+    import shutil
+    imgs = tmp_path / "imgs"
+    imgs.mkdir()
+    shutil.copy(image_a, imgs / "a.jpg")
+    shutil.copy(image_b, imgs / "b.jpg")
+    feats = tmp_path / "f.h5"
+    subprocess.run([cli, "extract", str(imgs), "-o", str(feats), "--detector", "S", "--descriptor", "S",
+                    "--size", "160x128", "-n", "200"], check=True, capture_output=True)
+    with h5py.File(feats, "r") as f:
+        assert f["a.jpg/descriptors"].attrs["steerer"] == b"SO2:8"
+
+    def run(*extra):
+        return subprocess.run([cli, "match-pairs", "--features", str(feats), "--pairs", "exhaustive",
+                               "-o", str(tmp_path / "m.h5"), *extra], capture_output=True, text=True)
+
+    with h5py.File(feats, "r+") as f:
+        f["a.jpg/descriptors"].attrs["steerer"] = "C4"  # h5py: a variable-length UTF-8 string
+    r = run("--steerer", "auto")
+    assert r.returncode == 0 and "steerer C4" in r.stderr, r.stderr
+    with h5py.File(feats, "r+") as f:
+        f["a.jpg/descriptors"].attrs["steerer"] = str(tmp_path / "evil.pth")
+    r = run("--steerer", "auto")
+    assert r.returncode != 0 and "not C4, SO2[:order] or none" in r.stderr, r.stderr
+    r = run("--steerer", "none")  # a bad record does not stop a run that names its steerer
+    assert r.returncode == 0 and "ignored: --steerer none is named" in r.stderr, r.stderr

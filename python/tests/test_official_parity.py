@@ -80,6 +80,8 @@ def test_dense_outputs_equal_official(reference):
     np.testing.assert_allclose(logits, want, atol=1e-3)
     assert want.std() > 0.1
     np.testing.assert_array_equal(det({"image": x})["keypoint_logits"], logits)  # __call__ is forward
+    # The official forward also takes a pair as {"im_A", "im_B"} (stacked A then B).
+    np.testing.assert_array_equal(det.forward({"im_A": x[:1], "im_B": x[1:]})["keypoint_logits"], logits)
     desc = dedode_cpp.dedode_descriptor_B(weights=str(reference / "descriptor_B_random.pth"))
     grid = desc({"image": x[:1]})["description_grid"]
     assert grid.shape == (1, 256, 256, 320)

@@ -65,32 +65,63 @@ namespace {
 
 // match-pairs' --steerer: `auto` is the steerer `dedode extract` recorded for the
 // descriptor of the first pair's first image (interop::ReadRecordedSteerer); a named
-// steerer is checked against that record and a default `none` names a recorded one.
+// steerer is checked against that record and a default `none` names a recorded one. Only
+// C4, SO2[:order] and none are taken from a file (never a path to load).
 std::string ResolvePairSteerer(SteerFlags& steer, const std::string& features,
                                const std::vector<interop::ImagePair>& pairs) {
+  const bool want_auto = steer.steerer == "auto" || steer.steerer.empty();
   std::optional<std::string> recorded;
-  std::string image;
+  std::string image, problem;
   if (!pairs.empty()) {
     image = pairs.front().first;
-    recorded = interop::ReadRecordedSteerer(io::H5File(features, io::H5File::Mode::kRead), image);
+    const io::H5File h(features, io::H5File::Mode::kRead);
+    if (!h.Exists(image + "/keypoints")) {
+      problem = "'" + image + "' (the first pair's first image) is not in it";
+    } else {
+      try {
+        recorded = interop::ReadRecordedSteerer(h, image);
+      } catch (const std::exception& e) {
+        problem = e.what();
+      }
+      const auto known = [](const std::string& v) {
+        return v.empty() || v == "C4" || v == "SO2" ||
+               (v.rfind("SO2:", 0) == 0 && v.size() > 4 && v.size() <= 8 &&
+                v.find_first_not_of("0123456789", 4) == std::string::npos);
+      };
+      if (recorded && !known(*recorded)) {
+        problem =
+            "the recorded steerer of '" + image + "' is '" + recorded->substr(0, 64) + "', not C4, SO2[:order] or none";
+        recorded.reset();
+      }
+    }
   }
-  if (steer.steerer == "auto" || steer.steerer.empty()) {
+  if (want_auto) {
     if (pairs.empty()) {
       steer.steerer = "none";
     } else if (!recorded) {
       throw std::invalid_argument(
-          "match-pairs: --steerer auto: " + features + " records no steerer for '" + image +
-          "' (written by hloc, by dedode before 2026-12-21, or from a descriptor dedode does not know): name the "
-          "steerer (SO2 for the bundled S, C4 for B-C4 / G-C4) or none");
+          "match-pairs: --steerer auto: " + features + ": " +
+          (problem.empty() ? "no steerer recorded for '" + image +
+                                 "' (written by hloc, by dedode before 2026-12-21, or from a descriptor dedode does "
+                                 "not know)"
+                           : problem) +
+          ": name the steerer (SO2 for the bundled S, C4 for B-C4 / G-C4) or none");
     } else {
       steer.steerer = recorded->empty() ? "none" : *recorded;
     }
+  } else if (!problem.empty()) {
+    std::cerr << "match-pairs: warning: " << features << ": " << problem << " (ignored: --steerer " << steer.steerer
+              << " is named)\n";
   } else if (recorded && steer.steerer == "none" && !recorded->empty()) {
     std::cerr << "match-pairs: note: the descriptor of " << features << " is steerable (" << *recorded
               << "); --steerer auto steers it for rotated collections\n";
   } else if (recorded && steer.steerer != "none" && recorded->empty()) {
     std::cerr << "match-pairs: warning: " << features << " records an upright descriptor (no steerer), but --steerer "
               << steer.steerer << " assumes a steerable one\n";
+  } else if (recorded && steer.steerer != "none" &&
+             steer.steerer.substr(0, steer.steerer.find(':')) != recorded->substr(0, recorded->find(':'))) {
+    std::cerr << "match-pairs: warning: " << features << " records the steerer " << *recorded << " for its descriptor, "
+              << "but --steerer " << steer.steerer << " is named\n";
   }
   return ResolveSteerFlags(steer, "", "match-pairs");
 }

@@ -496,7 +496,11 @@ TEST(InteropCli, MatchPairsSteersTurnedImages) {
                                  "/x.h5 --steerer auto",
                              &log),
             0);
-  EXPECT_NE(log.find("records no steerer for 'a.png'"), std::string::npos) << log;
+  EXPECT_NE(log.find("no steerer recorded for 'a.png'"), std::string::npos) << log;
+  // A named steerer that differs from the record is warned about.
+  ASSERT_EQ(test::RunCommand(mp + " --steerer C4 -o " + dir + "/c4.h5", &log), 0) << log;
+  EXPECT_NE(log.find("records the steerer SO2:8 for its descriptor, but --steerer C4 is named"), std::string::npos)
+      << log;
   EXPECT_NE(test::RunCommand(mp + " -o " + dir + "/x.h5 --steerer SO2 --steer-subset -1", &log), 0);
   EXPECT_NE(log.find("--steer-subset must be >= 0"), std::string::npos) << log;
   // A bad spec is refused before any pair is matched (no output written).

@@ -71,7 +71,11 @@ bool HasSeveralLevels(const ImageFeatures& f) {
   CheckScalesShape(f, n);
   if (n < 2) return false;
   const at::Tensor s = f.keypoint_scales.to(at::kCPU, at::kFloat);
-  return s.ne(s[0]).any().item<bool>();
+  const float first = s[0].item<float>();
+  if (!(first > 0) || !std::isfinite(first))
+    throw std::invalid_argument("keypoint_scales must be positive and finite, got " + std::to_string(first) +
+                                " at row 0");
+  return s.ne(first).any().item<bool>();
 }
 
 }  // namespace

@@ -59,6 +59,8 @@ TEST(PyramidLevels, GroupsRowsByLevelAndChecksThem) {
   one_level.keypoint_scales[3] = std::nanf("");  // counts as a second level, so PyramidLevels reports it
   EXPECT_TRUE(IsPyramidPair(one_level, single));
   test::ExpectError<std::invalid_argument>([&] { PyramidLevels(one_level); }, {"positive and finite"});
+  one_level.keypoint_scales = at::zeros({7});  // one level, but not a scale
+  test::ExpectError<std::invalid_argument>([&] { IsPyramidPair(single, one_level); }, {"positive and finite"});
   one_level.keypoint_scales = at::ones({6});
   test::ExpectError<std::invalid_argument>([&] { IsPyramidPair(single, one_level); }, {"keypoint_scales must be (7,)"});
   f.keypoint_scales = at::ones({5});

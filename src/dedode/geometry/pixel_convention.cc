@@ -2,6 +2,7 @@
 
 #include <ATen/ATen.h>
 
+#include <sstream>
 #include <stdexcept>
 #include <string>
 
@@ -11,9 +12,14 @@ at::Tensor KeypointsToOpenCv(const at::Tensor& k) { return k.to(at::kFloat) - fl
 at::Tensor KeypointsFromOpenCv(const at::Tensor& k) { return k.to(at::kFloat) + float(kOpenCvPixelOffset); }
 
 std::vector<cv::Point2d> PointsOf(const at::Tensor& keypoints) {
-  if (!keypoints.defined() || keypoints.dim() != 2 || keypoints.size(1) != 2)
-    throw std::invalid_argument("PointsOf: expected (N, 2) keypoints, got " +
-                                (keypoints.defined() ? std::to_string(keypoints.dim()) + "-d" : std::string("none")));
+  if (!keypoints.defined() || keypoints.dim() != 2 || keypoints.size(1) != 2) {
+    std::ostringstream got;
+    if (keypoints.defined())
+      got << keypoints.sizes();
+    else
+      got << "none";
+    throw std::invalid_argument("PointsOf: expected (N, 2) keypoints, got " + got.str());
+  }
   const at::Tensor k = keypoints.to(at::kCPU, at::kDouble).contiguous();
   const double* p = k.data_ptr<double>();
   std::vector<cv::Point2d> out;

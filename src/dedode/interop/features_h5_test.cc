@@ -37,6 +37,18 @@ nlohmann::json ReadLikeHloc(const std::string& args) {
   return nlohmann::json::parse(out.substr(out.find('{')));
 }
 
+FeaturesH5Options Half() {
+  FeaturesH5Options o;
+  o.as_half = true;
+  return o;
+}
+
+FeaturesH5Options WithSteerer(const std::string& spec) {
+  FeaturesH5Options o;
+  o.steerer = spec;
+  return o;
+}
+
 TEST(FeaturesH5, RoundTripWithNestedNamesAndManyKeypoints) {
   const std::string dir = test::TempDir(), path = dir + "/features.h5";
   // 40000 keypoints: past hloc's int16 index range.
@@ -44,7 +56,7 @@ TEST(FeaturesH5, RoundTripWithNestedNamesAndManyKeypoints) {
   {
     io::H5File f(path, io::H5File::Mode::kCreate);
     WriteFeatures(f, "sub/dir/a.jpg", a, 800, 600);
-    WriteFeatures(f, "b.png", b, 640, 480, {.as_half = true});
+    WriteFeatures(f, "b.png", b, 640, 480, Half());
     test::ExpectError<std::invalid_argument>([&] { WriteFeatures(f, "b.png", b, 640, 480); }, {"already in the file"});
     test::ExpectError<std::invalid_argument>([&] { WriteFeatures(f, "x/../y.png", b, 640, 480); },
                                              {"not usable as an HDF5 name"});
@@ -90,7 +102,7 @@ TEST(FeaturesH5, KeypointScalesRoundTripAndAreChecked) {
   auto b = RandomFeatures(5, 16, 320, 240, 4);
   {
     io::H5File f(path, io::H5File::Mode::kCreate);
-    WriteFeatures(f, "a.jpg", a, 320, 240, {.as_half = true});
+    WriteFeatures(f, "a.jpg", a, 320, 240, Half());
     WriteFeatures(f, "b.jpg", b, 320, 240);
     auto bad = b;
     bad.keypoint_scales = at::ones({4});
@@ -113,16 +125,16 @@ TEST(FeaturesH5, RecordedSteererRoundTripsAndIsChecked) {
   const auto a = RandomFeatures(10, 8, 64, 48, 5);
   {
     io::H5File f(dir + "/f.h5", io::H5File::Mode::kCreate);
-    WriteFeatures(f, "steered.jpg", a, 64, 48, {.steerer = std::string("SO2:8")});
-    WriteFeatures(f, "upright.jpg", a, 64, 48, {.steerer = std::string()});
+    WriteFeatures(f, "steered.jpg", a, 64, 48, WithSteerer("SO2:8"));
+    WriteFeatures(f, "upright.jpg", a, 64, 48, WithSteerer(""));
     WriteFeatures(f, "unknown.jpg", a, 64, 48);
     auto no_desc = a;
     no_desc.descriptions = at::Tensor();
-    WriteFeatures(f, "nodesc.jpg", no_desc, 64, 48, {.steerer = std::string("C4")});
+    WriteFeatures(f, "nodesc.jpg", no_desc, 64, 48, WithSteerer("C4"));
     WriteFeatures(f, "odd.jpg", a, 64, 48);
     f.WriteAttribute("odd.jpg/descriptors", "steerer", 3.0);  // not a string
-    test::ExpectError<std::invalid_argument>(
-        [&] { WriteFeatures(f, "bad.jpg", a, 64, 48, {.steerer = std::string("none")}); }, {"steerer", "none"});
+    test::ExpectError<std::invalid_argument>([&] { WriteFeatures(f, "bad.jpg", a, 64, 48, WithSteerer("none")); },
+                                             {"steerer", "none"});
     test::ExpectError<std::invalid_argument>(
         [&] { f.WriteStringAttribute("steered.jpg/keypoints", "x", std::string(5000, 'a')); }, {"at most 4096"});
     f.WriteStringAttribute("steered.jpg/keypoints", "empty", "");
@@ -138,7 +150,7 @@ TEST(FeaturesH5, RecordedSteererRoundTripsAndIsChecked) {
   EXPECT_EQ(ReadRecordedSteerer(f, "unknown.jpg"), std::nullopt);
   EXPECT_EQ(ReadRecordedSteerer(f, "nodesc.jpg"), std::nullopt);
   test::ExpectError<std::runtime_error>([&] { ReadRecordedSteerer(f, "odd.jpg"); },
-                                        {"odd.jpg/descriptors", "not a fixed-length string"});
+                                        {"odd.jpg/descriptors", "not a string"});
   test::ExpectError<std::runtime_error>([&] { f.ReadStringAttribute("missing.jpg", "steerer"); }, {"no object"});
   EXPECT_TRUE(at::equal(ReadFeatures(f, "steered.jpg").descriptions, a.descriptions));
 }

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cstring>
 #include <filesystem>
 #include <map>
 #include <set>
@@ -209,16 +210,32 @@ std::optional<std::string> H5File::ReadStringAttribute(const std::string& name, 
   if (attr.id < 0) throw std::runtime_error(what + " cannot be opened");
   Handle type{H5Aget_type(attr.id), H5Tclose};
   Handle space{H5Aget_space(attr.id), H5Sclose};
-  if (type.id < 0 || H5Tget_class(type.id) != H5T_STRING || H5Tis_variable_str(type.id) != 0)
-    throw std::runtime_error(what + " is not a fixed-length string (dedode writes one)");
+  if (type.id < 0 || H5Tget_class(type.id) != H5T_STRING) throw std::runtime_error(what + " is not a string");
   if (space.id < 0 || H5Sget_simple_extent_npoints(space.id) != 1) throw std::runtime_error(what + " is not a scalar");
-  const size_t size = H5Tget_size(type.id);
-  if (size == 0 || size > kMaxStringAttribute)
-    throw std::runtime_error(what + " has " + std::to_string(size) + " bytes, expected 1 to " +
-                             std::to_string(kMaxStringAttribute));
-  std::string buf(size, '\0');
-  if (H5Aread(attr.id, type.id, buf.data()) < 0) throw std::runtime_error(what + " cannot be read");
-  buf.resize(std::min(buf.size(), buf.find('\0')));  // NULLPAD / NULLTERM padding
+  std::string buf;
+  if (H5Tis_variable_str(type.id) > 0) {
+    // h5py's default for str attributes: read into a libhdf5-allocated C string.
+    Handle mem{H5Tcopy(H5T_C_S1), H5Tclose};
+    if (mem.id < 0 || H5Tset_size(mem.id, H5T_VARIABLE) < 0 || H5Tset_cset(mem.id, H5Tget_cset(type.id)) < 0)
+      throw std::runtime_error(what + ": making the string type failed");
+    char* p = nullptr;
+    if (H5Aread(attr.id, mem.id, &p) < 0) throw std::runtime_error(what + " cannot be read");
+    const size_t n = p ? strnlen(p, kMaxStringAttribute + 1) : 0;
+    if (n <= kMaxStringAttribute) buf.assign(p ? p : "", n);
+    H5free_memory(p);
+    if (n > kMaxStringAttribute)
+      throw std::runtime_error(what + " is longer than " + std::to_string(kMaxStringAttribute) + " bytes");
+  } else {
+    const size_t size = H5Tget_size(type.id);
+    if (size == 0 || size > kMaxStringAttribute)
+      throw std::runtime_error(what + " has " + std::to_string(size) + " bytes, expected 1 to " +
+                               std::to_string(kMaxStringAttribute));
+    buf.assign(size, '\0');
+    if (H5Aread(attr.id, type.id, buf.data()) < 0) throw std::runtime_error(what + " cannot be read");
+    buf.resize(std::min(buf.size(), buf.find('\0')));  // NULLPAD / NULLTERM padding
+    if (H5Tget_strpad(type.id) == H5T_STR_SPACEPAD)
+      while (!buf.empty() && buf.back() == ' ') buf.pop_back();
+  }
   return buf;
 }
 

@@ -45,9 +45,10 @@ class H5File {
   // A scalar fixed-length string attribute (ASCII, null-padded; h5py reads it as bytes) on
   // the object `name`; `value` holds at most kMaxStringAttribute bytes and no NUL.
   void WriteStringAttribute(const std::string& name, const std::string& attribute, const std::string& value);
-  // The string attribute `attribute` of object `name`, or nullopt when the object has no
-  // such attribute. Throws naming the file when the object is missing or the attribute is
-  // not a scalar fixed-length string of at most kMaxStringAttribute bytes.
+  // The string attribute `attribute` of object `name` (fixed-length, NUL- or space-padded,
+  // or variable-length as h5py writes str), or nullopt when the object has no such
+  // attribute. Throws naming the file when the object is missing or the attribute is not a
+  // scalar string of at most kMaxStringAttribute bytes.
   std::optional<std::string> ReadStringAttribute(const std::string& name, const std::string& attribute) const;
   static constexpr size_t kMaxStringAttribute = 4096;
   // Dataset `name` converted to `dtype` (float32/64, int32/64). Refuses a rank other than

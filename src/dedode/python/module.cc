@@ -189,7 +189,9 @@ class PyExtractor {
 
   py::dict DenseTensor(const py::handle& tensor, bool detector, bool descriptor) {
     const py::array a = py::array::ensure(tensor);
-    if (!a || a.ndim() != 4) throw std::invalid_argument("dense_tensor: expected a (1, 3, H, W) array");
+    if (!a || a.ndim() != 4)
+      throw std::invalid_argument("dense_tensor: expected a (1, 3, H, W) array, got " +
+                                  (a ? std::to_string(a.ndim()) + " dimensions" : std::string("no array")));
     // The original size is the tensor's: the dense maps know no other.
     return DensePrepared(PreparedFromTensor(tensor, int(a.shape(3)), int(a.shape(2))), detector, descriptor);
   }
