@@ -264,7 +264,10 @@ at::Tensor Extractor::Describe(const io::PreparedImage& image, const at::Tensor&
   return d[0].to(at::kCPU);
 }
 
+void DenseOptions::Check() const {}
+
 DenseFeatures Extractor::Dense(const io::PreparedImage& image, const DenseOptions& options) {
+  options.Check();
   Impl& m = *impl_;
   const bool detect = options.detector && m.detector;
   const bool describe = options.descriptor && m.descriptor.has_value();

@@ -70,6 +70,7 @@ struct DenseFeatures {
 struct DenseOptions {
   bool detector = true;    // logits + score_map, when the extractor has a detector
   bool descriptor = true;  // the description grid, when it has a descriptor
+  void Check() const;      // nothing to check (booleans; Extractor::Dense refuses a request it cannot serve)
 };
 
 // Where the time of one Extract went (wall clock, ms).
