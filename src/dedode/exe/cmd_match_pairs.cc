@@ -10,6 +10,7 @@
 #include "dedode/exe/commands.h"
 #include "dedode/exe/interop_steps.h"
 #include "dedode/exe/progress_printer.h"
+#include "dedode/feature/steerer.h"
 #include "dedode/interop/features_h5.h"
 #include "dedode/interop/pairs.h"
 #include "dedode/util/device.h"
@@ -83,12 +84,7 @@ std::string ResolvePairSteerer(SteerFlags& steer, const std::string& features,
       } catch (const std::exception& e) {
         problem = e.what();
       }
-      const auto known = [](const std::string& v) {
-        return v.empty() || v == "C4" || v == "SO2" ||
-               (v.rfind("SO2:", 0) == 0 && v.size() > 4 && v.size() <= 8 &&
-                v.find_first_not_of("0123456789", 4) == std::string::npos);
-      };
-      if (recorded && !known(*recorded)) {
+      if (recorded && !recorded->empty() && !feature::IsBuiltInSteererSpec(*recorded)) {
         problem =
             "the recorded steerer of '" + image + "' is '" + recorded->substr(0, 64) + "', not C4, SO2[:order] or none";
         recorded.reset();

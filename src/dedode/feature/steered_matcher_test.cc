@@ -61,6 +61,10 @@ TEST(Steerer, ClosedFormGeneratorsEqualTheOfficialOnes) {
             std::optional<std::string>(""));
   EXPECT_EQ(KnownSteererSpec("/w/dedode_descriptor_G.pth"), std::optional<std::string>(""));
   EXPECT_EQ(KnownSteererSpec("/w/my_descriptor.pth"), std::nullopt);
+  // What match-pairs accepts from a file's record: built-in steerers only.
+  for (const char* ok : {"C4", "C4:4", "SO2", "SO2:8", "SO2:360"}) EXPECT_TRUE(IsBuiltInSteererSpec(ok)) << ok;
+  for (const char* bad : {"", "C4:8", "SO2:0", "SO2:361", "SO2:", "SO2:x", "so2", "/w/steerer.pth", "none"})
+    EXPECT_FALSE(IsBuiltInSteererSpec(bad)) << bad;
 }
 
 TEST(Steerer, FilesThroughTheRestrictedLoader) {

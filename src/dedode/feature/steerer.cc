@@ -90,6 +90,18 @@ void CheckSteererSpec(const std::string& spec) {
     throw std::invalid_argument("--steerer '" + spec + "': not C4, SO2[:order] or an existing steerer file");
 }
 
+bool IsBuiltInSteererSpec(const std::string& spec) {
+  const auto [base, order_text] = SplitSpec(spec);
+  if (base != "C4" && base != "SO2") return false;
+  if (order_text.empty()) return spec == base;  // "SO2:" (a colon without digits) is not a spec
+  try {
+    const int order = ParseOrder(order_text, spec);
+    return base == "SO2" || order == 4;
+  } catch (const std::invalid_argument&) {
+    return false;
+  }
+}
+
 Steerer MakeSteerer(const std::string& spec, int dim) {
   const auto [base, order_text] = SplitSpec(spec);
   Steerer s;

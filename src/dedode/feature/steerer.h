@@ -43,6 +43,9 @@ Steerer MakeSteerer(const std::string& spec, int dim);
 // MakeSteerer's checks that need no dimension (the spec's form, the order, the file's
 // existence), for commands that know the dimension only later: throws std::invalid_argument.
 void CheckSteererSpec(const std::string& spec);
+// True for a spec that names a built-in steerer (C4, SO2[:order], as MakeSteerer accepts
+// them), false for anything else, a file path included (never loads or throws).
+bool IsBuiltInSteererSpec(const std::string& spec);
 
 // The steerer a descriptor was trained with, from its alias or official file name:
 // "C4" for B-C4 / G-C4 (B_/G_C4_Perm_descriptor_setting_C.pth), "SO2:8" for B-SO2 / G-SO2
