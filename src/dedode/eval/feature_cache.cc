@@ -42,7 +42,7 @@ FeatureCache::FeatureCache(std::string dir, std::string model_key, const feature
     // The encoder algorithm as it resolves here (auto means Winograd under bf16 on AVX-512
     // CPUs): features of the two engines differ slightly and must not be mixed.
     << "|enc=" << models::EncoderConvName(models::ResolveEncoderConv(o.precision, o.encoder_conv, o.device));
-  if (!(o.scales.size() == 1 && o.scales[0] == 1.0)) {  // single-scale keys stay as they were
+  if (!feature::IsSingleScale(o.scales)) {  // single-scale keys stay as they were
     k << "|scales=" << std::setprecision(9);
     for (double s : o.scales) k << s << ",";
   }

@@ -44,7 +44,7 @@ double Median(std::vector<double> v) {
 int RunBench(BenchFlags& f) {
   const feature::ExtractorOptions opts = Finalize(f.common);
   if (f.runs < 1) throw std::invalid_argument("--runs must be >= 1");
-  if (!(opts.scales.size() == 1 && opts.scales[0] == 1.0))
+  if (!feature::IsSingleScale(opts.scales))
     throw std::invalid_argument(
         "bench times the networks at one size: drop --scales (time a pyramid with --size per level, or `match`)");
   const c10::Device dev = opts.device;

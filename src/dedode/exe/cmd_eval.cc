@@ -42,7 +42,8 @@ std::shared_ptr<feature::Extractor> MakeExtractor(CommonFlags& c, std::string* m
 std::string ModelLabel(const CommonFlags& c) {
   std::string label =
       std::filesystem::path(c.detector).stem().string() + " + " + std::filesystem::path(c.descriptor).stem().string();
-  if (c.scales != "1") label += " (scales " + c.scales + ")";  // a pyramid (feature/pyramid_levels.h)
+  if (!feature::IsSingleScale(c.extractor.scales))  // a pyramid (feature/pyramid_levels.h)
+    label += " (scales " + c.scales + ")";
   return label;
 }
 
@@ -138,7 +139,8 @@ int RunHomography(HomographyFlags& f) {
   f.bench.estimator.estimator = ParseEstimator(f.estimator);
   if (f.full_rotations && f.synthetic_from.empty())
     throw std::invalid_argument("--full-rotations needs --synthetic-from (generated pairs)");
-  if (f.zoom && f.synthetic_from.empty()) throw std::invalid_argument("--zoom needs --synthetic-from (generated pairs)");
+  if (f.zoom && f.synthetic_from.empty())
+    throw std::invalid_argument("--zoom needs --synthetic-from (generated pairs)");
   if (f.zoom && f.full_rotations) throw std::invalid_argument("--zoom and --full-rotations are separate benchmarks");
   if (f.rotation_bins < 1 || f.rotation_bins > 72) throw std::invalid_argument("--rotation-bins must be in [1, 72]");
   if (f.zoom_bins < 1 || f.zoom_bins > 16) throw std::invalid_argument("--zoom-bins must be in [1, 16]");
@@ -238,9 +240,8 @@ int RunHomography(HomographyFlags& f) {
       so.mode = feature::ParseSteerMode(f.steer_mode);
       if (f.steer_subset > 0) so.subset_size = f.steer_subset;
       const feature::Steerer st = feature::MakeSteerer(steerer_spec, ex->descriptor_dim());
-      method = eval::MakeSteeredDeDoDeMethod(ex, so, st,
-                                             "DeDoDe " + ModelLabel(f.common) + " + " + st.name + " " + f.steer_mode,
-                                             mf.options.levels);
+      method = eval::MakeSteeredDeDoDeMethod(
+          ex, so, st, "DeDoDe " + ModelLabel(f.common) + " + " + st.name + " " + f.steer_mode, mf.options.levels);
     } else if (m == "dedode-lightglue-steered") {
       if (steerer_spec.empty())
         throw std::invalid_argument(

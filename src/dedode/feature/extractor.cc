@@ -46,7 +46,15 @@ std::string ScaleText(double scale) {
   return s.str();
 }
 
-bool IsSingleScale(const std::vector<double>& scales) { return scales.size() == 1 && scales[0] == 1.0; }
+// Throws std::invalid_argument naming `who` unless `image` holds a prepared (1, 3, H, W)
+// tensor and, with `needs_original_size`, the original image's size.
+void CheckPrepared(const io::PreparedImage& image, const std::string& who, bool needs_original_size) {
+  if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.tensor.size(1) != 3)
+    throw std::invalid_argument(who + ": expected a prepared (1, 3, H, W) image, got " +
+                                (image.tensor.defined() ? models::ShapeString(image.tensor.sizes()) : "none"));
+  if (needs_original_size && (image.orig_width <= 0 || image.orig_height <= 0))
+    throw std::invalid_argument(who + ": the prepared image has no original size");
+}
 
 }  // namespace
 
@@ -77,6 +85,8 @@ void ExtractorOptions::Check() const {
     throw std::invalid_argument(
         "the reference engine runs the module graph (ATen convolutions); drop --encoder-conv winograd");
 }
+
+bool IsSingleScale(const std::vector<double>& scales) { return scales.size() == 1 && scales[0] == 1.0; }
 
 at::Tensor NormalizedKeypoints(const ImageFeatures& f) {
   if (!f.keypoints.defined() || f.width <= 0 || f.height <= 0)
@@ -161,11 +171,7 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointO
   if (!m.detector) throw std::invalid_argument("Extractor::Extract: this extractor has no detector (Describe only)");
   std::lock_guard<std::mutex> lock(m.mutex);
   c10::InferenceMode guard;
-  if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.tensor.size(1) != 3)
-    throw std::invalid_argument("Extractor::Extract: expected a prepared (1, 3, H, W) image, got " +
-                                (image.tensor.defined() ? models::ShapeString(image.tensor.sizes()) : "none"));
-  if (image.orig_width <= 0 || image.orig_height <= 0)
-    throw std::invalid_argument("Extractor::Extract: the prepared image has no original size");
+  CheckPrepared(image, "Extractor::Extract", true);
   ExtractionProfile local;
   ExtractionProfile& p = profile ? *profile : local;
   p = ExtractionProfile();
@@ -249,8 +255,7 @@ at::Tensor Extractor::Describe(const io::PreparedImage& image, const at::Tensor&
   std::lock_guard<std::mutex> lock(m.mutex);
   c10::InferenceMode guard;
   if (!m.descriptor) throw std::invalid_argument("Extractor::Describe: this extractor has no descriptor");
-  if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.orig_width <= 0)
-    throw std::invalid_argument("Extractor::Describe: expected a prepared (1, 3, H, W) image");
+  CheckPrepared(image, "Extractor::Describe", true);
   if (!keypoints.defined() || keypoints.dim() != 2 || keypoints.size(1) != 2)
     throw std::invalid_argument("Extractor::Describe: keypoints must be (K, 2), got " +
                                 (keypoints.defined() ? models::ShapeString(keypoints.sizes()) : "none"));
@@ -281,9 +286,7 @@ DenseFeatures Extractor::Dense(const io::PreparedImage& image, const DenseOption
                                 (m.detector ? (m.descriptor ? "both" : "a detector only") : "a descriptor only") + ")");
   std::lock_guard<std::mutex> lock(m.mutex);
   c10::InferenceMode guard;
-  if (!image.tensor.defined() || image.tensor.dim() != 4 || image.tensor.size(0) != 1 || image.tensor.size(1) != 3)
-    throw std::invalid_argument("Extractor::Dense: expected a prepared (1, 3, H, W) image, got " +
-                                (image.tensor.defined() ? models::ShapeString(image.tensor.sizes()) : "none"));
+  CheckPrepared(image, "Extractor::Dense", false);
   const at::Tensor x = image.tensor.to(m.device);
   DenseFeatures out;
   if (detect) {

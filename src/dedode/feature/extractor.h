@@ -40,6 +40,9 @@ struct ExtractorOptions {
   void Check() const;
 };
 
+// Whether ExtractorOptions::scales is {1}: one scale, as the official code.
+bool IsSingleScale(const std::vector<double>& scales);
+
 // What one image gives: keypoints, their scores and descriptions, and the image size.
 struct ImageFeatures {
   at::Tensor keypoints;        // (K, 2) float32 (x, y) pixels of the original image, first pixel centre at (0.5, 0.5)

@@ -167,7 +167,7 @@ class PyExtractor {
   py::dict ExtractTensor(const py::handle& tensor, int orig_width, int orig_height,
                          std::optional<int64_t> num_keypoints) {
     const auto& scales = extractor_->options().scales;
-    if (!(scales.size() == 1 && scales[0] == 1.0))
+    if (!feature::IsSingleScale(scales))
       throw std::invalid_argument(
           "extract_tensor cannot build an image pyramid (scales) from a prepared tensor: use extract(image)");
     return ExtractPrepared(PreparedFromTensor(tensor, orig_width, orig_height), num_keypoints);
