@@ -40,7 +40,7 @@ bundled_model_dirs = _core.bundled_model_dirs
 prepare_image = _core.prepare_image
 __version__ = "0.1.0"
 
-__all__ = ["Extractor", "Features", "Matcher", "MatchResult", "match_images", "draw_matches", "read_image",
+__all__ = ["Extractor", "Features", "DenseFeatures", "Matcher", "MatchResult", "match_images", "draw_matches", "read_image",
            "write_image", "DeDoDe", "LightGlue", "DeDoDeDetector", "DeDoDeDescriptor", "DualSoftMaxMatcher",
            "DualSoftmaxMatcher", "dedode_detector_L", "dedode_detector_S", "dedode_descriptor_B",
            "dedode_descriptor_G", "dedode_descriptor_S", "to_pixel_coords", "to_normalized_coords", "resolve_model",

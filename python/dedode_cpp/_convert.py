@@ -32,6 +32,22 @@ def like(array, ref):
     return array
 
 
+def dense_batch(core, a, key):
+    """(B, ...) numpy array of one dense output ("logits" or "descriptions") of a C++
+    Extractor for each image of a (B, 3, H, W) batch: for B = 1 a view of the C++ map, else
+    one array filled image by image (one grid in flight, not B plus their stack)."""
+    want_detector = key != "descriptions"
+    out = None
+    for b in range(a.shape[0]):
+        m = core.dense_tensor(a[b:b + 1], detector=want_detector, descriptor=not want_detector)[key]
+        if a.shape[0] == 1:
+            return m[None]
+        if out is None:
+            out = np.empty((a.shape[0],) + m.shape, m.dtype)
+        out[b] = m
+    return out
+
+
 def image_to_numpy(image):
     """A path stays a path; a torch image (3, H, W) / (1, 3, H, W) (torchvision's layout) or
     (H, W[, C]) becomes an H x W [x C] numpy array (a view where the memory allows)."""

@@ -40,8 +40,8 @@ class DenseFeatures:
     (H, W) and score_map (H, W) (the softmax of the logits over all pixels, as the official
     detect) of the detector, descriptions (D, H, W) of the descriptor (the official
     description_grid; a strided view of the C++ grid, channels-last in memory with the
-    fused engine); None where
-    the network is absent or was not asked for. Pixel (i, j) has its centre at normalised
+    fused engine); None where the network is absent or was not asked for. Pixel (i, j) has
+    its centre at normalised
     ((2 j + 1) / W - 1, (2 i + 1) / H - 1); in pixels of an original image of size w x h,
     at ((j + 0.5) w / W, (i + 0.5) h / H)."""
 
@@ -94,7 +94,8 @@ class Extractor:
     detector / descriptor: a path, a file name looked up as the CLI does ($DEDODE_WEIGHTS_DIR,
     ~/.cache/dedode, the bundled folder), an alias (detector L / L-v1 / S, kornia's L-upright,
     L-C4, L-SO2, L-C4-v2; descriptor B / G / S, S-upright (S's upright, non-steerable
-    variant), B-upright, G-upright, B-C4, B-SO2, G-C4, G-SO2) or "auto" (the official L v2 / B when found, else the bundled S, with a warning). None:
+    variant), B-upright, G-upright, B-C4, B-SO2, G-C4, G-SO2) or "auto" (the official L v2 /
+    B when found, else the bundled S, with a warning). None:
     no detector (describe only) or no descriptor (detect only). download=True fetches a
     missing official file into the cache. The GIL is released while the networks run; one
     Extractor may be shared by threads (their calls run one at a time, each on all cores).

@@ -10,7 +10,7 @@ Outputs are torch tensors for torch inputs, numpy arrays otherwise."""
 import numpy as np
 
 from . import _core
-from ._convert import is_torch, like, to_normalized_coords, to_numpy, to_pixel_coords
+from ._convert import dense_batch, is_torch, like, to_normalized_coords, to_numpy, to_pixel_coords
 
 _MEAN = np.array([0.485, 0.456, 0.406], np.float32)[:, None, None]
 _STD = np.array([0.229, 0.224, 0.225], np.float32)[:, None, None]
@@ -77,12 +77,10 @@ class DeDoDe:
         if keypoints is None:
             # The dense grid (B, D, H, W) as kornia computes it: of the zero-padded image (any
             # descriptor), then cut to the crop when one is given.
-            xp = _pad14(x) if pad_if_not_divisible else x
-            grids = [self._descriptor.dense_tensor(xp[b:b + 1], detector=False)["descriptions"]
-                     for b in range(x.shape[0])]
+            grid = dense_batch(self._descriptor, _pad14(x) if pad_if_not_divisible else x, "descriptions")
             if crop_h is not None and crop_w is not None:
-                grids = [g[:, :crop_h, :crop_w] for g in grids]
-            return like(grids[0][None] if len(grids) == 1 else np.stack(grids), ref)
+                grid = grid[..., :crop_h, :crop_w]
+            return like(grid, ref)
         if crop_h is not None and crop_w is not None:
             x = np.ascontiguousarray(x[:, :, :crop_h, :crop_w])
         d = self._describe(x, to_numpy(keypoints, np.float32), pad_if_not_divisible)

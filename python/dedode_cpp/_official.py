@@ -16,7 +16,7 @@ import os
 import numpy as np
 
 from . import _core
-from ._convert import is_torch, like, to_normalized_coords, to_numpy, to_pixel_coords, weights_arg
+from ._convert import dense_batch, is_torch, like, to_normalized_coords, to_numpy, to_pixel_coords, weights_arg
 
 
 def _images(batch):
@@ -34,21 +34,6 @@ def _images(batch):
         raise ValueError("batch['image']: expected an ImageNet-normalised (B, 3, H, W) tensor with B >= 1, got "
                          "shape %s" % (tuple(a.shape),))
     return x, a
-
-
-def _dense(core, a, key):
-    """(B, ...) numpy array of one dense output of each image of a (B, 3, H, W) batch (B = 1:
-    a view of the C++ map; else one array filled image by image)."""
-    want_detector = key != "descriptions"
-    out = None
-    for b in range(a.shape[0]):
-        m = core.dense_tensor(a[b:b + 1], detector=want_detector, descriptor=not want_detector)[key]
-        if a.shape[0] == 1:
-            return m[None]
-        if out is None:
-            out = np.empty((a.shape[0],) + m.shape, m.dtype)
-        out[b] = m
-    return out
 
 
 def _extractor(detector, descriptor, weights, default, device, download, **kw):
@@ -95,7 +80,7 @@ class DeDoDeDetector(_ReadImage):
     def forward(self, batch):
         """{"keypoint_logits": (B, 1, H, W)} of batch["image"] (the official module's forward)."""
         ref, a = _images(batch)
-        return {"keypoint_logits": like(_dense(self._core, a, "logits")[:, None], ref if is_torch(ref) else None)}
+        return {"keypoint_logits": like(dense_batch(self._core, a, "logits")[:, None], ref if is_torch(ref) else None)}
 
     def detect_dense(self, batch):
         """{"dense_keypoint_logits": (B, 1, H, W)} of batch["image"]."""
@@ -142,7 +127,7 @@ class DeDoDeDescriptor(_ReadImage):
         """{"description_grid": (B, D, H, W)} of batch["image"] (the official module's forward;
         D x H x W x 4 bytes per image, 630 MB for B at 784 x 784)."""
         ref, a = _images(batch)
-        return {"description_grid": like(_dense(self._core, a, "descriptions"), ref if is_torch(ref) else None)}
+        return {"description_grid": like(dense_batch(self._core, a, "descriptions"), ref if is_torch(ref) else None)}
 
     # As torch.nn.Module: calling the descriptor runs forward (the dense grid).
     __call__ = forward

@@ -8,12 +8,11 @@
 namespace dedode::interop {
 namespace {
 
-constexpr int64_t kMaxKeypoints = int64_t(1) << 24;  // per image
-constexpr int64_t kMaxDim = 4096;                    // descriptor dimension
+constexpr int64_t kMaxKeypoints = int64_t(1) << 24;   // per image
+constexpr int64_t kMaxDim = 4096;                     // descriptor dimension
+constexpr const char* kSteererAttribute = "steerer";  // on descriptors: the descriptor's steerer spec
 
 }  // namespace
-
-constexpr const char* kSteererAttribute = "steerer";
 
 void FeaturesH5Options::Check() const {
   if (steerer && (steerer->size() > 1024 || steerer->find('\0') != std::string::npos || *steerer == "none"))
