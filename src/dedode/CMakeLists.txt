@@ -284,7 +284,7 @@ if(DEDODE_BUILD_TESTS)
     feature/steered_matcher_test.cc
     models/weights_test.cc
     models/download_test.cc
-    util/device_test.cc util/launcher_env_test.cc util/interrupt_test.cc
+    util/device_test.cc util/launcher_env_test.cc util/interrupt_test.cc util/test_util_test.cc
     models/load_preset_test.cc
     feature/extractor_test.cc
     feature/draw_score_map_test.cc

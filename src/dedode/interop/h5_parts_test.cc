@@ -146,8 +146,7 @@ def fill(f):
 if mode == "make":
     with h5py.File(path, "w") as f: fill(f)
 else:
-    import tempfile, os
-    ref = os.path.join(tempfile.mkdtemp(), "ref.h5")
+    ref = path + ".ref.h5"  # next to the checked file, in the test's own directory
     with h5py.File(ref, "w") as f: fill(f)
     a, b = h5py.File(ref, "r"), h5py.File(path, "r")
     def same(x, y, name):

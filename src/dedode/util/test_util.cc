@@ -13,9 +13,13 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <mutex>
 #include <sstream>
 #include <stdexcept>
 #include <system_error>
+#include <vector>
+
+#include <gtest/gtest.h>
 
 #include "dedode/geometry/rotation.h"
 #include "dedode/io/zip_archive.h"
@@ -57,12 +61,53 @@ std::string Reference(const std::string& name) {
   return p;
 }
 
+namespace {
+
+// The directories TempDir made in this process, removed when it exits (atexit, so before
+// GoogleTest's own statics go) unless a test failed or DEDODE_KEEP_TEST_DIRS is set; forked
+// children that exit() do not remove their parent's directories.
+struct TempDirRegistry {
+  std::mutex mutex;
+  std::vector<std::filesystem::path> dirs;
+  pid_t owner = ::getpid();
+  bool hooked = false;  // RemoveTempDirs registered with atexit
+};
+
+TempDirRegistry& Registry() {
+  static auto* registry = new TempDirRegistry;  // never destroyed: the atexit hook reads it
+  return *registry;
+}
+
+void RemoveTempDirs() {
+  TempDirRegistry& r = Registry();
+  std::lock_guard<std::mutex> lock(r.mutex);
+  if (::getpid() != r.owner || r.dirs.empty()) return;
+  const char* keep = std::getenv("DEDODE_KEEP_TEST_DIRS");
+  const ::testing::UnitTest* unit = ::testing::UnitTest::GetInstance();
+  if ((keep && *keep && std::string(keep) != "0") || (unit && unit->Failed())) {
+    std::fprintf(stderr, "kept %zu test directories (e.g. %s)\n", r.dirs.size(), r.dirs.back().c_str());
+    return;
+  }
+  for (const auto& d : r.dirs) {
+    std::error_code ec;
+    std::filesystem::remove_all(d, ec);
+  }
+  r.dirs.clear();
+}
+
+}  // namespace
+
 std::string TempDir() {
   static std::atomic<int> counter{0};
   const auto p = std::filesystem::temp_directory_path() /
                  ("dedode_test_" + std::to_string(::getpid()) + "_" + std::to_string(counter++));
   std::filesystem::remove_all(p);
   std::filesystem::create_directories(p);
+  TempDirRegistry& r = Registry();
+  std::lock_guard<std::mutex> lock(r.mutex);
+  if (r.owner != ::getpid()) return p.string();  // a forked child: its parent's list is not its own
+  if (!r.hooked) r.hooked = std::atexit(RemoveTempDirs) == 0;
+  r.dirs.push_back(p);
   return p.string();
 }
 

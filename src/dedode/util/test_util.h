@@ -31,7 +31,8 @@ bool HavePython(const std::string& modules);
 // The repository's own test data: <source>/src/dedode/<relative> (e.g.
 // "train/testdata/descriptor_loss/depth_grid.npy"); fails (throws) if missing.
 std::string TestData(const std::string& relative);
-// A fresh empty directory under the system temp dir, unique per call.
+// A fresh empty directory under the system temp dir, unique per call; removed with its
+// contents when the test process exits, kept when a test failed or DEDODE_KEEP_TEST_DIRS=1.
 std::string TempDir();
 // Path of the dedode CLI binary built with the tests.
 std::string CliPath();
