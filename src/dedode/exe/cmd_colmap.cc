@@ -164,7 +164,9 @@ int RunSfm(SfmFlags& f) {
   f.matching.Check();
   util::StopSignals stop("sfm");  // each stage stops cleanly; COLMAP's tools get the signal passed on
   std::cerr << "[1/5] extract\n";
-  const interop::FolderExtractionReport er = RunFolderExtraction(f.common, f.folder);
+  const interop::FolderExtractionReport er = RunFolderExtraction(f.common, f.folder, [&](const feature::Extractor& ex) {
+    CheckMatchingFits(*matcher, f.matching.steerer, ex.descriptor_dim(), f.common.descriptor, "sfm");
+  });
   if (er.stopped) return util::StopExitCode();
   const double t_extract = since();
   std::cerr << "[2/5] match-pairs\n";
@@ -258,8 +260,8 @@ void RegisterColmap(CLI::App& app, Action* run) {
       std::vector<interop::ImagePair> pairs;
       if (!f->pairs.empty()) pairs = interop::ReadPairsFile(f->pairs);
       util::StopSignals stop("colmap");
-      return PrintImport(f->database, interop::ImportToColmap(f->images, f->features, f->matches, pairs,
-                                                              f->database, f->options))
+      return PrintImport(f->database,
+                         interop::ImportToColmap(f->images, f->features, f->matches, pairs, f->database, f->options))
                  ? 0
                  : util::StopExitCode();
     };

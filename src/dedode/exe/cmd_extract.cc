@@ -29,12 +29,14 @@ struct ExtractFlags {
 
 }  // namespace
 
-interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop::FolderExtractionOptions folder) {
+interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop::FolderExtractionOptions folder,
+                                                    const std::function<void(const feature::Extractor&)>& ready) {
   const feature::ExtractorOptions opts = Finalize(common);
   auto detector = LoadDetectorFromFlags(common);
   auto descriptor = LoadDescriptorFromFlags(common);
   feature::Extractor ex(std::move(detector), std::move(descriptor), opts);  // moved: the engine keeps the only weights
   std::cerr << "engine: " << ex.EngineSummary() << "\n";
+  if (ready) ready(ex);
   // The descriptor's steerer where it is known (match-pairs --steerer auto reads it).
   folder.h5.steerer = feature::KnownSteererSpec(common.descriptor);
   ProgressPrinter printer("extract");

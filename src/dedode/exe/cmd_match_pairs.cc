@@ -62,6 +62,22 @@ interop::PairMatchingReport RunPairMatching(const std::string& features, const s
   return r;
 }
 
+void CheckMatchingFits(const feature::FeatureMatcher& matcher, const std::string& steerer_spec, int64_t dim,
+                       const std::string& descriptor, const char* command) {
+  const std::string who = std::string(command) + ": descriptor " + descriptor + " gives " + std::to_string(dim) +
+                          "-dimensional descriptions, but ";
+  if (matcher.input_dim() > 0 && matcher.input_dim() != dim)
+    throw std::invalid_argument(who + "the LightGlue weights take " + std::to_string(matcher.input_dim()) +
+                                "-dimensional ones (input_dim): use the LightGlue trained for this descriptor "
+                                "(--lightglue auto) or --matcher dual-softmax");
+  if (steerer_spec.empty()) return;
+  try {
+    (void)feature::MakeSteerer(steerer_spec, int(dim));
+  } catch (const std::exception& e) {
+    throw std::invalid_argument(who + "the steerer does not fit them: " + e.what());
+  }
+}
+
 namespace {
 
 // match-pairs' --steerer: `auto` is the steerer `dedode extract` recorded for the

@@ -408,6 +408,39 @@ TEST_F(InteropCliShared, MatchPairsWithLightGlue) {
   EXPECT_GT(r.matches.indices.size(0), 0);
 }
 
+// sfm checks that the matcher and the steerer take the descriptor's descriptions once the
+// networks are loaded, before extracting any image: a LightGlue trained for other
+// descriptions, or a steerer file of another size, fails at once, not after hours of
+// extraction.
+TEST(InteropCli, SfmRefusesAMatcherOrSteererOfAnotherDimensionBeforeExtracting) {
+  const std::string dir = test::TempDir();
+  fs::create_directories(dir + "/imgs");
+  cv::Mat a = cv::imread(std::string(DEDODE_SOURCE_DIR) + "/examples/data/im_A.jpg");
+  ASSERT_FALSE(a.empty());
+  cv::resize(a, a, cv::Size(160, 120), 0, 0, cv::INTER_AREA);
+  for (const char* name : {"a.jpg", "b.jpg"}) cv::imwrite(dir + "/imgs/" + name, a);
+  models::LightGlueConfig c;
+  c.input_dim = 64;  // the bundled S gives 128
+  c.descriptor_dim = 32;
+  c.n_layers = 1;
+  c.num_heads = 2;
+  io::SaveStateDict(models::ModuleStateDict(*models::LightGlue(c)), dir + "/lg64.pth");
+  const std::string sfm = test::CliPath() + " sfm " + dir + "/imgs --size 160x120 -n 200 --out " + dir + "/out";
+  std::string log;
+  EXPECT_NE(test::RunCommand(sfm + " --matcher lightglue --lightglue " + dir + "/lg64.pth", &log), 0);
+  EXPECT_NE(log.find("gives 128-dimensional descriptions, but the LightGlue weights take 64"), std::string::npos)
+      << log;
+  EXPECT_EQ(log.find("kp)"), std::string::npos) << "an image was extracted first:\n" << log;
+  EXPECT_EQ(log.find("[2/5]"), std::string::npos) << log;
+  DEDODE_REQUIRE_PYTHON("torch");
+  ASSERT_EQ(test::RunCommand("/usr/bin/python3 -c \"import torch; torch.save(torch.eye(64), '" + dir + "/st64.pth')\""),
+            0);
+  EXPECT_NE(test::RunCommand(sfm + " --matcher dual-softmax --steerer " + dir + "/st64.pth", &log), 0);
+  EXPECT_NE(log.find("gives 128-dimensional descriptions, but the steerer does not fit them"), std::string::npos)
+      << log;
+  EXPECT_EQ(log.find("kp)"), std::string::npos) << "an image was extracted first:\n" << log;
+}
+
 // match-pairs --steerer on a collection of turned copies (0, 90 and 180 degrees) of one
 // photo: with the bundled S's steerer (SO2) most matches of every pair land on the true
 // rotation, for dual-softmax and for LightGlue-S; unsteered, almost none do. `auto` takes

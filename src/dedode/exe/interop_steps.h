@@ -2,16 +2,28 @@
 // name, runs the library step with a progress line and prints its summary.
 #pragma once
 
+#include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
 #include "dedode/exe/common.h"
+#include "dedode/feature/extractor.h"
+#include "dedode/feature/feature_matcher.h"
 #include "dedode/interop/extract_folder.h"
 #include "dedode/interop/match_pairs.h"
 
 namespace dedode::exe {
 
-interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop::FolderExtractionOptions folder);
+// `ready` (if set) sees the built extractor before the first image: sfm checks there that
+// the matcher and the steerer fit its descriptions.
+interop::FolderExtractionReport RunFolderExtraction(
+    CommonFlags& common, interop::FolderExtractionOptions folder,
+    const std::function<void(const feature::Extractor&)>& ready = nullptr);
+// Throws std::invalid_argument, before any work, when `matcher` (LightGlue's input_dim) or
+// the steerer `steerer_spec` ("" = none) does not take `dim`-dimensional descriptions.
+void CheckMatchingFits(const feature::FeatureMatcher& matcher, const std::string& steerer_spec, int64_t dim,
+                       const std::string& descriptor, const char* command);
 
 // Pair generator flags: --pairs exhaustive | sequential | FILE, --window K.
 struct PairFlags {

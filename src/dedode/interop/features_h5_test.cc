@@ -8,6 +8,8 @@
 #include <optional>
 #include <stdexcept>
 
+#include "dedode/feature/feature_matcher.h"
+#include "dedode/interop/match_pairs.h"
 #include "dedode/interop/matches_h5.h"
 #include "dedode/test_paths.h"
 #include "dedode/util/test_util.h"
@@ -153,6 +155,40 @@ TEST(FeaturesH5, RecordedSteererRoundTripsAndIsChecked) {
                                         {"odd.jpg/descriptors", "not a string"});
   test::ExpectError<std::runtime_error>([&] { f.ReadStringAttribute("missing.jpg", "steerer"); }, {"no object"});
   EXPECT_TRUE(at::equal(ReadFeatures(f, "steered.jpg").descriptions, a.descriptions));
+}
+
+// MatchPairs refuses, before matching any pair, a file whose images come from two
+// descriptors: different description dimensions, or different recorded steerers (S's SO2:8
+// next to S-upright's none, both 128-d); images recording nothing are compared by dimension.
+TEST(MatchPairs, RefusesImagesOfTwoDescriptors) {
+  const std::string dir = test::TempDir();
+  const auto f64 = RandomFeatures(50, 64, 64, 48, 1), f32 = RandomFeatures(50, 32, 64, 48, 2);
+  {
+    io::H5File f(dir + "/f.h5", io::H5File::Mode::kCreate);
+    WriteFeatures(f, "s1.jpg", f64, 64, 48, WithSteerer("SO2:8"));
+    WriteFeatures(f, "s2.jpg", f64, 64, 48, WithSteerer("SO2:8"));
+    WriteFeatures(f, "hloc.jpg", f64, 64, 48);  // records nothing
+    WriteFeatures(f, "upright.jpg", f64, 64, 48, WithSteerer(""));
+    WriteFeatures(f, "small.jpg", f32, 64, 48);
+    f.Close();
+  }
+  const feature::FeatureMatcher matcher{feature::FeatureMatcherOptions{}};
+  const std::string in = dir + "/f.h5";
+  const PairMatchingReport ok =
+      MatchPairs(in, {{"s1.jpg", "s2.jpg"}, {"s2.jpg", "hloc.jpg"}}, dir + "/ok.h5", matcher, PairMatchingOptions{});
+  EXPECT_EQ(ok.matched, 2);
+  test::ExpectError<std::runtime_error>(
+      [&] {
+        MatchPairs(in, {{"s1.jpg", "s2.jpg"}, {"hloc.jpg", "upright.jpg"}}, dir + "/m1.h5", matcher, {});
+      },
+      {"mixes descriptors", "'s1.jpg' records steerer 'SO2:8'", "'upright.jpg' 'none'"});
+  test::ExpectError<std::runtime_error>(
+      [&] {
+        MatchPairs(in, {{"s1.jpg", "small.jpg"}}, dir + "/m2.h5", matcher, {});
+      },
+      {"mixes descriptors", "64-dimensional", "'small.jpg' 32-dimensional"});
+  EXPECT_FALSE(std::filesystem::exists(dir + "/m1.h5"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/m2.h5"));
 }
 
 TEST(MatchesH5, IndicesPastInt16AndBothOrdersAsHlocReadsThem) {

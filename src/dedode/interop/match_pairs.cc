@@ -67,6 +67,36 @@ class FeatureCache {
   std::unordered_map<std::string, std::pair<feature::ImageFeatures, std::list<std::string>::iterator>> map_;
 };
 
+// Before any pair: every image to be matched must come from one descriptor. Images whose
+// descriptions differ in dimension, or whose recorded steerers differ (features_h5.h; e.g.
+// S's SO2:8 next to S-upright's none, both 128-d), are a merge of two extractions, whose
+// matches would be meaningless: refused, naming one image of each. Images recording no
+// steerer (hloc's files) are compared by dimension only.
+void CheckOneDescriptor(const io::H5File& features, const std::vector<ImagePair>& todo) {
+  std::set<std::string> names;
+  for (const auto& [a, b] : todo) names.insert({a, b});
+  std::string dim_image, steerer_image, steerer;
+  int64_t dim = -1;
+  for (const std::string& n : names) {
+    if (!features.Exists(n + "/descriptors")) continue;  // ReadFeatures names it at its pair
+    const std::vector<int64_t> shape = features.DatasetShape(n + "/descriptors");
+    if (shape.size() == 2) {  // (D, N) as hloc stores it; other ranks are ReadFeatures' error
+      if (dim < 0) dim = shape[0], dim_image = n;
+      if (shape[0] != dim)
+        throw std::runtime_error(features.path() + " mixes descriptors: '" + dim_image + "' has " +
+                                 std::to_string(dim) + "-dimensional descriptions, '" + n + "' " +
+                                 std::to_string(shape[0]) + "-dimensional; match features of one descriptor");
+    }
+    const std::optional<std::string> r = ReadRecordedSteerer(features, n);
+    if (!r) continue;
+    if (steerer_image.empty()) steerer = *r, steerer_image = n;
+    if (*r != steerer)
+      throw std::runtime_error(features.path() + " mixes descriptors: '" + steerer_image + "' records steerer '" +
+                               (steerer.empty() ? "none" : steerer) + "', '" + n + "' '" + (r->empty() ? "none" : *r) +
+                               "' (extracted with different descriptors); match features of one descriptor");
+  }
+}
+
 }  // namespace
 
 PairMatchingReport MatchPairs(const std::string& features_path, const std::vector<ImagePair>& pairs,
@@ -102,6 +132,7 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
     else
       todo.emplace_back(a, b);
   }
+  CheckOneDescriptor(features, todo);
   FeatureCache cache(features, o.cache_mb << 20, matcher.options().device);
   PairMatchingProgress p;
   p.total = static_cast<int64_t>(todo.size());
@@ -111,8 +142,8 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
     const feature::ImageFeatures fa = cache.Get(a);  // a copy of the handles: Get(b) may evict a
     const feature::ImageFeatures& fb = cache.Get(b);
     if (!o.steerer.empty() && !steerer) steerer = feature::MakeSteerer(o.steerer, int(fa.descriptions.size(1)));
-    const feature::Matches m =
-        steerer ? feature::MatchSteered(matcher, fa, fb, *steerer, o.steering).match.matches : matcher.Match(fa, fb).matches;
+    const feature::Matches m = steerer ? feature::MatchSteered(matcher, fa, fb, *steerer, o.steering).match.matches
+                                       : matcher.Match(fa, fb).matches;
     if (writer.pending() == 0) part_opened = util::Clock::now();
     WritePairMatches(writer.Current(), a, b, m, fa.keypoints.size(0), fb.keypoints.size(0), o.as_half);
     writer.MarkWritten(NamesToPair(a, b));

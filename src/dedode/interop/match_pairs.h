@@ -43,7 +43,9 @@ struct PairMatchingReport {
 };
 
 // Throws before matching anything when an image of `pairs` is not in `features_path`
-// (the message lists the first missing names).
+// (the message lists the first missing names), or when the images come from different
+// descriptors: descriptions of different dimensions, or different recorded steerers
+// (features_h5.h; images recording none, as hloc's, are compared by dimension only).
 PairMatchingReport MatchPairs(const std::string& features_path, const std::vector<ImagePair>& pairs,
                               const std::string& output, const feature::FeatureMatcher& matcher,
                               const PairMatchingOptions& options = {},
