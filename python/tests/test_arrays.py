@@ -123,3 +123,21 @@ def test_dense_outputs(s_extractor, image_a):
     np.testing.assert_array_equal(only.logits, d.logits)
     with pytest.raises(ValueError, match="nothing to compute"):
         dedode_cpp.Extractor("S", None, width=64, height=64).dense(image_a, detector=False)
+
+
+def test_extract_dense_is_extract_and_dense_in_one_pass(image_a):
+    """Extractor.extract_dense: extract's keypoints and scores, dense's maps and grid, and
+    descriptions sampled from that grid (within 1e-4 of extract's); single scale only."""
+    ex = dedode_cpp.Extractor("S", "S", width=320, height=256, num_keypoints=500)
+    f, d = ex.extract_dense(image_a)
+    f0, d0 = ex.extract(image_a), ex.dense(image_a)
+    np.testing.assert_array_equal(f.keypoints, f0.keypoints)
+    np.testing.assert_array_equal(f.scores, f0.scores)
+    np.testing.assert_allclose(f.descriptions, f0.descriptions, atol=1e-4)
+    for k in ("logits", "score_map", "descriptions"):
+        np.testing.assert_array_equal(getattr(d, k), getattr(d0, k))
+    f1, d1 = ex.extract_dense(image_a, descriptor=False)
+    assert d1.descriptions is None
+    np.testing.assert_array_equal(f1.descriptions, f0.descriptions)  # sampled inside the engine, as extract
+    with pytest.raises(ValueError, match="single-scale"):
+        dedode_cpp.Extractor("S", "S", width=64, height=64, num_keypoints=50, scales=(1, 0.5)).extract_dense(image_a)

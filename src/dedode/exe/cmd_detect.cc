@@ -74,7 +74,14 @@ int RunDetect(DetectFlags& f) {
   feature::Extractor ex(std::move(detector), std::move(descriptor), opts);  // moved: the engine keeps the only weights
   feature::ExtractionProfile prof;
   const io::PreparedImage image = io::PrepareImage(f.image, opts.size);
-  const feature::ImageFeatures feats = ex.Extract(image, &prof);
+  // The dense outputs come from the same pass at a single scale; with --scales the networks
+  // run once more, at scale 1, for them.
+  const bool want_dense = !f.score_map_out.empty() || !f.grid_out.empty();
+  const feature::DenseOptions dense_options{!f.score_map_out.empty(), !f.grid_out.empty()};
+  const bool one_pass = want_dense && feature::IsSingleScale(opts.scales);
+  feature::DenseFeatures dense;
+  const feature::ImageFeatures feats =
+      one_pass ? ex.ExtractWithDense(image, dense_options, &dense, &prof) : ex.Extract(image, &prof);
   std::cout << "engine: " << ex.EngineSummary() << "\n";
   std::cout << f.image << ": " << feats.keypoints.size(0) << " keypoints (" << feats.width << "x" << feats.height
             << "), detect " << prof.detect_ms << " ms";
@@ -88,10 +95,8 @@ int RunDetect(DetectFlags& f) {
     io::WriteNpy(at::cat(cols, 1), f.output);
   }
   if (!f.descriptions_out.empty()) io::WriteNpy(feats.descriptions, f.descriptions_out);
-  if (!f.score_map_out.empty() || !f.grid_out.empty()) {
-    // The dense outputs at the inference size (the networks run once more, at scale 1).
-    const feature::DenseFeatures dense =
-        ex.Dense(image, feature::DenseOptions{!f.score_map_out.empty(), !f.grid_out.empty()});
+  if (want_dense) {
+    if (!one_pass) dense = ex.Dense(image, dense_options);
     if (map_npy)
       io::WriteNpy(dense.score_map, f.score_map_out);
     else if (!f.score_map_out.empty())
@@ -122,7 +127,8 @@ void RegisterDetect(CLI::App& app, Action* run) {
       ->capture_default_str();
   sub->add_option("--grid-out", f->grid_out,
                   "Write the descriptor's dense description grid (float32 D x H x W at the inference size; 630 MB "
-                  "for B at 784x784) to this .npy");
+                  "for B at 784x784) to this .npy; at a single scale, --descriptions-out's rows are then sampled from "
+                  "it (within ~1e-4 of those without it)");
   sub->callback([run, f] { *run = [f] { return RunDetect(*f); }; });
 }
 

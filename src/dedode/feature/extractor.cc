@@ -166,6 +166,24 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, ExtractionProfi
 
 ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointOptions& keypoints,
                                  ExtractionProfile* profile) {
+  return ExtractImpl(image, keypoints, profile, nullptr, nullptr);
+}
+
+ImageFeatures Extractor::ExtractWithDense(const io::PreparedImage& image, const DenseOptions& dense_options,
+                                          DenseFeatures* dense, ExtractionProfile* profile) {
+  dense_options.Check();
+  if (!dense) throw std::invalid_argument("Extractor::ExtractWithDense: no DenseFeatures to fill (null)");
+  if (!IsSingleScale(impl_->options.scales))
+    throw std::invalid_argument(
+        "Extractor::ExtractWithDense: single-scale extraction only (the dense outputs are at the prepared size); "
+        "with scales, call Extract, then Dense");
+  *dense = DenseFeatures();
+  return ExtractImpl(image, impl_->options.keypoints, profile, &dense_options, dense);
+}
+
+ImageFeatures Extractor::ExtractImpl(const io::PreparedImage& image, const KeypointOptions& keypoints,
+                                     ExtractionProfile* profile, const DenseOptions* dense_options,
+                                     DenseFeatures* dense) {
   Impl& m = *impl_;
   keypoints.Check();
   if (!m.detector) throw std::invalid_argument("Extractor::Extract: this extractor has no detector (Describe only)");
@@ -208,8 +226,15 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointO
     auto t0 = util::Clock::now();
     at::Tensor logits = m.options.reference_engine ? m.detector->forward(x) : m.fused_detector.Forward(x, &det_stages);
     const auto ts = util::Clock::now();
-    Keypoints k = SampleKeypoints(ScoreMap(logits), ko);
+    const at::Tensor score_map = ScoreMap(logits);
+    Keypoints k = SampleKeypoints(score_map, ko);
     p.sampling_ms += MsSince(ts);
+    if (dense && dense_options->detector) {
+      if (!at::isfinite(logits).all().item<bool>())
+        throw std::runtime_error("detector produced non-finite logits (corrupt weights or input?)");
+      dense->logits = logits[0][0].to(at::kCPU, at::kFloat).contiguous();
+      dense->score_map = score_map[0].to(at::kCPU, at::kFloat).contiguous();
+    }
     if (!at::isfinite(k.scores).all().item<bool>())
       throw std::runtime_error("detector produced non-finite scores (corrupt weights or input?)");
     p.detect_ms += MsSince(t0);
@@ -220,11 +245,17 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointO
     if (m.descriptor) {
       t0 = util::Clock::now();
       at::Tensor d;
-      if (m.options.reference_engine) {
-        at::Tensor grid = (*m.descriptor)->forward(x);
+      if (m.options.reference_engine || (dense && dense_options->descriptor)) {
+        const at::Tensor grid =
+            m.options.reference_engine ? (*m.descriptor)->forward(x) : m.fused_descriptor.Forward(x);
         const auto tg = util::Clock::now();
         d = SampleDescriptions(grid, k.normalized)[0];
         p.describe_sample_ms += MsSince(tg);
+        if (dense && dense_options->descriptor) {
+          if (!at::isfinite(grid).all().item<bool>())
+            throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
+          dense->descriptions = grid[0].to(at::kCPU, at::kFloat);
+        }
       } else {
         // Sampled inside the engine (no full-resolution grid); timed as decoder time.
         d = m.fused_descriptor.Describe(x, k.normalized, &desc_stages)[0];

@@ -81,7 +81,8 @@ struct ExtractionProfile {
   double detect_ms = 0, describe_ms = 0;                  // each network incl. sampling
   models::StageTimes detector_stages, descriptor_stages;  // encoder / decoder split (fused engine)
   double sampling_ms = 0;                                 // score map + top-k
-  double describe_sample_ms = 0;  // grid_sample of the descriptions (reference engine; the fused engine samples
+  double describe_sample_ms = 0;  // grid_sample of the descriptions (reference engine and ExtractWithDense's grid;
+                                  // the fused engine samples
                                   // inside its decoder)
 };
 
@@ -125,6 +126,14 @@ class Extractor {
   // (options().scales and the keypoint options do not apply). Throws std::invalid_argument
   // when `options` selects none of the networks this extractor has.
   DenseFeatures Dense(const io::PreparedImage& image, const DenseOptions& options = {});
+  // A single-scale Extract and, into *dense, the dense outputs `dense_options` selects, with
+  // one pass of each network (Extract then Dense runs them twice): the logits and score map
+  // are those the keypoints are taken from; with the description grid, the descriptions are
+  // sampled from it (bilinear, as the reference engine does; within ~1e-4 of Extract's in
+  // the fused engine, which otherwise samples inside its decoder). Throws
+  // std::invalid_argument when options().scales is not {1} (call Extract, then Dense).
+  ImageFeatures ExtractWithDense(const io::PreparedImage& image, const DenseOptions& dense_options,
+                                 DenseFeatures* dense, ExtractionProfile* profile = nullptr);
   const ExtractorOptions& options() const;
   // Which engine, dtypes and convolution algorithms run (at the configured inference size),
   // e.g. "detector: encoder fp32 oneDNN (conv 0-11 winograd (...)); decoder bf16 | descriptor: ...".
@@ -136,6 +145,9 @@ class Extractor {
 
  private:
   struct Impl;  // the networks, the fused engines and the lock (copies share it)
+  // Extract's body; with `dense` (single scale), also the dense outputs `dense_options` selects.
+  ImageFeatures ExtractImpl(const io::PreparedImage& image, const KeypointOptions& keypoints,
+                            ExtractionProfile* profile, const DenseOptions* dense_options, DenseFeatures* dense);
   std::shared_ptr<Impl> impl_;
 };
 

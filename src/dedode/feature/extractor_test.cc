@@ -11,6 +11,7 @@
 #include <vector>
 
 #include "dedode/feature/describe.h"
+#include "dedode/feature/keypoints.h"
 #include "dedode/feature/test_small_extractor.h"
 #include "dedode/io/npy.h"
 #include "dedode/models/load_preset.h"
@@ -255,6 +256,61 @@ TEST(Extractor, DenseNeedsANetworkToRun) {
   io::PreparedImage bad;
   bad.tensor = at::zeros({1, 1, 64, 64});
   test::ExpectError<std::invalid_argument>([&] { detect_only.Dense(bad); }, {"[1, 1, 64, 64]"});
+}
+
+// ExtractWithDense: Extract's keypoints and scores and Dense's maps and grid, from one pass
+// of each network; its descriptions are the grid's samples (Extract's within 1e-4 in the
+// fused engine, identical in the reference engine, which samples the grid too).
+TEST(Extractor, ExtractWithDenseIsExtractAndDenseInOnePass) {
+  at::manual_seed(11);
+  io::PreparedImage im;
+  im.tensor = at::randn({1, 3, 64, 64});
+  im.orig_width = 128;
+  im.orig_height = 96;
+  for (const bool reference : {false, true}) {
+    models::PresetOptions p;
+    p.announce_fallback = false;
+    ExtractorOptions o;
+    o.size.width = o.size.height = 64;
+    o.keypoints.num_keypoints = 50;
+    o.reference_engine = reference;
+    Extractor ex(models::LoadDetectorPreset("S", p), models::LoadDescriptorPreset("S", p), o);
+    const ImageFeatures a = ex.Extract(im);
+    const DenseFeatures d = ex.Dense(im);
+    for (const DenseOptions& which : {DenseOptions{true, true}, DenseOptions{true, false}, DenseOptions{false, true}}) {
+      DenseFeatures got;
+      got.logits = at::ones({1});  // overwritten: undefined where not asked for
+      const ImageFeatures b = ex.ExtractWithDense(im, which, &got);
+      EXPECT_TRUE(at::equal(b.keypoints, a.keypoints)) << reference;
+      EXPECT_TRUE(at::equal(b.scores, a.scores)) << reference;
+      if (reference || !which.descriptor)
+        EXPECT_TRUE(at::equal(b.descriptions, a.descriptions)) << reference;
+      else
+        EXPECT_LT(test::MaxAbsDiff(b.descriptions, a.descriptions), 1e-4);
+      EXPECT_EQ(got.logits.defined(), which.detector);
+      EXPECT_EQ(got.descriptions.defined(), which.descriptor);
+      if (which.detector) {
+        EXPECT_TRUE(at::equal(got.logits, d.logits)) << reference;
+        EXPECT_TRUE(at::equal(got.score_map, d.score_map)) << reference;
+      }
+      if (which.descriptor) {
+        EXPECT_TRUE(at::equal(got.descriptions, d.descriptions)) << reference;
+        // The descriptions are the grid's samples at the keypoints.
+        const at::Tensor n = ToNormalizedCoords(b.keypoints, b.width, b.height).unsqueeze(0);
+        EXPECT_LT(test::MaxAbsDiff(SampleDescriptions(got.descriptions.unsqueeze(0), n)[0], b.descriptions), 1e-5);
+      }
+    }
+  }
+  Extractor ex = SmallExtractor(true);
+  test::ExpectError<std::invalid_argument>([&] { ex.ExtractWithDense(im, DenseOptions{}, nullptr); }, {"null"});
+  models::PresetOptions p;
+  p.announce_fallback = false;
+  ExtractorOptions o = ex.options();
+  o.scales = {1, 0.5};
+  Extractor pyramid(models::LoadDetectorPreset("S", p), models::LoadDescriptorPreset("S", p), o);
+  DenseFeatures d;
+  test::ExpectError<std::invalid_argument>([&] { pyramid.ExtractWithDense(im, DenseOptions{}, &d); },
+                                           {"single-scale", "then Dense"});
 }
 
 // The pyramid (ExtractorOptions::scales): each level's rows are that scale's single-scale

@@ -187,6 +187,18 @@ class PyExtractor {
     return DensePrepared(Prepare(image, extractor_->options().size, bgr), detector, descriptor);
   }
 
+  // (features, dense maps) from one pass of each network (Extractor::ExtractWithDense).
+  py::tuple ExtractDense(const py::handle& image, bool bgr, bool detector, bool descriptor) {
+    const io::PreparedImage p = Prepare(image, extractor_->options().size, bgr);
+    feature::ImageFeatures f;
+    feature::DenseFeatures dense;
+    {
+      py::gil_scoped_release release;
+      f = extractor_->ExtractWithDense(p, feature::DenseOptions{detector, descriptor}, &dense);
+    }
+    return py::make_tuple(FeaturesDict(f), DenseDict(dense));
+  }
+
   py::dict DenseTensor(const py::handle& tensor, bool detector, bool descriptor) {
     const py::array a = py::array::ensure(tensor);
     if (!a || a.ndim() != 4)
@@ -224,6 +236,10 @@ class PyExtractor {
       py::gil_scoped_release release;
       f = extractor_->Dense(p, feature::DenseOptions{detector, descriptor});
     }
+    return DenseDict(f);
+  }
+
+  static py::dict DenseDict(const feature::DenseFeatures& f) {
     py::dict d;
     auto put = [&](const char* key, const at::Tensor& t) {
       d[key] = t.defined() ? py::object(TensorToNumpy(t)) : py::object(py::none());
@@ -413,6 +429,10 @@ PYBIND11_MODULE(_core, m) {
            "all pixels) and descriptions (D, H, W), each None where the network is absent or not asked for.")
       .def("dense_tensor", &PyExtractor::DenseTensor, "tensor"_a, "detector"_a = true, "descriptor"_a = true,
            "The same on an ImageNet-normalised (1, 3, H, W) float array, as is.")
+      .def("extract_dense", &PyExtractor::ExtractDense, "image"_a, "bgr"_a = false, "detector"_a = true,
+           "descriptor"_a = true,
+           "extract and dense from one pass of each network (single scale): a tuple (features dict, dense dict); "
+           "with the grid, the descriptions are sampled from it.")
       .def_property_readonly("detector_path", &PyExtractor::detector_path)
       .def_property_readonly("descriptor_path", &PyExtractor::descriptor_path)
       .def_property_readonly("fallback_note", &PyExtractor::fallback_note,
