@@ -18,6 +18,7 @@ struct TrainFlags {
   int threads = -1;
   int64_t steps = -1;
   bool no_resume = false;
+  bool gradient_checkpointing = false;  // --gradient-checkpointing
   bool print_config = false;
   train::DistributedOptions dist;
   // Which of --rank / --world-size / --master-addr / --master-port / --backend were given:
@@ -64,6 +65,7 @@ int RunTrain(const TrainFlags& f, const train::TrainerOptions& defaults) {
   if (f.threads >= 0) o.threads = f.threads;
   if (f.steps >= 0) o.stop_after_steps = f.steps;
   if (f.no_resume) o.resume = false;
+  if (f.gradient_checkpointing) o.gradient_checkpointing = true;
   ApplyDistributed(f, o);
   if (f.print_config) {
     std::cout << train::TrainerConfigJson(o) << "\n";
@@ -81,12 +83,13 @@ int RunTrain(const TrainFlags& f, const train::TrainerOptions& defaults) {
     std::cout << "trained steps " << r.first_step << " .. " << r.last_step << " of " << o.TotalSteps();
     if (!r.losses.empty()) std::cout << ", last loss " << r.losses.back();
     std::cout << "\n";
-    const char* metric = o.task == train::TrainTask::kDetector    ? "held-out percent inliers"
+    const char* metric = o.task == train::TrainTask::kDetector     ? "held-out percent inliers"
                          : o.task == train::TrainTask::kDescriptor ? "held-out mutual-NN precision"
                                                                    : "held-out match precision";
     for (const auto& [step, v] : r.evaluations) std::cout << metric << " at step " << step << ": " << v << "\n";
     for (const auto& [step, v] : r.eval_nll) std::cout << "held-out NLL at step " << step << ": " << v << "\n";
-    if (o.task == train::TrainTask::kDescriptor) std::cout << "steps without a ground-truth pair (skipped): " << r.empty_steps << "\n";
+    if (o.task == train::TrainTask::kDescriptor)
+      std::cout << "steps without a ground-truth pair (skipped): " << r.empty_steps << "\n";
     if (!r.exported.empty()) std::cout << "exported " << r.exported << "\n";
   }
   return 0;
@@ -114,6 +117,9 @@ CLI::App* AddTrainSubcommand(CLI::App* parent, const char* name, const char* wha
   sub->add_option("--threads", f->threads, "Overrides threads (0 = all cores)");
   sub->add_option("--steps", f->steps, "Stop this run after N steps (the schedule still spans num_pairs)");
   sub->add_flag("--no-resume", f->no_resume, "Start fresh even if a checkpoint exists");
+  sub->add_flag("--gradient-checkpointing", f->gradient_checkpointing,
+                "Sets gradient_checkpointing: rerun the networks' segments in the backward pass (same gradients, "
+                "~2.2x less memory, ~30% more time)");
   sub->add_flag("--print-config", f->print_config, "Print the resolved configuration (every key) as JSON and exit");
   sub->add_option("--rank", f->dist.rank,
                   "Data-parallel rank (with --world-size); default: RANK (torchrun) or SLURM_PROCID (srun), else 0")

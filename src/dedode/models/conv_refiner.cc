@@ -5,6 +5,10 @@
 #include <torch/nn/modules/batchnorm.h>
 
 #include <stdexcept>
+#include <utility>
+#include <vector>
+
+#include "dedode/models/grad_checkpoint.h"
 
 namespace dedode::models {
 
@@ -46,9 +50,17 @@ ConvRefinerImpl::ConvRefinerImpl(const ConvRefinerOptions& o) : options_(o) {
 }
 
 at::Tensor ConvRefinerImpl::forward(const at::Tensor& feats) {
-  at::Tensor x0 = block1->forward(feats);
+  const bool checkpoint = gradient_checkpointing && is_training();
+  const auto run = [checkpoint](torch::nn::Sequential& block, const at::Tensor& x) {
+    if (!checkpoint) return block->forward(x);
+    std::vector<at::Tensor> buffers = block->buffers();
+    // The holder is copied (a shared pointer): the backward pass may rerun it after this frame.
+    return CheckpointedForward([block](const at::Tensor& in) mutable { return block->forward(in); }, x,
+                               std::move(buffers));
+  };
+  at::Tensor x0 = run(block1, feats);
   at::Tensor x = x0;
-  for (auto& b : blocks_) x = b->forward(x);
+  for (auto& b : blocks_) x = run(b, x);
   if (options_.residual) x = (x + x0) / 1.4;
   return out_conv->forward(x);
 }

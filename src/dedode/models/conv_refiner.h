@@ -38,6 +38,8 @@ class ConvRefinerImpl : public torch::nn::Module {
   torch::nn::Sequential block1{nullptr};
   torch::nn::ModuleList hidden_blocks{nullptr};  // of Sequential blocks (names "<i>.<j>")
   torch::nn::Conv2d out_conv{nullptr};
+  // Training: each block is checkpointed when grad mode is on (models/grad_checkpoint.h).
+  bool gradient_checkpointing = false;
 
  private:
   ConvRefinerOptions options_;

@@ -7,6 +7,9 @@
 #include <torch/nn/modules/pooling.h>
 
 #include <stdexcept>
+#include <utility>
+
+#include "dedode/models/grad_checkpoint.h"
 
 namespace dedode::models {
 
@@ -33,10 +36,8 @@ VGG19Impl::VGG19Impl(const std::array<int, 4>& w) {
   register_module("layers", layers);
 }
 
-std::vector<at::Tensor> VGG19Impl::forward(const at::Tensor& input) {
-  std::vector<at::Tensor> feats;
-  at::Tensor x = input;
-  for (size_t i = 0; i < kinds_.size(); ++i) {
+at::Tensor VGG19Impl::RunLayers(size_t begin, size_t end, at::Tensor x) {
+  for (size_t i = begin; i < end; ++i) {
     switch (kinds_[i]) {
       case 'c':
         x = layers[i]->as<torch::nn::Conv2d>()->forward(x);
@@ -47,12 +48,32 @@ std::vector<at::Tensor> VGG19Impl::forward(const at::Tensor& input) {
       case 'r':
         x = at::relu_(x);
         break;
-      case 'm':
-        feats.push_back(x);
-        // The output of the last pool is never used (official code computes and drops it).
-        if (feats.size() < 4) x = at::max_pool2d(x, {2, 2}, {2, 2});
-        break;
     }
+  }
+  return x;
+}
+
+std::vector<at::Tensor> VGG19Impl::forward(const at::Tensor& input) {
+  std::vector<at::Tensor> feats;
+  at::Tensor x = input;
+  const bool checkpoint = gradient_checkpointing && is_training();
+  size_t begin = 0;
+  for (size_t i = 0; i < kinds_.size(); ++i) {
+    if (kinds_[i] != 'm') continue;
+    // One stage: the layers since the last pool.
+    if (checkpoint) {
+      std::vector<at::Tensor> buffers;
+      for (size_t j = begin; j < i; ++j)
+        for (const at::Tensor& b : layers[j]->buffers()) buffers.push_back(b);
+      x = CheckpointedForward([this, begin, i](const at::Tensor& in) { return RunLayers(begin, i, in); }, x,
+                              std::move(buffers));
+    } else {
+      x = RunLayers(begin, i, x);
+    }
+    feats.push_back(x);
+    // The output of the last pool is never used (official code computes and drops it).
+    if (feats.size() < 4) x = at::max_pool2d(x, {2, 2}, {2, 2});
+    begin = i + 1;
   }
   return feats;
 }

@@ -22,8 +22,13 @@ class VGG19Impl : public torch::nn::Module {
   std::vector<at::Tensor> forward(const at::Tensor& x);
 
   torch::nn::ModuleList layers{nullptr};
+  // Training: each stage (the layers between two max-pools) is checkpointed when grad mode
+  // is on (models/grad_checkpoint.h); off by default.
+  bool gradient_checkpointing = false;
 
  private:
+  // Layers [begin, end) on x (no max-pool among them).
+  at::Tensor RunLayers(size_t begin, size_t end, at::Tensor x);
   // Per layer: 'c' conv, 'b' batch norm, 'r' relu, 'm' max-pool.
   std::vector<char> kinds_;
 };

@@ -23,6 +23,7 @@
 #include "dedode/feature/keypoints.h"
 #include "dedode/feature/steerer.h"
 #include "dedode/io/checkpoint.h"
+#include "dedode/models/grad_checkpoint.h"
 #include "dedode/models/descriptor.h"
 #include "dedode/models/detector.h"
 #include "dedode/models/presets.h"
@@ -251,6 +252,7 @@ class TrainingRun {
     torch::manual_seed(o_.seed);
     task_ = MakeTask(o_, device_);
     torch::nn::Module& model = task_->module();
+    models::SetGradientCheckpointing(model, o_.gradient_checkpointing);
     if (!o_.vgg19_bn_weights.empty()) LoadVggEncoder(model, models::ResolveWeights(o_.vgg19_bn_weights));
     if (!o_.init_weights.empty())
       models::LoadStateDictStrict(model, io::LoadStateDict(models::ResolveWeights(o_.init_weights)),

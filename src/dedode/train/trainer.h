@@ -60,7 +60,7 @@ struct DescriptorTrainingOptions {
   // Spread Lie generator, any angle); the views are rotated as steer_rotations says.
   std::string steerer = "none";
   SteerAugmentOptions steer_rotations;  // rotations of the views (none / quarter / continuous; probability)
-  void Check() const;            // throws std::invalid_argument naming the bad option
+  void Check() const;                   // throws std::invalid_argument naming the bad option
 };
 
 // What a run trains; "detector" | "descriptor" in configs and on the command line.
@@ -71,32 +71,34 @@ const char* TrainTaskName(TrainTask task);
 // The LightGlue task (glue-factory's recipe, train/lightglue_loss.h): a LightGlue over a
 // frozen detector's top-k keypoints and a frozen descriptor's descriptions.
 struct LightGlueTrainingOptions {
-  std::string detector;            // frozen detector: path, weights-dir name or alias (S, L, ...); required
-  std::string descriptor;          // frozen descriptor: path, name or alias (S, B, ...); required
-  int64_t num_keypoints = 512;     // detector top-k per image (glue-factory homography configs: 512)
-  int64_t n_layers = 9;            // transformer layers
-  int64_t descriptor_dim = 256;    // transformer width (input_dim is the descriptor's dimension)
-  int64_t num_heads = 4;           // attention heads
-  LightGlueGtOptions homography_gt;                  // homography pairs: 3 / 3 px (glue-factory homography configs)
-  LightGlueGtOptions depth_gt{3.0, 5.0, true};       // depth pairs: 3 / 5 px, epipolar negatives (MegaDepth configs)
-  LightGlueLossOptions loss;                         // NLL balancing, layer weights, token confidence
-  double filter_threshold = 0.1;   // held-out metrics: matches of filter_matches above this score
-  void Check() const;              // throws std::invalid_argument naming the bad option
+  std::string detector;              // frozen detector: path, weights-dir name or alias (S, L, ...); required
+  std::string descriptor;            // frozen descriptor: path, name or alias (S, B, ...); required
+  int64_t num_keypoints = 512;       // detector top-k per image (glue-factory homography configs: 512)
+  int64_t n_layers = 9;              // transformer layers
+  int64_t descriptor_dim = 256;      // transformer width (input_dim is the descriptor's dimension)
+  int64_t num_heads = 4;             // attention heads
+  LightGlueGtOptions homography_gt;  // homography pairs: 3 / 3 px (glue-factory homography configs)
+  LightGlueGtOptions depth_gt{3.0, 5.0, true};  // depth pairs: 3 / 5 px, epipolar negatives (MegaDepth configs)
+  LightGlueLossOptions loss;                    // NLL balancing, layer weights, token confidence
+  double filter_threshold = 0.1;                // held-out metrics: matches of filter_matches above this score
+  void Check() const;                           // throws std::invalid_argument naming the bad option
 };
 
 struct TrainerOptions {
   TrainTask task = TrainTask::kDetector;  // detector (KeyPointLoss) or descriptor (DescriptorLoss)
-  std::string preset = "L";       // detector: L, B, S, tiny; descriptor: B, S, tiny (S/tiny: compact, ours)
-  ArchitectureOptions arch;       // compact presets' widths / depth / dimension
-  std::string init_weights;       // .pth of the same task to start from ("" = fresh); path or weights-dir name
-  std::string vgg19_bn_weights;   // torchvision vgg19_bn .pth (e.g. vgg19_bn-c79401a0.pth) for the encoder
-  int64_t num_pairs = 10000;      // training pairs in total (v2: 10,000)
-  int batch_size = 7;             // pairs per step over all ranks (v2: 7)
-  double encoder_lr = 2e-5;       // AdamW learning rate of the VGG encoder
-  double decoder_lr = 1e-4;       // AdamW learning rate of the decoder
-  double weight_decay = 1e-5;     // AdamW weight decay (official)
-  double grad_clip = 0.01;        // max global gradient norm (official clip_grad_norm_)
-  bool batchnorm_train = true;    // BatchNorm uses batch statistics (official); false freezes them
+  std::string preset = "L";               // detector: L, B, S, tiny; descriptor: B, S, tiny (S/tiny: compact, ours)
+  ArchitectureOptions arch;               // compact presets' widths / depth / dimension
+  std::string init_weights;               // .pth of the same task to start from ("" = fresh); path or weights-dir name
+  std::string vgg19_bn_weights;           // torchvision vgg19_bn .pth (e.g. vgg19_bn-c79401a0.pth) for the encoder
+  int64_t num_pairs = 10000;              // training pairs in total (v2: 10,000)
+  int batch_size = 7;                     // pairs per step over all ranks (v2: 7)
+  double encoder_lr = 2e-5;               // AdamW learning rate of the VGG encoder
+  double decoder_lr = 1e-4;               // AdamW learning rate of the decoder
+  double weight_decay = 1e-5;             // AdamW weight decay (official)
+  double grad_clip = 0.01;                // max global gradient norm (official clip_grad_norm_)
+  bool batchnorm_train = true;            // BatchNorm uses batch statistics (official); false freezes them
+  bool gradient_checkpointing = false;    // rerun VGG stages / refiner blocks in the backward pass: same gradients,
+                                          // ~2.2x less memory, ~30% more time (models/grad_checkpoint.h; not lightglue)
   c10::Device device = c10::Device(c10::kCPU);                // cpu or cuda[:N] ("device" in configs: text)
   models::Precision precision = models::Precision::kFloat32;  // fp32; on CUDA also fp16 (loss scaling) / bf16 autocast
   int threads = 0;                                            // CPU threads (0 = all cores)

@@ -92,6 +92,7 @@ void Visit(V& v, TrainerOptions& o) {
   v.Field("weight_decay", &o.weight_decay);
   v.Field("grad_clip", &o.grad_clip);
   v.Field("batchnorm_train", &o.batchnorm_train);
+  v.Field("gradient_checkpointing", &o.gradient_checkpointing);
   v.Field("device", &o.device);
   v.Field("precision", &o.precision);
   v.Field("threads", &o.threads);

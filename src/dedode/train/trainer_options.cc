@@ -97,6 +97,9 @@ void TrainerOptions::Check() const {
   arch.Check();
   if (task != TrainTask::kLightGlue) ModelConfig();
   if (num_pairs < 1 || batch_size < 1) throw std::invalid_argument("trainer: num_pairs and batch_size must be >= 1");
+  if (gradient_checkpointing && task == TrainTask::kLightGlue)
+    throw std::invalid_argument(
+        "trainer: gradient_checkpointing applies to the detector and descriptor networks, not to lightglue");
   if (!(encoder_lr >= 0) || !(decoder_lr >= 0) || !(weight_decay >= 0))
     throw std::invalid_argument("trainer: learning rates and weight decay must be >= 0");
   if (!(grad_clip > 0)) throw std::invalid_argument("trainer: grad_clip must be > 0");

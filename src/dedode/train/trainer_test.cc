@@ -185,6 +185,26 @@ TEST(TrainerShared, ResumeReproducesTheUninterruptedRun) {
   EXPECT_THROW(TrainDetector(c), std::runtime_error);
 }
 
+// gradient_checkpointing changes memory, not the run: the same losses and final weights.
+TEST(TrainerShared, GradientCheckpointingGivesTheSameRun) {
+  DEDODE_REQUIRE_SHARED("datasets/photos/train");
+  TrainerOptions a = TinyOptions(test::TempDir(), 64);
+  a.num_pairs = 2 * 3;
+  TrainerOptions b = a;
+  b.output_dir = test::TempDir();
+  b.gradient_checkpointing = true;
+  const TrainResult plain = TrainDetector(a), checkpointed = TrainDetector(b);
+  ASSERT_EQ(plain.losses.size(), 3u);
+  EXPECT_EQ(checkpointed.losses, plain.losses);
+  const io::StateDict wa = io::LoadStateDict(plain.exported), wb = io::LoadStateDict(checkpointed.exported);
+  ASSERT_EQ(wa.size(), wb.size());
+  for (size_t k = 0; k < wa.size(); ++k)
+    EXPECT_TRUE(at::equal(wa.entries[k].second, wb.entries[k].second)) << wa.entries[k].first;
+  TrainerOptions lg = TrainerOptions::LightGlue();
+  lg.gradient_checkpointing = true;
+  test::ExpectError<std::invalid_argument>([&] { lg.Check(); }, {"gradient_checkpointing", "lightglue"});
+}
+
 // The tiny detector's training options for data-parallel runs (no BatchNorm batch
 // statistics, which would differ per rank without SyncBN; no clipping: the official clip
 // (norm 0.01) leaves per-element gradients of ~1e-8, the size of Adam's eps, where the
@@ -256,8 +276,8 @@ TEST(TrainerShared, TwoProcessGlooEqualsCombinedBatch) {
   const TrainResult single = TrainDetector(o);
   const std::string dir = test::TempDir();
   const int port = 20000 + int(getpid() % 20000);
-  const std::string cmd = test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " +
-                          dir + "/ddp --threads 1 --world-size 2 --master-port " + std::to_string(port);
+  const std::string cmd = test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " + dir +
+                          "/ddp --threads 1 --world-size 2 --master-port " + std::to_string(port);
   std::string out;
   ASSERT_EQ(test::RunCommand("(" + cmd + " --rank 1 > " + dir + "/rank1.log 2>&1 &) ; " + cmd + " --rank 0", &out), 0)
       << out;
@@ -276,8 +296,8 @@ TEST(TrainerShared, LauncherEnvironmentsStartTheDataParallelJob) {
   const TrainResult single = TrainDetector(o);
   const std::string dir = test::TempDir();
   const int port = 20000 + int((getpid() + 7919) % 20000);
-  const std::string cmd = test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " +
-                          dir + "/ddp --threads 1";
+  const std::string cmd =
+      test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " + dir + "/ddp --threads 1";
   const std::string clean = "env -u RANK -u WORLD_SIZE -u LOCAL_RANK -u MASTER_ADDR -u MASTER_PORT -u SLURM_STEP_ID ";
   auto torchrun = [&](int rank, int local) {
     return clean + "RANK=" + std::to_string(rank) + " WORLD_SIZE=4 LOCAL_RANK=" + std::to_string(local) +
@@ -299,9 +319,9 @@ TEST(TrainerShared, LauncherEnvironmentsStartTheDataParallelJob) {
       << out;
   ExpectSameWeights(o, single.exported, dir + "/ddp/dedode_detector_tiny.pth", "2 nodes x 2 ranks from launchers");
   const std::string r2 = test::ReadBytes(dir + "/r2.log");
-  EXPECT_NE(r2.find("rank 2 of 4 (local rank 0) from the slurm environment, rendezvous 127.0.0.1:" +
-                    std::to_string(port)),
-            std::string::npos)
+  EXPECT_NE(
+      r2.find("rank 2 of 4 (local rank 0) from the slurm environment, rendezvous 127.0.0.1:" + std::to_string(port)),
+      std::string::npos)
       << r2;
   // Half of torchrun's variables: one clear error, before any rendezvous.
   EXPECT_NE(test::RunCommand(clean + "RANK=0 " + cmd, &out), 0);
@@ -315,8 +335,8 @@ TEST(TrainerShared, SigtermSavesACheckpointAndTheRerunResumes) {
   TrainerOptions o = DdpOptions(2);
   o.num_pairs = 2 * 60;
   const std::string dir = test::TempDir();
-  const std::string cmd = test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " +
-                          dir + "/run --threads 1";
+  const std::string cmd =
+      test::CliPath() + " train detector --config " + WriteDdpConfig(o, dir) + " --output " + dir + "/run --threads 1";
   const pid_t pid = test::SpawnShell(cmd, dir + "/first.log");
   ASSERT_GE(pid, 0);
   // Signal once a few steps are logged (metrics.jsonl: one line per step).

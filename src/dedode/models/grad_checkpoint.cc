@@ -1,0 +1,118 @@
+#include "dedode/models/grad_checkpoint.h"
+
+#include <ATen/autocast_mode.h>
+#include <torch/csrc/autograd/custom_function.h>
+#include <torch/csrc/autograd/autograd.h>
+#include <torch/version.h>
+
+#include <utility>
+
+#include "dedode/models/conv_refiner.h"
+#include "dedode/models/vgg.h"
+
+namespace dedode::models {
+namespace {
+
+// CUDA autocast state across libtorch versions (per-device API from 2.4 on).
+bool CudaAutocastEnabled() {
+#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
+  return at::autocast::is_autocast_enabled(at::kCUDA);
+#else
+  return at::autocast::is_enabled();
+#endif
+}
+at::ScalarType CudaAutocastDtype() {
+#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
+  return at::autocast::get_autocast_dtype(at::kCUDA);
+#else
+  return at::autocast::get_autocast_gpu_dtype();
+#endif
+}
+void SetCudaAutocastState(bool on, at::ScalarType dtype) {
+#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
+  at::autocast::set_autocast_dtype(at::kCUDA, dtype);
+  at::autocast::set_autocast_enabled(at::kCUDA, on);
+#else
+  at::autocast::set_autocast_gpu_dtype(dtype);
+  at::autocast::set_enabled(on);
+#endif
+}
+
+// What the backward pass needs to rerun a segment.
+struct Segment : torch::CustomClassHolder {
+  std::function<at::Tensor(const at::Tensor&)> fn;
+  std::vector<at::Tensor> buffers;
+  bool autocast = false;
+  at::ScalarType autocast_dtype = at::kFloat;
+};
+
+class CheckpointFunction : public torch::autograd::Function<CheckpointFunction> {
+ public:
+  // `anchor` requires grad, so that the backward pass runs (and the segment's parameters get
+  // their gradients) even when `input` needs none, e.g. the images entering the encoder.
+  static at::Tensor forward(torch::autograd::AutogradContext* ctx, const at::Tensor& input, const at::Tensor& anchor,
+                            c10::intrusive_ptr<Segment> segment) {
+    (void)anchor;
+    ctx->save_for_backward({input});
+    ctx->saved_data["input_requires_grad"] = input.requires_grad();
+    at::Tensor out = segment->fn(input);  // grad mode is off here: nothing is kept
+    ctx->saved_data["segment"] = c10::IValue::make_capsule(std::move(segment));
+    return out;
+  }
+
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grad_output) {
+    const auto segment = c10::static_intrusive_pointer_cast<Segment>(ctx->saved_data["segment"].toCapsule());
+    const bool input_grad = ctx->saved_data["input_requires_grad"].toBool();
+    at::Tensor x = ctx->get_saved_variables()[0].detach();
+    if (input_grad) x.requires_grad_(true);
+    std::vector<at::Tensor> kept;
+    kept.reserve(segment->buffers.size());
+    for (const at::Tensor& b : segment->buffers) kept.push_back(b.detach().clone());
+    at::Tensor out;
+    {
+      at::AutoGradMode grad(true);
+      const bool was = CudaAutocastEnabled();
+      const at::ScalarType was_dtype = CudaAutocastDtype();
+      SetCudaAutocastState(segment->autocast, segment->autocast_dtype);
+      try {
+        out = segment->fn(x);
+      } catch (...) {
+        SetCudaAutocastState(was, was_dtype);
+        throw;
+      }
+      SetCudaAutocastState(was, was_dtype);
+    }
+    torch::autograd::backward({out}, {grad_output[0]});
+    {
+      // After the backward pass: BatchNorm's saves the running statistics and checks that
+      // they were not modified in between.
+      at::NoGradGuard no_grad;
+      for (size_t i = 0; i < kept.size(); ++i) segment->buffers[i].copy_(kept[i]);
+    }
+    return {input_grad ? x.grad() : at::Tensor(), at::Tensor(), at::Tensor()};
+  }
+};
+
+}  // namespace
+
+at::Tensor CheckpointedForward(const std::function<at::Tensor(const at::Tensor&)>& fn, const at::Tensor& input,
+                               std::vector<at::Tensor> buffers) {
+  if (!at::GradMode::is_enabled()) return fn(input);
+  auto segment = c10::make_intrusive<Segment>();
+  segment->fn = fn;
+  segment->buffers = std::move(buffers);
+  segment->autocast = CudaAutocastEnabled();
+  segment->autocast_dtype = CudaAutocastDtype();
+  const at::Tensor anchor = at::empty({0}, input.options()).requires_grad_(true);
+  return CheckpointFunction::apply(input, anchor, segment);
+}
+
+void SetGradientCheckpointing(torch::nn::Module& model, bool on) {
+  for (const auto& m : model.modules(/*include_self=*/true)) {
+    if (auto* v = dynamic_cast<VGG19Impl*>(m.get())) v->gradient_checkpointing = on;
+    if (auto* r = dynamic_cast<ConvRefinerImpl*>(m.get())) r->gradient_checkpointing = on;
+  }
+}
+
+}  // namespace dedode::models
