@@ -119,7 +119,7 @@ CLI::App* AddTrainSubcommand(CLI::App* parent, const char* name, const char* wha
   sub->add_flag("--no-resume", f->no_resume, "Start fresh even if a checkpoint exists");
   sub->add_flag("--gradient-checkpointing", f->gradient_checkpointing,
                 "Sets gradient_checkpointing: rerun the networks' segments in the backward pass (same gradients, "
-                "~2.2x less memory, ~30% more time)");
+                "~2.2x less memory, ~30-50% more time)");
   sub->add_flag("--print-config", f->print_config, "Print the resolved configuration (every key) as JSON and exit");
   sub->add_option("--rank", f->dist.rank,
                   "Data-parallel rank (with --world-size); default: RANK (torchrun) or SLURM_PROCID (srun), else 0")

@@ -177,6 +177,11 @@ ImageFeatures Extractor::ExtractWithDense(const io::PreparedImage& image, const 
     throw std::invalid_argument(
         "Extractor::ExtractWithDense: single-scale extraction only (the dense outputs are at the prepared size); "
         "with scales, call Extract, then Dense");
+  if (!dense_options.detector && !(dense_options.descriptor && has_descriptor()))
+    throw std::invalid_argument(std::string("Extractor::ExtractWithDense: no dense output to compute (asked for ") +
+                                (dense_options.descriptor ? "the descriptor's grid, and this extractor has none"
+                                                          : "neither the maps nor the grid") +
+                                "); call Extract");
   *dense = DenseFeatures();
   return ExtractImpl(image, impl_->options.keypoints, profile, &dense_options, dense);
 }

@@ -131,7 +131,8 @@ class Extractor {
   // are those the keypoints are taken from; with the description grid, the descriptions are
   // sampled from it (bilinear, as the reference engine does; within ~1e-4 of Extract's in
   // the fused engine, which otherwise samples inside its decoder). Throws
-  // std::invalid_argument when options().scales is not {1} (call Extract, then Dense).
+  // std::invalid_argument when options().scales is not {1} (call Extract, then Dense) or
+  // when `dense_options` selects nothing this extractor has.
   ImageFeatures ExtractWithDense(const io::PreparedImage& image, const DenseOptions& dense_options,
                                  DenseFeatures* dense, ExtractionProfile* profile = nullptr);
   const ExtractorOptions& options() const;

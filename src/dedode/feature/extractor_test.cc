@@ -303,6 +303,18 @@ TEST(Extractor, ExtractWithDenseIsExtractAndDenseInOnePass) {
   }
   Extractor ex = SmallExtractor(true);
   test::ExpectError<std::invalid_argument>([&] { ex.ExtractWithDense(im, DenseOptions{}, nullptr); }, {"null"});
+  DenseFeatures none;
+  test::ExpectError<std::invalid_argument>(
+      [&] {
+        ex.ExtractWithDense(im, DenseOptions{false, false}, &none);
+      },
+      {"no dense output", "neither"});
+  Extractor detect_only = SmallExtractor(false);
+  test::ExpectError<std::invalid_argument>(
+      [&] {
+        detect_only.ExtractWithDense(im, DenseOptions{false, true}, &none);
+      },
+      {"has none"});
   models::PresetOptions p;
   p.announce_fallback = false;
   ExtractorOptions o = ex.options();

@@ -188,6 +188,7 @@ TEST(MatchPairs, RefusesImagesOfTwoDescriptors) {
       },
       {"mixes descriptors", "64-dimensional", "'small.jpg' 32-dimensional"});
   EXPECT_FALSE(std::filesystem::exists(dir + "/m1.h5"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/m1.h5.lock"));  // refused before the output is touched
   EXPECT_FALSE(std::filesystem::exists(dir + "/m2.h5"));
 }
 

@@ -72,9 +72,9 @@ class FeatureCache {
 // S's SO2:8 next to S-upright's none, both 128-d), are a merge of two extractions, whose
 // matches would be meaningless: refused, naming one image of each. Images recording no
 // steerer (hloc's files) are compared by dimension only.
-void CheckOneDescriptor(const io::H5File& features, const std::vector<ImagePair>& todo) {
+void CheckOneDescriptor(const io::H5File& features, const std::vector<ImagePair>& pairs) {
   std::set<std::string> names;
-  for (const auto& [a, b] : todo) names.insert({a, b});
+  for (const auto& [a, b] : pairs) names.insert({a, b});
   std::string dim_image, steerer_image, steerer;
   int64_t dim = -1;
   for (const std::string& n : names) {
@@ -120,6 +120,7 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
                              " (names are relative to the image folder, as `dedode extract` writes them)");
   }
 
+  CheckOneDescriptor(features, pairs);  // before the output is touched
   PartedH5Writer writer(output);
   PairMatchingReport report;
   std::vector<ImagePair> todo;
@@ -132,7 +133,6 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
     else
       todo.emplace_back(a, b);
   }
-  CheckOneDescriptor(features, todo);
   FeatureCache cache(features, o.cache_mb << 20, matcher.options().device);
   PairMatchingProgress p;
   p.total = static_cast<int64_t>(todo.size());

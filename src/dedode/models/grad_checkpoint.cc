@@ -2,6 +2,7 @@
 
 #include <ATen/autocast_mode.h>
 #include <torch/csrc/autograd/custom_function.h>
+#include <torch/csrc/autograd/engine.h>
 #include <torch/csrc/autograd/autograd.h>
 #include <torch/version.h>
 
@@ -62,34 +63,47 @@ class CheckpointFunction : public torch::autograd::Function<CheckpointFunction> 
 
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
                                                  torch::autograd::variable_list grad_output) {
+    // As torch.utils.checkpoint (re-entrant): the gradients go to the parameters' .grad
+    // through a nested backward pass, so only a plain backward() reaches them.
+    TORCH_CHECK(torch::autograd::Engine::get_default_engine().is_checkpoint_valid(),
+                "gradient checkpointing works with backward() only, not with autograd::grad() or "
+                "backward(inputs=...)");
+    TORCH_CHECK(!at::GradMode::is_enabled(), "gradient checkpointing does not support create_graph (double backward)");
     const auto segment = c10::static_intrusive_pointer_cast<Segment>(ctx->saved_data["segment"].toCapsule());
     const bool input_grad = ctx->saved_data["input_requires_grad"].toBool();
     at::Tensor x = ctx->get_saved_variables()[0].detach();
     if (input_grad) x.requires_grad_(true);
-    std::vector<at::Tensor> kept;
-    kept.reserve(segment->buffers.size());
-    for (const at::Tensor& b : segment->buffers) kept.push_back(b.detach().clone());
+    // The rerun updates the BatchNorm running statistics once more: they are put back when
+    // this returns or throws, after the nested backward (BatchNorm's backward checks that
+    // they were not modified since its forward).
+    struct RestoreBuffers {
+      std::vector<at::Tensor>& buffers;
+      std::vector<at::Tensor> kept;
+      ~RestoreBuffers() {
+        at::NoGradGuard no_grad;
+        for (size_t i = 0; i < kept.size(); ++i) buffers[i].copy_(kept[i]);
+      }
+    } restore{segment->buffers, {}};
+    restore.kept.reserve(segment->buffers.size());
+    for (const at::Tensor& b : segment->buffers) restore.kept.push_back(b.detach().clone());
     at::Tensor out;
     {
       at::AutoGradMode grad(true);
-      const bool was = CudaAutocastEnabled();
-      const at::ScalarType was_dtype = CudaAutocastDtype();
+      struct AutocastScope {  // the forward pass's CUDA autocast, and the caller's back after
+        bool was;
+        at::ScalarType was_dtype;
+        bool on;
+        ~AutocastScope() {
+          // Casts of the weights cached while rerunning would outlive the optimiser step.
+          if (on) at::autocast::clear_cache();
+          SetCudaAutocastState(was, was_dtype);
+        }
+      } autocast{CudaAutocastEnabled(), CudaAutocastDtype(), segment->autocast};
       SetCudaAutocastState(segment->autocast, segment->autocast_dtype);
-      try {
-        out = segment->fn(x);
-      } catch (...) {
-        SetCudaAutocastState(was, was_dtype);
-        throw;
-      }
-      SetCudaAutocastState(was, was_dtype);
+      out = segment->fn(x);
     }
-    torch::autograd::backward({out}, {grad_output[0]});
-    {
-      // After the backward pass: BatchNorm's saves the running statistics and checks that
-      // they were not modified in between.
-      at::NoGradGuard no_grad;
-      for (size_t i = 0; i < kept.size(); ++i) segment->buffers[i].copy_(kept[i]);
-    }
+    // Nothing in the segment needs a gradient (frozen parameters, an input without one).
+    if (out.requires_grad()) torch::autograd::backward({out}, {grad_output[0]});
     return {input_grad ? x.grad() : at::Tensor(), at::Tensor(), at::Tensor()};
   }
 };
@@ -108,11 +122,13 @@ at::Tensor CheckpointedForward(const std::function<at::Tensor(const at::Tensor&)
   return CheckpointFunction::apply(input, anchor, segment);
 }
 
-void SetGradientCheckpointing(torch::nn::Module& model, bool on) {
+int SetGradientCheckpointing(torch::nn::Module& model, bool on) {
+  int n = 0;
   for (const auto& m : model.modules(/*include_self=*/true)) {
-    if (auto* v = dynamic_cast<VGG19Impl*>(m.get())) v->gradient_checkpointing = on;
-    if (auto* r = dynamic_cast<ConvRefinerImpl*>(m.get())) r->gradient_checkpointing = on;
+    if (auto* v = dynamic_cast<VGG19Impl*>(m.get())) v->gradient_checkpointing = on, ++n;
+    if (auto* r = dynamic_cast<ConvRefinerImpl*>(m.get())) r->gradient_checkpointing = on, ++n;
   }
+  return n;
 }
 
 }  // namespace dedode::models

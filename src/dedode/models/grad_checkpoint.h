@@ -24,8 +24,11 @@ at::Tensor CheckpointedForward(const std::function<at::Tensor(const at::Tensor&)
 
 // Switches checkpointing of every VGG stage (between its max-pools) and every ConvRefiner
 // block inside `model` (detectors, descriptors B / G; DINOv2 is frozen and never kept).
-// Gradients equal those without it (the rerun is the same arithmetic); only training with
-// grad mode on is affected.
-void SetGradientCheckpointing(torch::nn::Module& model, bool on);
+// Gradients equal those without it (the rerun is the same arithmetic; bit for bit on the
+// CPU in fp32, tested); only training with grad mode on is affected. Only a plain
+// backward() reaches the parameters (not autograd::grad(), backward(inputs=...) or
+// create_graph, which fail with a message). Returns the number of VGG encoders and
+// ConvRefiners switched.
+int SetGradientCheckpointing(torch::nn::Module& model, bool on);
 
 }  // namespace dedode::models

@@ -102,5 +102,27 @@ TEST(GradientCheckpointing, OnlyTrainingWithGradientsIsAffected) {
   EXPECT_TRUE(at::equal(CheckpointedForward(twice, x, {}), x * 2));
 }
 
+// What the re-entrant form cannot do fails with a message: autograd::grad() (the nested
+// backward writes .grad instead) and double backward; a segment without anything that needs
+// a gradient (frozen parameters, an input without one) passes through the backward pass.
+TEST(GradientCheckpointing, UnsupportedUsesFailClearlyAndFrozenSegmentsPass) {
+  at::manual_seed(1);
+  DeDoDeDetector net(DetectorTinyConfig());
+  net->train();
+  SetGradientCheckpointing(*net, true);
+  const at::Tensor x = at::randn({1, 3, 32, 32});
+  const at::Tensor loss = net->forward(x).square().mean();
+  // Outside every segment, but its gradient flows back through the finer levels' blocks.
+  const at::Tensor w = net->named_parameters()["decoder.layers.8.out_conv.weight"];
+  test::ExpectError<c10::Error>([&] { torch::autograd::grad({loss}, {w}); }, {"backward() only"});
+  const at::Tensor loss2 = net->forward(x).square().mean();
+  test::ExpectError<c10::Error>(
+      [&] { torch::autograd::backward({loss2}, {}, /*keep_graph=*/true, /*create_graph=*/true); }, {"create_graph"});
+  for (auto& p : net->parameters()) p.set_requires_grad(false);
+  net->zero_grad();
+  const at::Tensor frozen = net->forward(x).square().mean();
+  EXPECT_NO_THROW(frozen.backward());
+}
+
 }  // namespace
 }  // namespace dedode::models

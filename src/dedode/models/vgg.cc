@@ -65,8 +65,14 @@ std::vector<at::Tensor> VGG19Impl::forward(const at::Tensor& input) {
       std::vector<at::Tensor> buffers;
       for (size_t j = begin; j < i; ++j)
         for (const at::Tensor& b : layers[j]->buffers()) buffers.push_back(b);
-      x = CheckpointedForward([this, begin, i](const at::Tensor& in) { return RunLayers(begin, i, in); }, x,
-                              std::move(buffers));
+      // The lambda keeps the module alive (the backward pass may rerun it after this call).
+      std::shared_ptr<torch::nn::Module> keep = weak_from_this().lock();
+      x = CheckpointedForward(
+          [this, keep, begin, i](const at::Tensor& in) {
+            (void)keep;
+            return RunLayers(begin, i, in);
+          },
+          x, std::move(buffers));
     } else {
       x = RunLayers(begin, i, x);
     }

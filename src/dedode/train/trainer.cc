@@ -252,7 +252,9 @@ class TrainingRun {
     torch::manual_seed(o_.seed);
     task_ = MakeTask(o_, device_);
     torch::nn::Module& model = task_->module();
-    models::SetGradientCheckpointing(model, o_.gradient_checkpointing);
+    const int checkpointed = models::SetGradientCheckpointing(model, o_.gradient_checkpointing);
+    if (o_.gradient_checkpointing && pg_.rank() == 0)
+      std::cerr << "gradient checkpointing on: " << checkpointed << " encoders / refiners rerun in the backward pass\n";
     if (!o_.vgg19_bn_weights.empty()) LoadVggEncoder(model, models::ResolveWeights(o_.vgg19_bn_weights));
     if (!o_.init_weights.empty())
       models::LoadStateDictStrict(model, io::LoadStateDict(models::ResolveWeights(o_.init_weights)),

@@ -193,7 +193,11 @@ TEST(TrainerShared, GradientCheckpointingGivesTheSameRun) {
   TrainerOptions b = a;
   b.output_dir = test::TempDir();
   b.gradient_checkpointing = true;
-  const TrainResult plain = TrainDetector(a), checkpointed = TrainDetector(b);
+  const TrainResult plain = TrainDetector(a);
+  testing::internal::CaptureStderr();
+  const TrainResult checkpointed = TrainDetector(b);
+  const std::string log = testing::internal::GetCapturedStderr();
+  EXPECT_NE(log.find("gradient checkpointing on: 5 encoders / refiners"), std::string::npos) << log;
   ASSERT_EQ(plain.losses.size(), 3u);
   EXPECT_EQ(checkpointed.losses, plain.losses);
   const io::StateDict wa = io::LoadStateDict(plain.exported), wb = io::LoadStateDict(checkpointed.exported);

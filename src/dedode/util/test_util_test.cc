@@ -25,11 +25,16 @@ TEST(TestUtil, TempDirIsRemovedWhenTheProcessExits) {
   namespace fs = std::filesystem;
   const std::string tmp = TempDir();
   const std::string self = fs::read_symlink("/proc/self/exe").string();
-  const std::string run = "TMPDIR=" + tmp + " " + self + " --gtest_filter=TestUtil.MakesTempDirs";
+  const std::string run =
+      "env -u DEDODE_KEEP_TEST_DIRS TMPDIR=" + tmp + " " + self + " --gtest_filter=TestUtil.MakesTempDirs";
   std::string out;
   ASSERT_EQ(RunCommand(run, &out), 0) << out;
   EXPECT_TRUE(fs::is_empty(tmp)) << "left behind in " << tmp;
-  ASSERT_EQ(RunCommand("DEDODE_KEEP_TEST_DIRS=1 " + run, &out), 0) << out;
+  ASSERT_EQ(
+      RunCommand("env DEDODE_KEEP_TEST_DIRS=1 TMPDIR=" + tmp + " " + self + " --gtest_filter=TestUtil.MakesTempDirs",
+                 &out),
+      0)
+      << out;
   int kept = 0;
   for (const auto& e : fs::directory_iterator(tmp)) kept += fs::exists(e.path() / "f.txt");
   EXPECT_EQ(kept, 2) << "DEDODE_KEEP_TEST_DIRS=1 keeps them";
