@@ -82,12 +82,19 @@ def test_match_pairs_reads_the_steerer_an_h5py_user_wrote(cli, image_a, image_b,
         return subprocess.run([cli, "match-pairs", "--features", str(feats), "--pairs", "exhaustive",
                                "-o", str(tmp_path / "m.h5"), *extra], capture_output=True, text=True)
 
+    def record(value):  # on both images: a file whose images record different steerers is refused
+        with h5py.File(feats, "r+") as f:
+            for name in ("a.jpg", "b.jpg"):
+                f[name + "/descriptors"].attrs["steerer"] = value  # h5py: a variable-length UTF-8 string
+
     with h5py.File(feats, "r+") as f:
-        f["a.jpg/descriptors"].attrs["steerer"] = "C4"  # h5py: a variable-length UTF-8 string
+        f["a.jpg/descriptors"].attrs["steerer"] = "C4"
+    r = run("--steerer", "auto")
+    assert r.returncode != 0 and "mixes descriptors" in r.stderr, r.stderr
+    record("C4")
     r = run("--steerer", "auto")
     assert r.returncode == 0 and "steerer C4" in r.stderr, r.stderr
-    with h5py.File(feats, "r+") as f:
-        f["a.jpg/descriptors"].attrs["steerer"] = str(tmp_path / "evil.pth")
+    record(str(tmp_path / "evil.pth"))
     r = run("--steerer", "auto")
     assert r.returncode != 0 and "not C4, SO2[:order] or none" in r.stderr, r.stderr
     r = run("--steerer", "none")  # a bad record does not stop a run that names its steerer

@@ -5,7 +5,7 @@ set(DEDODE_CORE_SOURCES
   io/numpy_pickle.cc io/pickle_writer.cc io/colmap_model.cc io/colmap_model_text.cc io/colmap_model_binary.cc
   io/prior_detections.cc
   models/state_dict.cc models/presets.cc models/precision.cc models/vgg.cc models/conv_refiner.cc
-  models/grad_checkpoint.cc
+  models/grad_checkpoint.cc models/cuda_autocast.cc
   models/detector.cc models/descriptor.cc models/fused_net.cc models/dinov2.cc models/load_preset.cc models/lightglue.cc
   kernels/depthwise.cc kernels/matmul.cc kernels/bilinear_taps.cc kernels/dual_softmax.cc kernels/onednn_vgg.cc
   kernels/gemm.cc kernels/attention.cc

@@ -4,40 +4,15 @@
 #include <torch/csrc/autograd/custom_function.h>
 #include <torch/csrc/autograd/engine.h>
 #include <torch/csrc/autograd/autograd.h>
-#include <torch/version.h>
 
 #include <utility>
 
 #include "dedode/models/conv_refiner.h"
+#include "dedode/models/cuda_autocast.h"
 #include "dedode/models/vgg.h"
 
 namespace dedode::models {
 namespace {
-
-// CUDA autocast state across libtorch versions (per-device API from 2.4 on).
-bool CudaAutocastEnabled() {
-#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
-  return at::autocast::is_autocast_enabled(at::kCUDA);
-#else
-  return at::autocast::is_enabled();
-#endif
-}
-at::ScalarType CudaAutocastDtype() {
-#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
-  return at::autocast::get_autocast_dtype(at::kCUDA);
-#else
-  return at::autocast::get_autocast_gpu_dtype();
-#endif
-}
-void SetCudaAutocastState(bool on, at::ScalarType dtype) {
-#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
-  at::autocast::set_autocast_dtype(at::kCUDA, dtype);
-  at::autocast::set_autocast_enabled(at::kCUDA, on);
-#else
-  at::autocast::set_autocast_gpu_dtype(dtype);
-  at::autocast::set_enabled(on);
-#endif
-}
 
 // What the backward pass needs to rerun a segment.
 struct Segment : torch::CustomClassHolder {
@@ -96,10 +71,10 @@ class CheckpointFunction : public torch::autograd::Function<CheckpointFunction> 
         ~AutocastScope() {
           // Casts of the weights cached while rerunning would outlive the optimiser step.
           if (on) at::autocast::clear_cache();
-          SetCudaAutocastState(was, was_dtype);
+          SetCudaAutocast(was, was_dtype);
         }
       } autocast{CudaAutocastEnabled(), CudaAutocastDtype(), segment->autocast};
-      SetCudaAutocastState(segment->autocast, segment->autocast_dtype);
+      SetCudaAutocast(segment->autocast, segment->autocast_dtype);
       out = segment->fn(x);
     }
     // Nothing in the segment needs a gradient (frozen parameters, an input without one).

@@ -23,6 +23,7 @@
 #include "dedode/feature/keypoints.h"
 #include "dedode/feature/steerer.h"
 #include "dedode/io/checkpoint.h"
+#include "dedode/models/cuda_autocast.h"
 #include "dedode/models/grad_checkpoint.h"
 #include "dedode/models/descriptor.h"
 #include "dedode/models/detector.h"
@@ -42,17 +43,6 @@ namespace dedode::train {
 namespace fs = std::filesystem;
 
 namespace {
-
-// CUDA autocast switch across libtorch versions (per-device API from 2.4 on).
-void SetCudaAutocast(bool on, at::ScalarType dtype) {
-#if TORCH_VERSION_MAJOR > 2 || (TORCH_VERSION_MAJOR == 2 && TORCH_VERSION_MINOR >= 4)
-  at::autocast::set_autocast_dtype(at::kCUDA, dtype);
-  at::autocast::set_autocast_enabled(at::kCUDA, on);
-#else
-  at::autocast::set_autocast_gpu_dtype(dtype);
-  at::autocast::set_enabled(on);
-#endif
-}
 
 // torchvision vgg19_bn "features.<i>.*" (i < 40) into the detector's "encoder.layers.<i>.*",
 // strictly: every encoder tensor must come from the file with the same shape.
@@ -353,10 +343,10 @@ class TrainingRun {
         if (dynamic_cast<torch::nn::BatchNorm2dImpl*>(m.get())) m->eval();
     optim_->zero_grad();
     at::Tensor out_t;
-    if (autocast) SetCudaAutocast(true, models::PrecisionDtype(o_.precision));
+    if (autocast) models::SetCudaAutocast(true, models::PrecisionDtype(o_.precision));
     out_t = task_->Forward(at::cat({batch.im_A, batch.im_B}));
     if (autocast) {
-      SetCudaAutocast(false, at::kFloat);
+      models::SetCudaAutocast(false, at::kFloat);
       at::autocast::clear_cache();
     }
     StepResult r = task_->Loss(out_t, batch, log_now, world_);
