@@ -137,12 +137,13 @@ class Extractor:
         return DenseFeatures(*[None if d[k] is None else like(d[k], ref)
                                for k in ("logits", "score_map", "descriptions")])
 
-    def extract_dense(self, image, bgr=False, detector=True, descriptor=True):
+    def extract_dense(self, image, num_keypoints=None, bgr=False, detector=True, descriptor=True):
         """(Features, DenseFeatures) of one image from one pass of each network: extract's
         keypoints and scores and dense's maps (calling both runs the networks twice). With the
         grid (descriptor=True), the descriptions are sampled from it, within ~1e-4 of
         extract's. Single scale only (a ValueError with scales)."""
-        f, d = self._core.extract_dense(image_to_numpy(image), bgr=bgr, detector=detector, descriptor=descriptor)
+        f, d = self._core.extract_dense(image_to_numpy(image), num_keypoints=num_keypoints, bgr=bgr, detector=detector,
+                                        descriptor=descriptor)
         ref = image if is_torch(image) else None
         return _features(f, ref), DenseFeatures(*[None if d[k] is None else like(d[k], ref)
                                                   for k in ("logits", "score_map", "descriptions")])

@@ -136,6 +136,8 @@ def test_extract_dense_is_extract_and_dense_in_one_pass(image_a):
     np.testing.assert_allclose(f.descriptions, f0.descriptions, atol=1e-4)
     for k in ("logits", "score_map", "descriptions"):
         np.testing.assert_array_equal(getattr(d, k), getattr(d0, k))
+    f100, _ = ex.extract_dense(image_a, num_keypoints=100, detector=False)
+    np.testing.assert_array_equal(f100.keypoints, ex.extract(image_a, num_keypoints=100).keypoints)
     f1, d1 = ex.extract_dense(image_a, descriptor=False)
     assert d1.descriptions is None
     np.testing.assert_array_equal(f1.descriptions, f0.descriptions)  # sampled inside the engine, as extract

@@ -171,6 +171,12 @@ ImageFeatures Extractor::Extract(const io::PreparedImage& image, const KeypointO
 
 ImageFeatures Extractor::ExtractWithDense(const io::PreparedImage& image, const DenseOptions& dense_options,
                                           DenseFeatures* dense, ExtractionProfile* profile) {
+  return ExtractWithDense(image, impl_->options.keypoints, dense_options, dense, profile);
+}
+
+ImageFeatures Extractor::ExtractWithDense(const io::PreparedImage& image, const KeypointOptions& keypoints,
+                                          const DenseOptions& dense_options, DenseFeatures* dense,
+                                          ExtractionProfile* profile) {
   dense_options.Check();
   if (!dense) throw std::invalid_argument("Extractor::ExtractWithDense: no DenseFeatures to fill (null)");
   if (!IsSingleScale(impl_->options.scales))
@@ -183,7 +189,7 @@ ImageFeatures Extractor::ExtractWithDense(const io::PreparedImage& image, const 
                                                           : "neither the maps nor the grid") +
                                 "); call Extract");
   *dense = DenseFeatures();
-  return ExtractImpl(image, impl_->options.keypoints, profile, &dense_options, dense);
+  return ExtractImpl(image, keypoints, profile, &dense_options, dense);
 }
 
 ImageFeatures Extractor::ExtractImpl(const io::PreparedImage& image, const KeypointOptions& keypoints,

@@ -135,6 +135,10 @@ class Extractor {
   // when `dense_options` selects nothing this extractor has.
   ImageFeatures ExtractWithDense(const io::PreparedImage& image, const DenseOptions& dense_options,
                                  DenseFeatures* dense, ExtractionProfile* profile = nullptr);
+  // The same with other keypoint options for this call (e.g. another num_keypoints).
+  ImageFeatures ExtractWithDense(const io::PreparedImage& image, const KeypointOptions& keypoints,
+                                 const DenseOptions& dense_options, DenseFeatures* dense,
+                                 ExtractionProfile* profile = nullptr);
   const ExtractorOptions& options() const;
   // Which engine, dtypes and convolution algorithms run (at the configured inference size),
   // e.g. "detector: encoder fp32 oneDNN (conv 0-11 winograd (...)); decoder bf16 | descriptor: ...".

@@ -188,13 +188,16 @@ class PyExtractor {
   }
 
   // (features, dense maps) from one pass of each network (Extractor::ExtractWithDense).
-  py::tuple ExtractDense(const py::handle& image, bool bgr, bool detector, bool descriptor) {
+  py::tuple ExtractDense(const py::handle& image, std::optional<int64_t> num_keypoints, bool bgr, bool detector,
+                         bool descriptor) {
     const io::PreparedImage p = Prepare(image, extractor_->options().size, bgr);
+    feature::KeypointOptions k = extractor_->options().keypoints;
+    if (num_keypoints) k.num_keypoints = *num_keypoints;
     feature::ImageFeatures f;
     feature::DenseFeatures dense;
     {
       py::gil_scoped_release release;
-      f = extractor_->ExtractWithDense(p, feature::DenseOptions{detector, descriptor}, &dense);
+      f = extractor_->ExtractWithDense(p, k, feature::DenseOptions{detector, descriptor}, &dense);
     }
     return py::make_tuple(FeaturesDict(f), DenseDict(dense));
   }
@@ -429,8 +432,8 @@ PYBIND11_MODULE(_core, m) {
            "all pixels) and descriptions (D, H, W), each None where the network is absent or not asked for.")
       .def("dense_tensor", &PyExtractor::DenseTensor, "tensor"_a, "detector"_a = true, "descriptor"_a = true,
            "The same on an ImageNet-normalised (1, 3, H, W) float array, as is.")
-      .def("extract_dense", &PyExtractor::ExtractDense, "image"_a, "bgr"_a = false, "detector"_a = true,
-           "descriptor"_a = true,
+      .def("extract_dense", &PyExtractor::ExtractDense, "image"_a, "num_keypoints"_a = py::none(), "bgr"_a = false,
+           "detector"_a = true, "descriptor"_a = true,
            "extract and dense from one pass of each network (single scale): a tuple (features dict, dense dict); "
            "with the grid, the descriptions are sampled from it.")
       .def_property_readonly("detector_path", &PyExtractor::detector_path)
