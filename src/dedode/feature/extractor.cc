@@ -103,7 +103,29 @@ struct Extractor::Impl {
   std::mutex mutex;  // serialises Extract / Describe
   Impl(models::DeDoDeDetector d, std::optional<models::DeDoDeDescriptor> e, const ExtractorOptions& o)
       : detector(std::move(d)), descriptor(std::move(e)), options(o), device(o.device) {}
+  // The descriptor's full-resolution grid (1, D, H, W) of the engine in use.
+  at::Tensor DescriptionGrid(const at::Tensor& x) {
+    return options.reference_engine ? (*descriptor)->forward(x) : fused_descriptor.Forward(x);
+  }
 };
+
+namespace {
+
+// Dense's outputs of one pass, checked and on the CPU (Dense and ExtractWithDense).
+void PutDetectorMaps(const at::Tensor& logits, const at::Tensor& score_map, DenseFeatures& out) {
+  if (!at::isfinite(logits).all().item<bool>())
+    throw std::runtime_error("detector produced non-finite logits (corrupt weights or input?)");
+  out.logits = logits[0][0].to(at::kCPU, at::kFloat).contiguous();
+  out.score_map = score_map[0].to(at::kCPU, at::kFloat).contiguous();
+}
+
+void PutDescriptionGrid(const at::Tensor& grid, DenseFeatures& out) {
+  if (!at::isfinite(grid).all().item<bool>())
+    throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
+  out.descriptions = grid[0].to(at::kCPU, at::kFloat);
+}
+
+}  // namespace
 
 const ExtractorOptions& Extractor::options() const { return impl_->options; }
 c10::Device Extractor::device() const { return impl_->device; }
@@ -240,12 +262,7 @@ ImageFeatures Extractor::ExtractImpl(const io::PreparedImage& image, const Keypo
     const at::Tensor score_map = ScoreMap(logits);
     Keypoints k = SampleKeypoints(score_map, ko);
     p.sampling_ms += MsSince(ts);
-    if (dense && dense_options->detector) {
-      if (!at::isfinite(logits).all().item<bool>())
-        throw std::runtime_error("detector produced non-finite logits (corrupt weights or input?)");
-      dense->logits = logits[0][0].to(at::kCPU, at::kFloat).contiguous();
-      dense->score_map = score_map[0].to(at::kCPU, at::kFloat).contiguous();
-    }
+    if (dense && dense_options->detector) PutDetectorMaps(logits, score_map, *dense);
     if (!at::isfinite(k.scores).all().item<bool>())
       throw std::runtime_error("detector produced non-finite scores (corrupt weights or input?)");
     p.detect_ms += MsSince(t0);
@@ -257,16 +274,11 @@ ImageFeatures Extractor::ExtractImpl(const io::PreparedImage& image, const Keypo
       t0 = util::Clock::now();
       at::Tensor d;
       if (m.options.reference_engine || (dense && dense_options->descriptor)) {
-        const at::Tensor grid =
-            m.options.reference_engine ? (*m.descriptor)->forward(x) : m.fused_descriptor.Forward(x);
+        const at::Tensor grid = m.DescriptionGrid(x);
         const auto tg = util::Clock::now();
         d = SampleDescriptions(grid, k.normalized)[0];
         p.describe_sample_ms += MsSince(tg);
-        if (dense && dense_options->descriptor) {
-          if (!at::isfinite(grid).all().item<bool>())
-            throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
-          dense->descriptions = grid[0].to(at::kCPU, at::kFloat);
-        }
+        if (dense && dense_options->descriptor) PutDescriptionGrid(grid, *dense);
       } else {
         // Sampled inside the engine (no full-resolution grid); timed as decoder time.
         d = m.fused_descriptor.Describe(x, k.normalized, &desc_stages)[0];
@@ -333,17 +345,9 @@ DenseFeatures Extractor::Dense(const io::PreparedImage& image, const DenseOption
   DenseFeatures out;
   if (detect) {
     const at::Tensor logits = m.options.reference_engine ? m.detector->forward(x) : m.fused_detector.Forward(x);
-    if (!at::isfinite(logits).all().item<bool>())
-      throw std::runtime_error("detector produced non-finite logits (corrupt weights or input?)");
-    out.logits = logits[0][0].to(at::kCPU, at::kFloat).contiguous();
-    out.score_map = ScoreMap(logits)[0].to(at::kCPU, at::kFloat).contiguous();
+    PutDetectorMaps(logits, ScoreMap(logits), out);
   }
-  if (describe) {
-    const at::Tensor grid = m.options.reference_engine ? (*m.descriptor)->forward(x) : m.fused_descriptor.Forward(x);
-    if (!at::isfinite(grid).all().item<bool>())
-      throw std::runtime_error("descriptor produced non-finite descriptions (corrupt weights or input?)");
-    out.descriptions = grid[0].to(at::kCPU, at::kFloat);
-  }
+  if (describe) PutDescriptionGrid(m.DescriptionGrid(x), out);
   return out;
 }
 

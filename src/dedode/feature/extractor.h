@@ -81,9 +81,8 @@ struct ExtractionProfile {
   double detect_ms = 0, describe_ms = 0;                  // each network incl. sampling
   models::StageTimes detector_stages, descriptor_stages;  // encoder / decoder split (fused engine)
   double sampling_ms = 0;                                 // score map + top-k
-  double describe_sample_ms = 0;  // grid_sample of the descriptions (reference engine and ExtractWithDense's grid;
-                                  // the fused engine samples
-                                  // inside its decoder)
+  double describe_sample_ms = 0;  // grid_sample of the descriptions (reference engine, ExtractWithDense's grid;
+                                  // otherwise the fused engine samples inside its decoder)
 };
 
 // Thread safety: calls on one Extractor (and on its copies, which share the networks)

@@ -97,8 +97,9 @@ struct TrainerOptions {
   double weight_decay = 1e-5;             // AdamW weight decay (official)
   double grad_clip = 0.01;                // max global gradient norm (official clip_grad_norm_)
   bool batchnorm_train = true;            // BatchNorm uses batch statistics (official); false freezes them
-  bool gradient_checkpointing = false;    // rerun VGG stages / refiner blocks in the backward pass: same gradients,
-                                          // ~2.2x less memory, ~30-50% more time (models/grad_checkpoint.h; not lightglue)
+  bool gradient_checkpointing = false;    // rerun VGG stages / refiner blocks in the backward pass: same
+                                          // gradients, ~2.2x less memory, ~30-50% more time
+                                          // (models/grad_checkpoint.h; not lightglue)
   c10::Device device = c10::Device(c10::kCPU);                // cpu or cuda[:N] ("device" in configs: text)
   models::Precision precision = models::Precision::kFloat32;  // fp32; on CUDA also fp16 (loss scaling) / bf16 autocast
   int threads = 0;                                            // CPU threads (0 = all cores)
