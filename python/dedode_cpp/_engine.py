@@ -75,6 +75,11 @@ class MatchResult:
         return len(self.indices)
 
 
+def _dense_features(d, ref=None):
+    """DenseFeatures from the core module's dense dict (views; torch tensors like ref)."""
+    return DenseFeatures(*[None if d[k] is None else like(d[k], ref) for k in ("logits", "score_map", "descriptions")])
+
+
 def _features(d, ref=None):
     desc = d["descriptions"]
     return Features(
@@ -133,9 +138,7 @@ class Extractor:
         each computed when this extractor has the network and it is asked for. The grid is
         large: D x H x W x 4 bytes (630 MB for B at 784 x 784)."""
         d = self._core.dense(image_to_numpy(image), bgr=bgr, detector=detector, descriptor=descriptor)
-        ref = image if is_torch(image) else None
-        return DenseFeatures(*[None if d[k] is None else like(d[k], ref)
-                               for k in ("logits", "score_map", "descriptions")])
+        return _dense_features(d, image if is_torch(image) else None)
 
     def extract_dense(self, image, num_keypoints=None, bgr=False, detector=True, descriptor=True):
         """(Features, DenseFeatures) of one image from one pass of each network: extract's
@@ -145,8 +148,7 @@ class Extractor:
         f, d = self._core.extract_dense(image_to_numpy(image), num_keypoints=num_keypoints, bgr=bgr, detector=detector,
                                         descriptor=descriptor)
         ref = image if is_torch(image) else None
-        return _features(f, ref), DenseFeatures(*[None if d[k] is None else like(d[k], ref)
-                                                  for k in ("logits", "score_map", "descriptions")])
+        return _features(f, ref), _dense_features(d, ref)
 
     def describe(self, image, keypoints, bgr=False):
         """Descriptions (K, D) of keypoints (K, 2) given in pixels of the original image."""
