@@ -3,6 +3,7 @@
 #include <ATen/Parallel.h>
 
 #include <cctype>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <memory>
@@ -120,15 +121,25 @@ void RegisterExtract(CLI::App& app, Action* run) {
   auto m = std::make_shared<MergeFlags>();
   auto* merge = app.add_subcommand("merge", "Join features.h5 shards (or matches.h5 files) into one file");
   merge->add_option("inputs", m->inputs, "Input .h5 files")->required();
-  merge->add_option("-o,--output", m->output, "Merged .h5 (may be one of the inputs)")->required();
+  merge
+      ->add_option(
+          "-o,--output", m->output,
+          "Merged .h5 (may be one of the inputs; when it is the first, the others' groups are added to a copy of it)")
+      ->required();
   merge->add_flag("--keep-first", m->keep_first,
                   "Keep the first copy of a group found in several inputs (default: refuse)");
   merge->callback([run, m] {
     *run = [m] {
       util::FileLock lock(m->output);
-      const interop::MergeReport r = interop::MergeH5Files(
-          m->inputs, m->output,
-          m->keep_first ? interop::DuplicateGroups::kKeepFirst : interop::DuplicateGroups::kRefuse);
+      const auto duplicates = m->keep_first ? interop::DuplicateGroups::kKeepFirst : interop::DuplicateGroups::kRefuse;
+      // -o is the first input: extended (a copy of it plus the others' groups), not rebuilt.
+      std::error_code ec;
+      const bool extend =
+          std::filesystem::exists(m->output) && std::filesystem::equivalent(m->inputs.front(), m->output, ec);
+      const interop::MergeReport r =
+          extend ? interop::AppendToCopyOf(m->inputs.front(), {m->inputs.begin() + 1, m->inputs.end()}, m->output,
+                                           duplicates)
+                 : interop::MergeH5Files(m->inputs, m->output, duplicates);
       std::cout << m->output << ": " << r.groups << " groups from " << m->inputs.size() << " files";
       if (r.duplicates) std::cout << " (" << r.duplicates << " duplicates dropped)";
       std::cout << "\n";

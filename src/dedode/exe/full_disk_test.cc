@@ -38,7 +38,8 @@ class FullDiskShared : public ::testing::Test {
     fs::create_directories(images_);
     int n = 0;
     for (const auto& e : fs::recursive_directory_iterator(test::Shared("datasets/photos/train")))
-      if (e.path().extension() == ".jpg" && n < 8) fs::copy_file(e.path(), images_ + "/" + std::to_string(n++) + ".jpg");
+      if (e.path().extension() == ".jpg" && n < 8)
+        fs::copy_file(e.path(), images_ + "/" + std::to_string(n++) + ".jpg");
     ASSERT_EQ(n, 8);
   }
   void TearDown() override {
@@ -78,20 +79,20 @@ TEST_F(FullDiskShared, ExtractAndMatchPairsStopCleanlyAndResume) {
   int committed = 0;
   {
     interop::PartedH5Writer probe(out);
-    committed = static_cast<int>(probe.done().size());
+    committed = static_cast<int>(probe.done_count());
   }
   EXPECT_GE(committed, 2);
   Resize("64m");
   ASSERT_EQ(test::RunCommand(all, &log), 0) << log;
-  EXPECT_NE(log.find(std::to_string(8 - committed) + " images extracted, " + std::to_string(committed) +
-                     " already there"),
-            std::string::npos)
+  EXPECT_NE(
+      log.find(std::to_string(8 - committed) + " images extracted, " + std::to_string(committed) + " already there"),
+      std::string::npos)
       << log;
 
   // match-pairs on a full disk, then with space again.
   const std::string m = mnt_ + "/matches.h5";
-  const std::string mp =
-      cli + " match-pairs --features " + out + " --pairs exhaustive -o " + m + " --matcher dual-softmax --commit-every 4";
+  const std::string mp = cli + " match-pairs --features " + out + " --pairs exhaustive -o " + m +
+                         " --matcher dual-softmax --commit-every 4";
   Fill();
   EXPECT_NE(test::RunCommand(mp, &log), 0) << log;
   ExpectDiskFullError(log, m);
@@ -104,8 +105,7 @@ TEST_F(FullDiskShared, ExtractAndMatchPairsStopCleanlyAndResume) {
 
 TEST_F(FullDiskShared, MatchOutputsAndCheckpointsKeepThePreviousFile) {
   const std::string cli = test::CliPath();
-  const std::string match =
-      cli + " match " + images_ + "/0.jpg " + images_ + "/1.jpg --matcher dual-softmax" + kFast;
+  const std::string match = cli + " match " + images_ + "/0.jpg " + images_ + "/1.jpg --matcher dual-softmax" + kFast;
   std::string log;
   for (const char* ext : {".json", ".npy", ".txt"}) {
     const std::string file = mnt_ + "/m" + ext;
@@ -161,20 +161,24 @@ TEST_F(FullDiskShared, MergeAndColmapDatabaseKeepThePreviousFile) {
   const std::string merged = mnt_ + "/features.h5";
   const std::string merge = cli + " merge " + root_ + "/f1.h5 " + root_ + "/f2.h5 -o " + merged;
   std::ofstream(root_ + "/one.txt") << "0.jpg\n";
-  ASSERT_EQ(test::RunCommand(cli + " extract " + images_ + " -o " + merged + " --image-list " + root_ + "/one.txt" +
-                                 kFast,
-                             &log),
+  ASSERT_EQ(test::RunCommand(
+                cli + " extract " + images_ + " -o " + merged + " --image-list " + root_ + "/one.txt" + kFast, &log),
             0)
       << log;
   const std::string before = test::ReadBytes(merged);
   // The 8 images (~6 MB) do not fit in 3 MB: the copy fails part-way; then a full disk
   // refuses the first write.
+  // The same for the merge that extends its first input (a byte copy of it, then the
+  // others' groups): part-way through the groups, and at the copy itself.
+  const std::string extend = cli + " merge " + merged + " " + root_ + "/f1.h5 " + root_ + "/f2.h5 -o " + merged;
   for (const bool filled : {false, true}) {
     if (filled) Fill();
-    EXPECT_NE(test::RunCommand(merge + " --keep-first", &log), 0) << log;
-    ExpectDiskFullError(log, merged);
-    EXPECT_EQ(test::ReadBytes(merged), before) << "filled " << filled;
-    EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0) << "filled " << filled;
+    for (const std::string& cmd : {merge, extend}) {
+      EXPECT_NE(test::RunCommand(cmd + " --keep-first", &log), 0) << log;
+      ExpectDiskFullError(log, merged);
+      EXPECT_EQ(test::ReadBytes(merged), before) << "filled " << filled << ": " << cmd;
+      EXPECT_EQ(test::CountTemporaryFiles(mnt_), 0) << "filled " << filled << ": " << cmd;
+    }
     if (filled) Unfill();
   }
   Resize("64m");

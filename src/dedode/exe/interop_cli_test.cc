@@ -77,7 +77,7 @@ double AngleDeg(const cv::Matx33d& R) {
 // as the next run will count them.
 int CommittedGroups(const std::string& output) {
   interop::PartedH5Writer probe(output);
-  return static_cast<int>(probe.done().size());
+  return static_cast<int>(probe.done_count());
 }
 
 TEST_F(InteropCliShared, ExtractResumesAfterKill9) {
@@ -176,6 +176,14 @@ TEST_F(InteropCliShared, ShardsMergeToTheWholeFolder) {
         << log;
   ASSERT_EQ(test::RunCommand(Cli() + " merge " + dir + "/f1.h5 " + dir + "/f2.h5 -o " + dir + "/f.h5", &log), 0) << log;
   EXPECT_NE(log.find("10 groups from 2 files"), std::string::npos) << log;
+  // -o the first input: f2's groups are added to a copy of f1, with the same result.
+  std::filesystem::copy_file(dir + "/f1.h5", dir + "/e.h5");
+  ASSERT_EQ(test::RunCommand(Cli() + " merge " + dir + "/e.h5 " + dir + "/f2.h5 -o " + dir + "/e.h5", &log), 0) << log;
+  EXPECT_NE(log.find("10 groups from 2 files"), std::string::npos) << log;
+  EXPECT_EQ(interop::ListFeatureNames(io::H5File(dir + "/e.h5", io::H5File::Mode::kRead)),
+            interop::ListFeatureNames(io::H5File(dir + "/f.h5", io::H5File::Mode::kRead)));
+  EXPECT_NE(test::RunCommand(Cli() + " merge " + dir + "/e.h5 " + dir + "/f2.h5 -o " + dir + "/e.h5", &log), 0);
+  EXPECT_NE(log.find("is in both"), std::string::npos) << log;
   EXPECT_NE(test::RunCommand(Cli() + " merge " + dir + "/f1.h5 " + dir + "/f1.h5 -o " + dir + "/g.h5", &log), 0);
   EXPECT_NE(log.find("is in both"), std::string::npos) << log;
   EXPECT_NE(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/x.h5 --shard 3/2", &log), 0);

@@ -129,7 +129,7 @@ FolderExtractionReport ExtractFolder(feature::Extractor& extractor, const Folder
   for (const std::string& n : names) {
     if (ShardOf(n, o.shard_count) != o.shard_index) continue;
     ++report.in_shard;
-    if (writer.done().count(n))
+    if (writer.IsDone(n))
       ++report.skipped;
     else
       todo.push_back(n);

@@ -192,6 +192,37 @@ TEST(MatchPairs, RefusesImagesOfTwoDescriptors) {
   EXPECT_FALSE(std::filesystem::exists(dir + "/m2.h5"));
 }
 
+// A pair given again, in either order, is matched and counted once; a resumed run skips
+// the pairs done in either order; a pair of one image with itself is refused before the
+// output is touched.
+TEST(MatchPairs, RepeatedPairsOnceSelfPairsRefused) {
+  const std::string dir = test::TempDir(), in = dir + "/f.h5", out = dir + "/m.h5";
+  {
+    io::H5File f(in, io::H5File::Mode::kCreate);
+    WriteFeatures(f, "a.jpg", RandomFeatures(40, 32, 64, 48, 1), 64, 48);
+    WriteFeatures(f, "b/c.jpg", RandomFeatures(40, 32, 64, 48, 2), 64, 48);
+    WriteFeatures(f, "d.jpg", RandomFeatures(40, 32, 64, 48, 3), 64, 48);
+    f.Close();
+  }
+  const feature::FeatureMatcher matcher{feature::FeatureMatcherOptions{}};
+  const PairMatchingReport r = MatchPairs(
+      in, {{"a.jpg", "b/c.jpg"}, {"b/c.jpg", "a.jpg"}, {"a.jpg", "d.jpg"}, {"a.jpg", "b/c.jpg"}}, out, matcher, {});
+  EXPECT_EQ(r.pairs, 2);
+  EXPECT_EQ(r.matched, 2);
+  EXPECT_EQ(io::H5File(out, io::H5File::Mode::kRead).LeafGroups(),
+            (std::vector<std::string>{"a.jpg/b-c.jpg", "a.jpg/d.jpg"}));
+  const PairMatchingReport again = MatchPairs(in, {{"d.jpg", "a.jpg"}, {"b/c.jpg", "d.jpg"}}, out, matcher, {});
+  EXPECT_EQ(again.pairs, 2);
+  EXPECT_EQ(again.skipped, 1);
+  EXPECT_EQ(again.matched, 1);
+  test::ExpectError<std::invalid_argument>(
+      [&] {
+        MatchPairs(in, {{"a.jpg", "d.jpg"}, {"d.jpg", "d.jpg"}}, dir + "/self.h5", matcher, {});
+      },
+      {"'d.jpg' with itself"});
+  EXPECT_FALSE(std::filesystem::exists(dir + "/self.h5.lock"));
+}
+
 TEST(MatchesH5, IndicesPastInt16AndBothOrdersAsHlocReadsThem) {
   const std::string dir = test::TempDir(), path = dir + "/matches.h5", feats = dir + "/f.h5";
   {

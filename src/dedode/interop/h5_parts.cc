@@ -1,12 +1,22 @@
 #include "dedode/interop/h5_parts.h"
 
+#include <cerrno>
 #include <cstdio>
-#include <iostream>
+#include <functional>
 #include <filesystem>
+#include <iostream>
 #include <map>
 #include <stdexcept>
 
+#ifdef __linux__
+#include <fcntl.h>
+#include <linux/fs.h>
+#include <sys/ioctl.h>
+#include <unistd.h>
+#endif
+
 #include "dedode/io/h5_probe.h"
+#include "dedode/util/atomic_file.h"
 
 namespace dedode::interop {
 namespace fs = std::filesystem;
@@ -28,7 +38,7 @@ PartedH5Writer::PartedH5Writer(const std::string& output)
     : output_(output), parts_dir_(output + ".parts"), lock_(output) {
   if (fs::exists(output_)) {
     io::H5File f(output_, io::H5File::Mode::kRead);
-    for (const std::string& g : f.LeafGroups()) done_.insert(g);
+    for (const std::string& g : f.LeafGroups()) done_.insert(DigestOf(g));
   }
   if (!fs::is_directory(parts_dir_)) return;
   std::map<int, std::string> parts;
@@ -45,7 +55,7 @@ PartedH5Writer::PartedH5Writer(const std::string& output)
     next_part_ = n + 1;
     try {
       io::H5File f(path, io::H5File::Mode::kRead);
-      for (const std::string& g : f.LeafGroups()) done_.insert(g);
+      for (const std::string& g : f.LeafGroups()) done_.insert(DigestOf(g));
       parts_.push_back(path);
       ++resumed_parts_;
     } catch (const std::exception& e) {
@@ -76,8 +86,18 @@ io::H5File& PartedH5Writer::Current() {
   return *current_;
 }
 
+PartedH5Writer::Digest PartedH5Writer::DigestOf(const std::string& name) {
+  Digest d;
+  d.a = 0xcbf29ce484222325ull;  // FNV-1a, 64 bits
+  for (const unsigned char c : name) d.a = (d.a ^ c) * 0x100000001b3ull;
+  d.b = std::hash<std::string>{}(name);  // libstdc++: MurmurHash2, 64 bits
+  return d;
+}
+
+bool PartedH5Writer::IsDone(const std::string& name) const { return done_.count(DigestOf(name)) > 0; }
+
 void PartedH5Writer::MarkWritten(const std::string& name) {
-  done_.insert(name);
+  done_.insert(DigestOf(name));
   ++pending_;
 }
 
@@ -97,16 +117,84 @@ void PartedH5Writer::Finish() {
   if (!fs::exists(output_) && parts_.size() == 1) {
     util::CommitFile(parts_[0], output_);
   } else {
-    std::vector<std::string> inputs;
-    if (fs::exists(output_)) inputs.push_back(output_);
-    inputs.insert(inputs.end(), parts_.begin(), parts_.end());
-    // Parts never overlap OUTPUT or each other (done() is skipped), except when a part was
-    // committed but the process died before it was recorded: keep the first copy.
-    MergeH5Files(inputs, output_, DuplicateGroups::kKeepFirst);
+    // The output starts as a copy of OUTPUT (else of the first part), so a resumed run
+    // copies its new groups, not the whole file again. Parts never overlap OUTPUT or each
+    // other (IsDone() is skipped), except when a part was committed but the process died
+    // before it was recorded: the first copy is kept.
+    std::vector<std::string> others = parts_;
+    std::string base;
+    if (fs::exists(output_)) {
+      base = output_;
+    } else {
+      base = others.front();
+      others.erase(others.begin());
+    }
+    AppendToCopyOf(base, others, output_, DuplicateGroups::kKeepFirst);
   }
   parts_.clear();
   fs::remove_all(parts_dir_);
 }
+
+namespace {
+
+// Copies the leaf groups of `in` into `out` that are not there yet (`origin`: group -> the
+// input it came from, shared by the inputs of one merge). A leaf group below another leaf
+// group of the same input came along with it (CopyGroupTo copies everything below); from
+// another input it is a duplicate. `already_there`: `in` is the output's byte copy (the
+// groups are only recorded).
+void AddLeafGroups(const io::H5File& in, io::H5File& out, DuplicateGroups duplicates, bool already_there,
+                   std::map<std::string, std::string>& origin, MergeReport& report) {
+  const std::string& in_path = in.path();
+  uint64_t budget = in.CopyBudget();  // for all of this input's groups together
+  for (const std::string& g : in.LeafGroups()) {
+    auto it = origin.find(g);
+    bool came_along = false;
+    for (size_t slash = g.find('/'); it == origin.end() && slash != std::string::npos; slash = g.find('/', slash + 1)) {
+      const auto a = origin.find(g.substr(0, slash));
+      if (a != origin.end()) {
+        it = a;
+        came_along = a->second == in_path;
+      }
+    }
+    if (came_along) continue;
+    if (it != origin.end()) {
+      if (duplicates == DuplicateGroups::kRefuse)
+        throw std::runtime_error("merge: '" + g + "' is in both " + it->second + " and " + in_path);
+      ++report.duplicates;
+      continue;
+    }
+    if (!already_there) in.CopyGroupTo(g, out, &budget);
+    origin[g] = in_path;
+    ++report.groups;
+  }
+}
+
+// `to` becomes a byte copy of `from`: a reflink (FICLONE) where the file system shares
+// blocks (btrfs, XFS), else an in-kernel copy (std::filesystem::copy_file).
+void CopyFileBytes(const std::string& from, const std::string& to) {
+#ifdef __linux__
+  const int in = ::open(from.c_str(), O_RDONLY | O_CLOEXEC);
+  if (in >= 0) {
+    const int out = ::open(to.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    const bool cloned = out >= 0 && ::ioctl(out, FICLONE, in) == 0;
+    if (out >= 0) ::close(out);
+    ::close(in);
+    if (cloned) {
+      fs::permissions(to, fs::status(from).permissions());  // as copy_file does
+      return;
+    }
+  }
+#endif
+  std::error_code ec;
+  fs::copy_file(from, to, fs::copy_options::overwrite_existing, ec);
+  if (ec) {
+    const bool full = ec.value() == ENOSPC || ec.value() == EDQUOT;  // WriteErrorText's hint
+    throw std::runtime_error("merge: cannot copy " + from + " to " + to + ": " +
+                             (full ? util::WriteErrorText(ec.value()) : ec.message()));
+  }
+}
+
+}  // namespace
 
 MergeReport MergeH5Files(const std::vector<std::string>& inputs, const std::string& output,
                          DuplicateGroups duplicates) {
@@ -115,35 +203,36 @@ MergeReport MergeH5Files(const std::vector<std::string>& inputs, const std::stri
   MergeReport report;
   try {
     io::H5File out(tmp, io::H5File::Mode::kCreate);
-    std::map<std::string, std::string> origin;  // group -> input it came from
-    for (const std::string& in_path : inputs) {
-      io::H5File in(in_path, io::H5File::Mode::kRead);
-      uint64_t budget = in.CopyBudget();  // for all of this input's groups together
-      for (const std::string& g : in.LeafGroups()) {
-        // A leaf group below another leaf group came along with it (CopyGroupTo copies
-        // everything below); from another input it is a duplicate.
-        auto it = origin.find(g);
-        bool came_along = false;
-        for (size_t slash = g.find('/'); it == origin.end() && slash != std::string::npos;
-             slash = g.find('/', slash + 1)) {
-          const auto a = origin.find(g.substr(0, slash));
-          if (a != origin.end()) {
-            it = a;
-            came_along = a->second == in_path;
-          }
-        }
-        if (came_along) continue;
-        if (it != origin.end()) {
-          if (duplicates == DuplicateGroups::kRefuse)
-            throw std::runtime_error("merge: '" + g + "' is in both " + it->second + " and " + in_path);
-          ++report.duplicates;
-          continue;
-        }
-        in.CopyGroupTo(g, out, &budget);
-        origin[g] = in_path;
-        ++report.groups;
-      }
-    }
+    std::map<std::string, std::string> origin;
+    for (const std::string& in_path : inputs)
+      AddLeafGroups(io::H5File(in_path, io::H5File::Mode::kRead), out, duplicates, false, origin, report);
+    out.Close();
+  } catch (...) {
+    std::error_code ec;
+    fs::remove(tmp, ec);
+    throw;
+  }
+  util::CommitFile(tmp, output);
+  io::MarkH5FileProbed(output);
+  return report;
+}
+
+MergeReport AppendToCopyOf(const std::string& base, const std::vector<std::string>& others, const std::string& output,
+                           DuplicateGroups duplicates) {
+  const std::string tmp = util::TemporaryPathFor(output);
+  MergeReport report;
+  try {
+    io::ProbeH5File(base);  // a no-op for an OUTPUT the writer has read (probed once per process)
+    CopyFileBytes(base, tmp);
+    io::MarkH5FileProbed(tmp);  // the same bytes
+    // The copy keeps `base`'s mode (copy_file) plus the owner's write bit, which the
+    // append needs.
+    fs::permissions(tmp, fs::perms::owner_read | fs::perms::owner_write, fs::perm_options::add);
+    io::H5File out(tmp, io::H5File::Mode::kReadWrite);
+    std::map<std::string, std::string> origin;
+    AddLeafGroups(io::H5File(base, io::H5File::Mode::kRead), out, duplicates, true, origin, report);
+    for (const std::string& in_path : others)
+      AddLeafGroups(io::H5File(in_path, io::H5File::Mode::kRead), out, duplicates, false, origin, report);
     out.Close();
   } catch (...) {
     std::error_code ec;

@@ -4,14 +4,16 @@
 // Work is committed in part files: groups are written into a temporary file
 // "OUTPUT.parts/part-NNNNNN.h5.tmp-PID", which Commit() syncs and renames to
 // "part-NNNNNN.h5" (util::CommitFile). Finish() joins OUTPUT (when it exists) and the parts
-// into a temporary file, renames it over OUTPUT and removes the parts. So a kill at any
+// into a temporary file (a copy of OUTPUT with the parts' groups added: AppendToCopyOf),
+// renames it over OUTPUT and removes the parts. So a kill at any
 // moment leaves OUTPUT as it was and every committed part intact; the next run with the
 // same OUTPUT counts the groups of both as done and redoes only the uncommitted work.
 // A lock on OUTPUT (util::FileLock) keeps two processes from writing it at once.
 #pragma once
 
 #include <memory>
-#include <set>
+#include <cstdint>
+#include <unordered_set>
 #include <string>
 #include <vector>
 
@@ -29,8 +31,10 @@ class PartedH5Writer {
   ~PartedH5Writer();
 
   const std::string& output() const { return output_; }
-  // Leaf groups in OUTPUT and committed parts, plus those written since.
-  const std::set<std::string>& done() const { return done_; }
+  // Whether `name` is a leaf group of OUTPUT or of a committed part, or was written since.
+  bool IsDone(const std::string& name) const;
+  // How many names are done.
+  size_t done_count() const { return done_.size(); }
   // Parts left by an interrupted run that were found, and how many were unreadable.
   int resumed_parts() const { return resumed_parts_; }
   int dropped_parts() const { return dropped_parts_; }
@@ -52,7 +56,18 @@ class PartedH5Writer {
  private:
   std::string output_, parts_dir_;
   util::FileLock lock_;
-  std::set<std::string> done_;
+  // The done names as 128-bit digests (two independent 64-bit hashes; a false "done" needs
+  // both to collide): ~40 bytes per name instead of ~150-200 for the names in a std::set,
+  // which match-pairs paid per pair.
+  struct Digest {
+    uint64_t a = 0, b = 0;
+    bool operator==(const Digest& o) const { return a == o.a && b == o.b; }
+  };
+  struct DigestHash {
+    size_t operator()(const Digest& d) const { return static_cast<size_t>(d.a); }
+  };
+  static Digest DigestOf(const std::string& name);
+  std::unordered_set<Digest, DigestHash> done_;
   std::vector<std::string> parts_;  // committed part files, in order
   std::unique_ptr<io::H5File> current_;
   std::string current_tmp_, current_final_;
@@ -72,5 +87,15 @@ struct MergeReport {
 // `output` may be one of the inputs. Throws naming both files on a duplicate under kRefuse.
 MergeReport MergeH5Files(const std::vector<std::string>& inputs, const std::string& output,
                          DuplicateGroups duplicates = DuplicateGroups::kRefuse);
+
+// MergeH5Files({base, others...}, output, duplicates), but `output` starts as a byte copy
+// of `base` (a reflink where the file system has them, else an in-kernel copy) and only
+// the groups of `others` are copied into it: PartedH5Writer::Finish's merge, where `base`
+// is the output of an earlier run, and `dedode merge` when -o is its first input. So adding
+// to a large file costs its new groups, not a copy of every old group. Unlike MergeH5Files,
+// whatever else `base` holds besides its leaf groups stays, and `output` keeps `base`'s
+// file mode (plus the owner's write bit). `output` may be `base`.
+MergeReport AppendToCopyOf(const std::string& base, const std::vector<std::string>& others, const std::string& output,
+                           DuplicateGroups duplicates = DuplicateGroups::kRefuse);
 
 }  // namespace dedode::interop

@@ -27,7 +27,7 @@ TEST(PartedH5Writer, UncommittedWorkIsLostCommittedPartsResume) {
   const std::string out = test::TempDir() + "/out.h5";
   {
     PartedH5Writer w(out);
-    EXPECT_TRUE(w.done().empty());
+    EXPECT_EQ(w.done_count(), 0u);
     Put(w, "a/1.jpg", 1);
     Put(w, "a/2.jpg", 2);
     w.Commit();
@@ -40,16 +40,20 @@ TEST(PartedH5Writer, UncommittedWorkIsLostCommittedPartsResume) {
   {
     PartedH5Writer w(out);
     EXPECT_EQ(w.resumed_parts(), 1);
-    EXPECT_EQ(w.done(), (std::set<std::string>{"a/1.jpg", "a/2.jpg"}));
+    EXPECT_EQ(w.done_count(), 2u);
+    EXPECT_TRUE(w.IsDone("a/1.jpg") && w.IsDone("a/2.jpg"));
+    EXPECT_FALSE(w.IsDone("b.jpg") || w.IsDone("a") || w.IsDone("a/1.jpg/"));
     Put(w, "b.jpg", 3);
     w.Finish();
   }
   EXPECT_FALSE(fs::exists(out + ".parts"));
-  EXPECT_EQ(io::H5File(out, io::H5File::Mode::kRead).LeafGroups(), (std::vector<std::string>{"a/1.jpg", "a/2.jpg", "b.jpg"}));
+  EXPECT_EQ(io::H5File(out, io::H5File::Mode::kRead).LeafGroups(),
+            (std::vector<std::string>{"a/1.jpg", "a/2.jpg", "b.jpg"}));
   {
     // A later run adds to the finished file; the old groups are kept as they were.
     PartedH5Writer w(out);
-    EXPECT_EQ(w.done().size(), 3u);
+    EXPECT_EQ(w.done_count(), 3u);
+    EXPECT_TRUE(w.IsDone("b.jpg"));
     Put(w, "c.jpg", 4);
     w.Finish();
   }
@@ -65,7 +69,7 @@ TEST(PartedH5Writer, UnreadablePartIsDroppedAndTemporariesRemoved) {
   PartedH5Writer w(out);
   EXPECT_EQ(w.dropped_parts(), 1);
   EXPECT_FALSE(fs::exists(out + ".parts/part-000001.h5.tmp-99"));
-  EXPECT_TRUE(w.done().empty());
+  EXPECT_EQ(w.done_count(), 0u);
 }
 
 TEST(PartedH5Writer, CorruptOutputIsRefusedNotOverwritten) {
@@ -104,6 +108,48 @@ TEST(MergeH5Files, ShardsJoinDuplicatesRefusedOrKept) {
   }
   EXPECT_EQ(MergeH5Files({dir + "/n.h5"}, dir + "/n.h5").groups, 2);  // output may be an input
   EXPECT_EQ(Get(dir + "/n.h5", "a/b"), 1);
+}
+
+// The final merge of a resumed run starts from a byte copy of the old output, so the old
+// groups are not copied again: with nothing to add the output is the old file byte for
+// byte; added groups come after, a group repeated keeps the old copy, nested leaf groups
+// count once, and the file mode stays (plus the owner's write bit).
+TEST(AppendToCopyOf, StartsFromTheOldFileAndAddsTheOthersGroups) {
+  const std::string dir = test::TempDir(), base = dir + "/base.h5", part = dir + "/part.h5";
+  {
+    io::H5File f(base, io::H5File::Mode::kCreate);
+    f.WriteDataset("a/1.jpg/v", at::full({3}, 1.f));
+    f.WriteDataset("b/v", at::full({3}, 2.f));
+    f.WriteDataset("b/n/v", at::full({3}, 5.f));
+    f.WriteAttribute("a/1.jpg", "note", 7);
+    f.Close();
+    io::H5File p(part, io::H5File::Mode::kCreate);
+    p.WriteDataset("b/v", at::full({3}, 9.f));  // already in base: base's copy wins
+    p.WriteDataset("c/v", at::full({3}, 3.f));
+    p.Close();
+  }
+  const MergeReport same = AppendToCopyOf(base, {}, dir + "/same.h5");
+  EXPECT_EQ(same.groups, 2);  // a/1.jpg and b (b/n came along with b)
+  EXPECT_EQ(test::ReadBytes(dir + "/same.h5"), test::ReadBytes(base));
+
+  const std::string before = test::ReadBytes(base);
+  test::ExpectError<std::runtime_error>([&] { AppendToCopyOf(base, {part}, base); }, {"'b' is in both"});
+  EXPECT_EQ(test::ReadBytes(base), before);  // refused: the old file stays as it was
+  fs::permissions(base, fs::perms::owner_read | fs::perms::group_read, fs::perm_options::replace);
+  const MergeReport r = AppendToCopyOf(base, {part}, base, DuplicateGroups::kKeepFirst);
+  EXPECT_EQ(r.groups, 3);
+  EXPECT_EQ(r.duplicates, 1);
+  EXPECT_EQ(io::H5File(base, io::H5File::Mode::kRead).LeafGroups(),
+            (std::vector<std::string>{"a/1.jpg", "b", "b/n", "c"}));
+  EXPECT_EQ(Get(base, "b"), 2);
+  EXPECT_EQ(Get(base, "b/n"), 5);
+  EXPECT_EQ(Get(base, "c"), 3);
+  EXPECT_EQ(fs::status(base).permissions(), fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read);
+  EXPECT_FALSE(fs::exists(util::TemporaryPathFor(base)));
+  test::ExpectError<std::runtime_error>([&] { AppendToCopyOf(dir + "/missing.h5", {part}, dir + "/x.h5"); },
+                                        {"missing.h5"});
+  EXPECT_FALSE(fs::exists(dir + "/x.h5"));
+  EXPECT_FALSE(fs::exists(util::TemporaryPathFor(dir + "/x.h5")));
 }
 
 // The merge copies groups itself (not H5Ocopy, which crashes on a failed write): whatever

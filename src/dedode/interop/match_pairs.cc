@@ -8,6 +8,7 @@
 #include <set>
 #include <stdexcept>
 #include <unordered_map>
+#include <unordered_set>
 
 #include "dedode/interop/features_h5.h"
 #include "dedode/interop/h5_parts.h"
@@ -109,10 +110,12 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
   const std::vector<std::string> listed = ListFeatureNames(features);
   const std::set<std::string> have(listed.begin(), listed.end());
   std::vector<std::string> missing;
-  for (const auto& [a, b] : pairs)
+  for (const auto& [a, b] : pairs) {
+    if (a == b) throw std::invalid_argument("match-pairs: a pair of '" + a + "' with itself");
     for (const std::string* n : {&a, &b})
       if (!have.count(*n) && missing.size() < 5 && std::find(missing.begin(), missing.end(), *n) == missing.end())
         missing.push_back(*n);
+  }
   if (!missing.empty()) {
     std::string list;
     for (const std::string& n : missing) list += (list.empty() ? "'" : ", '") + n + "'";
@@ -123,22 +126,31 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
   CheckOneDescriptor(features, pairs);  // before the output is touched
   PartedH5Writer writer(output);
   PairMatchingReport report;
-  std::vector<ImagePair> todo;
-  std::set<std::string> seen;
-  for (const auto& [a, b] : pairs) {
-    if (!seen.insert(NamesToPair(a, b)).second || !seen.insert(NamesToPair(b, a)).second) continue;
-    ++report.pairs;
-    if (writer.done().count(NamesToPair(a, b)) || writer.done().count(NamesToPair(b, a)))
-      ++report.skipped;
-    else
-      todo.emplace_back(a, b);
+  std::vector<size_t> todo;  // indices into `pairs`: 8 bytes per pair, not a copy of the names
+  {
+    // Each unordered pair once: its key in either order, the smaller of the two (names in a
+    // key have no '/', NamesToPair, so the two orders of one pair are the only equal keys).
+    // Freed before the matching.
+    std::unordered_set<std::string> seen;
+    seen.reserve(pairs.size());
+    for (size_t i = 0; i < pairs.size(); ++i) {
+      const auto& [a, b] = pairs[i];
+      const std::string ab = NamesToPair(a, b), ba = NamesToPair(b, a);
+      if (!seen.insert(std::min(ab, ba)).second) continue;
+      ++report.pairs;
+      if (writer.IsDone(ab) || writer.IsDone(ba))
+        ++report.skipped;
+      else
+        todo.push_back(i);
+    }
   }
   FeatureCache cache(features, o.cache_mb << 20, matcher.options().device);
   PairMatchingProgress p;
   p.total = static_cast<int64_t>(todo.size());
   auto part_opened = util::Clock::now();
   std::optional<feature::Steerer> steerer;  // built for the descriptions' dimension at the first pair
-  for (const auto& [a, b] : todo) {
+  for (const size_t i : todo) {
+    const auto& [a, b] = pairs[i];
     const feature::ImageFeatures fa = cache.Get(a);  // a copy of the handles: Get(b) may evict a
     const feature::ImageFeatures& fb = cache.Get(b);
     if (!o.steerer.empty() && !steerer) steerer = feature::MakeSteerer(o.steerer, int(fa.descriptions.size(1)));

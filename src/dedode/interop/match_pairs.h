@@ -23,7 +23,7 @@ struct PairMatchingOptions {
   int64_t cache_mb = 1024;     // features kept in memory between pairs
   std::string steerer;         // rotation steerer spec (feature/steerer.h: C4, SO2[:k], FILE[:k]); "" = unsteered
   feature::SteeringOptions steering;  // steered matching: dual-softmax mode, turn-estimate subset, seed
-  void Check() const;          // throws std::invalid_argument naming the bad option
+  void Check() const;                 // throws std::invalid_argument naming the bad option
 };
 
 struct PairMatchingProgress {
@@ -45,7 +45,9 @@ struct PairMatchingReport {
 // Throws before matching anything when an image of `pairs` is not in `features_path`
 // (the message lists the first missing names), or when the images come from different
 // descriptors: descriptions of different dimensions, or different recorded steerers
-// (features_h5.h; images recording none, as hloc's, are compared by dimension only).
+// (features_h5.h; images recording none, as hloc's, are compared by dimension only), or
+// when a pair names one image twice (std::invalid_argument). A pair repeated, in either
+// order, is matched once.
 PairMatchingReport MatchPairs(const std::string& features_path, const std::vector<ImagePair>& pairs,
                               const std::string& output, const feature::FeatureMatcher& matcher,
                               const PairMatchingOptions& options = {},

@@ -19,9 +19,9 @@
 namespace dedode::io {
 namespace {
 
-constexpr int kWalked = 0;        // the child walked the whole file
-constexpr int kHdf5Error = 3;     // libhdf5 reported an error (the caller's open reports it properly)
-constexpr int kProbeFailed = 4;   // the child could not start its walk (fork-side problem)
+constexpr int kWalked = 0;       // the child walked the whole file
+constexpr int kHdf5Error = 3;    // libhdf5 reported an error (the caller's open reports it properly)
+constexpr int kProbeFailed = 4;  // the child could not start its walk (fork-side problem)
 
 // Touches what reading an object makes libhdf5 decode: its attributes (name, space, type)
 // and, for datasets, the dataspace, datatype and creation properties (chunk and filter
@@ -36,7 +36,16 @@ herr_t ProbeAttribute(hid_t loc, const char* name, const H5A_info_t*, void*) {
   return 0;
 }
 
-herr_t ProbeObject(hid_t obj, const char* name, const H5O_info_t* info, void*) {
+// A link of a group, soft and external ones included (their targets are not followed).
+herr_t ProbeLink(hid_t group, const char* name, const H5L_info_t* info, void*) {
+  if (info->type == H5L_TYPE_SOFT || info->type == H5L_TYPE_EXTERNAL) {
+    char buf[256];
+    H5Lget_val(group, name, buf, sizeof buf, H5P_DEFAULT);
+  }
+  return H5Lexists(group, name, H5P_DEFAULT) < 0 ? -1 : 0;
+}
+
+herr_t ProbeObject(hid_t obj, const char* name, const H5O_info_t* info, void* link_error) {
   if (info->type == H5O_TYPE_DATASET) {
     const hid_t ds = H5Dopen2(obj, name, H5P_DEFAULT);
     if (ds < 0) return -1;
@@ -48,22 +57,21 @@ herr_t ProbeObject(hid_t obj, const char* name, const H5O_info_t* info, void*) {
     }
     if (type >= 0) H5Tclose(type);
     if (dcpl >= 0) H5Pclose(dcpl);
+    // Its attributes through the open dataset: a second H5Oopen of it cost ~15% of a walk.
+    const herr_t attrs = H5Aiterate2(ds, H5_INDEX_NAME, H5_ITER_NATIVE, nullptr, ProbeAttribute, nullptr);
     H5Dclose(ds);
+    return attrs < 0 ? -1 : 0;
   }
   const hid_t o = H5Oopen(obj, name, H5P_DEFAULT);
   if (o < 0) return -1;
+  // A group's links here, once per group as the visit reaches each group once: a separate
+  // H5Lvisit of the file cost ~25% of the walk (full path names, its own visited set). A
+  // link error is recorded and the walk goes on, so that the objects after it are probed too.
+  if (info->type == H5O_TYPE_GROUP && H5Literate(o, H5_INDEX_NAME, H5_ITER_NATIVE, nullptr, ProbeLink, nullptr) < 0)
+    *static_cast<bool*>(link_error) = true;
   const herr_t attrs = H5Aiterate2(o, H5_INDEX_NAME, H5_ITER_NATIVE, nullptr, ProbeAttribute, nullptr);
   H5Oclose(o);
   return attrs < 0 ? -1 : 0;
-}
-
-// Every link, soft and external ones included (their targets are not followed).
-herr_t ProbeLink(hid_t group, const char* name, const H5L_info_t* info, void*) {
-  if (info->type == H5L_TYPE_SOFT || info->type == H5L_TYPE_EXTERNAL) {
-    char buf[256];
-    H5Lget_val(group, name, buf, sizeof buf, H5P_DEFAULT);
-  }
-  return H5Lexists(group, name, H5P_DEFAULT) < 0 ? -1 : 0;
 }
 
 [[noreturn]] void Walk(const std::string& path) {
@@ -73,9 +81,9 @@ herr_t ProbeLink(hid_t group, const char* name, const H5L_info_t* info, void*) {
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
   const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
   if (f < 0) _exit(kHdf5Error);
-  bool ok = H5Lvisit(f, H5_INDEX_NAME, H5_ITER_NATIVE, ProbeLink, nullptr) >= 0;
-  ok = H5Ovisit2(f, H5_INDEX_NAME, H5_ITER_NATIVE, ProbeObject, nullptr, H5O_INFO_BASIC) >= 0 &&
-       ok;
+  bool link_error = false;
+  const bool ok =
+      H5Ovisit2(f, H5_INDEX_NAME, H5_ITER_NATIVE, ProbeObject, &link_error, H5O_INFO_BASIC) >= 0 && !link_error;
   _exit(ok ? kWalked : kHdf5Error);  // no atexit handlers, no flushes of the parent's buffers
 }
 
@@ -102,7 +110,8 @@ std::set<Key>& Probed() {
 }  // namespace
 
 void H5ProbeOptions::Check() const {
-  if (!(timeout_s > 0)) throw std::invalid_argument("H5ProbeOptions: timeout_s must be > 0, got " + std::to_string(timeout_s));
+  if (!(timeout_s > 0))
+    throw std::invalid_argument("H5ProbeOptions: timeout_s must be > 0, got " + std::to_string(timeout_s));
 }
 
 void MarkH5FileProbed(const std::string& path) noexcept {
@@ -111,14 +120,13 @@ void MarkH5FileProbed(const std::string& path) noexcept {
     if (!KeyOf(path, &key)) return;
     std::lock_guard<std::mutex> lock(ProbeMutex());
     Probed().insert(key);
-  } catch (...) {
-  }
+  } catch (...) {}
 }
 
 void ProbeH5File(const std::string& path, const H5ProbeOptions& options) {
   options.Check();
   Key key;
-  if (!KeyOf(path, &key)) return;  // the caller reports a missing file
+  if (!KeyOf(path, &key)) return;                  // the caller reports a missing file
   std::lock_guard<std::mutex> lock(ProbeMutex());  // one probe at a time
   std::set<Key>& probed = Probed();
   if (probed.count(key)) return;
