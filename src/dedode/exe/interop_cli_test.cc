@@ -176,14 +176,24 @@ TEST_F(InteropCliShared, ShardsMergeToTheWholeFolder) {
         << log;
   ASSERT_EQ(test::RunCommand(Cli() + " merge " + dir + "/f1.h5 " + dir + "/f2.h5 -o " + dir + "/f.h5", &log), 0) << log;
   EXPECT_NE(log.find("10 groups from 2 files"), std::string::npos) << log;
-  // -o the first input: f2's groups are added to a copy of f1, with the same result.
-  std::filesystem::copy_file(dir + "/f1.h5", dir + "/e.h5");
-  ASSERT_EQ(test::RunCommand(Cli() + " merge " + dir + "/e.h5 " + dir + "/f2.h5 -o " + dir + "/e.h5", &log), 0) << log;
+  // -o the first input (spelled another way): f2's groups are added to a copy of f1, with
+  // the same groups; the copy keeps f1's mode (a rebuild would get the umask's 0644).
+  namespace fs = std::filesystem;
+  fs::copy_file(dir + "/f1.h5", dir + "/e.h5");
+  fs::permissions(dir + "/e.h5", fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read,
+                  fs::perm_options::replace);
+  ASSERT_EQ(test::RunCommand(Cli() + " merge " + dir + "/e.h5 " + dir + "/f2.h5 -o " + dir + "/./e.h5", &log), 0)
+      << log;
   EXPECT_NE(log.find("10 groups from 2 files"), std::string::npos) << log;
+  EXPECT_EQ(fs::status(dir + "/e.h5").permissions(),
+            fs::perms::owner_read | fs::perms::owner_write | fs::perms::group_read);
   EXPECT_EQ(interop::ListFeatureNames(io::H5File(dir + "/e.h5", io::H5File::Mode::kRead)),
             interop::ListFeatureNames(io::H5File(dir + "/f.h5", io::H5File::Mode::kRead)));
+  const std::string extended = test::ReadBytes(dir + "/e.h5");
   EXPECT_NE(test::RunCommand(Cli() + " merge " + dir + "/e.h5 " + dir + "/f2.h5 -o " + dir + "/e.h5", &log), 0);
   EXPECT_NE(log.find("is in both"), std::string::npos) << log;
+  EXPECT_EQ(test::ReadBytes(dir + "/e.h5"), extended);
+  EXPECT_EQ(test::CountTemporaryFiles(dir), 0);
   EXPECT_NE(test::RunCommand(Cli() + " merge " + dir + "/f1.h5 " + dir + "/f1.h5 -o " + dir + "/g.h5", &log), 0);
   EXPECT_NE(log.find("is in both"), std::string::npos) << log;
   EXPECT_NE(test::RunCommand(Cli() + " extract " + nested_ + " -o " + dir + "/x.h5 --shard 3/2", &log), 0);

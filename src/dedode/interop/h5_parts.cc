@@ -1,18 +1,23 @@
 #include "dedode/interop/h5_parts.h"
 
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
 #include <cerrno>
 #include <cstdio>
-#include <functional>
+#include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <iostream>
 #include <map>
 #include <stdexcept>
 
 #ifdef __linux__
-#include <fcntl.h>
 #include <linux/fs.h>
 #include <sys/ioctl.h>
-#include <unistd.h>
 #endif
 
 #include "dedode/io/h5_probe.h"
@@ -36,6 +41,22 @@ int PartNumber(const std::string& file) {
 
 PartedH5Writer::PartedH5Writer(const std::string& output)
     : output_(output), parts_dir_(output + ".parts"), lock_(output) {
+  // A final merge killed part-way leaves OUTPUT.tmp-PID (as large as OUTPUT): we hold the
+  // lock, so no live process is writing it.
+  {
+    const fs::path out_path(output_);
+    const fs::path dir = out_path.has_parent_path() ? out_path.parent_path() : fs::path(".");
+    const std::string prefix = out_path.filename().string() + ".tmp-";
+    std::error_code ec;
+    for (fs::directory_iterator it(dir, ec), end; !ec && it != end; it.increment(ec)) {
+      const std::string name = it->path().filename().string();
+      if (name.size() > prefix.size() && name.compare(0, prefix.size(), prefix) == 0 &&
+          name.find_first_not_of("0123456789", prefix.size()) == std::string::npos) {
+        std::error_code rm;
+        fs::remove(it->path(), rm);
+      }
+    }
+  }
   if (fs::exists(output_)) {
     io::H5File f(output_, io::H5File::Mode::kRead);
     for (const std::string& g : f.LeafGroups()) done_.insert(DigestOf(g));
@@ -90,7 +111,19 @@ PartedH5Writer::Digest PartedH5Writer::DigestOf(const std::string& name) {
   Digest d;
   d.a = 0xcbf29ce484222325ull;  // FNV-1a, 64 bits
   for (const unsigned char c : name) d.a = (d.a ^ c) * 0x100000001b3ull;
-  d.b = std::hash<std::string>{}(name);  // libstdc++: MurmurHash2, 64 bits
+  // 8 bytes at a time: multiply, rotate, multiply (MurmurHash's round), then splitmix64's
+  // finaliser; the length is mixed in, so that trailing zero bytes count.
+  uint64_t h = 0x9e3779b97f4a7c15ull ^ (name.size() * 0xff51afd7ed558ccdull);
+  for (size_t i = 0; i < name.size(); i += 8) {
+    uint64_t k = 0;
+    std::memcpy(&k, name.data() + i, std::min<size_t>(8, name.size() - i));
+    k *= 0x87c37b91114253d5ull;
+    k = (k << 31) | (k >> 33);
+    h = (h ^ (k * 0x4cf5ad432745937full)) * 5 + 0x52dce729;
+  }
+  h = (h ^ (h >> 30)) * 0xbf58476d1ce4e5b9ull;
+  h = (h ^ (h >> 27)) * 0x94d049bb133111ebull;
+  d.b = h ^ (h >> 31);
   return d;
 }
 
@@ -163,7 +196,16 @@ void AddLeafGroups(const io::H5File& in, io::H5File& out, DuplicateGroups duplic
       ++report.duplicates;
       continue;
     }
-    if (!already_there) in.CopyGroupTo(g, out, &budget);
+    if (!already_there) {
+      // A group of that name that is no earlier input's leaf group: a parent of one, or (in a
+      // copy of a base) a group holding no datasets. Refused in either mode: keeping either
+      // side would drop the other's datasets.
+      if (out.Exists(g))
+        throw std::runtime_error("merge: '" + g + "' of " + in_path +
+                                 " is already a group of the output (from an earlier input) that holds no datasets "
+                                 "of its own; cannot join the two");
+      in.CopyGroupTo(g, out, &budget);
+    }
     origin[g] = in_path;
     ++report.groups;
   }
@@ -217,30 +259,122 @@ MergeReport MergeH5Files(const std::vector<std::string>& inputs, const std::stri
   return report;
 }
 
+namespace {
+
+// What the append child sends back: the report, or an error message.
+struct AppendReply {
+  int64_t groups = 0, duplicates = 0;
+  int32_t error_bytes = 0;  // > 0: a message of this many bytes follows
+};
+
+// The append itself (in the child): copy, open read-write, add the others' groups, close.
+MergeReport AppendInto(const io::H5File& base, const std::vector<std::string>& others, const std::string& tmp,
+                       DuplicateGroups duplicates) {
+  CopyFileBytes(base.path(), tmp);
+  // The copy keeps `base`'s mode (copy_file) plus the owner's read and write bits, which the
+  // append needs.
+  fs::permissions(tmp, fs::perms::owner_read | fs::perms::owner_write, fs::perm_options::add);
+  io::MarkH5FileProbed(tmp);  // the bytes of `base`, which the caller's open probed
+  io::H5File out(tmp, io::H5File::Mode::kReadWrite);
+  std::map<std::string, std::string> origin;
+  MergeReport report;
+  AddLeafGroups(base, out, duplicates, true, origin, report);
+  for (const std::string& in_path : others)
+    AddLeafGroups(io::H5File(in_path, io::H5File::Mode::kRead), out, duplicates, false, origin, report);
+  out.Close();
+  return report;
+}
+
+bool WriteAll(int fd, const void* data, size_t n) {
+  const char* p = static_cast<const char*>(data);
+  while (n > 0) {
+    const ssize_t w = ::write(fd, p, n);
+    if (w < 0 && errno == EINTR) continue;
+    if (w <= 0) return false;
+    p += w;
+    n -= size_t(w);
+  }
+  return true;
+}
+
+}  // namespace
+
 MergeReport AppendToCopyOf(const std::string& base, const std::vector<std::string>& others, const std::string& output,
                            DuplicateGroups duplicates) {
+  // Opened here first: a missing, non-HDF5 or crashing `base` is refused naming it (the
+  // probe), before anything is copied.
+  const io::H5File base_file(base, io::H5File::Mode::kRead);
   const std::string tmp = util::TemporaryPathFor(output);
-  MergeReport report;
-  try {
-    io::ProbeH5File(base);  // a no-op for an OUTPUT the writer has read (probed once per process)
-    CopyFileBytes(base, tmp);
-    io::MarkH5FileProbed(tmp);  // the same bytes
-    // The copy keeps `base`'s mode (copy_file) plus the owner's write bit, which the
-    // append needs.
-    fs::permissions(tmp, fs::perms::owner_read | fs::perms::owner_write, fs::perm_options::add);
-    io::H5File out(tmp, io::H5File::Mode::kReadWrite);
-    std::map<std::string, std::string> origin;
-    AddLeafGroups(io::H5File(base, io::H5File::Mode::kRead), out, duplicates, true, origin, report);
-    for (const std::string& in_path : others)
-      AddLeafGroups(io::H5File(in_path, io::H5File::Mode::kRead), out, duplicates, false, origin, report);
-    out.Close();
-  } catch (...) {
+  // The append writes into structures of the copy that reading never decodes (free-space
+  // lists, group heaps and B-trees of `base`), which the read-only probe (io/h5_probe.h)
+  // cannot vouch for: it runs in a forked child, so that a libhdf5 crash there becomes a
+  // rebuild (MergeH5Files, which only writes a new file), said on stderr, not the end of
+  // this process.
+  int fds[2];
+  if (::pipe(fds) != 0) throw std::runtime_error("merge: cannot create a pipe: " + std::string(std::strerror(errno)));
+  std::cout.flush();
+  std::cerr.flush();
+  const pid_t pid = ::fork();
+  if (pid < 0) {
+    ::close(fds[0]);
+    ::close(fds[1]);
+    throw std::runtime_error("merge: cannot fork: " + std::string(std::strerror(errno)));
+  }
+  if (pid == 0) {
+    ::close(fds[0]);
+    // The parent's crash handlers (ASan's, libFuzzer's) would turn a crash into an exit code.
+    for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT}) signal(sig, SIG_DFL);
+    if (std::getenv("DEDODE_TEST_APPEND_CRASH")) raise(SIGSEGV);  // the test of the fallback below
+    AppendReply reply;
+    std::string message;
+    try {
+      const MergeReport r = AppendInto(base_file, others, tmp, duplicates);
+      reply.groups = r.groups;
+      reply.duplicates = r.duplicates;
+    } catch (const std::exception& e) {
+      message = e.what();
+      if (message.empty()) message = "unknown error";
+      reply.error_bytes = int32_t(std::min<size_t>(message.size(), 1 << 20));
+    }
+    const bool sent = WriteAll(fds[1], &reply, sizeof reply) && WriteAll(fds[1], message.data(), reply.error_bytes);
+    _exit(sent ? 0 : 2);  // no atexit handlers, no flushes of the parent's buffers
+  }
+  ::close(fds[1]);
+  std::string bytes;
+  char buf[4096];
+  for (;;) {
+    const ssize_t n = ::read(fds[0], buf, sizeof buf);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) break;
+    bytes.append(buf, size_t(n));
+  }
+  ::close(fds[0]);
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {}
+  AppendReply reply;
+  const bool complete = WIFEXITED(status) && WEXITSTATUS(status) == 0 && bytes.size() >= sizeof reply;
+  if (complete) std::memcpy(&reply, bytes.data(), sizeof reply);
+  if (!complete || bytes.size() != sizeof reply + size_t(reply.error_bytes)) {
     std::error_code ec;
     fs::remove(tmp, ec);
-    throw;
+    std::cerr << "dedode: " << base << ": adding groups to a copy of it failed ("
+              << (WIFSIGNALED(status) ? "libhdf5 crashed: signal " + std::to_string(WTERMSIG(status))
+                                      : "exit code " + std::to_string(WIFEXITED(status) ? WEXITSTATUS(status) : -1))
+              << "); copying every group into a new file instead\n";
+    std::vector<std::string> inputs{base};
+    inputs.insert(inputs.end(), others.begin(), others.end());
+    return MergeH5Files(inputs, output, duplicates);
+  }
+  if (reply.error_bytes > 0) {
+    std::error_code ec;
+    fs::remove(tmp, ec);
+    throw std::runtime_error(bytes.substr(sizeof reply));
   }
   util::CommitFile(tmp, output);
   io::MarkH5FileProbed(output);
+  MergeReport report;
+  report.groups = reply.groups;
+  report.duplicates = reply.duplicates;
   return report;
 }
 

@@ -25,8 +25,9 @@ namespace dedode::interop {
 class PartedH5Writer {
  public:
   // Locks `output` and reads the names already done (leaf groups of OUTPUT and of the
-  // committed parts; a part that does not open is reported and removed). Throws when
-  // OUTPUT exists but is not a readable HDF5 file.
+  // committed parts; a part that does not open is reported and removed). Removes the
+  // temporaries of a killed run (parts being filled, OUTPUT.tmp-PID of a final merge).
+  // Throws when OUTPUT exists but is not a readable HDF5 file.
   explicit PartedH5Writer(const std::string& output);
   ~PartedH5Writer();
 
@@ -56,15 +57,17 @@ class PartedH5Writer {
  private:
   std::string output_, parts_dir_;
   util::FileLock lock_;
-  // The done names as 128-bit digests (two independent 64-bit hashes; a false "done" needs
-  // both to collide): ~40 bytes per name instead of ~150-200 for the names in a std::set,
-  // which match-pairs paid per pair.
+  // The done names as 128-bit digests (two different 64-bit hashes, FNV-1a and a
+  // multiply-rotate one, both ours so that the digest is the same everywhere; a false "done"
+  // needs both to collide, ~n^2 / 2^129 for n names that are not crafted to collide): ~32
+  // bytes per name instead of ~150-200 for the names in a std::set, which match-pairs paid
+  // per pair.
   struct Digest {
     uint64_t a = 0, b = 0;
-    bool operator==(const Digest& o) const { return a == o.a && b == o.b; }
+    bool operator==(const Digest& o) const noexcept { return a == o.a && b == o.b; }
   };
   struct DigestHash {
-    size_t operator()(const Digest& d) const { return static_cast<size_t>(d.a); }
+    size_t operator()(const Digest& d) const noexcept { return static_cast<size_t>(d.b); }
   };
   static Digest DigestOf(const std::string& name);
   std::unordered_set<Digest, DigestHash> done_;
@@ -74,7 +77,7 @@ class PartedH5Writer {
   int next_part_ = 0, pending_ = 0, resumed_parts_ = 0, dropped_parts_ = 0;
 };
 
-// What to do with a group that is in more than one input of MergeH5Files.
+// What to do with a group that is in more than one input of MergeH5Files / AppendToCopyOf.
 enum class DuplicateGroups { kRefuse, kKeepFirst };
 
 struct MergeReport {
@@ -91,10 +94,17 @@ MergeReport MergeH5Files(const std::vector<std::string>& inputs, const std::stri
 // MergeH5Files({base, others...}, output, duplicates), but `output` starts as a byte copy
 // of `base` (a reflink where the file system has them, else an in-kernel copy) and only
 // the groups of `others` are copied into it: PartedH5Writer::Finish's merge, where `base`
-// is the output of an earlier run, and `dedode merge` when -o is its first input. So adding
-// to a large file costs its new groups, not a copy of every old group. Unlike MergeH5Files,
-// whatever else `base` holds besides its leaf groups stays, and `output` keeps `base`'s
-// file mode (plus the owner's write bit). `output` may be `base`.
+// is the output of an earlier run (or the first part), and `dedode merge` when -o is its
+// first input. So adding to a large file costs its new groups, not a copy of every old group.
+// Unlike MergeH5Files, `base` is not repacked: whatever it holds besides its leaf groups
+// (external links, named datatypes, groups without datasets) stays as it is, its groups are
+// not held to CopyBudget, and `output` keeps `base`'s file mode plus the owner's read and
+// write bits. The append runs in a forked child (libhdf5 writes into structures of the copy
+// that the read-only probe of `base` never decoded); if the child crashes, the merge is
+// done as MergeH5Files does, said on stderr. Throws naming the file: `base` missing, not
+// HDF5 or refused by the probe; a failed copy or write (a full disk); a duplicate under
+// kRefuse; a group of `others` whose name is a group of the output without datasets of its
+// own. On any error `output` is unchanged and the temporary removed. `output` may be `base`.
 MergeReport AppendToCopyOf(const std::string& base, const std::vector<std::string>& others, const std::string& output,
                            DuplicateGroups duplicates = DuplicateGroups::kRefuse);
 

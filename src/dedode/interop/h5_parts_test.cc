@@ -66,9 +66,13 @@ TEST(PartedH5Writer, UnreadablePartIsDroppedAndTemporariesRemoved) {
   fs::create_directories(out + ".parts");
   test::WriteBytes(out + ".parts/part-000000.h5", "not hdf5");
   test::WriteBytes(out + ".parts/part-000001.h5.tmp-99", "half");
+  test::WriteBytes(out + ".tmp-12345", "a final merge killed part-way");
+  test::WriteBytes(out + ".tmp-notes", "not ours");
   PartedH5Writer w(out);
   EXPECT_EQ(w.dropped_parts(), 1);
   EXPECT_FALSE(fs::exists(out + ".parts/part-000001.h5.tmp-99"));
+  EXPECT_FALSE(fs::exists(out + ".tmp-12345"));
+  EXPECT_TRUE(fs::exists(out + ".tmp-notes"));
   EXPECT_EQ(w.done_count(), 0u);
 }
 
@@ -135,6 +139,19 @@ TEST(AppendToCopyOf, StartsFromTheOldFileAndAddsTheOthersGroups) {
   const std::string before = test::ReadBytes(base);
   test::ExpectError<std::runtime_error>([&] { AppendToCopyOf(base, {part}, base); }, {"'b' is in both"});
   EXPECT_EQ(test::ReadBytes(base), before);  // refused: the old file stays as it was
+  EXPECT_FALSE(fs::exists(util::TemporaryPathFor(base)));
+  {
+    // A group of that name without datasets of its own ('a' is a parent in base): refused
+    // in either mode, naming the input.
+    io::H5File q(dir + "/parent.h5", io::H5File::Mode::kCreate);
+    q.WriteDataset("a/v", at::full({3}, 4.f));
+    q.Close();
+  }
+  const std::string which = "'a' of " + dir + "/parent.h5";
+  test::ExpectError<std::runtime_error>(
+      [&] { AppendToCopyOf(base, {dir + "/parent.h5"}, base, DuplicateGroups::kKeepFirst); },
+      {which.c_str(), "holds no datasets"});
+  EXPECT_EQ(test::ReadBytes(base), before);
   fs::permissions(base, fs::perms::owner_read | fs::perms::group_read, fs::perm_options::replace);
   const MergeReport r = AppendToCopyOf(base, {part}, base, DuplicateGroups::kKeepFirst);
   EXPECT_EQ(r.groups, 3);
@@ -150,6 +167,65 @@ TEST(AppendToCopyOf, StartsFromTheOldFileAndAddsTheOthersGroups) {
                                         {"missing.h5"});
   EXPECT_FALSE(fs::exists(dir + "/x.h5"));
   EXPECT_FALSE(fs::exists(util::TemporaryPathFor(dir + "/x.h5")));
+}
+
+// If the child that appends crashes (here on purpose), the merge is done again into a new
+// file, said on stderr, with the same groups.
+TEST(AppendToCopyOf, AChildCrashFallsBackToACopyOfEveryGroup) {
+  const std::string dir = test::TempDir(), base = dir + "/base.h5", part = dir + "/part.h5";
+  for (const std::string& f : {base, part}) {
+    io::H5File h(f, io::H5File::Mode::kCreate);
+    h.WriteDataset((f == base ? "x" : "y") + std::string("/v"), at::full({3}, f == base ? 1.f : 2.f));
+    h.Close();
+  }
+  setenv("DEDODE_TEST_APPEND_CRASH", "1", 1);
+  testing::internal::CaptureStderr();
+  const MergeReport r = AppendToCopyOf(base, {part}, base);
+  const std::string err = testing::internal::GetCapturedStderr();
+  unsetenv("DEDODE_TEST_APPEND_CRASH");
+  EXPECT_NE(err.find("libhdf5 crashed: signal 11"), std::string::npos) << err;
+  EXPECT_NE(err.find("copying every group into a new file instead"), std::string::npos) << err;
+  EXPECT_EQ(r.groups, 2);
+  EXPECT_EQ(Get(base, "x"), 1);
+  EXPECT_EQ(Get(base, "y"), 2);
+  EXPECT_FALSE(fs::exists(util::TemporaryPathFor(base)));
+}
+
+// An h5py file (default "earliest" format bounds, old-style groups) extended with groups
+// added below one of its existing groups reads back in h5py, old and new data intact.
+TEST(AppendToCopyOf, ExtendsAnH5pyFile) {
+  DEDODE_REQUIRE_PYTHON("h5py");
+  const std::string dir = test::TempDir(), base = dir + "/hloc.h5", part = dir + "/part.h5";
+  test::WriteBytes(dir + "/make.py", R"PY(
+import sys, h5py, numpy as np
+with h5py.File(sys.argv[1], "w") as f:
+    for i in range(12):  # more than 8 links: a dense group once the 1.8 format takes over
+        g = f.create_group("scene/%02d.jpg" % i)
+        g["keypoints"] = np.full((5, 2), i, np.float32)
+        g["descriptors"] = np.full((4, 5), i, np.float16)
+)PY");
+  test::WriteBytes(dir + "/check.py", R"PY(
+import sys, h5py, numpy as np
+with h5py.File(sys.argv[1], "r") as f:
+    names = sorted(f["scene"].keys())
+    assert names == ["%02d.jpg" % i for i in range(12)] + ["new%d.jpg" % i for i in range(3)], names
+    for i in range(12):
+        assert (f["scene/%02d.jpg/keypoints" % i][()] == i).all()
+    for i in range(3):
+        assert (f["scene/new%d.jpg/v" % i][()] == 100 + i).all()
+print("ok")
+)PY");
+  std::string out;
+  ASSERT_EQ(test::RunCommand("/usr/bin/python3 " + dir + "/make.py " + base, &out), 0) << out;
+  {
+    io::H5File p(part, io::H5File::Mode::kCreate);
+    for (int i = 0; i < 3; ++i) p.WriteDataset("scene/new" + std::to_string(i) + ".jpg/v", at::full({2}, 100.f + i));
+    p.Close();
+  }
+  const MergeReport r = AppendToCopyOf(base, {part}, base);
+  EXPECT_EQ(r.groups, 15);
+  ASSERT_EQ(test::RunCommand("/usr/bin/python3 " + dir + "/check.py " + base, &out), 0) << out;
+  EXPECT_NE(out.find("ok"), std::string::npos) << out;
 }
 
 // The merge copies groups itself (not H5Ocopy, which crashes on a failed write): whatever

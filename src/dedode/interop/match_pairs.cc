@@ -128,9 +128,9 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
   PairMatchingReport report;
   std::vector<size_t> todo;  // indices into `pairs`: 8 bytes per pair, not a copy of the names
   {
-    // Each unordered pair once: its key in either order, the smaller of the two (names in a
-    // key have no '/', NamesToPair, so the two orders of one pair are the only equal keys).
-    // Freed before the matching.
+    // Each unordered pair once, keyed by the smaller of its two NamesToPair keys (the
+    // names' '/' become '-', so the two orders of one pair give the same key, and so do
+    // names that differ only there, as in hloc). Freed before the matching.
     std::unordered_set<std::string> seen;
     seen.reserve(pairs.size());
     for (size_t i = 0; i < pairs.size(); ++i) {

@@ -126,7 +126,11 @@ H5File::H5File(const std::string& path, Mode mode) : path_(path) {
   if (!std::filesystem::is_regular_file(path)) throw std::runtime_error(path + ": file not found");
   if (H5Fis_hdf5(path.c_str()) <= 0) throw std::runtime_error(path + ": not an HDF5 file");
   ProbeH5File(path);  // libhdf5 crashes on some corrupt files: look at it in a child first
-  id_ = H5Fopen(path.c_str(), mode == Mode::kRead ? H5F_ACC_RDONLY : H5F_ACC_RDWR, H5P_DEFAULT);
+  // Objects added to an existing file use the 1.8 format too (as kCreate), also in a file
+  // written with h5py's default "earliest" bounds, whose old-style groups are larger.
+  Handle fapl{H5Pcreate(H5P_FILE_ACCESS), H5Pclose};
+  if (mode == Mode::kReadWrite) H5Pset_libver_bounds(fapl.id, H5F_LIBVER_V18, H5F_LIBVER_LATEST);
+  id_ = H5Fopen(path.c_str(), mode == Mode::kRead ? H5F_ACC_RDONLY : H5F_ACC_RDWR, fapl.id);
   if (id_ < 0) throw std::runtime_error(path + ": cannot open HDF5 file (corrupt, or locked by another writer?)");
 }
 

@@ -45,10 +45,17 @@ herr_t ProbeLink(hid_t group, const char* name, const H5L_info_t* info, void*) {
   return H5Lexists(group, name, H5P_DEFAULT) < 0 ? -1 : 0;
 }
 
-herr_t ProbeObject(hid_t obj, const char* name, const H5O_info_t* info, void* link_error) {
+// One object of the visit. Errors are recorded in *failed and the visit goes on (returning
+// 0), so that every object and link after a failing one is probed too: the parent's own
+// reads may get past an error that would have ended the visit.
+herr_t ProbeObject(hid_t obj, const char* name, const H5O_info_t* info, void* failed) {
+  bool& error = *static_cast<bool*>(failed);
   if (info->type == H5O_TYPE_DATASET) {
     const hid_t ds = H5Dopen2(obj, name, H5P_DEFAULT);
-    if (ds < 0) return -1;
+    if (ds < 0) {
+      error = true;
+      return 0;
+    }
     const hid_t space = H5Dget_space(ds), type = H5Dget_type(ds), dcpl = H5Dget_create_plist(ds);
     if (space >= 0) {
       hsize_t dims[H5S_MAX_RANK];
@@ -58,20 +65,22 @@ herr_t ProbeObject(hid_t obj, const char* name, const H5O_info_t* info, void* li
     if (type >= 0) H5Tclose(type);
     if (dcpl >= 0) H5Pclose(dcpl);
     // Its attributes through the open dataset: a second H5Oopen of it cost ~15% of a walk.
-    const herr_t attrs = H5Aiterate2(ds, H5_INDEX_NAME, H5_ITER_NATIVE, nullptr, ProbeAttribute, nullptr);
+    if (H5Aiterate2(ds, H5_INDEX_NAME, H5_ITER_NATIVE, nullptr, ProbeAttribute, nullptr) < 0) error = true;
     H5Dclose(ds);
-    return attrs < 0 ? -1 : 0;
+    return 0;
   }
   const hid_t o = H5Oopen(obj, name, H5P_DEFAULT);
-  if (o < 0) return -1;
+  if (o < 0) {
+    error = true;
+    return 0;
+  }
   // A group's links here, once per group as the visit reaches each group once: a separate
-  // H5Lvisit of the file cost ~25% of the walk (full path names, its own visited set). A
-  // link error is recorded and the walk goes on, so that the objects after it are probed too.
+  // H5Lvisit of the file cost ~25% of the walk (full path names, its own visited set).
   if (info->type == H5O_TYPE_GROUP && H5Literate(o, H5_INDEX_NAME, H5_ITER_NATIVE, nullptr, ProbeLink, nullptr) < 0)
-    *static_cast<bool*>(link_error) = true;
-  const herr_t attrs = H5Aiterate2(o, H5_INDEX_NAME, H5_ITER_NATIVE, nullptr, ProbeAttribute, nullptr);
+    error = true;
+  if (H5Aiterate2(o, H5_INDEX_NAME, H5_ITER_NATIVE, nullptr, ProbeAttribute, nullptr) < 0) error = true;
   H5Oclose(o);
-  return attrs < 0 ? -1 : 0;
+  return 0;
 }
 
 [[noreturn]] void Walk(const std::string& path) {
@@ -81,9 +90,8 @@ herr_t ProbeObject(hid_t obj, const char* name, const H5O_info_t* info, void* li
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
   const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
   if (f < 0) _exit(kHdf5Error);
-  bool link_error = false;
-  const bool ok =
-      H5Ovisit2(f, H5_INDEX_NAME, H5_ITER_NATIVE, ProbeObject, &link_error, H5O_INFO_BASIC) >= 0 && !link_error;
+  bool failed = false;
+  const bool ok = H5Ovisit2(f, H5_INDEX_NAME, H5_ITER_NATIVE, ProbeObject, &failed, H5O_INFO_BASIC) >= 0 && !failed;
   _exit(ok ? kWalked : kHdf5Error);  // no atexit handlers, no flushes of the parent's buffers
 }
 
