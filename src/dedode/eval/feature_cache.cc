@@ -10,17 +10,13 @@
 #include "dedode/io/npy.h"
 #include "dedode/io/zip_archive.h"
 #include "dedode/models/fused_net.h"
+#include "dedode/util/fnv1a.h"
 
 namespace dedode::eval {
 
 std::string HashHex(const std::string& text) {
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : text) {
-    h ^= c;
-    h *= 1099511628211ull;
-  }
   char buf[17];
-  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(h));
+  std::snprintf(buf, sizeof buf, "%016llx", static_cast<unsigned long long>(util::Fnv1a64(text)));
   return buf;
 }
 

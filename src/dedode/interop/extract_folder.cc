@@ -11,6 +11,7 @@
 #include "dedode/interop/h5_parts.h"
 #include "dedode/io/image.h"
 #include "dedode/io/image_list.h"
+#include "dedode/util/fnv1a.h"
 #include "dedode/util/interrupt.h"
 #include "dedode/util/process_stats.h"
 
@@ -30,12 +31,7 @@ void FolderExtractionOptions::Check() const {
 }
 
 int ShardOf(const std::string& name, int count) {
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : name) {
-    h ^= c;
-    h *= 1099511628211ull;
-  }
-  return 1 + static_cast<int>(h % static_cast<uint64_t>(count));
+  return 1 + static_cast<int>(util::Fnv1a64(name) % static_cast<uint64_t>(count));
 }
 
 namespace {

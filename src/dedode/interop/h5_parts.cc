@@ -22,6 +22,7 @@
 
 #include "dedode/io/h5_probe.h"
 #include "dedode/util/atomic_file.h"
+#include "dedode/util/fnv1a.h"
 
 namespace dedode::interop {
 namespace fs = std::filesystem;
@@ -109,8 +110,7 @@ io::H5File& PartedH5Writer::Current() {
 
 PartedH5Writer::Digest PartedH5Writer::DigestOf(const std::string& name) {
   Digest d;
-  d.a = 0xcbf29ce484222325ull;  // FNV-1a, 64 bits
-  for (const unsigned char c : name) d.a = (d.a ^ c) * 0x100000001b3ull;
+  d.a = util::Fnv1a64(name);
   // 8 bytes at a time: multiply, rotate, multiply (MurmurHash's round), then splitmix64's
   // finaliser; the length is mixed in, so that trailing zero bytes count.
   uint64_t h = 0x9e3779b97f4a7c15ull ^ (name.size() * 0xff51afd7ed558ccdull);

@@ -22,6 +22,7 @@
 #include "dedode/train/lightglue_gt.h"
 #include "dedode/train/lightglue_loss.h"
 #include "dedode/train/steer_augment.h"
+#include "dedode/util/fnv1a.h"
 
 namespace dedode::train {
 
@@ -34,11 +35,7 @@ uint64_t Mix(uint64_t a, uint64_t b) {  // splitmix64 of a combination
 
 json Finite(double v) { return std::isfinite(v) ? json(v) : json(nullptr); }
 
-uint64_t NameSeed(const std::string& name) {  // FNV-1a: the same on every standard library
-  uint64_t h = 0xcbf29ce484222325ULL;
-  for (unsigned char c : name) h = (h ^ c) * 0x100000001b3ULL;
-  return h;
-}
+uint64_t NameSeed(const std::string& name) { return util::Fnv1a64(name); }  // the same on every library
 
 namespace {
 
