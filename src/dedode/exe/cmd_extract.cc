@@ -133,9 +133,11 @@ void RegisterExtract(CLI::App& app, Action* run) {
       util::FileLock lock(m->output);
       const auto duplicates = m->keep_first ? interop::DuplicateGroups::kKeepFirst : interop::DuplicateGroups::kRefuse;
       // -o is the first input: extended (a copy of it plus the others' groups), not rebuilt.
+      // The non-throwing overloads: an unreadable -o is then not "the first input", and
+      // the merge's own open names the file and the reason.
       std::error_code ec;
       const bool extend =
-          std::filesystem::exists(m->output) && std::filesystem::equivalent(m->inputs.front(), m->output, ec);
+          std::filesystem::exists(m->output, ec) && std::filesystem::equivalent(m->inputs.front(), m->output, ec);
       const interop::MergeReport r =
           extend ? interop::AppendToCopyOf(m->inputs.front(), {m->inputs.begin() + 1, m->inputs.end()}, m->output,
                                            duplicates)

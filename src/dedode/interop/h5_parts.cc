@@ -22,6 +22,7 @@
 
 #include "dedode/io/h5_probe.h"
 #include "dedode/util/atomic_file.h"
+#include "dedode/util/crash_signals.h"
 #include "dedode/util/fnv1a.h"
 
 namespace dedode::interop {
@@ -322,8 +323,7 @@ MergeReport AppendToCopyOf(const std::string& base, const std::vector<std::strin
   }
   if (pid == 0) {
     ::close(fds[0]);
-    // The parent's crash handlers (ASan's, libFuzzer's) would turn a crash into an exit code.
-    for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT}) signal(sig, SIG_DFL);
+    util::ResetCrashSignalsInChild();                             // a crash here ends the child by its signal
     if (std::getenv("DEDODE_TEST_APPEND_CRASH")) raise(SIGSEGV);  // the test of the fallback below
     AppendReply reply;
     std::string message;

@@ -1,7 +1,6 @@
 #include "dedode/io/h5_probe.h"
 
 #include <hdf5.h>
-#include <signal.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -15,6 +14,8 @@
 #include <stdexcept>
 #include <thread>
 #include <tuple>
+
+#include "dedode/util/crash_signals.h"
 
 namespace dedode::io {
 namespace {
@@ -84,9 +85,7 @@ herr_t ProbeObject(hid_t obj, const char* name, const H5O_info_t* info, void* fa
 }
 
 [[noreturn]] void Walk(const std::string& path) {
-  // The parent's crash handlers (ASan's, libFuzzer's) would turn a crash here into an
-  // ordinary exit code: let the signal end the child so that the parent sees it.
-  for (int sig : {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT}) signal(sig, SIG_DFL);
+  util::ResetCrashSignalsInChild();  // a crash here ends the child by its signal
   H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr);
   const hid_t f = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
   if (f < 0) _exit(kHdf5Error);
