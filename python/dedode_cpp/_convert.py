@@ -1,12 +1,15 @@
 """numpy / torch conversions. torch is never imported here unless the caller passed a
 torch tensor (so it is importable); dedode_cpp itself needs only numpy."""
+import sys
+
 import numpy as np
 
 
 def is_torch(x):
-    """True for a torch.Tensor, without importing torch."""
-    t = type(x)
-    return t.__module__.split(".")[0] == "torch" and hasattr(x, "detach") and hasattr(x, "device")
+    """True for a torch.Tensor or a subclass of it (torchvision's tv_tensors.Image, ...),
+    without importing torch: a tensor exists only once torch is imported."""
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(x, torch.Tensor)
 
 
 def to_numpy(x, dtype=None):

@@ -86,6 +86,30 @@ def test_bad_arrays(s_extractor, rgb):
         s_extractor.extract(12)
 
 
+def test_equal_dtypes_of_other_objects_and_byte_orders(s_extractor, rgb, from_file):
+    # An array that went through pickle (multiprocessing, DataLoader workers) carries a dtype
+    # equal to numpy's uint8 but another object; big-endian 16-bit arrays (PIL's I;16B) have
+    # an equal kind and size. Both are images like any other.
+    import pickle
+
+    unpickled = pickle.loads(pickle.dumps(rgb))
+    _same(s_extractor.extract(unpickled, num_keypoints=3000), from_file)
+    little = rgb.astype(np.uint16) * 257
+    _same(s_extractor.extract(little.astype(">u2"), num_keypoints=3000),
+          s_extractor.extract(little, num_keypoints=3000))
+
+
+def test_float_images_out_of_range_are_refused_when_drawn_or_written(rgb, tmp_path):
+    small = np.ascontiguousarray(rgb[:64, :64])
+    with pytest.raises(ValueError, match=r"in \[0, 1\]"):
+        dedode_cpp.write_image(str(tmp_path / "o.png"), small.astype(np.float32))  # 0-255 floats
+    with pytest.raises(ValueError, match=r"in \[0, 1\]"):
+        k = np.zeros((1, 2), np.float32)
+        dedode_cpp.draw_matches(small.astype(np.float32), k, small, k)
+    dedode_cpp.write_image(str(tmp_path / "o.png"), small.astype(np.float32) / 255)
+    np.testing.assert_array_equal(dedode_cpp.read_image(str(tmp_path / "o.png")), small)
+
+
 def test_outputs_are_zero_copy_views_that_own_their_memory(s_extractor, rgb):
     f = s_extractor.extract(rgb, num_keypoints=500)
     k = f.keypoints

@@ -97,3 +97,23 @@ def test_matcher_input_checks(s_extractor, image_a):
     lg = s_extractor.matcher("lightglue")
     with pytest.raises(ValueError):
         lg.match(other_dim, other_dim)  # LightGlue-S takes 128-d descriptions
+
+
+def test_a_bad_steerer_is_refused_when_the_matcher_is_made():
+    with pytest.raises(ValueError, match="C5"):
+        dedode_cpp.Matcher("dual-softmax", steerer="C5")
+
+
+def test_a_zero_description_row_leaves_the_other_matches(s_extractor, image_a):
+    # describe() at a point outside the image gives a zero row; the official x / x.norm()
+    # made it NaN, which emptied the whole match.
+    f = s_extractor.extract(image_a, num_keypoints=300)
+    m = dedode_cpp.Matcher("dual-softmax")
+    n = len(m.match(f, f))
+    d = f.descriptions.copy()
+    d[5] = 0
+    zero = dedode_cpp.Features(f.keypoints, f.scores, d, f.width, f.height)
+    assert len(m.match(zero, f)) >= n - 2
+    d[6, 0] = np.inf
+    with pytest.raises(ValueError, match="NaN or infinit"):
+        m.match(dedode_cpp.Features(f.keypoints, f.scores, d, f.width, f.height), f)

@@ -21,6 +21,20 @@ def test_torch_images_give_torch_features(s_extractor, image_a):
     assert isinstance(r.indices, torch.Tensor) and len(r) > 900  # an image against itself
 
 
+def test_tensor_subclasses_are_tensors(s_extractor, image_a):
+    # torchvision's tv_tensors.Image and the like live in other modules: still tensors.
+    class Image(torch.Tensor):
+        pass
+
+    Image.__module__ = "torchvision.tv_tensors._image"
+    rgb = dedode_cpp.read_image(image_a)
+    chw = (torch.from_numpy(rgb).permute(2, 0, 1).float() / 255).as_subclass(Image)
+    f = s_extractor.extract(chw, num_keypoints=500)
+    g = s_extractor.extract(rgb.astype(np.float32) / 255, num_keypoints=500)
+    assert isinstance(f.keypoints, torch.Tensor)
+    np.testing.assert_array_equal(f.keypoints.numpy(), g.keypoints)
+
+
 def test_official_shape_with_torch_and_a_state_dict(reference):
     sd = torch.load(reference / "detector_L_random.pth", map_location="cpu")
     det = dedode_cpp.dedode_detector_L(weights=sd)

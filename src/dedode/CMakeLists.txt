@@ -290,6 +290,7 @@ if(DEDODE_BUILD_TESTS)
     models/load_preset_test.cc
     feature/extractor_test.cc
     feature/draw_score_map_test.cc
+    feature/draw_matches_test.cc
     feature/opencv_adapters_test.cc
     io/numpy_pickle_test.cc
     geometry/pose_test.cc
@@ -317,7 +318,7 @@ if(DEDODE_BUILD_TESTS)
   endif()
   if(DEDODE_BUILD_INTEROP)
     list(APPEND DEDODE_CORE_TESTS io/hostile_inputs_test.cc interop/features_h5_test.cc interop/h5_parts_test.cc
-         interop/pairs_test.cc interop/exif_focal_test.cc interop/colmap_database_test.cc
+         interop/pairs_test.cc interop/exif_focal_test.cc interop/colmap_database_test.cc interop/colmap_import_test.cc
          interop/extract_folder_test.cc)
     list(APPEND DEDODE_CORE_TEST_LIBRARIES dedode_interop SQLite::SQLite3)
   endif()

@@ -434,10 +434,23 @@ TEST(CliShared, RotationBenchmarkAndSteeredMatch) {
   EXPECT_NE(out.find("| 180-360 deg |"), std::string::npos) << out;
   EXPECT_NE(
       test::RunCommand(Cli() + " eval homography --synthetic-from " + test::Shared("datasets/photos/heldout/kodak") +
-                           " --num-pairs 1 --methods dedode-steered --size 64x64",
+                           " --num-pairs 1 --methods dedode-steered --size 64x64 --detector " +
+                           test::Reference("detector_L_random.pth") + " --descriptor " +
+                           test::Reference("descriptor_B_random.pth"),
                        &out),
       0);
   EXPECT_NE(out.find("needs --steerer"), std::string::npos) << out;
+  // --descriptor auto (the bundled S, SO2-steerable, when no official file is found: an
+  // empty HOME and weights folder) brings its steerer, as in `match`.
+  const std::string empty = test::TempDir() + "/no_weights";
+  std::filesystem::create_directories(empty);
+  ASSERT_EQ(test::RunCommand("HOME=" + empty + " DEDODE_WEIGHTS_DIR=" + empty + " " + Cli() +
+                                 " eval homography --synthetic-from " + test::Shared("datasets/photos/heldout/kodak") +
+                                 " --num-pairs 1 --methods dedode-steered --size 64x64 -n 100 --descriptor auto",
+                             &out),
+            0)
+      << out;
+  EXPECT_NE(out.find("SO2"), std::string::npos) << out;
   const std::string m = Cli() + " match " + test::Reference("im_A.jpg") + " " + test::Reference("im_B.jpg") +
                         " --size 128x128 -n 300 --matcher dual-softmax --steerer C4 --steer-mode max-matches";
   ASSERT_EQ(test::RunCommand(m, &out), 0) << out;

@@ -15,6 +15,7 @@
 #include "dedode/exe/interop_steps.h"
 #include "dedode/interop/colmap_import.h"
 #include "dedode/io/colmap_model.h"
+#include "dedode/io/image_list.h"
 #include "dedode/util/device.h"
 #include "dedode/util/interrupt.h"
 #include "dedode/util/progress.h"
@@ -162,6 +163,18 @@ int RunSfm(SfmFlags& f) {
   f.matching.steerer = ResolveSteerFlags(f.steer, f.common.descriptor, "sfm");
   f.matching.steering = f.steer.steering;
   f.matching.Check();
+  // Names the later steps cannot take are refused now, not after an extraction of hours:
+  // COLMAP's pairs list (pairs.txt) is split at blanks.
+  const std::vector<std::string> listed = io::ListImages(f.images);
+  if (listed.size() < 2)
+    throw std::invalid_argument("sfm: needs at least 2 images, found " + std::to_string(listed.size()) + " in '" +
+                                f.images + "'");
+  for (const std::string& p : listed) {
+    const std::string name = fs::path(p).lexically_relative(f.images).generic_string();
+    if (name.find_first_of(" \t\r\n") != std::string::npos)
+      throw std::invalid_argument("sfm: image name '" + name +
+                                  "' contains a blank, which COLMAP's pairs list (pairs.txt) cannot hold; rename it");
+  }
   util::StopSignals stop("sfm");  // each stage stops cleanly; COLMAP's tools get the signal passed on
   std::cerr << "[1/5] extract\n";
   const interop::FolderExtractionReport er = RunFolderExtraction(f.common, f.folder, [&](const feature::Extractor& ex) {
@@ -176,8 +189,9 @@ int RunSfm(SfmFlags& f) {
   const double t_match = since();
   std::cerr << "[3/5] COLMAP database\n";
   f.import.overwrite = true;
-  if (!PrintImport(db, interop::ImportToColmap(f.images, features, matches, pairs, db, f.import)))
-    return util::StopExitCode();
+  const interop::ColmapImportReport imported =
+      interop::ImportToColmap(f.images, features, matches, pairs, db, f.import);
+  if (!PrintImport(db, imported)) return util::StopExitCode();
   std::cerr << "[4/5] colmap matches_importer (geometric verification)\n";
   const bool verified = RunTool(
       {f.colmap, "matches_importer", "--database_path", db, "--match_list_path", f.pairs.pairs_out, "--match_type",
@@ -191,7 +205,14 @@ int RunSfm(SfmFlags& f) {
   fs::create_directories(sparse);
   std::vector<std::string> mapper{f.colmap,       "mapper", "--database_path", db,
                                   "--image_path", f.images, "--output_path",   sparse.string()};
-  if (!f.import.known_cameras.empty())  // calibrated: COLMAP keeps the intrinsics
+  // Calibrated: COLMAP keeps the intrinsics. Its mapper fixes them for every camera or for
+  // none, so a model that covers only some images leaves them all refined (the others start
+  // from EXIF or the default focal length and must be refined).
+  const bool all_known = !f.import.known_cameras.empty() && imported.known_cameras == imported.images;
+  if (!f.import.known_cameras.empty() && !all_known)
+    std::cerr << "sfm: --cameras gives the cameras of " << imported.known_cameras << " of " << imported.images
+              << " images: the mapper refines every camera's intrinsics (it fixes all or none)\n";
+  if (all_known)
     for (const char* opt :
          {"--Mapper.ba_refine_focal_length", "--Mapper.ba_refine_principal_point", "--Mapper.ba_refine_extra_params"})
       mapper.insert(mapper.end(), {opt, "0"});
@@ -259,6 +280,10 @@ void RegisterColmap(CLI::App& app, Action* run) {
     *run = [f] {
       std::vector<interop::ImagePair> pairs;
       if (!f->pairs.empty()) pairs = interop::ReadPairsFile(f->pairs);
+      // An empty list would read as "no --pairs" below, i.e. every pair of matches.h5.
+      if (!f->pairs.empty() && pairs.empty())
+        throw std::invalid_argument("--pairs " + f->pairs + " lists no pairs (leave --pairs out for every pair of " +
+                                    f->matches + ")");
       util::StopSignals stop("colmap");
       return PrintImport(f->database,
                          interop::ImportToColmap(f->images, f->features, f->matches, pairs, f->database, f->options))

@@ -202,6 +202,9 @@ int RunHomography(HomographyFlags& f) {
     if (f.zoom) return std::make_pair(std::pow(f.max_zoom, lo), std::pow(f.max_zoom, hi));
     return std::make_pair(360.0 * lo, 360.0 * hi);
   };
+  // The default steerer is the resolved descriptor's ("auto" may become the bundled S,
+  // which has one): resolved first, as `match` does (only when a DeDoDe method runs).
+  if (f.methods.find("dedode") != std::string::npos) ResolveModelFlags(f.common);
   const std::string steerer_spec = f.steerer.empty() ? feature::DefaultSteererSpec(f.common.descriptor) : f.steerer;
   std::vector<eval::HomographyMethodResult> results;
   std::vector<std::vector<eval::HomographyMethodResult>> per_bin(num_bins);

@@ -48,6 +48,7 @@ interop::FolderExtractionReport RunFolderExtraction(CommonFlags& common, interop
   printer.Finish();
   std::cout << folder.output << ": " << r.extracted << " images extracted, " << r.skipped << " already there (shard "
             << folder.shard_index << "/" << folder.shard_count << ": " << r.in_shard << " of " << r.listed << " images";
+  if (r.repeated) std::cout << "; " << r.repeated << " repeated names of the list extracted once";
   if (r.resumed_parts) std::cout << "; resumed " << r.resumed_parts << " committed parts";
   std::cout << "), " << r.keypoints << " keypoints, " << r.seconds << " s";
   if (r.extracted) std::cout << " (" << 1000.0 * r.seconds / double(r.extracted) << " ms/image)";

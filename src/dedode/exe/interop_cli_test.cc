@@ -459,6 +459,32 @@ TEST(InteropCli, SfmRefusesAMatcherOrSteererOfAnotherDimensionBeforeExtracting) 
   EXPECT_EQ(log.find("kp)"), std::string::npos) << "an image was extracted first:\n" << log;
 }
 
+// sfm refuses, before any extraction, a folder whose names COLMAP's pairs list cannot hold
+// (blanks: they used to fail only when pairs.txt was written, after the extraction) and a
+// folder of fewer than 2 images; `colmap --pairs` of an empty list is not "every pair".
+TEST(InteropCli, SfmRefusesBlankNamesAndSingleImagesAndColmapAnEmptyPairsList) {
+  const std::string dir = test::TempDir();
+  cv::Mat a = cv::imread(std::string(DEDODE_SOURCE_DIR) + "/examples/data/im_A.jpg");
+  ASSERT_FALSE(a.empty());
+  cv::resize(a, a, cv::Size(160, 120), 0, 0, cv::INTER_AREA);
+  fs::create_directories(dir + "/blank");
+  fs::create_directories(dir + "/one");
+  for (const char* name : {"blank/my photo.jpg", "blank/b.jpg", "one/a.jpg"}) cv::imwrite(dir + "/" + name, a);
+  std::string log;
+  const std::string sfm = test::CliPath() + " sfm --size 160x120 -n 200 --matcher dual-softmax ";
+  EXPECT_NE(test::RunCommand(sfm + dir + "/blank --out " + dir + "/o1", &log), 0);
+  EXPECT_NE(log.find("image name 'my photo.jpg' contains a blank"), std::string::npos) << log;
+  EXPECT_EQ(log.find("[1/5]"), std::string::npos) << "extracted first:\n" << log;
+  EXPECT_NE(test::RunCommand(sfm + dir + "/one --out " + dir + "/o2", &log), 0);
+  EXPECT_NE(log.find("sfm: needs at least 2 images, found 1"), std::string::npos) << log;
+  test::WriteBytes(dir + "/empty.txt", "# no pairs\n");
+  EXPECT_NE(test::RunCommand(test::CliPath() + " colmap --features " + dir + "/f.h5 --matches " + dir +
+                                 "/m.h5 --database " + dir + "/d.db --pairs " + dir + "/empty.txt",
+                             &log),
+            0);
+  EXPECT_NE(log.find("empty.txt lists no pairs"), std::string::npos) << log;
+}
+
 // match-pairs --steerer on a collection of turned copies (0, 90 and 180 degrees) of one
 // photo: with the bundled S's steerer (SO2) most matches of every pair land on the true
 // rotation, for dual-softmax and for LightGlue-S; unsteered, almost none do. `auto` takes

@@ -4,6 +4,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <stdexcept>
 #include <string>
@@ -36,10 +38,19 @@ cv::Mat RgbToBgr8(const cv::Mat& rgb) {
 
 namespace {
 
+// Scaled by `scale`, at least one pixel each way (a 1 x 4000 strip scaled to 600 rows).
 cv::Mat ToBgr8(const cv::Mat& rgb, double scale) {
   cv::Mat out;
-  cv::resize(RgbToBgr8(rgb), out, cv::Size(), scale, scale, cv::INTER_AREA);
+  const cv::Size size(std::max(1, int(std::lround(rgb.cols * scale))), std::max(1, int(std::lround(rgb.rows * scale))));
+  cv::resize(RgbToBgr8(rgb), out, size, 0, 0, cv::INTER_AREA);
   return out;
+}
+
+// The scale that brings an image to the drawing's height, capped so that it is at most
+// 4 heights wide: an extreme aspect ratio (1 x 4000) would otherwise ask for a canvas of
+// millions of columns (gigabytes) instead of a picture.
+double DrawScale(const cv::Mat& rgb, int height) {
+  return std::min(double(height) / rgb.rows, 4.0 * height / rgb.cols);
 }
 
 }  // namespace
@@ -50,7 +61,7 @@ cv::Mat DrawMatches(const cv::Mat& rgb_a, const at::Tensor& kpts_a, const cv::Ma
   if (rgb_a.empty() || rgb_b.empty()) throw std::invalid_argument("DrawMatches: empty image");
   if (kpts_a.dim() != 2 || kpts_a.size(1) != 2 || !kpts_a.sizes().equals(kpts_b.sizes()))
     throw std::invalid_argument("DrawMatches: keypoints must be two (K, 2) tensors of equal size");
-  const double sa = double(o.height) / rgb_a.rows, sb = double(o.height) / rgb_b.rows;
+  const double sa = DrawScale(rgb_a, o.height), sb = DrawScale(rgb_b, o.height);
   cv::Mat a = ToBgr8(rgb_a, sa), b = ToBgr8(rgb_b, sb);
   cv::Mat canvas(o.height, a.cols + b.cols, CV_8UC3, cv::Scalar(0, 0, 0));
   a.copyTo(canvas(cv::Rect(0, 0, a.cols, std::min(a.rows, o.height))));

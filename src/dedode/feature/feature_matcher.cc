@@ -3,6 +3,7 @@
 #include <ATen/ATen.h>
 
 #include <sstream>
+#include <string>
 #include <stdexcept>
 
 #include "dedode/util/device.h"
@@ -39,9 +40,18 @@ FeatureMatcher::FeatureMatcher(const FeatureMatcherOptions& options, models::Lig
   lightglue_ = std::make_shared<const LightGlueMatcher>(std::move(net), options_.lightglue, options_.device);
 }
 
+void CheckRowsAgree(const ImageFeatures& f, const std::string& side) {
+  const auto rows = [](const at::Tensor& t) { return t.dim() == 3 ? t.size(1) : t.dim() >= 1 ? t.size(0) : 0; };
+  if (f.keypoints.defined() && f.descriptions.defined() && rows(f.keypoints) != rows(f.descriptions))
+    throw std::invalid_argument("matching: image " + side + " has " + std::to_string(rows(f.keypoints)) +
+                                " keypoints but " + std::to_string(rows(f.descriptions)) + " descriptions");
+}
+
 FeatureMatch FeatureMatcher::Match(const ImageFeatures& a, const ImageFeatures& b) const {
   if (!a.descriptions.defined() || !b.descriptions.defined())
     throw std::invalid_argument("matching needs descriptions of both images");
+  CheckRowsAgree(a, "A");
+  CheckRowsAgree(b, "B");
   if (IsPyramidPair(a, b)) {
     FeatureMatch out;
     PyramidMatch pm = MatchPyramidLevels(

@@ -37,6 +37,10 @@ struct FeatureMatch {
                                           // empty for single-scale features
 };
 
+// Throws std::invalid_argument naming `side` when the features hold a different number of
+// keypoints and descriptions (a match index would then point past one of them).
+void CheckRowsAgree(const ImageFeatures& features, const std::string& side);
+
 class FeatureMatcher {
  public:
   // Dual-softmax (options.type must be kDualSoftmax).

@@ -20,7 +20,28 @@ void MatcherOptions::Check() const {
                                 std::to_string(inv_temperature));
   if (!(threshold >= 0 && threshold < 1))
     throw std::invalid_argument("match threshold must be in [0, 1), got " + std::to_string(threshold));
-  if (memory_budget_mb <= 0) throw std::invalid_argument("memory_budget_mb must be positive");
+  if (memory_budget_mb <= 0 || memory_budget_mb > (int64_t(1) << 30))  // (in bytes it must fit in 64 bits)
+    throw std::invalid_argument("memory_budget_mb must be in [1, 2^30], got " + std::to_string(memory_budget_mb));
+}
+
+void CheckFiniteDescriptions(const at::Tensor& d, const std::string& what) {
+  if (d.numel() == 0) return;
+  const at::Tensor bad = at::isfinite(d).all(-1).logical_not_();
+  if (!bad.any().item<bool>()) return;
+  const int64_t row = bad.nonzero().flatten()[0].item<int64_t>();
+  throw std::invalid_argument(what + " hold NaN or infinity (row " + std::to_string(row) + " of " +
+                              std::to_string(d.size(0)) + ")");
+}
+
+at::Tensor NormalizedDescriptions(const at::Tensor& d, const std::string& what) {
+  const at::Tensor norm = d.norm(2, -1, true);
+  // A row with NaN / inf has a non-finite norm: the element-wise check (one more pass over
+  // the descriptions) runs only then.
+  if (d.numel() && !at::isfinite(norm).all().item<bool>()) {
+    CheckFiniteDescriptions(d, what);
+    throw std::invalid_argument(what + " hold values too large to normalise (their squares overflow float32)");
+  }
+  return d / norm.clamp_min(1e-12);
 }
 
 namespace {
@@ -63,11 +84,19 @@ Matches MatchMaxOver(const std::vector<at::Tensor>& desc_as, const at::Tensor& d
     out.probabilities = at::empty({0}, a.options());
     return out;
   }
-  for (at::Tensor& v : as) {
-    if (o.normalize) v = v / v.norm(2, -1, true);
-    v = v * o.inv_temperature;
+  for (size_t k = 0; k < as.size(); ++k) {
+    const std::string what =
+        "DualSoftmaxMatch: descriptions A" + (as.size() > 1 ? " (version " + std::to_string(k) + ")" : "");
+    if (o.normalize)
+      as[k] = NormalizedDescriptions(as[k], what);
+    else
+      CheckFiniteDescriptions(as[k], what);
+    as[k] = as[k] * o.inv_temperature;
   }
-  if (o.normalize) b = b / b.norm(2, -1, true);
+  if (o.normalize)
+    b = NormalizedDescriptions(b, "DualSoftmaxMatch: descriptions B");
+  else
+    CheckFiniteDescriptions(b, "DualSoftmaxMatch: descriptions B");
   // The similarities of a row strip: the maximum over the versions.
   const auto strip_similarities = [&](int64_t r0, int64_t n) {
     at::Tensor s = kernels::MatMulNT(as[0].narrow(0, r0, n), b);

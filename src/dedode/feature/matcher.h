@@ -13,6 +13,7 @@
 #include <ATen/core/Tensor.h>
 
 #include <cstdint>
+#include <string>
 #include <vector>
 
 namespace dedode::feature {
@@ -42,5 +43,15 @@ Matches DualSoftmaxMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, con
 // each version), with the same memory bound.
 Matches DualSoftmaxMatchMaxOver(const std::vector<at::Tensor>& desc_a_versions, const at::Tensor& desc_b,
                                 const MatcherOptions& options = {});
+
+// Throws std::invalid_argument naming `what` and the first bad row when the (N, D) `d`
+// holds NaN or infinity: one such row would make every row's and column's softmax NaN, i.e.
+// an empty match with no error.
+void CheckFiniteDescriptions(const at::Tensor& d, const std::string& what);
+
+// The rows of the (N, D) `d` scaled to unit L2 norm, a zero row left zero (as
+// torch.nn.functional.normalize; the official `x / x.norm()` turns it into NaN, which
+// empties the whole match); throws as CheckFiniteDescriptions.
+at::Tensor NormalizedDescriptions(const at::Tensor& d, const std::string& what);
 
 }  // namespace dedode::feature

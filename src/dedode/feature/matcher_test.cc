@@ -133,5 +133,34 @@ TEST(Matcher, BadInputsAreClearErrors) {
   EXPECT_EQ(self.indices.size(0), 10);
 }
 
+// One zero row (normalised to NaN by the official x / x.norm) or one NaN / inf entry used to
+// turn every softmax into NaN: zero matches and no error. A zero row now stays zero and the
+// other rows match as before; a non-finite entry is refused naming its row.
+TEST(Matcher, AZeroRowLeavesTheOthersAndANonFiniteRowIsRefused) {
+  at::manual_seed(3);
+  const at::Tensor a = at::randn({200, 32});
+  const at::Tensor b = a + 0.05 * at::randn({200, 32});
+  const Matches base = DualSoftmaxMatch(a, b);
+  ASSERT_GT(base.indices.size(0), 150);
+  at::Tensor bz = b.clone();
+  bz[7].zero_();
+  const Matches with_zero = DualSoftmaxMatch(a, bz);
+  EXPECT_GE(with_zero.indices.size(0), base.indices.size(0) - 2);
+  EXPECT_FALSE(with_zero.indices.select(1, 1).eq(7).any().item<bool>());
+  for (const float bad : {NAN, INFINITY, -INFINITY}) {
+    at::Tensor bn = b.clone();
+    bn[123][5] = bad;
+    for (const bool normalize : {true, false}) {
+      MatcherOptions o;
+      o.normalize = normalize;
+      test::ExpectError<std::invalid_argument>([&] { DualSoftmaxMatch(a, bn, o); },
+                                               {"descriptions B hold NaN or infinity (row 123 of 200)"});
+      test::ExpectError<std::invalid_argument>([&] { DualSoftmaxMatch(bn, a, o); },
+                                               {"descriptions A hold NaN or infinity (row 123 of 200)"});
+    }
+  }
+  test::ExpectError<std::invalid_argument>([&] { DualSoftmaxMatch(a, b * 1e30); }, {"too large to normalise"});
+}
+
 }  // namespace
 }  // namespace dedode::feature

@@ -33,6 +33,8 @@ LevelMatcher SteeredLevelMatcher(const Steerer& steerer, const MatcherOptions& m
 SteeredFeatureMatch MatchSteered(const FeatureMatcher& matcher, const ImageFeatures& a, const ImageFeatures& b,
                                  const Steerer& steerer, const SteeringOptions& options) {
   options.Check();
+  CheckRowsAgree(a, "A");
+  CheckRowsAgree(b, "B");
   if (IsPyramidPair(a, b)) {
     // The level pair first (pyramid_levels.h), estimated with steered max-sim dual-softmax so
     // that a turned pair still finds its levels; then the chosen levels as single-scale.

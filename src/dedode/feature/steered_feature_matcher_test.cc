@@ -88,5 +88,21 @@ TEST(MatchSteered, LightGlueTurnsAFirstAndOptionsAreChecked) {
                                            {"missing descriptions"});
 }
 
+// Features whose keypoint and description counts differ are refused by both entries
+// (before, the dual-softmax path matched the descriptions and the caller's lookup of the
+// keypoints failed on an index past the end).
+TEST(MatchSteered, KeypointAndDescriptionCountsMustAgree) {
+  const Steerer c4 = MakeSteerer("C4", 16);
+  const auto pair = SteeredPair(c4);
+  const ImageFeatures a = pair.first;
+  ImageFeatures b = pair.second;
+  b.keypoints = b.keypoints.narrow(0, 0, 250);
+  const FeatureMatcher dual{FeatureMatcherOptions{}};
+  test::ExpectError<std::invalid_argument>([&] { dual.Match(a, b); },
+                                           {"image B has 250 keypoints but 300 descriptions"});
+  test::ExpectError<std::invalid_argument>([&] { MatchSteered(dual, a, b, c4); },
+                                           {"image B has 250 keypoints but 300 descriptions"});
+}
+
 }  // namespace
 }  // namespace dedode::feature

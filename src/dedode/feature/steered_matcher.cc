@@ -74,6 +74,8 @@ std::pair<at::Tensor, at::Tensor> Checked(const at::Tensor& desc_a, const at::Te
     throw std::invalid_argument("SteeredMatch: descriptions of dimension " + std::to_string(a.size(1)) + " / " +
                                 std::to_string(b.size(1)) + " for the " + std::to_string(s.step.size(0)) +
                                 "-d steerer " + s.name);
+  CheckFiniteDescriptions(a, "SteeredMatch: descriptions A");
+  CheckFiniteDescriptions(b, "SteeredMatch: descriptions B");
   return {a, b};
 }
 
@@ -92,10 +94,11 @@ SteeredMatches SteeredMatch(const at::Tensor& desc_a, const at::Tensor& desc_b, 
   switch (o.mode) {
     case SteerMode::kMaxSimilarity: {
       // The official loop steers the (normalised) copy of the previous power.
-      std::vector<at::Tensor> versions{o.matcher.normalize ? a / a.norm(2, -1, true) : a};
+      std::vector<at::Tensor> versions{o.matcher.normalize ? NormalizedDescriptions(a, "SteeredMatch: descriptions A")
+                                                           : a};
       for (int p = 1; p < s.order; ++p) {
         at::Tensor v = Steer(versions.back(), s);
-        if (o.matcher.normalize) v = v / v.norm(2, -1, true);
+        if (o.matcher.normalize) v = NormalizedDescriptions(v, "SteeredMatch: steered descriptions A");
         versions.push_back(v);
       }
       out.matches = DualSoftmaxMatchMaxOver(versions, b, o.matcher);

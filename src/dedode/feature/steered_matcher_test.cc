@@ -121,6 +121,15 @@ TEST(SteeredMatcher, MatchesEqualTheOfficialMatchers) {
   // A wrong dimension is refused.
   test::ExpectError<std::invalid_argument>([&] { SteeredMatch(a, a.narrow(1, 0, 32), MakeSteerer("C4", 64)); },
                                            {"dimension"});
+  // So is a NaN, in every mode (it would empty the match without an error).
+  at::Tensor bad = a.clone();
+  bad[2][0] = NAN;
+  for (const SteerMode mode : {SteerMode::kMaxSimilarity, SteerMode::kMaxMatches, SteerMode::kSubset}) {
+    SteeredMatcherOptions o;
+    o.mode = mode;
+    test::ExpectError<std::invalid_argument>([&] { SteeredMatch(a, bad, MakeSteerer("C4", 64), o); },
+                                             {"descriptions B hold NaN or infinity (row 2"});
+  }
   EXPECT_EQ(ParseSteerMode("subset"), SteerMode::kSubset);
   test::ExpectError<std::invalid_argument>([] { ParseSteerMode("best"); }, {"--steer-mode"});
 }

@@ -163,6 +163,8 @@ std::optional<std::string> KnownSteererSpec(const std::string& descriptor) {
 
 at::Tensor Steer(const at::Tensor& descriptions, const Steerer& steerer, int power) {
   if (!steerer.step.defined()) throw std::invalid_argument("Steer: empty steerer");
+  if (power < 0)  // the inverse turn is the power order - k (a generator of finite order)
+    throw std::invalid_argument("Steer: power must be >= 0, got " + std::to_string(power));
   if (descriptions.size(-1) != steerer.step.size(0))
     throw std::invalid_argument("Steer: descriptions of dimension " + std::to_string(descriptions.size(-1)) +
                                 " for a " + std::to_string(steerer.step.size(0)) + "-d steerer");

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <numeric>
 #include <stdexcept>
+#include <string>
 
 namespace dedode::geometry {
 
@@ -123,6 +124,11 @@ PoseError ComputePoseError(const cv::Matx33d& R_gt, const cv::Vec3d& t_gt, const
 }
 
 std::vector<double> PoseAuc(const std::vector<double>& errors_in, const std::vector<double>& thresholds) {
+  for (const double t : thresholds)
+    if (!(t > 0) || !std::isfinite(t))
+      throw std::invalid_argument("PoseAuc: thresholds must be positive finite numbers, got " + std::to_string(t));
+  for (const double err : errors_in)  // inf (a failed estimate) sorts last; NaN has no place in the order
+    if (std::isnan(err)) throw std::invalid_argument("PoseAuc: an error is NaN");
   std::vector<double> errors = errors_in;
   std::stable_sort(errors.begin(), errors.end());
   const size_t n = errors.size();

@@ -29,6 +29,16 @@ TEST(PoseShared, AucMatchesOfficialPoseAuc) {
   EXPECT_NEAR(PoseAuc({90, 90}, {5, 20})[1], 0.0, 1e-12);
 }
 
+// A threshold <= 0 or NaN used to read recall[-1] (out of bounds) and divide by zero.
+TEST(Pose, AucRefusesBadThresholdsAndNaNErrors) {
+  for (const double t : {0.0, -5.0, double(NAN), double(INFINITY)})
+    test::ExpectError<std::invalid_argument>([&] { PoseAuc({1.0, 2.0}, {t}); }, {"PoseAuc: thresholds must be"});
+  test::ExpectError<std::invalid_argument>([] { PoseAuc({1.0, double(NAN)}, {5}); }, {"PoseAuc: an error is NaN"});
+  // A failed estimate (inf) counts as a miss, and no errors at all give 0.
+  EXPECT_NEAR(PoseAuc({0.0, double(INFINITY)}, {5})[0], 0.5, 1e-12);
+  EXPECT_NEAR(PoseAuc({}, {5})[0], 0.0, 1e-12);
+}
+
 TEST(PixelConvention, PointsOfKeepsTheCoordinatesAndChecksTheShape) {
   const at::Tensor k = at::tensor({0.5f, 1.25f, 3.0f, -2.0f}).view({2, 2});
   const std::vector<cv::Point2d> p = PointsOf(k);

@@ -70,6 +70,8 @@ ColmapImportReport ImportToColmap(const std::string& images_dir, const std::stri
         throw std::runtime_error(matches_path + ": pair '" + g + "' does not name two images of " + features_path);
       pairs.emplace_back(a->second, b->second);
     }
+  } else {
+    CheckPairKeysDistinct(pairs, "colmap");
   }
 
   const std::string tmp = util::TemporaryPathFor(database);
@@ -151,6 +153,14 @@ ColmapImportReport ImportToColmap(const std::string& images_dir, const std::stri
       if (!written.emplace(ColmapDatabase::PairId(ia->second, ib->second), a + " " + b).second) continue;
       const PairMatchesRead m = ReadPairMatches(matches, a, b);
       if (!m.found) throw std::runtime_error(matches_path + ": no matches for the pair (" + a + ", " + b + ")");
+      // matches0 has one entry per keypoint of its first image: another length means the
+      // matches are of other features (features.h5 extracted again, matches.h5 kept).
+      const std::string& first = m.reversed ? b : a;
+      if (m.rows != num_keypoints[first])
+        throw std::runtime_error(matches_path + ": pair (" + a + ", " + b + "): matches0 has " +
+                                 std::to_string(m.rows) + " entries but '" + first + "' has " +
+                                 std::to_string(num_keypoints[first]) + " keypoints in " + features_path +
+                                 ": the matches are of other features (match again into a new matches.h5)");
       if (m.indices.size(0) > 0 && (m.indices.select(1, 0).max().item<int64_t>() >= num_keypoints[a] ||
                                     m.indices.select(1, 1).max().item<int64_t>() >= num_keypoints[b]))
         throw std::runtime_error(matches_path + ": pair (" + a + ", " + b +

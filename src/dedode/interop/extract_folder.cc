@@ -7,6 +7,7 @@
 #include <optional>
 #include <stdexcept>
 #include <thread>
+#include <unordered_set>
 
 #include "dedode/interop/h5_parts.h"
 #include "dedode/io/image.h"
@@ -115,6 +116,22 @@ FolderExtractionReport ExtractFolder(feature::Extractor& extractor, const Folder
       names.push_back(fs::path(p).lexically_relative(root).generic_string());
   } else if (!fs::is_directory(o.images_dir)) {
     throw std::runtime_error("extract: '" + o.images_dir + "' is not a folder");
+  }
+  if (names.empty())
+    throw std::runtime_error("extract: no images in '" + o.images_dir + "'" +
+                             (o.names.empty() ? " (nor in its subfolders)" : ""));
+  {
+    // A name listed twice is extracted once (a second copy would be refused by the part
+    // file it shares with the first, or counted twice).
+    std::unordered_set<std::string> seen;
+    size_t kept = 0;
+    for (size_t i = 0; i < names.size(); ++i)
+      if (seen.insert(names[i]).second) {
+        if (kept != i) names[kept] = std::move(names[i]);  // (a self-move would empty the name)
+        ++kept;
+      }
+    report.repeated = static_cast<int64_t>(names.size() - kept);
+    names.resize(kept);
   }
   report.listed = static_cast<int64_t>(names.size());
   for (const std::string& n : names) io::CheckH5Name(n, "extract: image name");

@@ -35,7 +35,8 @@ struct FolderExtractionProgress {
 };
 
 struct FolderExtractionReport {
-  int64_t listed = 0;                 // images in the folder (or names given)
+  int64_t listed = 0;                 // images in the folder (or names given, each once)
+  int64_t repeated = 0;               // names given more than once (extracted once)
   int64_t in_shard = 0;               // of these, in this shard
   int64_t skipped = 0;                // already in the output (or its committed parts)
   int64_t extracted = 0;              // written in this run
@@ -43,8 +44,8 @@ struct FolderExtractionReport {
   int resumed_parts = 0;              // parts of an interrupted run found and kept
   double seconds = 0;                 // wall time of the run
   int64_t keypoints = 0;              // total keypoints written
-  bool stopped = false;  // a stop signal (util/interrupt.h) ended the run early: what was extracted is
-                         // committed in OUTPUT.parts, and the next run with the same OUTPUT resumes it
+  bool stopped = false;               // a stop signal (util/interrupt.h) ended the run early: what was extracted is
+                                      // committed in OUTPUT.parts, and the next run with the same OUTPUT resumes it
 };
 
 // The shard (1..count) an image name belongs to: 1 + FNV-1a-64(name) mod count. Stable

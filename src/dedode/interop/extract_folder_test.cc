@@ -3,8 +3,10 @@
 #include <ATen/ATen.h>
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <future>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <string>
 #include <vector>
 
@@ -51,6 +53,34 @@ TEST(ExtractFolder, TheDecodeThreadGivesTheSingleCallResults) {
     EXPECT_LT(test::MaxAbsDiff(got.keypoints, expected.keypoints), 1e-4) << name;
     EXPECT_LT(test::MaxAbsDiff(got.descriptions, expected.descriptions), 1e-6) << name;
   }
+}
+
+// A name listed twice is extracted once (it used to be refused by the part file both
+// copies landed in, failing every run); an empty folder is a clear error, not an empty run.
+TEST(ExtractFolder, RepeatedNamesOnceAndAnEmptyFolderRefused) {
+  const std::string dir = test::TempDir();
+  cv::Mat im(48, 64, CV_8UC3, cv::Scalar(20, 120, 220));
+  cv::circle(im, {30, 20}, 9, cv::Scalar(250, 10, 10), -1);
+  ASSERT_TRUE(cv::imwrite(dir + "/a.png", im));
+  ASSERT_TRUE(cv::imwrite(dir + "/b.png", 255 - im));
+  feature::Extractor ex = SmallExtractor();
+  FolderExtractionOptions o;
+  o.images_dir = dir;
+  o.output = dir + "/features.h5";
+  o.names = {"a.png", "b.png", "a.png", "a.png"};
+  const FolderExtractionReport r = ExtractFolder(ex, o, nullptr);
+  EXPECT_EQ(r.extracted, 2);
+  EXPECT_EQ(r.listed, 2);
+  EXPECT_EQ(r.repeated, 2);
+  EXPECT_EQ(ListFeatureNames(io::H5File(o.output, io::H5File::Mode::kRead)),
+            (std::vector<std::string>{"a.png", "b.png"}));
+  const std::string empty = dir + "/empty";
+  std::filesystem::create_directories(empty);
+  FolderExtractionOptions e;
+  e.images_dir = empty;
+  e.output = dir + "/none.h5";
+  test::ExpectError<std::runtime_error>([&] { ExtractFolder(ex, e, nullptr); }, {"extract: no images in"});
+  EXPECT_FALSE(std::filesystem::exists(e.output));
 }
 
 // Loading the networks on several threads at once (as `dedode match` does) gives the

@@ -147,7 +147,18 @@ void PartedH5Writer::Commit() {
 
 void PartedH5Writer::Finish() {
   Commit();
-  if (parts_.empty()) return;
+  if (parts_.empty()) {
+    // Nothing was written (an empty pair list or image folder) and there is no OUTPUT yet:
+    // an empty, valid file, so that the next step (hloc, `dedode colmap`) finds one with no
+    // groups rather than no file.
+    if (!fs::exists(output_)) {
+      const std::string tmp = util::TemporaryPathFor(output_);
+      io::H5File(tmp, io::H5File::Mode::kCreate).Close();
+      util::CommitFile(tmp, output_);
+      io::MarkH5FileProbed(output_);
+    }
+    return;
+  }
   if (!fs::exists(output_) && parts_.size() == 1) {
     util::CommitFile(parts_[0], output_);
   } else {

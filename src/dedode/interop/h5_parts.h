@@ -48,7 +48,8 @@ class PartedH5Writer {
   int pending() const { return pending_; }
   // Makes the pending groups durable (closes and renames the current part); no-op if none.
   void Commit();
-  // Commit(), then joins OUTPUT and every part into OUTPUT and removes the parts folder.
+  // Commit(), then joins OUTPUT and every part into OUTPUT and removes the parts folder;
+  // with nothing written and no OUTPUT yet, OUTPUT is created empty (no groups).
   void Finish();
   // The end of a run: Finish(), or for a run that was told to stop only Commit() (the parts
   // stay for the next run, which resumes them; the merge waits for the end).

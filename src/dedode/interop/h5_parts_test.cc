@@ -61,6 +61,25 @@ TEST(PartedH5Writer, UncommittedWorkIsLostCommittedPartsResume) {
   EXPECT_EQ(Get(out, "c.jpg"), 4);
 }
 
+// A run with nothing to write (an empty pair list) still leaves a valid OUTPUT, with no
+// groups, for the next step to open; an existing OUTPUT is left as it is.
+TEST(PartedH5Writer, NothingWrittenGivesAnEmptyOutput) {
+  const std::string out = test::TempDir() + "/empty.h5";
+  PartedH5Writer(out).Finish();
+  ASSERT_TRUE(fs::exists(out));
+  EXPECT_TRUE(io::H5File(out, io::H5File::Mode::kRead).LeafGroups().empty());
+  EXPECT_FALSE(fs::exists(out + ".parts"));
+  {
+    PartedH5Writer w(out);
+    Put(w, "a.jpg", 1);
+    w.Finish();
+  }
+  const auto before = fs::last_write_time(out);
+  PartedH5Writer(out).Finish();
+  EXPECT_EQ(fs::last_write_time(out), before);
+  EXPECT_EQ(Get(out, "a.jpg"), 1);
+}
+
 TEST(PartedH5Writer, UnreadablePartIsDroppedAndTemporariesRemoved) {
   const std::string out = test::TempDir() + "/out.h5";
   fs::create_directories(out + ".parts");

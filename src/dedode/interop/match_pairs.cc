@@ -123,7 +123,8 @@ PairMatchingReport MatchPairs(const std::string& features_path, const std::vecto
                              " (names are relative to the image folder, as `dedode extract` writes them)");
   }
 
-  CheckOneDescriptor(features, pairs);  // before the output is touched
+  CheckPairKeysDistinct(pairs, "match-pairs");  // before the output is touched
+  CheckOneDescriptor(features, pairs);
   PartedH5Writer writer(output);
   PairMatchingReport report;
   std::vector<size_t> todo;  // indices into `pairs`: 8 bytes per pair, not a copy of the names

@@ -57,7 +57,9 @@ PairMatchesRead ReadPairMatches(const io::H5File& file, const std::string& name0
     if (!file.Exists(key + "/matches0")) return r;
   }
   r.found = true;
+  r.reversed = reverse;
   const at::Tensor m0 = file.ReadDataset(key + "/matches0", at::kLong, 1, kMaxKeypoints);
+  r.rows = m0.size(0);
   const at::Tensor s0 = file.Exists(key + "/matching_scores0")
                             ? file.ReadDataset(key + "/matching_scores0", at::kFloat, 1, kMaxKeypoints)
                             : at::ones({m0.size(0)}, at::kFloat);

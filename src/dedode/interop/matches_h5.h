@@ -19,13 +19,16 @@ namespace dedode::interop {
 
 // Writes the matches of (name0, name1): `matches.indices` (K, 2) into image 0's
 // `num_keypoints0` keypoints and image 1's `num_keypoints1`.
-void WritePairMatches(io::H5File& file, const std::string& name0, const std::string& name1, const feature::Matches& matches,
-                      int64_t num_keypoints0, int64_t num_keypoints1, bool as_half = false);
+void WritePairMatches(io::H5File& file, const std::string& name0, const std::string& name1,
+                      const feature::Matches& matches, int64_t num_keypoints0, int64_t num_keypoints1,
+                      bool as_half = false);
 
 struct PairMatchesRead {
-  at::Tensor indices;  // (K, 2) int64: (index into name0's keypoints, index into name1's), as get_matches
-  at::Tensor scores;   // (K,) float32
-  bool found = false;  // false: the file has neither order of the pair
+  at::Tensor indices;     // (K, 2) int64: (index into name0's keypoints, index into name1's), as get_matches
+  at::Tensor scores;      // (K,) float32
+  bool found = false;     // false: the file has neither order of the pair
+  bool reversed = false;  // stored as (name1, name0): matches0 runs over name1's keypoints
+  int64_t rows = 0;       // length of matches0: the keypoint count of the image it runs over
 };
 
 // get_matches: the pair under either order (columns swapped back when stored reversed).

@@ -4,6 +4,8 @@
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
+#include <unordered_map>
+#include <unordered_set>
 
 #include "dedode/util/atomic_file.h"
 
@@ -50,7 +52,16 @@ void WritePairsFile(const std::vector<ImagePair>& pairs, const std::string& path
     for (const std::string* n : {&a, &b})
       if (n->empty() || n->find_first_of(" \t\r\n") != std::string::npos)
         throw std::invalid_argument(path + ": image name '" + *n + "' is empty or contains blanks");
-    out << a << ' ' << b << '\n';
+    // A line starting with '#' is a comment to COLMAP's matches_importer and to our reader:
+    // a pair with such a name is written with that name second (the order of a pair does not
+    // matter to either; matches.h5 lookups try both).
+    if (a[0] == '#' && b[0] == '#')
+      throw std::invalid_argument(path + ": both names of the pair ('" + a + "', '" + b +
+                                  "') start with '#', which makes the line a comment; rename one of the images");
+    if (a[0] == '#')
+      out << b << ' ' << a << '\n';
+    else
+      out << a << ' ' << b << '\n';
   }
   util::WriteFileAtomically(path, out.str());
 }
@@ -62,13 +73,45 @@ std::string NamesToPair(const std::string& name0, const std::string& name1) {
   return a + "/" + b;
 }
 
+void CheckPairKeysDistinct(const std::vector<ImagePair>& pairs, const std::string& where) {
+  std::unordered_map<std::string, const std::string*> by_key;  // name with '/' as '-' -> the name
+  for (const auto& pair : pairs)
+    for (const std::string* n : {&pair.first, &pair.second}) {
+      if (n->find('/') == std::string::npos && n->find('-') == std::string::npos) continue;  // its own key, alone
+      std::string k = *n;
+      std::replace(k.begin(), k.end(), '/', '-');
+      const auto [it, fresh] = by_key.emplace(std::move(k), n);
+      if (!fresh && *it->second != *n)
+        throw std::runtime_error(where + ": images '" + *it->second + "' and '" + *n +
+                                 "' have the same hloc pair key (a '/' of one is a '-' of the other), so their "
+                                 "pairs would share groups of matches.h5; rename one of them");
+    }
+}
+
 std::vector<ImagePair> PairsOfShard(const std::vector<ImagePair>& pairs, int k, int n) {
   if (n < 1 || k < 1 || k > n)
     throw std::invalid_argument("PairsOfShard: shard " + std::to_string(k) + "/" + std::to_string(n) +
                                 " needs 1 <= k <= n");
-  const size_t total = pairs.size();
+  // Each unordered pair once (its first occurrence) before the split: hloc's retrieval
+  // lists often hold both (a, b) and (b, a), which could otherwise fall in two shards and be
+  // matched twice (and then refused by `dedode merge` without --keep-first).
+  std::vector<size_t> unique;
+  unique.reserve(pairs.size());
+  {
+    std::unordered_set<std::string> seen;
+    seen.reserve(pairs.size());
+    for (size_t i = 0; i < pairs.size(); ++i) {
+      const auto& [a, b] = pairs[i];
+      // '\n' cannot be in a name (the pairs file is line-based), so the key is unambiguous.
+      if (seen.insert(a < b ? a + '\n' + b : b + '\n' + a).second) unique.push_back(i);
+    }
+  }
+  const size_t total = unique.size();
   const size_t lo = total * size_t(k - 1) / size_t(n), hi = total * size_t(k) / size_t(n);
-  return std::vector<ImagePair>(pairs.begin() + std::ptrdiff_t(lo), pairs.begin() + std::ptrdiff_t(hi));
+  std::vector<ImagePair> out;
+  out.reserve(hi - lo);
+  for (size_t i = lo; i < hi; ++i) out.push_back(pairs[unique[i]]);
+  return out;
 }
 
 }  // namespace dedode::interop

@@ -21,16 +21,25 @@ std::vector<ImagePair> SequentialPairs(const std::vector<std::string>& names, in
 // file and line for a line with one name or a pair of an image with itself.
 std::vector<ImagePair> ReadPairsFile(const std::string& path);
 
-// Shard k of n (1 <= k <= n) of a pair list: the contiguous block
-// [floor((k-1) N / n), floor(k N / n)), so the n shards together are the list, each within
-// one pair of N / n (contiguous: an image's pairs stay together for the description cache).
+// Shard k of n (1 <= k <= n) of a pair list: with repeated pairs dropped first (either
+// order; the first is kept, so no pair is in two shards), the contiguous block
+// [floor((k-1) N / n), floor(k N / n)) of the N left, so the n shards together are the list,
+// each within one pair of N / n (contiguous: an image's pairs stay together for the
+// description cache).
 std::vector<ImagePair> PairsOfShard(const std::vector<ImagePair>& pairs, int k, int n);
-// Writes "name0 name1" lines (names may not contain blanks or newlines: refused).
+// Writes "name0 name1" lines (names may not contain blanks or newlines: refused; a pair
+// whose first name starts with '#' is written the other way round, as the line would be a
+// comment; both names starting with '#' is refused).
 void WritePairsFile(const std::vector<ImagePair>& pairs, const std::string& path);
 
 // hloc's key of a pair: each name with '/' replaced by '-', joined by '/', so a pair is a
 // group two levels deep ("a-b.jpg/c.jpg"). hloc looks up (name0, name1) and then
 // (name1, name0).
 std::string NamesToPair(const std::string& name0, const std::string& name1);
+
+// Throws std::runtime_error (starting with `where`) when two different names of the pairs
+// have the same hloc key ('/' as '-': "a/b.jpg" and "a-b.jpg"): their pairs would share a
+// group of matches.h5, and one image would get the other's matches.
+void CheckPairKeysDistinct(const std::vector<ImagePair>& pairs, const std::string& where);
 
 }  // namespace dedode::interop

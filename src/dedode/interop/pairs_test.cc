@@ -59,5 +59,43 @@ TEST(Pairs, ShardsSplitTheListEvenlyAndCompletely) {
   EXPECT_THROW(PairsOfShard(all, 3, 2), std::invalid_argument);
 }
 
+// A pair listed twice (as hloc's retrieval lists do, in both orders) is in one shard only:
+// the repeats are dropped before the split, the first occurrence kept.
+TEST(Pairs, ARepeatedPairIsInOneShardOnly) {
+  const std::vector<ImagePair> listed{{"a", "b"}, {"c", "d"}, {"b", "a"}, {"e", "f"}, {"c", "d"}, {"g", "h"}};
+  std::vector<ImagePair> joined;
+  for (int k = 1; k <= 2; ++k) {
+    const std::vector<ImagePair> s = PairsOfShard(listed, k, 2);
+    EXPECT_EQ(s.size(), 2u) << k;
+    joined.insert(joined.end(), s.begin(), s.end());
+  }
+  EXPECT_EQ(joined, (std::vector<ImagePair>{{"a", "b"}, {"c", "d"}, {"e", "f"}, {"g", "h"}}));
+}
+
+// "a/b.jpg" and "a-b.jpg" share the hloc key "a-b.jpg": their pairs would share a group of
+// matches.h5 (one image would get the other's matches). Refused, naming both.
+TEST(Pairs, NamesWithTheSameHlocKeyAreRefused) {
+  CheckPairKeysDistinct({{"a/b.jpg", "c.jpg"}, {"a/b.jpg", "d-e.jpg"}, {"x.jpg", "d-e.jpg"}}, "test");
+  test::ExpectError<std::runtime_error>(
+      [] {
+        CheckPairKeysDistinct({{"a/b.jpg", "c.jpg"}, {"c.jpg", "a-b.jpg"}}, "match-pairs");
+      },
+      {"match-pairs: images 'a/b.jpg' and 'a-b.jpg' have the same hloc pair key"});
+}
+
+// A line that starts with '#' is a comment (to COLMAP's matches_importer and to our reader):
+// such a pair is written with that name second, so that it is read back.
+TEST(Pairs, ANameStartingWithAHashIsWrittenSecond) {
+  const std::string dir = test::TempDir();
+  WritePairsFile({{"#1.jpg", "b.jpg"}, {"a.jpg", "#2.jpg"}}, dir + "/hash.txt");
+  EXPECT_EQ(test::ReadBytes(dir + "/hash.txt"), "b.jpg #1.jpg\na.jpg #2.jpg\n");
+  EXPECT_EQ(ReadPairsFile(dir + "/hash.txt"), (std::vector<ImagePair>{{"b.jpg", "#1.jpg"}, {"a.jpg", "#2.jpg"}}));
+  test::ExpectError<std::invalid_argument>(
+      [&] {
+        WritePairsFile({{"#1.jpg", "#2.jpg"}}, dir + "/both.txt");
+      },
+      {"start with '#'"});
+}
+
 }  // namespace
 }  // namespace dedode::interop

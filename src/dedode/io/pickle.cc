@@ -9,6 +9,28 @@
 
 namespace dedode::io {
 
+PickleValue::~PickleValue() {
+  if (items.empty() && dict.empty()) return;
+  std::vector<PickleValuePtr> pending;
+  // Moves v's children into `pending` (v's own destructor then finds none).
+  const auto take = [&pending](PickleValue& v) {
+    for (PickleValuePtr& c : v.items)
+      if (c) pending.push_back(std::move(c));
+    for (auto& [k, c] : v.dict) {
+      if (k) pending.push_back(std::move(k));
+      if (c) pending.push_back(std::move(c));
+    }
+    v.items.clear();
+    v.dict.clear();
+  };
+  take(*this);
+  while (!pending.empty()) {
+    PickleValuePtr p = std::move(pending.back());
+    pending.pop_back();
+    if (p.use_count() == 1) take(*p);  // its last owner: its children are freed here, not inside it
+  }
+}
+
 PickleValuePtr PickleValue::Make(Kind k) {
   auto v = std::make_shared<PickleValue>();
   v->kind = k;

@@ -35,6 +35,15 @@ struct PickleValue {
   std::string type;                                             // kObject: what the hook built (e.g. "torch.Tensor")
   std::shared_ptr<void> object;                                 // kObject: the hook's payload
 
+  PickleValue() = default;
+  PickleValue(const PickleValue&) = default;
+  PickleValue(PickleValue&&) = default;
+  PickleValue& operator=(const PickleValue&) = default;
+  PickleValue& operator=(PickleValue&&) = default;
+  // Frees the children without recursion: a hostile pickle can nest ~10^5 containers before
+  // any depth check (a POP of such a value destroyed it recursively and overflowed the stack).
+  ~PickleValue();
+
   static PickleValuePtr None();
   static PickleValuePtr Bool(bool v);
   static PickleValuePtr Int(int64_t v);
@@ -53,12 +62,12 @@ struct PickleValue {
 };
 
 struct PickleLimits {
-  size_t max_stack = 1 << 20;   // values on the stack (all marks together)
-  size_t max_memo = 1 << 20;    // memo entries (~60 bytes each)
-  int max_depth = 256;          // nesting of containers
-  size_t max_values = 1 << 19;  // values created in total (~220 bytes each: <= ~120 MB)
-  size_t max_bytes = 0;         // bytes of text copied in total (strings, names, dict-key index);
-                                // 0: 8 x the input + 64 MiB (no amplification past that)
+  size_t max_stack = 1 << 20;    // values on the stack (all marks together)
+  size_t max_memo = 1 << 20;     // memo entries (~60 bytes each)
+  int max_depth = 256;           // nesting of containers
+  size_t max_values = 1 << 19;   // values created in total (~220 bytes each: <= ~120 MB)
+  size_t max_bytes = 0;          // bytes of text copied in total (strings, names, dict-key index);
+                                 // 0: 8 x the input + 64 MiB (no amplification past that)
   size_t max_global_name = 256;  // length of a global's module and of its name
 };
 

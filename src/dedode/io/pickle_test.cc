@@ -142,6 +142,29 @@ TEST(Pickle, ResourceBounds) {
   test::ExpectError<std::runtime_error>([&] { Unpickle(many, {}, "x", small); }, {"stack deeper"});
 }
 
+// Found by fuzz_npy (a 2026-12-21 ten-minute run): ~57,000 TUPLE1 opcodes nest tuples
+// before any depth check, and a POP then dropped the last reference to the nest, whose
+// recursive destruction overflowed the stack (ASan: stack-overflow in ~shared_ptr). The
+// values now free their children without recursion, here 300,000 levels deep.
+TEST(Pickle, DroppingADeepNestDoesNotRecurse) {
+  std::string deep = "\x80\x02N";
+  deep += std::string(300000, '\x85');  // TUPLE1: (((None,),),)...
+  deep += "0N.";                        // POP the nest, push None, STOP
+  const PickleValuePtr v = Unpickle(deep, {}, "deep.pkl");
+  EXPECT_TRUE(v->is(PickleValue::Kind::kNone));
+  // The same nest kept until the end is refused by the depth check, and freed likewise.
+  std::string kept = "\x80\x02N" + std::string(300000, '\x85') + ".";
+  EXPECT_NE(ErrorOf(kept).find("nesting deeper"), std::string::npos) << ErrorOf(kept);
+  // A nest built by hand (no unpickler) is freed without recursion too.
+  PickleValuePtr root = PickleValue::None();
+  for (int i = 0; i < 300000; ++i) {
+    PickleValuePtr t = PickleValue::Make(PickleValue::Kind::kList);
+    t->items.push_back(std::move(root));
+    root = std::move(t);
+  }
+  root.reset();
+}
+
 TEST(Pickle, HooksSeeArguments) {
   PickleHooks hooks;
   std::string seen;

@@ -37,12 +37,17 @@ cv::Mat NumpyToRgb(const py::handle& image, bool bgr, int min_side) {
   py::array a = py::array::ensure(image);
   if (!a) throw py::type_error("image: expected a file path or a numpy array (H x W [x C]), got " + TypeName(image));
   const py::dtype dt = a.dtype();
+  // By kind and size, not by identity with numpy's own dtype objects: an unpickled array
+  // (multiprocessing, DataLoader workers) or a big-endian one has an equal dtype that is
+  // another object. ContiguousMat's cast brings any byte order to the native one.
+  const char kind = dt.attr("kind").cast<std::string>().at(0);
+  const py::ssize_t size = dt.itemsize();
   int depth;
-  if (dt.is(py::dtype::of<uint8_t>()))
+  if (kind == 'u' && size == 1)
     depth = CV_8U;
-  else if (dt.is(py::dtype::of<uint16_t>()))
+  else if (kind == 'u' && size == 2)
     depth = CV_16U;
-  else if (dt.is(py::dtype::of<float>()) || dt.is(py::dtype::of<double>()))
+  else if (kind == 'f' && (size == 4 || size == 8))
     depth = CV_32F;
   else
     throw py::type_error("image: dtype " + dt.attr("name").cast<std::string>() +
@@ -64,6 +69,11 @@ cv::Mat NumpyToRgb(const py::handle& image, bool bgr, int min_side) {
   cv::Mat m = depth == CV_8U    ? ContiguousMat<uint8_t>(a, int(h), int(w), type)
               : depth == CV_16U ? ContiguousMat<uint16_t>(a, int(h), int(w), type)
                                 : ContiguousMat<float>(a, int(h), int(w), type);
+  cv::Point bad;
+  if (depth == CV_32F && !cv::checkRange(m, true, &bad, 0.0, 1.0 + 1e-6))
+    throw std::invalid_argument("image: float pixel (x " + std::to_string(bad.x) + ", y " + std::to_string(bad.y) +
+                                ") is not finite or not in [0, 1] (float images hold values in [0, 1]: 8-bit "
+                                "values divided by 255)");
   cv::Mat rgb;
   switch (channels) {
     case 1:

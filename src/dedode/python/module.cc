@@ -306,6 +306,7 @@ class PyMatcher {
     }
     steerer_ = steerer == "auto" ? (descriptor_.empty() ? "" : feature::DefaultSteererSpec(descriptor_)) : steerer;
     if (steerer_ == "none") steerer_.clear();
+    if (!steerer_.empty()) feature::CheckSteererSpec(steerer_);  // a bad spec here, not at the first match
     steering_.subset_size = steer_subset;
     steering_.Check();
   }
@@ -518,8 +519,10 @@ PYBIND11_MODULE(_core, m) {
       [](const py::handle& image_a, const py::handle& kpts_a, const py::handle& image_b, const py::handle& kpts_b,
          int height, int max_lines, const std::string& caption) {
         auto rgb = [](const py::handle& im) {
-          return python::EightBitOrAsIs(python::IsPath(im) ? io::ReadImageRgb(python::PathOf(im))
-                                                           : python::NumpyToRgb(im, false));
+          if (!python::IsPath(im)) return python::EightBitOrAsIs(python::NumpyToRgb(im, false));
+          const std::string path = python::PathOf(im);
+          py::gil_scoped_release release;  // decoding a file touches no Python object
+          return python::EightBitOrAsIs(io::ReadImageRgb(path));
         };
         const cv::Mat a = rgb(image_a), b = rgb(image_b);
         const at::Tensor ka = python::NumpyToMatrix(kpts_a, 2, "keypoints_a");
@@ -545,8 +548,10 @@ PYBIND11_MODULE(_core, m) {
   m.def(
       "write_image",
       [](const std::string& path, const py::handle& rgb) {
+        const cv::Mat image = python::NumpyToRgb(rgb, false, 1);  // a copy: the GIL is not needed after it
+        py::gil_scoped_release release;
         cv::Mat bgr;
-        cv::cvtColor(python::EightBitOrAsIs(python::NumpyToRgb(rgb, false, 1)), bgr, cv::COLOR_RGB2BGR);
+        cv::cvtColor(python::EightBitOrAsIs(image), bgr, cv::COLOR_RGB2BGR);
         feature::WriteImage(path, bgr);
       },
       "path"_a, "image"_a, "Write an RGB array (PNG / JPEG by the file's extension)");
