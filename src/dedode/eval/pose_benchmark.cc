@@ -12,6 +12,7 @@
 #include <iostream>
 #include <numeric>
 #include <random>
+#include <cmath>
 #include <sstream>
 
 namespace dedode::eval {
@@ -21,7 +22,8 @@ void PoseBenchmarkOptions::Check() const {
   if (max_pairs < 0) throw std::invalid_argument("PoseBenchmarkOptions: max_pairs must be >= 0");
   if (thresholds.empty()) throw std::invalid_argument("PoseBenchmarkOptions: no AUC thresholds");
   for (double t : thresholds)
-    if (!(t > 0)) throw std::invalid_argument("PoseBenchmarkOptions: AUC thresholds must be > 0 degrees");
+    if (!(t > 0) || !std::isfinite(t))
+      throw std::invalid_argument("PoseBenchmarkOptions: AUC thresholds must be finite and > 0 degrees");
 }
 namespace {
 

@@ -188,6 +188,8 @@ void RegisterMatchPairs(CLI::App& app, Action* run) {
       ParseShard(f->shard, &k, &n, "match-pairs");
       const auto matcher = MakeMatcherFromFlags(f->matching, "", util::ParseDevice(f->device), f->download);
       if (n > 1) {
+        // On the whole list: two clashing pairs in different shards would each pass in their own.
+        interop::CheckPairKeysDistinct(pairs, "match-pairs");
         const size_t all = pairs.size();
         pairs = interop::PairsOfShard(pairs, k, n);
         std::cerr << "match-pairs: shard " << k << "/" << n << ": " << pairs.size() << " of " << all << " pairs\n";

@@ -117,9 +117,7 @@ FolderExtractionReport ExtractFolder(feature::Extractor& extractor, const Folder
   } else if (!fs::is_directory(o.images_dir)) {
     throw std::runtime_error("extract: '" + o.images_dir + "' is not a folder");
   }
-  if (names.empty())
-    throw std::runtime_error("extract: no images in '" + o.images_dir + "'" +
-                             (o.names.empty() ? " (nor in its subfolders)" : ""));
+  if (names.empty()) throw std::runtime_error("extract: no images in '" + o.images_dir + "' (nor in its subfolders)");
   {
     // A name listed twice is extracted once (a second copy would be refused by the part
     // file it shares with the first, or counted twice).

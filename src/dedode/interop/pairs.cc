@@ -74,18 +74,21 @@ std::string NamesToPair(const std::string& name0, const std::string& name1) {
 }
 
 void CheckPairKeysDistinct(const std::vector<ImagePair>& pairs, const std::string& where) {
-  std::unordered_map<std::string, const std::string*> by_key;  // name with '/' as '-' -> the name
-  for (const auto& pair : pairs)
-    for (const std::string* n : {&pair.first, &pair.second}) {
-      if (n->find('/') == std::string::npos && n->find('-') == std::string::npos) continue;  // its own key, alone
-      std::string k = *n;
-      std::replace(k.begin(), k.end(), '/', '-');
-      const auto [it, fresh] = by_key.emplace(std::move(k), n);
-      if (!fresh && *it->second != *n)
-        throw std::runtime_error(where + ": images '" + *it->second + "' and '" + *n +
-                                 "' have the same hloc pair key (a '/' of one is a '-' of the other), so their "
-                                 "pairs would share groups of matches.h5; rename one of them");
-    }
+  // Two pairs clash when they are different pairs with one matches.h5 group (under either
+  // order): each pair's smaller key -> the first pair that had it.
+  std::unordered_map<std::string, size_t> by_key;
+  by_key.reserve(pairs.size());
+  for (size_t i = 0; i < pairs.size(); ++i) {
+    const auto& [a, b] = pairs[i];
+    if ((a + b).find('/') == std::string::npos && (a + b).find('-') == std::string::npos) continue;  // no clash
+    const auto [it, fresh] = by_key.emplace(std::min(NamesToPair(a, b), NamesToPair(b, a)), i);
+    if (fresh) continue;
+    const auto& [c, d] = pairs[it->second];
+    if ((a == c && b == d) || (a == d && b == c)) continue;  // the same pair again
+    throw std::runtime_error(where + ": the pairs (" + c + ", " + d + ") and (" + a + ", " + b +
+                             ") have the same hloc pair key (a '/' of a name is a '-' of the other's), so they "
+                             "would share one group of matches.h5; rename one of the images");
+  }
 }
 
 std::vector<ImagePair> PairsOfShard(const std::vector<ImagePair>& pairs, int k, int n) {

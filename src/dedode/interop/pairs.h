@@ -37,9 +37,9 @@ void WritePairsFile(const std::vector<ImagePair>& pairs, const std::string& path
 // (name1, name0).
 std::string NamesToPair(const std::string& name0, const std::string& name1);
 
-// Throws std::runtime_error (starting with `where`) when two different names of the pairs
-// have the same hloc key ('/' as '-': "a/b.jpg" and "a-b.jpg"): their pairs would share a
-// group of matches.h5, and one image would get the other's matches.
+// Throws std::runtime_error (starting with `where`) when two different pairs have the same
+// hloc key ('/' as '-': (a/b.jpg, c.jpg) and (a-b.jpg, c.jpg)): they would share a group of
+// matches.h5, and one image would get the other's matches. A pair repeated is not a clash.
 void CheckPairKeysDistinct(const std::vector<ImagePair>& pairs, const std::string& where);
 
 }  // namespace dedode::interop

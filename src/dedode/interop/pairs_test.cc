@@ -72,15 +72,16 @@ TEST(Pairs, ARepeatedPairIsInOneShardOnly) {
   EXPECT_EQ(joined, (std::vector<ImagePair>{{"a", "b"}, {"c", "d"}, {"e", "f"}, {"g", "h"}}));
 }
 
-// "a/b.jpg" and "a-b.jpg" share the hloc key "a-b.jpg": their pairs would share a group of
-// matches.h5 (one image would get the other's matches). Refused, naming both.
-TEST(Pairs, NamesWithTheSameHlocKeyAreRefused) {
-  CheckPairKeysDistinct({{"a/b.jpg", "c.jpg"}, {"a/b.jpg", "d-e.jpg"}, {"x.jpg", "d-e.jpg"}}, "test");
+// (a/b.jpg, c.jpg) and (a-b.jpg, c.jpg) share the hloc key "a-b.jpg/c.jpg": one group of
+// matches.h5 (one image would get the other's matches). Refused, naming both pairs.
+TEST(Pairs, PairsWithTheSameHlocKeyAreRefused) {
+  // Same-key names without a common partner, and a pair repeated in the other order, are fine.
+  CheckPairKeysDistinct({{"a/b.jpg", "c.jpg"}, {"a-b.jpg", "d.jpg"}, {"c.jpg", "a/b.jpg"}, {"x", "y"}}, "test");
   test::ExpectError<std::runtime_error>(
       [] {
-        CheckPairKeysDistinct({{"a/b.jpg", "c.jpg"}, {"c.jpg", "a-b.jpg"}}, "match-pairs");
+        CheckPairKeysDistinct({{"a/b.jpg", "c.jpg"}, {"x", "y"}, {"c.jpg", "a-b.jpg"}}, "match-pairs");
       },
-      {"match-pairs: images 'a/b.jpg' and 'a-b.jpg' have the same hloc pair key"});
+      {"match-pairs: the pairs (a/b.jpg, c.jpg) and (c.jpg, a-b.jpg) have the same hloc pair key"});
 }
 
 // A line that starts with '#' is a comment (to COLMAP's matches_importer and to our reader):

@@ -1,6 +1,7 @@
 #include "dedode/io/h5_probe.h"
 
 #include <hdf5.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
