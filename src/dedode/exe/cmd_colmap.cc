@@ -5,10 +5,12 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
+#include <map>
 #include <memory>
 
 #include "dedode/exe/commands.h"
@@ -42,6 +44,44 @@ void AddImportFlags(CLI::App& app, interop::ColmapImportOptions& o) {
 }
 
 // Prints the import's summary; false (after saying so) when a stop signal abandoned it.
+// The pairs step's refusals (pairs.txt names, hloc key clashes: interop/pairs.h) on the
+// pairs the flags will make from the folder's names, before the extraction. Exhaustive
+// pairs are checked by name (every two names are paired, and share a third image from 3 on)
+// instead of being listed; an image that fails to decode later changes the pairs a little,
+// and the pairs step checks them again.
+void CheckPlannedPairs(const PairFlags& flags, std::vector<std::string> names) {
+  std::sort(names.begin(), names.end());  // as MakePairs lists features.h5
+  std::vector<interop::ImagePair> planned;
+  if (flags.pairs == "exhaustive") {
+    std::vector<std::string> hashed;
+    for (const std::string& n : names)
+      if (n[0] == '#') hashed.push_back(n);
+    if (hashed.size() >= 2) planned.emplace_back(hashed[0], hashed[1]);
+    if (names.size() >= 3) {
+      std::map<std::string, std::string> by_key;  // name with '/' as '-' -> the name
+      for (const std::string& n : names) {
+        std::string k = n;
+        std::replace(k.begin(), k.end(), '/', '-');
+        const auto [it, fresh] = by_key.emplace(k, n);
+        if (!fresh) {
+          const std::string& third = names[0] != n && names[0] != it->second   ? names[0]
+                                     : names[1] != n && names[1] != it->second ? names[1]
+                                                                               : names[2];
+          planned.emplace_back(it->second, third);
+          planned.emplace_back(n, third);
+          break;
+        }
+      }
+    }
+  } else if (flags.pairs == "sequential") {
+    planned = interop::SequentialPairs(names, flags.window);
+  } else {
+    planned = interop::ReadPairsFile(flags.pairs);
+  }
+  interop::CheckPairsFileNames(planned, "sfm");
+  interop::CheckPairKeysDistinct(planned, "sfm");
+}
+
 bool PrintImport(const std::string& db, const interop::ColmapImportReport& r) {
   if (r.stopped) {
     std::cerr << "colmap: stopped by " << util::StopSignalName() << ": " << db
@@ -169,12 +209,14 @@ int RunSfm(SfmFlags& f) {
   if (listed.size() < 2)
     throw std::invalid_argument("sfm: needs at least 2 images, found " + std::to_string(listed.size()) + " in '" +
                                 f.images + "'");
+  std::vector<std::string> names;
   for (const std::string& p : listed) {
-    const std::string name = fs::path(p).lexically_relative(f.images).generic_string();
-    if (name.find_first_of(" \t\r\n") != std::string::npos)
-      throw std::invalid_argument("sfm: image name '" + name +
+    names.push_back(fs::path(p).lexically_relative(f.images).generic_string());
+    if (names.back().find_first_of(" \t\r\n") != std::string::npos)
+      throw std::invalid_argument("sfm: image name '" + names.back() +
                                   "' contains a blank, which COLMAP's pairs list (pairs.txt) cannot hold; rename it");
   }
+  CheckPlannedPairs(f.pairs, names);
   util::StopSignals stop("sfm");  // each stage stops cleanly; COLMAP's tools get the signal passed on
   std::cerr << "[1/5] extract\n";
   const interop::FolderExtractionReport er = RunFolderExtraction(f.common, f.folder, [&](const feature::Extractor& ex) {

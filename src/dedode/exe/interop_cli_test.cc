@@ -477,6 +477,18 @@ TEST(InteropCli, SfmRefusesBlankNamesAndSingleImagesAndColmapAnEmptyPairsList) {
   EXPECT_EQ(log.find("[1/5]"), std::string::npos) << "extracted first:\n" << log;
   EXPECT_NE(test::RunCommand(sfm + dir + "/one --out " + dir + "/o2", &log), 0);
   EXPECT_NE(log.find("sfm: needs at least 2 images, found 1"), std::string::npos) << log;
+  // Pairs the pairs step would refuse, refused before the extraction too: two names with one
+  // hloc key (exhaustive pairs give both a common partner), a sequential pair of two '#' names.
+  fs::create_directories(dir + "/keys/a");
+  fs::create_directories(dir + "/hash");
+  for (const char* name : {"keys/a/b.jpg", "keys/a-b.jpg", "keys/c.jpg", "hash/#1.jpg", "hash/#2.jpg", "hash/c.jpg"})
+    cv::imwrite(dir + "/" + name, a);
+  EXPECT_NE(test::RunCommand(sfm + dir + "/keys --out " + dir + "/o3", &log), 0);
+  EXPECT_NE(log.find("have the same hloc pair key"), std::string::npos) << log;
+  EXPECT_EQ(log.find("[1/5]"), std::string::npos) << "extracted first:\n" << log;
+  EXPECT_NE(test::RunCommand(sfm + dir + "/hash --out " + dir + "/o4 --pairs sequential --window 1", &log), 0);
+  EXPECT_NE(log.find("start with '#'"), std::string::npos) << log;
+  EXPECT_EQ(log.find("[1/5]"), std::string::npos) << "extracted first:\n" << log;
   test::WriteBytes(dir + "/empty.txt", "# no pairs\n");
   EXPECT_NE(test::RunCommand(test::CliPath() + " colmap --features " + dir + "/f.h5 --matches " + dir +
                                  "/m.h5 --database " + dir + "/d.db --pairs " + dir + "/empty.txt",

@@ -46,18 +46,24 @@ std::vector<ImagePair> ReadPairsFile(const std::string& path) {
   return pairs;
 }
 
-void WritePairsFile(const std::vector<ImagePair>& pairs, const std::string& path) {
-  std::ostringstream out;
+void CheckPairsFileNames(const std::vector<ImagePair>& pairs, const std::string& where) {
   for (const auto& [a, b] : pairs) {
     for (const std::string* n : {&a, &b})
       if (n->empty() || n->find_first_of(" \t\r\n") != std::string::npos)
-        throw std::invalid_argument(path + ": image name '" + *n + "' is empty or contains blanks");
+        throw std::invalid_argument(where + ": image name '" + *n + "' is empty or contains blanks");
+    if (a[0] == '#' && b[0] == '#')
+      throw std::invalid_argument(where + ": both names of the pair ('" + a + "', '" + b +
+                                  "') start with '#', which makes the line a comment; rename one of the images");
+  }
+}
+
+void WritePairsFile(const std::vector<ImagePair>& pairs, const std::string& path) {
+  CheckPairsFileNames(pairs, path);
+  std::ostringstream out;
+  for (const auto& [a, b] : pairs) {
     // A line starting with '#' is a comment to COLMAP's matches_importer and to our reader:
     // a pair with such a name is written with that name second (the order of a pair does not
     // matter to either; matches.h5 lookups try both).
-    if (a[0] == '#' && b[0] == '#')
-      throw std::invalid_argument(path + ": both names of the pair ('" + a + "', '" + b +
-                                  "') start with '#', which makes the line a comment; rename one of the images");
     if (a[0] == '#')
       out << b << ' ' << a << '\n';
     else

@@ -31,6 +31,9 @@ std::vector<ImagePair> PairsOfShard(const std::vector<ImagePair>& pairs, int k, 
 // whose first name starts with '#' is written the other way round, as the line would be a
 // comment; both names starting with '#' is refused).
 void WritePairsFile(const std::vector<ImagePair>& pairs, const std::string& path);
+// What WritePairsFile refuses (names empty or with blanks; both names starting with '#'),
+// as std::invalid_argument starting with `where`, without writing anything.
+void CheckPairsFileNames(const std::vector<ImagePair>& pairs, const std::string& where);
 
 // hloc's key of a pair: each name with '/' replaced by '-', joined by '/', so a pair is a
 // group two levels deep ("a-b.jpg/c.jpg"). hloc looks up (name0, name1) and then
